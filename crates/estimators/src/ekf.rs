@@ -1,0 +1,126 @@
+//! The extended Kalman filter, with the Jacobian from the model or by differences.
+
+use crate::{
+    Estimator, EstimatorError, FdScheme, Innovation, Stage, check_state, fd_jacobian,
+    innovation_cholesky, symmetrise,
+};
+use estlab_model::Model;
+use nalgebra::{SMatrix, SVector};
+
+/// Where the EKF's transition Jacobian `F` comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JacobianSource {
+    /// [`Model::transition_jacobian`], the analytical derivative.
+    Analytic,
+    /// Finite differences of [`Model::transition`] ([`crate::fd_jacobian`]).
+    FiniteDifference(FdScheme),
+}
+
+/// Extended Kalman filter.
+///
+/// **Predict** (with the applied input `u`):
+/// ```text
+/// F      = ∂f/∂x (x_post, u)
+/// x_pred = f(x_post, u)
+/// P_pred = F·P_post·Fᵀ + Q,   then symmetrised
+/// ```
+/// **Update** (with a measurement `z`):
+/// ```text
+/// H = ∂h/∂x (x_pred),   ν = z − h(x_pred),   S = H·P_pred·Hᵀ + R
+/// K = P_pred·Hᵀ·S⁻¹     (S⁻¹ by Cholesky)
+/// x_post = x_pred + K·ν
+/// P_post = (I − K·H)·P_pred·(I − K·H)ᵀ + K·R·Kᵀ,   then symmetrised  (Joseph form)
+/// ```
+/// The Joseph form keeps `P` positive semi-definite for any gain, not only the
+/// optimal one, and is less sensitive to round-off than `(I − KH)P`.
+#[derive(Debug, Clone)]
+pub struct Ekf<Mdl, const N: usize, const M: usize> {
+    name: &'static str,
+    model: Mdl,
+    jacobian: JacobianSource,
+    q: SMatrix<f64, N, N>,
+    r: SMatrix<f64, M, M>,
+    x: SVector<f64, N>,
+    p: SMatrix<f64, N, N>,
+    innovation: Option<Innovation<M>>,
+}
+
+impl<Mdl: Model<N, M>, const N: usize, const M: usize> Ekf<Mdl, N, M> {
+    /// An EKF starting from the prior `(x0, p0)`; fails if the prior or the noise
+    /// covariances are not finite or `p0`, `r` not positive definite.
+    pub fn new(
+        name: &'static str,
+        model: Mdl,
+        jacobian: JacobianSource,
+        q: SMatrix<f64, N, N>,
+        r: SMatrix<f64, M, M>,
+        x0: SVector<f64, N>,
+        p0: SMatrix<f64, N, N>,
+    ) -> Result<Self, EstimatorError> {
+        check_state(Stage::Init, &x0, &p0)?;
+        if !q.iter().all(|v| v.is_finite()) {
+            return Err(EstimatorError::NonFinite { stage: Stage::Init, what: "process noise Q" });
+        }
+        innovation_cholesky(&r).map_err(|_| EstimatorError::NotPositiveDefinite {
+            stage: Stage::Init,
+            what: "measurement noise R",
+        })?;
+        Ok(Self { name, model, jacobian, q, r, x: x0, p: p0, innovation: None })
+    }
+
+    /// The transition Jacobian this filter would use at `(x, u)`.
+    pub fn jacobian_at(&self, x: &SVector<f64, N>, u: f64) -> SMatrix<f64, N, N> {
+        match self.jacobian {
+            JacobianSource::Analytic => self.model.transition_jacobian(x, u),
+            JacobianSource::FiniteDifference(scheme) => fd_jacobian(&self.model, x, u, scheme),
+        }
+    }
+}
+
+impl<Mdl: Model<N, M>, const N: usize, const M: usize> Estimator<N, M> for Ekf<Mdl, N, M> {
+    fn name(&self) -> &str {
+        self.name
+    }
+
+    fn predict(&mut self, u: f64) -> Result<(), EstimatorError> {
+        let f = self.jacobian_at(&self.x, u);
+        let x_pred = self.model.transition(&self.x, u);
+        let p_pred = symmetrise(&(f * self.p * f.transpose() + self.q));
+        check_state(Stage::Predict, &x_pred, &p_pred)?;
+        self.x = x_pred;
+        self.p = p_pred;
+        self.innovation = None;
+        Ok(())
+    }
+
+    fn update(&mut self, z: &SVector<f64, M>) -> Result<Innovation<M>, EstimatorError> {
+        let h = self.model.measurement_jacobian(&self.x);
+        let nu = z - self.model.measure(&self.x);
+        let pht = self.p * h.transpose();
+        let s_innov = h * pht + self.r;
+        let chol = innovation_cholesky(&s_innov)?;
+        // K = P Hᵀ S⁻¹  ⇔  Kᵀ = S⁻¹ (P Hᵀ)ᵀ, S symmetric.
+        let gain: SMatrix<f64, N, M> = chol.solve(&pht.transpose()).transpose();
+        let x_post = self.x + gain * nu;
+        let i_kh = SMatrix::<f64, N, N>::identity() - gain * h;
+        let p_post = symmetrise(&(i_kh * self.p * i_kh.transpose() + gain * self.r * gain.transpose()));
+        check_state(Stage::Update, &x_post, &p_post)?;
+        self.x = x_post;
+        self.p = p_post;
+        let innovation = Innovation { nu, s: s_innov };
+        self.innovation = Some(innovation);
+        Ok(innovation)
+    }
+
+    fn state(&self) -> SVector<f64, N> {
+        self.x
+    }
+
+    fn covariance(&self) -> SMatrix<f64, N, N> {
+        self.p
+    }
+
+    fn last_innovation(&self) -> Option<Innovation<M>> {
+        self.innovation
+    }
+}

@@ -1,0 +1,175 @@
+//! # estlab-estimators — the estimators estlab compares
+//!
+//! One trait, [`Estimator`], and four implementations written against
+//! [`estlab_model::Model`]:
+//!
+//! | name | type | what it is |
+//! |---|---|---|
+//! | `ekf-analytic` | [`Ekf`] with [`JacobianSource::Analytic`] | EKF, `F` from the model's analytical Jacobian |
+//! | `ekf-fd` | [`Ekf`] with [`JacobianSource::FiniteDifference`] | the same EKF, `F` by central (default) or forward differences of `f` |
+//! | `ukf` | [`Ukf`] | additive-noise UKF, Merwe scaled sigma points |
+//! | `naive-diff` | [`NaiveDiff`] | no model: last angle and the difference quotient of the last two |
+//!
+//! All of them use nalgebra's fixed-size types, so no step allocates. Numerical
+//! failure (non-finite values, a covariance that is not positive definite, a failed
+//! Cholesky) is an [`EstimatorError`]; nothing here panics on numbers. What a
+//! failure *means* (a divergence that ends a run) is the caller's decision.
+//!
+//! Not here: noise generation, scenarios, the control loop (`estlab-sim`).
+//!
+//! ## Notation
+//! `x` state, `P` its covariance, `F = ∂f/∂x`, `Q` process noise, `H = ∂h/∂x`,
+//! `R` measurement noise, `ν = z − h(x⁻)` innovation, `S` its covariance, `K` gain.
+//! `x_pred`/`p_pred` are `x̂_{k|k−1}`, `P_{k|k−1}`; `x_post`/`p_post` are `x̂_{k|k}`.
+
+use nalgebra::{Cholesky, SMatrix, SVector};
+use std::fmt;
+
+mod ekf;
+mod jacobian;
+mod naive;
+mod ukf;
+
+pub use ekf::{Ekf, JacobianSource};
+pub use jacobian::{FdScheme, fd_jacobian, fd_jacobian_with_step};
+pub use naive::NaiveDiff;
+pub use ukf::{SigmaWeights, Ukf, UkfParams, unscented_transform};
+
+/// Which half of a filter step failed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// The time update (predict).
+    Predict,
+    /// The measurement update.
+    Update,
+    /// Construction from a prior.
+    Init,
+}
+
+impl fmt::Display for Stage {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Stage::Predict => "predict",
+            Stage::Update => "update",
+            Stage::Init => "init",
+        })
+    }
+}
+
+/// A numerical failure of an estimator step. The estimator's state after an error
+/// is unspecified; the caller should stop using it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EstimatorError {
+    /// A state, covariance or innovation contains NaN or ±∞.
+    #[error("{stage}: {what} is not finite")]
+    NonFinite { stage: Stage, what: &'static str },
+    /// A covariance that must be positive definite is not (its Cholesky failed).
+    #[error("{stage}: {what} is not positive definite (Cholesky failed)")]
+    NotPositiveDefinite { stage: Stage, what: &'static str },
+    /// A parameter makes the estimator undefined (e.g. UKF `n + λ ≤ 0`).
+    #[error("invalid estimator parameter: {0}")]
+    InvalidParameter(String),
+}
+
+/// The innovation of a measurement update: `ν = z − ẑ` and `S = Cov(ν)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Innovation<const M: usize> {
+    /// `ν = z − ẑ`.
+    pub nu: SVector<f64, M>,
+    /// `S`, the innovation covariance the filter predicted.
+    pub s: SMatrix<f64, M, M>,
+}
+
+impl<const M: usize> Innovation<M> {
+    /// Normalised innovation squared `ε_ν = νᵀ S⁻¹ ν` (χ²(M) if consistent), or
+    /// `None` if `S` is not positive definite.
+    pub fn nis(&self) -> Option<f64> {
+        mahalanobis_sq(&self.nu, &self.s)
+    }
+}
+
+/// `eᵀ P⁻¹ e` via a Cholesky solve; `None` if `P` is not positive definite or the
+/// result is not finite. With `e = x − x̂` this is the NEES.
+pub fn mahalanobis_sq<const N: usize>(e: &SVector<f64, N>, p: &SMatrix<f64, N, N>) -> Option<f64> {
+    let chol = Cholesky::new(*p)?;
+    let v = chol.solve(e);
+    let d = e.dot(&v);
+    d.is_finite().then_some(d)
+}
+
+/// A recursive state estimator for an `N`-state model with `M` measurements.
+///
+/// The driver calls, each step, [`update`](Self::update) when a measurement arrives,
+/// reads [`state`](Self::state)/[`covariance`](Self::covariance) (the posterior),
+/// then [`predict`](Self::predict) with the torque that was actually applied.
+///
+/// ```
+/// use estlab_estimators::{Ekf, Estimator, JacobianSource};
+/// use estlab_model::{Pendulum, PendulumParams, white_accel_q};
+/// use nalgebra::{Matrix1, Matrix2, Vector1, Vector2};
+///
+/// let model = Pendulum::new(PendulumParams::default(), 0.02);
+/// let mut ekf = Ekf::new(
+///     "ekf-analytic", model, JacobianSource::Analytic,
+///     white_accel_q(0.2, 0.02), Matrix1::new(0.06_f64.powi(2)),
+///     Vector2::new(0.1, 0.0), Matrix2::new(0.01, 0.0, 0.0, 0.25),
+/// ).unwrap();
+/// let innovation = ekf.update(&Vector1::new(0.12)).unwrap();
+/// assert!(innovation.nis().unwrap() >= 0.0);
+/// ekf.predict(-3.0).unwrap();
+/// assert!(ekf.covariance()[(1, 1)] < 0.25 + 1.0);
+/// ```
+pub trait Estimator<const N: usize, const M: usize>: Send {
+    /// The registry name (`ekf-analytic`, `ukf`, …).
+    fn name(&self) -> &str;
+    /// Time update with the applied input `u`: `x̂_{k+1|k}`, `P_{k+1|k}`.
+    fn predict(&mut self, u: f64) -> Result<(), EstimatorError>;
+    /// Measurement update with `z`: `x̂_{k|k}`, `P_{k|k}`; returns the innovation.
+    fn update(&mut self, z: &SVector<f64, M>) -> Result<Innovation<M>, EstimatorError>;
+    /// The current estimate (posterior after an update, prediction otherwise).
+    fn state(&self) -> SVector<f64, N>;
+    /// The covariance of [`state`](Self::state).
+    fn covariance(&self) -> SMatrix<f64, N, N>;
+    /// The innovation of the most recent update, if any happened since the last
+    /// predict.
+    fn last_innovation(&self) -> Option<Innovation<M>>;
+}
+
+/// `(P + Pᵀ)/2`: removes the round-off asymmetry that would otherwise accumulate.
+#[inline]
+pub(crate) fn symmetrise<const N: usize>(p: &SMatrix<f64, N, N>) -> SMatrix<f64, N, N> {
+    (p + p.transpose()) * 0.5
+}
+
+/// Checks that `x` and `P` are finite and `P` is positive definite.
+#[inline]
+pub(crate) fn check_state<const N: usize>(
+    stage: Stage,
+    x: &SVector<f64, N>,
+    p: &SMatrix<f64, N, N>,
+) -> Result<(), EstimatorError> {
+    if !x.iter().all(|v| v.is_finite()) {
+        return Err(EstimatorError::NonFinite { stage, what: "state" });
+    }
+    if !p.iter().all(|v| v.is_finite()) {
+        return Err(EstimatorError::NonFinite { stage, what: "covariance" });
+    }
+    if Cholesky::new(*p).is_none() {
+        return Err(EstimatorError::NotPositiveDefinite { stage, what: "covariance" });
+    }
+    Ok(())
+}
+
+/// Cholesky factor of `S`, or the typed error that says `S` is unusable.
+#[inline]
+pub(crate) fn innovation_cholesky<const M: usize>(
+    s: &SMatrix<f64, M, M>,
+) -> Result<Cholesky<f64, nalgebra::Const<M>>, EstimatorError> {
+    if !s.iter().all(|v| v.is_finite()) {
+        return Err(EstimatorError::NonFinite { stage: Stage::Update, what: "innovation covariance S" });
+    }
+    Cholesky::new(*s).ok_or(EstimatorError::NotPositiveDefinite {
+        stage: Stage::Update,
+        what: "innovation covariance S",
+    })
+}

@@ -1,0 +1,47 @@
+//! Extreme but finite inputs: the covariance stays symmetric positive definite or
+//! the step says why not. Nothing panics.
+
+mod common;
+use common::{DT, model_based, naive, rng};
+use estlab_estimators::Estimator;
+use estlab_model::{Pendulum, PendulumParams, white_accel_q};
+use nalgebra::{Cholesky, Vector1};
+use rand::RngExt;
+
+fn fresh() -> Vec<Box<dyn Estimator<2, 1>>> {
+    let model = Pendulum::new(PendulumParams::default(), DT);
+    let mut all = model_based(model, white_accel_q(0.2, DT), 0.0036);
+    all.push(naive(0.0036));
+    all
+}
+
+#[test]
+fn ten_thousand_extreme_steps_keep_covariances_valid_or_error() {
+    let mut rng = rng(10_000);
+    let mut estimators = fresh();
+    let mut errors = vec![0usize; estimators.len()];
+    for step in 0..10_000 {
+        let scale = 10f64.powi(rng.random_range(-3..=6));
+        let u = rng.random_range(-1.0..1.0) * scale;
+        let z = rng.random_range(-1.0..1.0) * scale;
+        for (i, est) in estimators.iter_mut().enumerate() {
+            let result = if step % 3 == 0 { est.update(&Vector1::new(z)).map(|_| ()) } else { est.predict(u) };
+            match result {
+                Ok(()) => {
+                    let p = est.covariance();
+                    assert!(p.iter().all(|v| v.is_finite()), "{} step {step}: {p}", est.name());
+                    assert_eq!(p, p.transpose(), "{} step {step}: asymmetric", est.name());
+                    assert!(Cholesky::new(p).is_some(), "{} step {step}: not PD: {p}", est.name());
+                    assert!(est.state().iter().all(|v| v.is_finite()));
+                }
+                Err(_) => errors[i] += 1,
+            }
+        }
+        // After an error the estimator is unusable by contract: start afresh.
+        if estimators.iter().any(|e| !e.covariance().iter().all(|v| v.is_finite())) || step % 500 == 499 {
+            estimators = fresh();
+        }
+    }
+    // Errors are allowed, but the model-free baseline never has a reason for one.
+    assert_eq!(errors[3], 0, "naive-diff errored on finite input");
+}

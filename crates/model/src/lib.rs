@@ -1,0 +1,262 @@
+//! # estlab-model — the plants estlab simulates and the models its filters use
+//!
+//! This crate holds the *physics* and nothing else: no noise generation, no
+//! filtering, no I/O. It is what an estimator is written against.
+//!
+//! * [`Model`] — the discrete-time model a filter uses: transition `f(x, u)`, its
+//!   Jacobian `F = ∂f/∂x`, measurement `h(x)` and `H = ∂h/∂x`. Estimators are
+//!   generic over it, so a new plant (a cart-pole, a chain of pendulums) needs no
+//!   change to any estimator.
+//! * [`Dynamics`] — continuous-time dynamics `ẋ = g(x, u)`, integrated by [`rk4`]
+//!   to produce the truth.
+//! * [`Pendulum`] — the inverted pendulum of `shared/DOMAIN.md`; [`LinearModel`] — a
+//!   linear-Gaussian test model; [`PendulumChain`] — `N/2` coupled pendulums, the
+//!   scaling benchmark's `N`-state plant.
+//! * [`white_accel_q`] — the exact discretisation of white angular-acceleration
+//!   noise.
+//!
+//! Not here: the noise draws (`estlab-sim`), the filters (`estlab-estimators`).
+//!
+//! The input `u` is one scalar (a torque) for every model in estlab.
+
+use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
+
+mod chain;
+mod linear;
+pub use chain::PendulumChain;
+pub use linear::LinearModel;
+
+/// A discrete-time state-space model as a filter sees it.
+///
+/// `N` is the state dimension, `M` the measurement dimension.
+///
+/// ```text
+/// x_{k+1} = f(x_k, u_k)          F = ∂f/∂x  (N × N)
+/// z_k     = h(x_k)               H = ∂h/∂x  (M × N)
+/// ```
+pub trait Model<const N: usize, const M: usize>: Send + Sync {
+    /// The filter step `dt` in seconds.
+    fn dt(&self) -> f64;
+    /// Transition `f(x, u)` over one filter step.
+    fn transition(&self, x: &SVector<f64, N>, u: f64) -> SVector<f64, N>;
+    /// Analytical Jacobian `F = ∂f/∂x` evaluated at `(x, u)`.
+    fn transition_jacobian(&self, x: &SVector<f64, N>, u: f64) -> SMatrix<f64, N, N>;
+    /// Measurement `h(x)`.
+    fn measure(&self, x: &SVector<f64, N>) -> SVector<f64, M>;
+    /// Measurement Jacobian `H = ∂h/∂x` evaluated at `x`.
+    fn measurement_jacobian(&self, x: &SVector<f64, N>) -> SMatrix<f64, M, N>;
+}
+
+/// Continuous-time dynamics `ẋ = g(x, u)`, the input to [`rk4`].
+pub trait Dynamics<const N: usize> {
+    /// The state derivative at `(x, u)`.
+    fn derivative(&self, x: &SVector<f64, N>, u: f64) -> SVector<f64, N>;
+}
+
+/// Classic fourth-order Runge–Kutta over `dt`, split into `substeps` equal steps,
+/// with the input `u` held constant (zero-order hold).
+///
+/// ```text
+/// k1 = g(x, u), k2 = g(x + h/2·k1, u), k3 = g(x + h/2·k2, u), k4 = g(x + h·k3, u)
+/// x ← x + h/6·(k1 + 2k2 + 2k3 + k4),   h = dt / substeps
+/// ```
+///
+/// `substeps = 0` is treated as 1.
+pub fn rk4<const N: usize, D: Dynamics<N> + ?Sized>(
+    dynamics: &D,
+    x: &SVector<f64, N>,
+    u: f64,
+    dt: f64,
+    substeps: u32,
+) -> SVector<f64, N> {
+    let substeps = substeps.max(1);
+    let h = dt / f64::from(substeps);
+    let mut x = *x;
+    for _ in 0..substeps {
+        let k1 = dynamics.derivative(&x, u);
+        let k2 = dynamics.derivative(&(x + k1 * (h / 2.0)), u);
+        let k3 = dynamics.derivative(&(x + k2 * (h / 2.0)), u);
+        let k4 = dynamics.derivative(&(x + k3 * h), u);
+        x += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+    }
+    x
+}
+
+/// Exact discretisation over `dt` of white angular-acceleration noise with
+/// spectral density `q` (rad²/s³) acting on a `[θ, ω]` pair:
+///
+/// ```text
+/// Q = q · [[dt³/3, dt²/2],
+///          [dt²/2, dt   ]]
+/// ```
+///
+/// (From `Q = ∫₀^dt e^{Aτ} G q Gᵀ e^{Aᵀτ} dτ` with `A = [[0,1],[0,0]]`, `G = [0,1]ᵀ`:
+/// `e^{Aτ}G = [τ, 1]ᵀ`, whose outer product integrates to the matrix above.)
+pub fn white_accel_q(q: f64, dt: f64) -> Matrix2<f64> {
+    let dt2 = dt * dt;
+    Matrix2::new(dt2 * dt / 3.0, dt2 / 2.0, dt2 / 2.0, dt) * q
+}
+
+/// Physical parameters of the pendulum. Defaults from `shared/DOMAIN.md`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PendulumParams {
+    /// Gravity g (m/s²).
+    pub g: f64,
+    /// Rod length L (m).
+    pub length: f64,
+    /// Bob mass m (kg).
+    pub mass: f64,
+    /// Viscous damping b (1/s).
+    pub damping: f64,
+}
+
+impl Default for PendulumParams {
+    fn default() -> Self {
+        Self { g: 9.81, length: 1.0, mass: 1.0, damping: 0.1 }
+    }
+}
+
+impl PendulumParams {
+    /// Angular acceleration `ω̇ = (g/L)·sin θ − b·ω + u/(m·L²)`.
+    #[inline]
+    pub fn angular_acceleration(&self, theta: f64, omega: f64, u: f64) -> f64 {
+        (self.g / self.length) * theta.sin() - self.damping * omega
+            + u / (self.mass * self.length * self.length)
+    }
+}
+
+impl Dynamics<2> for PendulumParams {
+    /// `ẋ = [ω, (g/L)·sin θ − b·ω + u/(m·L²)]`, θ measured from upright.
+    #[inline]
+    fn derivative(&self, x: &Vector2<f64>, u: f64) -> Vector2<f64> {
+        Vector2::new(x[1], self.angular_acceleration(x[0], x[1], u))
+    }
+}
+
+/// The inverted pendulum as the filters model it: explicit Euler of the ODE over
+/// one filter step, with an angle-only measurement.
+///
+/// ```text
+/// f(x, u) = [θ + ω·dt,
+///            ω + ((g/L)·sin θ − b·ω + u/(m·L²))·dt]
+/// h(x)    = θ
+/// ```
+///
+/// **Jacobian.** Differentiating each component of `f`:
+///
+/// ```text
+/// ∂f₁/∂θ = 1                 ∂f₁/∂ω = dt
+/// ∂f₂/∂θ = (g/L)·cos θ · dt  ∂f₂/∂ω = 1 − b·dt
+/// ```
+///
+/// so `F = [[1, dt], [(g/L)·cos θ·dt, 1 − b·dt]]` — the `g/L` factor comes from the
+/// chain rule on `(g/L)·sin θ`; it is 9.81 at the defaults and dropping it (as one
+/// well-known write-up does) makes the filter's covariance wrong by that factor.
+/// `u` enters additively and does not appear in `F`. `H = [1, 0]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pendulum {
+    /// Physical parameters the filter believes.
+    pub params: PendulumParams,
+    /// Filter step (s).
+    pub dt: f64,
+}
+
+impl Pendulum {
+    /// A pendulum model with the given parameters and filter step.
+    pub fn new(params: PendulumParams, dt: f64) -> Self {
+        Self { params, dt }
+    }
+}
+
+impl Model<2, 1> for Pendulum {
+    #[inline]
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    #[inline]
+    fn transition(&self, x: &Vector2<f64>, u: f64) -> Vector2<f64> {
+        let (theta, omega) = (x[0], x[1]);
+        Vector2::new(
+            theta + omega * self.dt,
+            omega + self.params.angular_acceleration(theta, omega, u) * self.dt,
+        )
+    }
+
+    #[inline]
+    fn transition_jacobian(&self, x: &Vector2<f64>, _u: f64) -> Matrix2<f64> {
+        let p = &self.params;
+        Matrix2::new(
+            1.0,
+            self.dt,
+            (p.g / p.length) * x[0].cos() * self.dt,
+            1.0 - p.damping * self.dt,
+        )
+    }
+
+    #[inline]
+    fn measure(&self, x: &Vector2<f64>) -> SVector<f64, 1> {
+        SVector::<f64, 1>::new(x[0])
+    }
+
+    #[inline]
+    fn measurement_jacobian(&self, _x: &Vector2<f64>) -> SMatrix<f64, 1, 2> {
+        SMatrix::<f64, 1, 2>::new(1.0, 0.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn q_matches_closed_form_integral() {
+        // Independent check: integrate [τ,1]ᵀ[τ,1] q dτ numerically (midpoint rule).
+        let (q, dt) = (0.05, 0.02);
+        let n = 20_000;
+        let mut acc = Matrix2::zeros();
+        for i in 0..n {
+            let tau = (f64::from(i) + 0.5) * dt / f64::from(n);
+            acc += Matrix2::new(tau * tau, tau, tau, 1.0) * (q * dt / f64::from(n));
+        }
+        let exact = white_accel_q(q, dt);
+        assert!((acc - exact).abs().max() < 1e-12, "{acc} vs {exact}");
+        assert!((exact[(0, 0)] - q * dt.powi(3) / 3.0).abs() < 1e-20);
+    }
+
+    #[test]
+    fn rk4_matches_small_angle_closed_form() {
+        // Linearised undamped, unforced pendulum: θ̈ = (g/L)θ has θ(t) = θ0·cosh(√(g/L)·t).
+        // With θ0 = 1e-6 the sin θ ≈ θ error is ~1e-19, far below the tolerance.
+        let p = PendulumParams { damping: 0.0, ..PendulumParams::default() };
+        let theta0 = 1e-6;
+        let mut x = Vector2::new(theta0, 0.0);
+        for _ in 0..50 {
+            x = rk4(&p, &x, 0.0, 0.02, 10);
+        }
+        let a = (p.g / p.length).sqrt();
+        let exact = theta0 * (a * 1.0).cosh();
+        assert!(((x[0] - exact) / exact).abs() < 1e-10, "{} vs {exact}", x[0]);
+    }
+
+    #[test]
+    fn rk4_is_fourth_order() {
+        // Halving the substep should cut the error by ~16.
+        let p = PendulumParams::default();
+        let x0 = Vector2::new(0.5, -1.0);
+        let reference = rk4(&p, &x0, 3.0, 0.5, 4096);
+        let e1 = (rk4(&p, &x0, 3.0, 0.5, 4) - reference).norm();
+        let e2 = (rk4(&p, &x0, 3.0, 0.5, 8) - reference).norm();
+        let ratio = e1 / e2;
+        assert!((13.0..19.0).contains(&ratio), "order ratio {ratio}");
+    }
+
+    #[test]
+    fn euler_transition_is_one_euler_step_of_the_ode() {
+        let m = Pendulum::new(PendulumParams::default(), 0.02);
+        let x = Vector2::new(0.3, -0.7);
+        let u = 4.0;
+        let expected = x + m.params.derivative(&x, u) * 0.02;
+        assert_eq!(m.transition(&x, u), expected);
+    }
+}

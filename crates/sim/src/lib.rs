@@ -1,0 +1,1 @@
+//! estlab-sim
