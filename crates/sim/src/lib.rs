@@ -1,1 +1,20 @@
-//! estlab-sim
+//! # estlab-sim — experiments, scenarios and the closed-loop runner
+//!
+//! * [`config`] — the YAML experiment schema, its validation with file/line/field
+//!   messages, and the checked [`config::Experiment`].
+//! * [`registry`] — estimator names → estimators ([`registry::Registry`]).
+//! * [`noise`] — common random numbers: named, independent, seeded streams.
+//! * [`runner`] — one step in the order `shared/DOMAIN.md` fixes, one run, and a
+//!   parallel driver whose output does not depend on the thread count.
+//!
+//! Not here: what is done with a run's trace (tables: `estlab-tables`,
+//! recordings: `estlab-recording`).
+
+pub mod config;
+pub mod noise;
+pub mod registry;
+pub mod runner;
+
+pub use config::{ConfigError, Experiment, Problem, Scenario, load, parse};
+pub use registry::Registry;
+pub use runner::{Outcome, RunOutput, RunTrace, drive, simulate, simulate_run};

@@ -1,0 +1,90 @@
+//! The closed loop against its contract.
+
+use estlab_sim::{Outcome, Registry, config, simulate_run};
+use std::path::Path;
+
+fn experiment(name: &str) -> config::Experiment {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments").join(format!("{name}.yaml"));
+    config::load(&path, &Registry::builtin()).unwrap()
+}
+
+/// `z − θ_true` is the same draw for every estimator, up to the rounding of the
+/// addition and the subtraction (a few ulps of θ), and it is `σ_z` times the
+/// run's measurement stream.
+#[test]
+fn every_estimator_sees_the_same_measurement_noise() {
+    let exp = experiment("kick");
+    for run in 0..3 {
+        let out = simulate_run(&exp, run);
+        let tape = estlab_sim::noise::NoiseTape::draw(exp.run_seed(run), exp.steps);
+        let mut measured = 0;
+        for t in &out.traces {
+            assert_eq!(t.len(), 500);
+            for k in 0..t.len() {
+                let Some(z) = t.z[k] else { continue };
+                measured += 1;
+                let noise = z - t.theta_true[k];
+                let expected = exp.sigma_z * tape.measurement[k];
+                let ulps = 4.0 * f64::EPSILON * t.theta_true[k].abs().max(z.abs());
+                assert!(
+                    (noise - expected).abs() <= ulps,
+                    "{} run {run} step {k}: {noise} vs {expected}",
+                    exp.estimators[t.estimator].label
+                );
+            }
+        }
+        assert_eq!(measured, 100 * out.traces.len());
+        // And the same initial truth, bit for bit.
+        for t in &out.traces {
+            assert_eq!((t.theta_true[0], t.omega_true[0]), (out.traces[0].theta_true[0], out.traces[0].omega_true[0]));
+        }
+    }
+}
+
+#[test]
+fn measurements_arrive_every_fifth_step_and_torque_is_clipped() {
+    let exp = experiment("saturation");
+    let out = simulate_run(&exp, 0);
+    for t in &out.traces {
+        assert_eq!(t.outcome, Outcome::Completed);
+        assert_eq!(t.len(), 500);
+        for (k, z) in t.z.iter().enumerate() {
+            assert_eq!(z.is_some(), k % 5 == 0, "step {k}");
+        }
+        assert!(t.u.iter().all(|u| u.abs() <= 15.0));
+        // The saturation scenario does saturate, and u is the clipped u_cmd.
+        assert!(t.u_cmd.iter().any(|u| u.abs() > 15.0));
+        for (u, c) in t.u.iter().zip(&t.u_cmd) {
+            assert_eq!(*u, c.clamp(-15.0, 15.0));
+        }
+    }
+}
+
+#[test]
+fn adding_an_estimator_or_scenario_changes_no_one_elses_trace() {
+    let exp = experiment("kick");
+    let mut bigger = exp.clone();
+    bigger.estimators.insert(0, exp.estimators[2].clone());
+    bigger.estimators[0].label = "extra".into();
+    bigger.scenarios.insert(0, experiment("nominal").scenarios[0].clone());
+    let a = simulate_run(&exp, 4);
+    let b = simulate_run(&bigger, 4);
+    let ne = bigger.estimators.len();
+    for t in &a.traces {
+        let u = &b.traces[(t.scenario + 1) * ne + t.estimator + 1];
+        assert_eq!(t.theta_hat, u.theta_hat);
+        assert_eq!(t.z, u.z);
+    }
+}
+
+#[test]
+fn dropout_delivers_nothing_inside_its_window() {
+    let exp = experiment("dropout");
+    let out = simulate_run(&exp, 0);
+    let t = &out.traces[0];
+    for (k, z) in t.z.iter().enumerate() {
+        let time = k as f64 * exp.dt;
+        let blind = (3.0 - 1e-9..4.5 - 1e-9).contains(&time);
+        assert_eq!(z.is_some(), k % 5 == 0 && !blind, "step {k}");
+    }
+}
