@@ -1,1 +1,76 @@
-fn main() {}
+//! `estlab` — which estimator should reconstruct a pendulum's velocity?
+//!
+//! The command line over the estlab crates: run an experiment, list and validate
+//! experiment files, merge shards. Exit codes: 0 success, 2 bad input (nothing is
+//! written), 1 a failure while running, 130 interrupted (previous outputs kept).
+
+mod pipeline;
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// A laboratory for state estimation: EKF (analytic and finite-difference
+/// Jacobian), UKF and naive differencing on a noisy inverted pendulum.
+#[derive(Debug, Parser)]
+#[command(name = "estlab", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run an experiment: every estimator on every scenario, seeded Monte-Carlo.
+    Experiment(pipeline::ExperimentArgs),
+    /// List the experiments in experiments/ with their descriptions.
+    List {
+        /// Folder of experiment files.
+        #[arg(long, default_value = "experiments")]
+        dir: PathBuf,
+    },
+    /// Check an experiment file without running anything.
+    Validate {
+        /// Experiment name (experiments/<name>.yaml) or path.
+        experiment: String,
+    },
+    /// Merge the shards of an experiment (or re-aggregate its runs.parquet) into
+    /// the full tables and reports.
+    Aggregate(pipeline::AggregateArgs),
+}
+
+/// How a command failed.
+#[derive(Debug)]
+pub enum Failure {
+    /// The user's input is wrong; exit 2.
+    BadInput(anyhow::Error),
+    /// Something failed while running; exit 1.
+    Run(anyhow::Error),
+    /// Ctrl-C or SIGTERM; exit 130.
+    Interrupted(String),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Experiment(args) => pipeline::experiment(&args),
+        Command::List { dir } => pipeline::list(&dir),
+        Command::Validate { experiment } => pipeline::validate(&experiment),
+        Command::Aggregate(args) => pipeline::aggregate(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::BadInput(e)) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+        Err(Failure::Run(e)) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+        Err(Failure::Interrupted(what)) => {
+            eprintln!("interrupted: {what}");
+            ExitCode::from(130)
+        }
+    }
+}

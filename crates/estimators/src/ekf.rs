@@ -59,13 +59,25 @@ impl<Mdl: Model<N, M>, const N: usize, const M: usize> Ekf<Mdl, N, M> {
     ) -> Result<Self, EstimatorError> {
         check_state(Stage::Init, &x0, &p0)?;
         if !q.iter().all(|v| v.is_finite()) {
-            return Err(EstimatorError::NonFinite { stage: Stage::Init, what: "process noise Q" });
+            return Err(EstimatorError::NonFinite {
+                stage: Stage::Init,
+                what: "process noise Q",
+            });
         }
         innovation_cholesky(&r).map_err(|_| EstimatorError::NotPositiveDefinite {
             stage: Stage::Init,
             what: "measurement noise R",
         })?;
-        Ok(Self { name, model, jacobian, q, r, x: x0, p: p0, innovation: None })
+        Ok(Self {
+            name,
+            model,
+            jacobian,
+            q,
+            r,
+            x: x0,
+            p: p0,
+            innovation: None,
+        })
     }
 
     /// The transition Jacobian this filter would use at `(x, u)`.
@@ -103,7 +115,8 @@ impl<Mdl: Model<N, M>, const N: usize, const M: usize> Estimator<N, M> for Ekf<M
         let gain: SMatrix<f64, N, M> = chol.solve(&pht.transpose()).transpose();
         let x_post = self.x + gain * nu;
         let i_kh = SMatrix::<f64, N, N>::identity() - gain * h;
-        let p_post = symmetrise(&(i_kh * self.p * i_kh.transpose() + gain * self.r * gain.transpose()));
+        let p_post =
+            symmetrise(&(i_kh * self.p * i_kh.transpose() + gain * self.r * gain.transpose()));
         check_state(Stage::Update, &x_post, &p_post)?;
         self.x = x_post;
         self.p = p_post;

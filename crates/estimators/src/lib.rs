@@ -149,13 +149,22 @@ pub(crate) fn check_state<const N: usize>(
     p: &SMatrix<f64, N, N>,
 ) -> Result<(), EstimatorError> {
     if !x.iter().all(|v| v.is_finite()) {
-        return Err(EstimatorError::NonFinite { stage, what: "state" });
+        return Err(EstimatorError::NonFinite {
+            stage,
+            what: "state",
+        });
     }
     if !p.iter().all(|v| v.is_finite()) {
-        return Err(EstimatorError::NonFinite { stage, what: "covariance" });
+        return Err(EstimatorError::NonFinite {
+            stage,
+            what: "covariance",
+        });
     }
     if Cholesky::new(*p).is_none() {
-        return Err(EstimatorError::NotPositiveDefinite { stage, what: "covariance" });
+        return Err(EstimatorError::NotPositiveDefinite {
+            stage,
+            what: "covariance",
+        });
     }
     Ok(())
 }
@@ -166,7 +175,10 @@ pub(crate) fn innovation_cholesky<const M: usize>(
     s: &SMatrix<f64, M, M>,
 ) -> Result<Cholesky<f64, nalgebra::Const<M>>, EstimatorError> {
     if !s.iter().all(|v| v.is_finite()) {
-        return Err(EstimatorError::NonFinite { stage: Stage::Update, what: "innovation covariance S" });
+        return Err(EstimatorError::NonFinite {
+            stage: Stage::Update,
+            what: "innovation covariance S",
+        });
     }
     Cholesky::new(*s).ok_or(EstimatorError::NotPositiveDefinite {
         stage: Stage::Update,

@@ -36,15 +36,32 @@ impl NaiveDiff {
 
     /// A differencing estimator for filter step `dt`, measurement variance `r`, and
     /// the prior `(x0, p0)` that stands until measurements replace it.
-    pub fn new(dt: f64, r: f64, x0: Vector2<f64>, p0: Matrix2<f64>) -> Result<Self, EstimatorError> {
+    pub fn new(
+        dt: f64,
+        r: f64,
+        x0: Vector2<f64>,
+        p0: Matrix2<f64>,
+    ) -> Result<Self, EstimatorError> {
         check_state(Stage::Init, &x0, &p0)?;
         if !(dt.is_finite() && dt > 0.0) {
-            return Err(EstimatorError::InvalidParameter(format!("dt must be positive, got {dt}")));
+            return Err(EstimatorError::InvalidParameter(format!(
+                "dt must be positive, got {dt}"
+            )));
         }
         if !(r.is_finite() && r > 0.0) {
-            return Err(EstimatorError::InvalidParameter(format!("R must be positive, got {r}")));
+            return Err(EstimatorError::InvalidParameter(format!(
+                "R must be positive, got {r}"
+            )));
         }
-        Ok(Self { dt, r, x: x0, p: p0, last_z: None, steps_since_last: 0, innovation: None })
+        Ok(Self {
+            dt,
+            r,
+            x: x0,
+            p: p0,
+            last_z: None,
+            steps_since_last: 0,
+            innovation: None,
+        })
     }
 }
 
@@ -62,7 +79,10 @@ impl Estimator<2, 1> for NaiveDiff {
     fn update(&mut self, z: &Vector1<f64>) -> Result<Innovation<1>, EstimatorError> {
         let z = z[0];
         if !z.is_finite() {
-            return Err(EstimatorError::NonFinite { stage: Stage::Update, what: "measurement" });
+            return Err(EstimatorError::NonFinite {
+                stage: Stage::Update,
+                what: "measurement",
+            });
         }
         let innovation = Innovation {
             nu: Vector1::new(z - self.x[0]),

@@ -1,6 +1,8 @@
 //! The unscented Kalman filter with Merwe scaled sigma points.
 
-use crate::{Estimator, EstimatorError, Innovation, Stage, check_state, innovation_cholesky, symmetrise};
+use crate::{
+    Estimator, EstimatorError, Innovation, Stage, check_state, innovation_cholesky, symmetrise,
+};
 use estlab_model::Model;
 use nalgebra::{Cholesky, SMatrix, SVector};
 
@@ -17,7 +19,11 @@ pub struct UkfParams {
 
 impl Default for UkfParams {
     fn default() -> Self {
-        Self { alpha: 1.0, beta: 2.0, kappa: None }
+        Self {
+            alpha: 1.0,
+            beta: 2.0,
+            kappa: None,
+        }
     }
 }
 
@@ -113,7 +119,10 @@ fn transform<const N: usize, const K: usize, const CROSS: bool>(
     g: impl Fn(&SVector<f64, N>) -> SMatrix<f64, K, 1>,
 ) -> Result<UtMoments<N, K>, EstimatorError> {
     let spread = Cholesky::new(p * w.n_plus_lambda)
-        .ok_or(EstimatorError::NotPositiveDefinite { stage, what: "covariance (sigma points)" })?
+        .ok_or(EstimatorError::NotPositiveDefinite {
+            stage,
+            what: "covariance (sigma points)",
+        })?
         .unpack();
     let y0 = g(x);
     let mut plus = SMatrix::<f64, K, N>::zeros();
@@ -182,13 +191,24 @@ impl<Mdl: Model<N, M>, const N: usize, const M: usize> Ukf<Mdl, N, M> {
         let weights = SigmaWeights::new(N, &params)?;
         check_state(Stage::Init, &x0, &p0)?;
         if !q.iter().all(|v| v.is_finite()) {
-            return Err(EstimatorError::NonFinite { stage: Stage::Init, what: "process noise Q" });
+            return Err(EstimatorError::NonFinite {
+                stage: Stage::Init,
+                what: "process noise Q",
+            });
         }
         innovation_cholesky(&r).map_err(|_| EstimatorError::NotPositiveDefinite {
             stage: Stage::Init,
             what: "measurement noise R",
         })?;
-        Ok(Self { model, weights, q, r, x: x0, p: p0, innovation: None })
+        Ok(Self {
+            model,
+            weights,
+            q,
+            r,
+            x: x0,
+            p: p0,
+            innovation: None,
+        })
     }
 
     /// The sigma-point weights in use.

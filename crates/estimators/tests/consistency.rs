@@ -29,7 +29,12 @@ fn anees_of_kalman_equivalent_filters_lies_in_the_chi2_band() {
     let mut sums = vec![[0.0; STEPS]; names.len()];
     for run in 0..RUNS {
         let mut rng = rng(1000 + run as u64);
-        let mut normal2 = || Vector2::new(StandardNormal.sample(&mut rng), StandardNormal.sample(&mut rng));
+        let mut normal2 = || {
+            Vector2::new(
+                StandardNormal.sample(&mut rng),
+                StandardNormal.sample(&mut rng),
+            )
+        };
         let mut truth = x0 + p0_chol * normal2();
         let mut filters = model_based(model, q, r);
         let mut noise = common::rng(5000 + run as u64);
@@ -53,9 +58,16 @@ fn anees_of_kalman_equivalent_filters_lies_in_the_chi2_band() {
     }
     let band = monte_carlo_band(RUNS, 2).unwrap();
     for (name, sum) in names.iter().zip(&sums) {
-        let inside = sum.iter().filter(|s| band.contains(*s / RUNS as f64)).count();
+        let inside = sum
+            .iter()
+            .filter(|s| band.contains(*s / RUNS as f64))
+            .count();
         let share = inside as f64 / STEPS as f64;
-        assert!(share >= 0.90, "{name}: ANEES in band on {:.1} % of steps", 100.0 * share);
+        assert!(
+            share >= 0.90,
+            "{name}: ANEES in band on {:.1} % of steps",
+            100.0 * share
+        );
     }
 }
 
@@ -71,14 +83,21 @@ fn the_same_test_rejects_a_filter_with_the_wrong_noise() {
     let mut sum = [0.0; STEPS];
     for run in 0..RUNS {
         let mut rng = rng(1000 + run as u64);
-        let mut normal2 = || Vector2::new(StandardNormal.sample(&mut rng), StandardNormal.sample(&mut rng));
+        let mut normal2 = || {
+            Vector2::new(
+                StandardNormal.sample(&mut rng),
+                StandardNormal.sample(&mut rng),
+            )
+        };
         let mut truth = x0 + p0_chol * normal2();
         let mut filter = model_based(model, q, SIGMA_Z * SIGMA_Z / 25.0).remove(0);
         let mut noise = common::rng(5000 + run as u64);
         for (k, s) in sum.iter_mut().enumerate() {
             let v: f64 = StandardNormal.sample(&mut noise);
             if k % 5 == 0 {
-                filter.update(&Vector1::new(truth[0] + SIGMA_Z * v)).unwrap();
+                filter
+                    .update(&Vector1::new(truth[0] + SIGMA_Z * v))
+                    .unwrap();
             }
             *s += mahalanobis_sq(&(truth - filter.state()), &filter.covariance()).unwrap();
             let est = filter.state();
@@ -88,6 +107,12 @@ fn the_same_test_rejects_a_filter_with_the_wrong_noise() {
         }
     }
     let band = monte_carlo_band(RUNS, 2).unwrap();
-    let inside = sum.iter().filter(|s| band.contains(*s / RUNS as f64)).count();
-    assert!((inside as f64) < 0.5 * STEPS as f64, "overconfident filter passed on {inside} steps");
+    let inside = sum
+        .iter()
+        .filter(|s| band.contains(*s / RUNS as f64))
+        .count();
+    assert!(
+        (inside as f64) < 0.5 * STEPS as f64,
+        "overconfident filter passed on {inside} steps"
+    );
 }

@@ -39,12 +39,18 @@ fn finite_difference_error_follows_its_closed_form() {
         let central = fd_jacobian_with_step(&model, &x, 0.0, FdScheme::Central, rel_step)[(1, 0)];
         let predicted = c * x[0].cos() * (h.sin() / h) - exact;
         let ratio = (central - exact) / predicted;
-        assert!((ratio - 1.0).abs() < 1e-3, "central, h = {h}: error ratio {ratio}");
+        assert!(
+            (ratio - 1.0).abs() < 1e-3,
+            "central, h = {h}: error ratio {ratio}"
+        );
 
         let forward = fd_jacobian_with_step(&model, &x, 0.0, FdScheme::Forward, rel_step)[(1, 0)];
         let predicted = c * ((x[0] + h).sin() - x[0].sin()) / h - exact;
         let ratio = (forward - exact) / predicted;
-        assert!((ratio - 1.0).abs() < 1e-3, "forward, h = {h}: error ratio {ratio}");
+        assert!(
+            (ratio - 1.0).abs() < 1e-3,
+            "forward, h = {h}: error ratio {ratio}"
+        );
     }
 }
 
@@ -66,7 +72,10 @@ fn truncation_error_shrinks_at_the_theoretical_rate_until_round_off() {
     for scheme in [FdScheme::Central, FdScheme::Forward] {
         let default = err(scheme, scheme.default_relative_step());
         let tiny = err(scheme, 1e-13);
-        assert!(tiny > 10.0 * default, "{scheme:?}: tiny-step error {tiny:e} vs default {default:e}");
+        assert!(
+            tiny > 10.0 * default,
+            "{scheme:?}: tiny-step error {tiny:e} vs default {default:e}"
+        );
     }
     // And the default steps reach the errors theory predicts: ~ε^(2/3) and ~ε^(1/2).
     assert!(err(FdScheme::Central, FdScheme::Central.default_relative_step()) < 1e-10);

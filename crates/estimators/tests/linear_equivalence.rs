@@ -38,7 +38,15 @@ fn ekf_and_ukf_equal_the_linear_kalman_filter_over_500_steps() {
     let q = white_accel_q(0.2, DT);
     let r = SIGMA_Z * SIGMA_Z;
     let (x0, p0) = prior();
-    let mut kf = PlainKf { a: model.a, b: model.b, c: model.c, q, r, x: x0, p: p0 };
+    let mut kf = PlainKf {
+        a: model.a,
+        b: model.b,
+        c: model.c,
+        q,
+        r,
+        x: x0,
+        p: p0,
+    };
     let mut filters = model_based(model, q, r);
     let tolerances = [1e-12, 1e-6, 1e-12]; // ekf-analytic, ekf-fd (its round-off), ukf
     let mut rng = rng(7);
@@ -54,8 +62,18 @@ fn ekf_and_ukf_equal_the_linear_kalman_filter_over_500_steps() {
         }
         for (f, tol) in filters.iter().zip(tolerances) {
             let what = format!("{} step {k}", f.name());
-            assert_close(f.state().as_slice(), kf.x.as_slice(), tol, &format!("{what} x"));
-            assert_close(f.covariance().as_slice(), kf.p.as_slice(), tol, &format!("{what} P"));
+            assert_close(
+                f.state().as_slice(),
+                kf.x.as_slice(),
+                tol,
+                &format!("{what} x"),
+            );
+            assert_close(
+                f.covariance().as_slice(),
+                kf.p.as_slice(),
+                tol,
+                &format!("{what} P"),
+            );
         }
         // Closed loop on the reference estimate, so the unstable model stays bounded.
         let u = (-30.0 * kf.x[0] - 8.0 * kf.x[1]).clamp(-15.0, 15.0);

@@ -33,7 +33,10 @@ fn reproduces_the_difference_quotient_exactly() {
             Some((kp, zp)) => {
                 let ts = (k - kp) as f64 * DT;
                 assert_eq!(x[1], (z - zp) / ts);
-                assert_eq!((p[(0, 0)], p[(0, 1)], p[(1, 1)]), (r, r / ts, 2.0 * r / (ts * ts)));
+                assert_eq!(
+                    (p[(0, 0)], p[(0, 1)], p[(1, 1)]),
+                    (r, r / ts, 2.0 * r / (ts * ts))
+                );
             }
         }
         // Held between measurements.

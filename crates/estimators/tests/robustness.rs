@@ -25,20 +25,36 @@ fn ten_thousand_extreme_steps_keep_covariances_valid_or_error() {
         let u = rng.random_range(-1.0..1.0) * scale;
         let z = rng.random_range(-1.0..1.0) * scale;
         for (i, est) in estimators.iter_mut().enumerate() {
-            let result = if step % 3 == 0 { est.update(&Vector1::new(z)).map(|_| ()) } else { est.predict(u) };
+            let result = if step % 3 == 0 {
+                est.update(&Vector1::new(z)).map(|_| ())
+            } else {
+                est.predict(u)
+            };
             match result {
                 Ok(()) => {
                     let p = est.covariance();
-                    assert!(p.iter().all(|v| v.is_finite()), "{} step {step}: {p}", est.name());
+                    assert!(
+                        p.iter().all(|v| v.is_finite()),
+                        "{} step {step}: {p}",
+                        est.name()
+                    );
                     assert_eq!(p, p.transpose(), "{} step {step}: asymmetric", est.name());
-                    assert!(Cholesky::new(p).is_some(), "{} step {step}: not PD: {p}", est.name());
+                    assert!(
+                        Cholesky::new(p).is_some(),
+                        "{} step {step}: not PD: {p}",
+                        est.name()
+                    );
                     assert!(est.state().iter().all(|v| v.is_finite()));
                 }
                 Err(_) => errors[i] += 1,
             }
         }
         // After an error the estimator is unusable by contract: start afresh.
-        if estimators.iter().any(|e| !e.covariance().iter().all(|v| v.is_finite())) || step % 500 == 499 {
+        if estimators
+            .iter()
+            .any(|e| !e.covariance().iter().all(|v| v.is_finite()))
+            || step % 500 == 499
+        {
             estimators = fresh();
         }
     }

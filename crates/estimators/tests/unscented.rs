@@ -6,9 +6,21 @@ use nalgebra::{Matrix3, SMatrix, Vector1, Vector2, Vector3};
 fn parameter_sets() -> Vec<UkfParams> {
     vec![
         UkfParams::default(),
-        UkfParams { alpha: 0.5, beta: 2.0, kappa: Some(0.0) },
-        UkfParams { alpha: 1e-2, beta: 2.0, kappa: Some(1.0) },
-        UkfParams { alpha: 1.0, beta: 0.0, kappa: Some(0.5) },
+        UkfParams {
+            alpha: 0.5,
+            beta: 2.0,
+            kappa: Some(0.0),
+        },
+        UkfParams {
+            alpha: 1e-2,
+            beta: 2.0,
+            kappa: Some(1.0),
+        },
+        UkfParams {
+            alpha: 1.0,
+            beta: 0.0,
+            kappa: Some(0.5),
+        },
     ]
 }
 
@@ -17,7 +29,10 @@ fn weights_sum_to_one_and_match_their_definition() {
     for n in [1, 2, 3, 8] {
         for params in parameter_sets() {
             let w = SigmaWeights::new(n, &params).unwrap();
-            assert!((w.mean_sum(n) - 1.0).abs() < 1e-9 * w.mean0.abs().max(1.0), "{n} {params:?}");
+            assert!(
+                (w.mean_sum(n) - 1.0).abs() < 1e-9 * w.mean0.abs().max(1.0),
+                "{n} {params:?}"
+            );
             let kappa = params.kappa.unwrap_or(3.0 - n as f64);
             let lambda = params.alpha.powi(2) * (n as f64 + kappa) - n as f64;
             assert_eq!(w.lambda, lambda);
@@ -33,7 +48,11 @@ fn weights_sum_to_one_and_match_their_definition() {
 
 #[test]
 fn n_plus_lambda_must_be_positive() {
-    let bad = UkfParams { alpha: 1.0, beta: 2.0, kappa: Some(-2.5) }; // n + κ < 0 for n = 2
+    let bad = UkfParams {
+        alpha: 1.0,
+        beta: 2.0,
+        kappa: Some(-2.5),
+    }; // n + κ < 0 for n = 2
     assert!(SigmaWeights::new(2, &bad).is_err());
 }
 
@@ -49,8 +68,14 @@ fn linear_map_is_reproduced_exactly() {
         let m = unscented_transform(Stage::Predict, &x, &p, &w, |s| a * s + b).unwrap();
         let tol = 1e-12 * (1.0 + w.mean0.abs());
         assert!((m.mean - (a * x + b)).abs().max() < tol, "{params:?} mean");
-        assert!((m.cov - a * p * a.transpose()).abs().max() < tol * 10.0, "{params:?} cov");
-        assert!((m.cross - p * a.transpose()).abs().max() < tol * 10.0, "{params:?} cross");
+        assert!(
+            (m.cov - a * p * a.transpose()).abs().max() < tol * 10.0,
+            "{params:?} cov"
+        );
+        assert!(
+            (m.cross - p * a.transpose()).abs().max() < tol * 10.0,
+            "{params:?} cross"
+        );
     }
 }
 
@@ -61,12 +86,25 @@ fn square_of_a_gaussian_has_the_closed_form_moments() {
     // is exact and with β = 0 the variance too; β = 2 adds exactly 2σ⁴.
     let (m, s2) = (0.8, 0.09);
     for (beta, extra) in [(0.0, 0.0), (2.0, 2.0 * s2 * s2)] {
-        let w = SigmaWeights::new(1, &UkfParams { alpha: 1.0, beta, kappa: Some(2.0) }).unwrap();
+        let w = SigmaWeights::new(
+            1,
+            &UkfParams {
+                alpha: 1.0,
+                beta,
+                kappa: Some(2.0),
+            },
+        )
+        .unwrap();
         let x = Vector1::new(m);
         let p = nalgebra::Matrix1::new(s2);
-        let r = unscented_transform(Stage::Predict, &x, &p, &w, |v| Vector1::new(v[0] * v[0])).unwrap();
+        let r =
+            unscented_transform(Stage::Predict, &x, &p, &w, |v| Vector1::new(v[0] * v[0])).unwrap();
         assert!((r.mean[0] - (m * m + s2)).abs() < 1e-14);
         let var = 4.0 * m * m * s2 + 2.0 * s2 * s2 + extra;
-        assert!((r.cov[(0, 0)] - var).abs() < 1e-14, "β = {beta}: {} vs {var}", r.cov[(0, 0)]);
+        assert!(
+            (r.cov[(0, 0)] - var).abs() < 1e-14,
+            "β = {beta}: {} vs {var}",
+            r.cov[(0, 0)]
+        );
     }
 }

@@ -50,7 +50,10 @@ pub fn monte_carlo_band(runs: usize, dof: usize) -> Option<Band> {
     let n = runs as f64;
     let total = n * dof as f64;
     let tail = (1.0 - CONFIDENCE) / 2.0;
-    Some(Band { lo: chi2_quantile(total, tail)? / n, hi: chi2_quantile(total, 1.0 - tail)? / n })
+    Some(Band {
+        lo: chi2_quantile(total, tail)? / n,
+        hi: chi2_quantile(total, 1.0 - tail)? / n,
+    })
 }
 
 /// The one-sided 95 % upper bound of a single χ²(`dof`) statistic: the level a

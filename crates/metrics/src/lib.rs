@@ -9,10 +9,12 @@
 //!   single-run and Monte-Carlo consistency bands of Bar-Shalom, Li & Kirubarajan
 //!   §5.4.
 //! * [`stats`] — mean with a Student-t 95 % confidence interval, RMSE.
+//! * [`consistency`] — ANEES/ANIS per step over Monte-Carlo runs, shares in band.
 //! * [`run`] — the per-run metrics of one trace ([`run::RunMetrics`]).
 //!
 //! Not here: reading or writing tables (`estlab-tables`), running anything.
 
 pub mod chi2;
+pub mod consistency;
 pub mod run;
 pub mod stats;

@@ -23,7 +23,7 @@ use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
 
 mod chain;
 mod linear;
-pub use chain::PendulumChain;
+pub use chain::{ChainDynamics, PendulumChain};
 pub use linear::LinearModel;
 
 /// A discrete-time state-space model as a filter sees it.
@@ -112,7 +112,12 @@ pub struct PendulumParams {
 
 impl Default for PendulumParams {
     fn default() -> Self {
-        Self { g: 9.81, length: 1.0, mass: 1.0, damping: 0.1 }
+        Self {
+            g: 9.81,
+            length: 1.0,
+            mass: 1.0,
+            damping: 0.1,
+        }
     }
 }
 
@@ -228,7 +233,10 @@ mod tests {
     fn rk4_matches_small_angle_closed_form() {
         // Linearised undamped, unforced pendulum: θ̈ = (g/L)θ has θ(t) = θ0·cosh(√(g/L)·t).
         // With θ0 = 1e-6 the sin θ ≈ θ error is ~1e-19, far below the tolerance.
-        let p = PendulumParams { damping: 0.0, ..PendulumParams::default() };
+        let p = PendulumParams {
+            damping: 0.0,
+            ..PendulumParams::default()
+        };
         let theta0 = 1e-6;
         let mut x = Vector2::new(theta0, 0.0);
         for _ in 0..50 {
@@ -236,7 +244,11 @@ mod tests {
         }
         let a = (p.g / p.length).sqrt();
         let exact = theta0 * (a * 1.0).cosh();
-        assert!(((x[0] - exact) / exact).abs() < 1e-10, "{} vs {exact}", x[0]);
+        assert!(
+            ((x[0] - exact) / exact).abs() < 1e-10,
+            "{} vs {exact}",
+            x[0]
+        );
     }
 
     #[test]

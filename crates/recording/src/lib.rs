@@ -1,1 +1,706 @@
-//! estlab-recording
+//! # estlab-recording — Rerun `.rrd` recordings of experiments
+//!
+//! One recording per (scenario, seed) with every estimator side by side, and one
+//! `summary.rrd` with the across-run views. Everything is logged column-wise
+//! (`send_columns` with explicit `step` and `sim_time` time columns), the
+//! wall-clock `log_time` timeline is disabled and recording ids are derived from
+//! (experiment, scenario, seed), so the same seed gives the same data.
+//!
+//! Entity layout (one entity per quantity and estimator keeps the count low):
+//!
+//! | entity | what |
+//! |---|---|
+//! | `theta/<est>` | θ̂, θ̂ − 2σ, θ̂ + 2σ (three named series) |
+//! | `theta/truth`, `theta/z` | true θ; measurements (points, measurement steps only) |
+//! | `omega/<est>`, `omega/truth` | the same for ω |
+//! | `torque/<est>`, `torque/limit` | commanded and applied torque; ±limit |
+//! | `nees/<est>`, `nees/bound` | NEES; single-run χ²(2) 95 % bound |
+//! | `nis/<est>` | NIS on update steps (points) |
+//! | `pendulum/<est>`, `pendulum/truth` | rod and bob in 2D |
+//! | `phase/<est>`, `phase/<est>/ellipse`, `phase/truth` | (θ, ω), its 2σ ellipse |
+//! | `events` | a text entry when a run diverges |
+//!
+//! Not here: running anything, tables. The recording of a file stream is
+//! finished (footer written) when its last handle is dropped; [`write_run`] and
+//! [`write_summary`] drop theirs before returning, on every path.
+
+use estlab_metrics::chi2;
+use estlab_sim::style::{TRUTH, estimator_color};
+use estlab_sim::{Experiment, Outcome, RunOutput, RunTrace};
+use rerun::blueprint::{Blueprint, Horizontal, Spatial2DView, TimeSeriesView, Vertical};
+use rerun::{RecordingStream, RecordingStreamBuilder, TimeColumn};
+use std::path::Path;
+
+/// Vertices of a sampled covariance ellipse.
+pub const ELLIPSE_VERTICES: usize = 36;
+
+/// Errors while writing a recording.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {message}")]
+pub struct RecordingError {
+    /// The file.
+    pub path: String,
+    /// What failed.
+    pub message: String,
+}
+
+fn fail(path: &Path, e: impl std::fmt::Display) -> RecordingError {
+    RecordingError {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
+/// Which runs get a per-step recording.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RecordPolicy {
+    /// Every run.
+    #[default]
+    All,
+    /// The first run (one seed per scenario), for large sweeps.
+    First,
+    /// None.
+    None,
+}
+
+impl RecordPolicy {
+    /// Whether run `run` of `runs` (starting at 0) is recorded.
+    pub fn records(self, run: u64) -> bool {
+        match self {
+            RecordPolicy::All => true,
+            RecordPolicy::First => run == 0,
+            RecordPolicy::None => false,
+        }
+    }
+}
+
+/// Application id shared by every recording of an experiment (so one viewer
+/// layout serves them all).
+pub fn application_id(exp: &Experiment) -> String {
+    format!("estlab-{}", exp.name)
+}
+
+/// The deterministic recording id of (scenario, seed).
+pub fn recording_id(exp: &Experiment, scenario: &str, seed: u64) -> String {
+    format!("{}-{}-seed{:04}", exp.name, scenario, seed)
+}
+
+/// File name of a run recording.
+pub fn run_file_name(scenario: &str, seed: u64) -> String {
+    format!("{scenario}_seed{seed:04}.rrd")
+}
+
+fn rgba([r, g, b]: [u8; 3], a: u8) -> rerun::Color {
+    rerun::Color::from_unmultiplied_rgba(r, g, b, a)
+}
+
+/// A lighter version of a colour, for bands.
+fn light(c: [u8; 3]) -> rerun::Color {
+    let mix = |v: u8| ((u16::from(v) + 2 * 255) / 3) as u8;
+    rgba([mix(c[0]), mix(c[1]), mix(c[2])], 255)
+}
+
+/// The layout every run recording opens on: the four time series stacked on the
+/// left, the phase-space and pendulum views on the right.
+pub fn run_blueprint() -> Blueprint {
+    Blueprint::new(Horizontal::new([
+        Vertical::new([
+            TimeSeriesView::new("θ (rad), ±2σ")
+                .with_origin("/theta")
+                .into(),
+            TimeSeriesView::new("ω (rad/s), ±2σ")
+                .with_origin("/omega")
+                .into(),
+            TimeSeriesView::new("torque (N·m)")
+                .with_origin("/torque")
+                .into(),
+            TimeSeriesView::new("NEES").with_origin("/nees").into(),
+        ])
+        .into(),
+        Vertical::new([
+            Spatial2DView::new("phase space (θ, ω) with 2σ ellipses")
+                .with_origin("/phase")
+                .into(),
+            Spatial2DView::new("pendulum")
+                .with_origin("/pendulum")
+                .into(),
+        ])
+        .into(),
+    ]))
+}
+
+fn open(
+    path: &Path,
+    app: &str,
+    id: &str,
+    blueprint: Option<Blueprint>,
+) -> Result<RecordingStream, RecordingError> {
+    let app = rerun::ApplicationId::try_new(app).map_err(|e| fail(path, e))?;
+    let mut b = RecordingStreamBuilder::new(app).recording_id(id.to_string());
+    if let Some(bp) = blueprint {
+        b = b.with_blueprint(bp);
+    }
+    let rec = b.save(path).map_err(|e| fail(path, e))?;
+    rec.set_log_time_enabled(false);
+    rec.set_log_tick_enabled(false);
+    Ok(rec)
+}
+
+/// Closes a stream: flush, then drop the last handle (which writes the footer).
+fn close(rec: RecordingStream, path: &Path) -> Result<(), RecordingError> {
+    let r = rec.flush_blocking().map_err(|e| fail(path, e));
+    drop(rec);
+    r
+}
+
+struct Writer<'a> {
+    rec: &'a RecordingStream,
+    path: &'a Path,
+}
+
+impl Writer<'_> {
+    fn times(&self, steps: &[i64], dt: f64) -> [TimeColumn; 2] {
+        [
+            TimeColumn::new_sequence("step", steps.iter().copied()),
+            TimeColumn::new_duration_secs("sim_time", steps.iter().map(|k| *k as f64 * dt)),
+        ]
+    }
+
+    /// `values[row]` has the same width on every row; logged as multi-value scalars.
+    fn scalars(
+        &self,
+        entity: &str,
+        steps: &[i64],
+        dt: f64,
+        width: usize,
+        values: Vec<f64>,
+    ) -> Result<(), RecordingError> {
+        let cols = rerun::Scalars::new(values)
+            .columns(std::iter::repeat_n(width, steps.len()))
+            .map_err(|e| fail(self.path, e))?;
+        self.rec
+            .send_columns(entity, self.times(steps, dt), cols)
+            .map_err(|e| fail(self.path, e))
+    }
+
+    fn lines_style(
+        &self,
+        entity: &str,
+        names: &[String],
+        colors: Vec<rerun::Color>,
+        widths: Vec<f32>,
+    ) -> Result<(), RecordingError> {
+        self.rec
+            .log_static(
+                entity,
+                &rerun::SeriesLines::new()
+                    .with_names(names.iter().map(String::as_str))
+                    .with_colors(colors)
+                    .with_widths(widths),
+            )
+            .map_err(|e| fail(self.path, e))
+    }
+
+    fn style(
+        &self,
+        entity: &str,
+        archetype: &dyn rerun::AsComponents,
+    ) -> Result<(), RecordingError> {
+        self.rec
+            .log_static(entity, archetype)
+            .map_err(|e| fail(self.path, e))
+    }
+
+    fn points_style(
+        &self,
+        entity: &str,
+        name: &str,
+        color: rerun::Color,
+        size: f32,
+    ) -> Result<(), RecordingError> {
+        self.rec
+            .log_static(
+                entity,
+                &rerun::SeriesPoints::new()
+                    .with_names([name])
+                    .with_colors([color])
+                    .with_marker_sizes([size]),
+            )
+            .map_err(|e| fail(self.path, e))
+    }
+}
+
+fn steps_of(n: usize) -> Vec<i64> {
+    (0..n as i64).collect()
+}
+
+/// A sampled 2σ ellipse of the covariance `[[a, b], [b, c]]` around `(x, y)`:
+/// `x + 2·L·[cos φ, sin φ]` with `L` the Cholesky factor.
+pub fn ellipse(x: f64, y: f64, a: f64, b: f64, c: f64) -> Vec<[f32; 2]> {
+    if !(a > 0.0) || !(a * c - b * b > 0.0) {
+        return Vec::new();
+    }
+    let l11 = a.sqrt();
+    let l21 = b / l11;
+    let l22 = (c - l21 * l21).sqrt();
+    (0..=ELLIPSE_VERTICES)
+        .map(|i| {
+            let phi = std::f64::consts::TAU * i as f64 / ELLIPSE_VERTICES as f64;
+            let (u, v) = (2.0 * phi.cos(), 2.0 * phi.sin());
+            [(x + l11 * u) as f32, (y + l21 * u + l22 * v) as f32]
+        })
+        .collect()
+}
+
+/// Writes the recording of one (scenario, seed) with all its estimators to `path`.
+pub fn write_run(
+    exp: &Experiment,
+    out: &RunOutput,
+    scenario: usize,
+    path: &Path,
+) -> Result<(), RecordingError> {
+    let sc = &exp.scenarios[scenario];
+    let rec = open(
+        path,
+        &application_id(exp),
+        &recording_id(exp, &sc.name, out.seed),
+        Some(run_blueprint()),
+    )?;
+    let result = log_run(&rec, path, exp, out, scenario);
+    let closed = close(rec, path);
+    result.and(closed)
+}
+
+fn log_run(
+    rec: &RecordingStream,
+    path: &Path,
+    exp: &Experiment,
+    out: &RunOutput,
+    scenario: usize,
+) -> Result<(), RecordingError> {
+    let w = Writer { rec, path };
+    let dt = exp.dt;
+    let traces: Vec<&RunTrace> = out
+        .traces
+        .iter()
+        .filter(|t| t.scenario == scenario)
+        .collect();
+    let Some(first) = traces.first() else {
+        return Ok(());
+    };
+    // Truth and measurements (the same z for every estimator; the truth differs
+    // per estimator in closed loop, so the truth shown is that of the first
+    // estimator's loop, and each estimator's own truth is in its phase view).
+    let n0 = first.len();
+    let steps = steps_of(n0);
+    w.lines_style(
+        "theta/truth",
+        &["truth".into()],
+        vec![rgba(TRUTH, 255)],
+        vec![1.5],
+    )?;
+    w.scalars("theta/truth", &steps, dt, 1, first.theta_true.clone())?;
+    w.lines_style(
+        "omega/truth",
+        &["truth".into()],
+        vec![rgba(TRUTH, 255)],
+        vec![1.5],
+    )?;
+    w.scalars("omega/truth", &steps, dt, 1, first.omega_true.clone())?;
+    let z_steps: Vec<i64> = first
+        .z
+        .iter()
+        .enumerate()
+        .filter(|(_, z)| z.is_some())
+        .map(|(k, _)| k as i64)
+        .collect();
+    w.points_style("theta/z", "measurement z", rgba([90, 90, 90], 255), 3.0)?;
+    w.scalars(
+        "theta/z",
+        &z_steps,
+        dt,
+        1,
+        first.z.iter().flatten().copied().collect(),
+    )?;
+    let lim = exp.torque_limit;
+    w.lines_style(
+        "torque/limit",
+        &["+limit".into(), "−limit".into()],
+        vec![rgba([120, 120, 120], 255); 2],
+        vec![1.0, 1.0],
+    )?;
+    w.scalars(
+        "torque/limit",
+        &steps,
+        dt,
+        2,
+        steps.iter().flat_map(|_| [lim, -lim]).collect(),
+    )?;
+    let bound = chi2::single_run_upper(2).unwrap_or(f64::NAN);
+    w.lines_style(
+        "nees/bound",
+        &["χ²(2) 95 % bound".into()],
+        vec![rgba([120, 120, 120], 255)],
+        vec![1.0],
+    )?;
+    w.scalars("nees/bound", &steps, dt, 1, vec![bound; n0])?;
+    let l = exp.plant.length;
+    let rod = |theta: f64| {
+        vec![
+            [0.0f32, 0.0],
+            [(l * theta.sin()) as f32, (l * theta.cos()) as f32],
+        ]
+    };
+    w.style(
+        "pendulum/truth",
+        &rerun::LineStrips2D::update_fields()
+            .with_colors([rgba(TRUTH, 255)])
+            .with_radii([0.02f32]),
+    )?;
+    rec.send_columns(
+        "pendulum/truth",
+        w.times(&steps, dt),
+        rerun::LineStrips2D::new(first.theta_true.iter().map(|t| rod(*t)))
+            .columns_of_unit_batches()
+            .map_err(|e| fail(path, e))?,
+    )
+    .map_err(|e| fail(path, e))?;
+    for tr in &traces {
+        let e = tr.estimator;
+        let label = &exp.estimators[e].label;
+        let c = estimator_color(e);
+        // Rows with a defined estimate (a divergence row has none).
+        let rows: Vec<usize> = (0..tr.len())
+            .filter(|&i| tr.theta_hat[i].is_finite())
+            .collect();
+        let st: Vec<i64> = rows.iter().map(|&i| i as i64).collect();
+        let band = |v: &[f64], p: &[f64]| {
+            rows.iter()
+                .flat_map(|&i| [v[i], v[i] - 2.0 * p[i].sqrt(), v[i] + 2.0 * p[i].sqrt()])
+                .collect::<Vec<f64>>()
+        };
+        let names = |q: &str| {
+            vec![
+                label.clone(),
+                format!("{label} {q} −2σ"),
+                format!("{label} {q} +2σ"),
+            ]
+        };
+        w.lines_style(
+            &format!("theta/{label}"),
+            &names("θ"),
+            vec![rgba(c, 255), light(c), light(c)],
+            vec![2.0, 1.0, 1.0],
+        )?;
+        w.scalars(
+            &format!("theta/{label}"),
+            &st,
+            dt,
+            3,
+            band(&tr.theta_hat, &tr.p_tt),
+        )?;
+        w.lines_style(
+            &format!("omega/{label}"),
+            &names("ω"),
+            vec![rgba(c, 255), light(c), light(c)],
+            vec![2.0, 1.0, 1.0],
+        )?;
+        w.scalars(
+            &format!("omega/{label}"),
+            &st,
+            dt,
+            3,
+            band(&tr.omega_hat, &tr.p_oo),
+        )?;
+        w.lines_style(
+            &format!("torque/{label}"),
+            &[format!("{label} commanded"), format!("{label} applied")],
+            vec![light(c), rgba(c, 255)],
+            vec![1.0, 2.0],
+        )?;
+        w.scalars(
+            &format!("torque/{label}"),
+            &st,
+            dt,
+            2,
+            rows.iter().flat_map(|&i| [tr.u_cmd[i], tr.u[i]]).collect(),
+        )?;
+        w.lines_style(
+            &format!("nees/{label}"),
+            &[label.clone()],
+            vec![rgba(c, 255)],
+            vec![1.5],
+        )?;
+        w.scalars(
+            &format!("nees/{label}"),
+            &st,
+            dt,
+            1,
+            rows.iter().map(|&i| tr.nees[i]).collect(),
+        )?;
+        let nis_rows: Vec<usize> = (0..tr.len()).filter(|&i| tr.nis[i].is_some()).collect();
+        w.points_style(&format!("nis/{label}"), label, rgba(c, 255), 3.0)?;
+        w.scalars(
+            &format!("nis/{label}"),
+            &nis_rows.iter().map(|&i| i as i64).collect::<Vec<_>>(),
+            dt,
+            1,
+            nis_rows.iter().filter_map(|&i| tr.nis[i]).collect(),
+        )?;
+        let times = w.times(&st, dt);
+        let pendulum = format!("pendulum/{label}");
+        w.style(
+            &pendulum,
+            &rerun::LineStrips2D::update_fields()
+                .with_colors([rgba(c, 200)])
+                .with_radii([0.012f32])
+                .with_labels([label.as_str()]),
+        )?;
+        rec.send_columns(
+            pendulum,
+            times.clone(),
+            rerun::LineStrips2D::new(rows.iter().map(|&i| rod(tr.theta_hat[i])))
+                .columns_of_unit_batches()
+                .map_err(|e| fail(path, e))?,
+        )
+        .map_err(|e| fail(path, e))?;
+        let phase = format!("phase/{label}");
+        w.style(
+            &phase,
+            &rerun::Points2D::update_fields()
+                .with_colors([rgba(c, 255)])
+                .with_radii([0.01f32]),
+        )?;
+        rec.send_columns(
+            phase,
+            times.clone(),
+            rerun::Points2D::new(
+                rows.iter()
+                    .map(|&i| [tr.theta_hat[i] as f32, tr.omega_hat[i] as f32]),
+            )
+            .columns_of_unit_batches()
+            .map_err(|e| fail(path, e))?,
+        )
+        .map_err(|e| fail(path, e))?;
+        let ell = format!("phase/{label}/ellipse");
+        w.style(
+            &ell,
+            &rerun::LineStrips2D::update_fields()
+                .with_colors([light(c)])
+                .with_radii([0.004f32]),
+        )?;
+        rec.send_columns(
+            ell,
+            times.clone(),
+            rerun::LineStrips2D::new(rows.iter().map(|&i| {
+                ellipse(
+                    tr.theta_hat[i],
+                    tr.omega_hat[i],
+                    tr.p_tt[i],
+                    tr.p_to[i],
+                    tr.p_oo[i],
+                )
+            }))
+            .columns_of_unit_batches()
+            .map_err(|e| fail(path, e))?,
+        )
+        .map_err(|e| fail(path, e))?;
+        let truth = format!("phase/truth/{label}");
+        w.style(
+            &truth,
+            &rerun::Points2D::update_fields()
+                .with_colors([rgba(TRUTH, 255)])
+                .with_radii([0.012f32]),
+        )?;
+        rec.send_columns(
+            truth,
+            w.times(&steps_of(tr.len()), dt),
+            rerun::Points2D::new(
+                tr.theta_true
+                    .iter()
+                    .zip(&tr.omega_true)
+                    .map(|(a, b)| [*a as f32, *b as f32]),
+            )
+            .columns_of_unit_batches()
+            .map_err(|e| fail(path, e))?,
+        )
+        .map_err(|e| fail(path, e))?;
+        if let Outcome::Diverged { step, reason, .. } = &tr.outcome {
+            rec.set_time_sequence("step", *step as i64);
+            rec.set_duration_secs("sim_time", *step as f64 * dt);
+            rec.log(
+                "events",
+                &rerun::TextLog::new(format!(
+                    "{label} diverged at t = {:.2} s: {reason}",
+                    *step as f64 * dt
+                ))
+                .with_level(rerun::TextLogLevel::ERROR),
+            )
+            .map_err(|e| fail(path, e))?;
+            rec.reset_time();
+        }
+    }
+    Ok(())
+}
+
+/// Per-step across-run series of one (scenario, estimator) for the summary.
+#[derive(Debug, Clone)]
+pub struct SummarySeries {
+    /// Estimator index.
+    pub estimator: usize,
+    /// ANEES per step.
+    pub anees: Vec<f64>,
+    /// ANIS per step (update steps).
+    pub anis: Vec<Option<f64>>,
+    /// RMS ω error per step across runs.
+    pub rmse_omega: Vec<f64>,
+    /// Mean RMSE(ω) over runs.
+    pub rmse_omega_mean: f64,
+    /// Mean RMSE(θ) over runs.
+    pub rmse_theta_mean: f64,
+}
+
+/// Writes `summary.rrd`: per scenario, ANEES and ANIS with their bands for `runs`
+/// runs, the RMS ω error across runs, and the per-estimator RMSE as bar charts.
+pub fn write_summary(
+    exp: &Experiment,
+    per_scenario: &[(String, usize, Vec<SummarySeries>)],
+    path: &Path,
+) -> Result<(), RecordingError> {
+    let mut views = Vec::new();
+    for (name, _, _) in per_scenario {
+        views.push(
+            Vertical::new([
+                TimeSeriesView::new(format!("{name}: ANEES, 95 % band"))
+                    .with_origin(format!("/{name}/anees"))
+                    .into(),
+                TimeSeriesView::new(format!("{name}: ANIS, 95 % band"))
+                    .with_origin(format!("/{name}/anis"))
+                    .into(),
+                TimeSeriesView::new(format!("{name}: RMS ω error across runs"))
+                    .with_origin(format!("/{name}/rmse_omega"))
+                    .into(),
+            ])
+            .into(),
+        );
+    }
+    let bp = Blueprint::new(Horizontal::new(views));
+    let rec = open(
+        path,
+        &application_id(exp),
+        &format!("{}-summary", exp.name),
+        Some(bp),
+    )?;
+    let result = (|| {
+        let w = Writer { rec: &rec, path };
+        let dt = exp.dt;
+        for (name, runs, series) in per_scenario {
+            let Some(n) = series.first().map(|s| s.anees.len()) else {
+                continue;
+            };
+            let steps = steps_of(n);
+            if let (Some(nb), Some(ib)) = (
+                chi2::monte_carlo_band(*runs, 2),
+                chi2::monte_carlo_band(*runs, 1),
+            ) {
+                let grey = vec![rgba([120, 120, 120], 255); 2];
+                w.lines_style(
+                    &format!("{name}/anees/band"),
+                    &["band lo".into(), "band hi".into()],
+                    grey.clone(),
+                    vec![1.0, 1.0],
+                )?;
+                w.scalars(
+                    &format!("{name}/anees/band"),
+                    &steps,
+                    dt,
+                    2,
+                    steps.iter().flat_map(|_| [nb.lo, nb.hi]).collect(),
+                )?;
+                w.lines_style(
+                    &format!("{name}/anis/band"),
+                    &["band lo".into(), "band hi".into()],
+                    grey,
+                    vec![1.0, 1.0],
+                )?;
+                w.scalars(
+                    &format!("{name}/anis/band"),
+                    &steps,
+                    dt,
+                    2,
+                    steps.iter().flat_map(|_| [ib.lo, ib.hi]).collect(),
+                )?;
+            }
+            for s in series {
+                let label = &exp.estimators[s.estimator].label;
+                let c = rgba(estimator_color(s.estimator), 255);
+                w.lines_style(
+                    &format!("{name}/anees/{label}"),
+                    &[label.clone()],
+                    vec![c],
+                    vec![2.0],
+                )?;
+                w.scalars(
+                    &format!("{name}/anees/{label}"),
+                    &steps,
+                    dt,
+                    1,
+                    s.anees.clone(),
+                )?;
+                let nis_steps: Vec<i64> = s
+                    .anis
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, v)| v.is_some())
+                    .map(|(k, _)| k as i64)
+                    .collect();
+                w.points_style(&format!("{name}/anis/{label}"), label, c, 3.0)?;
+                w.scalars(
+                    &format!("{name}/anis/{label}"),
+                    &nis_steps,
+                    dt,
+                    1,
+                    s.anis.iter().flatten().copied().collect(),
+                )?;
+                w.lines_style(
+                    &format!("{name}/rmse_omega/{label}"),
+                    &[label.clone()],
+                    vec![c],
+                    vec![2.0],
+                )?;
+                w.scalars(
+                    &format!("{name}/rmse_omega/{label}"),
+                    &steps,
+                    dt,
+                    1,
+                    s.rmse_omega.clone(),
+                )?;
+            }
+            rec.log_static(
+                format!("{name}/rmse_omega_per_estimator"),
+                &rerun::BarChart::new(
+                    series
+                        .iter()
+                        .map(|s| s.rmse_omega_mean)
+                        .collect::<Vec<f64>>()
+                        .as_slice(),
+                ),
+            )
+            .map_err(|e| fail(path, e))?;
+            rec.log_static(
+                format!("{name}/rmse_theta_per_estimator"),
+                &rerun::BarChart::new(
+                    series
+                        .iter()
+                        .map(|s| s.rmse_theta_mean)
+                        .collect::<Vec<f64>>()
+                        .as_slice(),
+                ),
+            )
+            .map_err(|e| fail(path, e))?;
+        }
+        Ok(())
+    })();
+    let closed = close(rec, path);
+    result.and(closed)
+}

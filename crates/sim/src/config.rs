@@ -82,7 +82,10 @@ pub struct RatesCfg {
 
 impl Default for RatesCfg {
     fn default() -> Self {
-        Self { filter_hz: 50.0, sensor_hz: 10.0 }
+        Self {
+            filter_hz: 50.0,
+            sensor_hz: 10.0,
+        }
     }
 }
 
@@ -105,7 +108,13 @@ pub struct PlantCfg {
 impl Default for PlantCfg {
     fn default() -> Self {
         let p = PendulumParams::default();
-        Self { g: p.g, length: p.length, mass: p.mass, damping: p.damping, substeps: 10 }
+        Self {
+            g: p.g,
+            length: p.length,
+            mass: p.mass,
+            damping: p.damping,
+            substeps: 10,
+        }
     }
 }
 
@@ -121,7 +130,10 @@ pub struct NoiseCfg {
 
 impl Default for NoiseCfg {
     fn default() -> Self {
-        Self { q: 0.05, sigma_z: 0.06 }
+        Self {
+            q: 0.05,
+            sigma_z: 0.06,
+        }
     }
 }
 
@@ -143,7 +155,11 @@ pub struct PriorCfg {
 
 impl Default for PriorCfg {
     fn default() -> Self {
-        Self { mean: defaults::prior_mean(), std: None, cov: None }
+        Self {
+            mean: defaults::prior_mean(),
+            std: None,
+            cov: None,
+        }
     }
 }
 
@@ -161,7 +177,11 @@ pub struct ControllerCfg {
 
 impl Default for ControllerCfg {
     fn default() -> Self {
-        Self { kp: 30.0, kd: 8.0, torque_limit: 15.0 }
+        Self {
+            kp: 30.0,
+            kd: 8.0,
+            torque_limit: 15.0,
+        }
     }
 }
 
@@ -179,9 +199,11 @@ impl Default for FilterCfg {
     }
 }
 
-/// One estimator entry: a registry name and the parameters it takes.
+/// One estimator entry: a registry name and the parameters it takes. Written
+/// either as the bare name (`- ukf`) or as a map (`- { name: ukf, alpha: 0.5 }`).
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
+#[serde(remote = "Self")]
 pub struct EstimatorCfg {
     /// Registry name: `ekf-analytic`, `ekf-fd`, `ukf`, `naive-diff`.
     pub name: String,
@@ -205,9 +227,39 @@ pub struct EstimatorCfg {
     pub kappa: Option<f64>,
 }
 
+impl<'de> Deserialize<'de> for EstimatorCfg {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = EstimatorCfg;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("an estimator name or a map with `name` and its parameters")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<EstimatorCfg, E> {
+                Ok(EstimatorCfg::named(v))
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                map: A,
+            ) -> Result<EstimatorCfg, A::Error> {
+                EstimatorCfg::deserialize(serde::de::value::MapAccessDeserializer::new(map))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
 impl EstimatorCfg {
     fn named(name: &str) -> Self {
-        Self { name: name.into(), label: None, q_scale: None, scheme: None, alpha: None, beta: None, kappa: None }
+        Self {
+            name: name.into(),
+            label: None,
+            q_scale: None,
+            scheme: None,
+            alpha: None,
+            beta: None,
+            kappa: None,
+        }
     }
 }
 
@@ -338,7 +390,10 @@ mod defaults {
         [0.1, 0.0]
     }
     pub fn estimators() -> Vec<EstimatorCfg> {
-        ["ekf-analytic", "ekf-fd", "ukf", "naive-diff"].into_iter().map(EstimatorCfg::named).collect()
+        ["ekf-analytic", "ekf-fd", "ukf", "naive-diff"]
+            .into_iter()
+            .map(EstimatorCfg::named)
+            .collect()
     }
 }
 
@@ -401,7 +456,11 @@ impl Scenario {
     /// The step of the first disturbance (kick or dropout start), if any: the
     /// boundary of the metric windows.
     pub fn disturbance_step(&self) -> Option<u64> {
-        self.kicks.iter().map(|k| k.0).chain(self.dropouts.iter().map(|d| d.0)).min()
+        self.kicks
+            .iter()
+            .map(|k| k.0)
+            .chain(self.dropouts.iter().map(|d| d.0))
+            .min()
     }
 }
 
@@ -536,14 +595,23 @@ pub fn load(path: &Path, registry: &Registry) -> Result<Experiment, ConfigError>
             message: format!("cannot read the file: {e}"),
         }],
     })?;
-    let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    parse(&name, &text, registry).map_err(|problems| ConfigError { file: path.to_path_buf(), problems })
+    let name = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    parse(&name, &text, registry).map_err(|problems| ConfigError {
+        file: path.to_path_buf(),
+        problems,
+    })
 }
 
 /// Parses and validates experiment text; `name` names the experiment.
 pub fn parse(name: &str, text: &str, registry: &Registry) -> Result<Experiment, Vec<Problem>> {
     let file: ExperimentFile = serde_yaml::from_str(text).map_err(|e| vec![yaml_problem(&e)])?;
-    let mut v = Validator { text, problems: Vec::new() };
+    let mut v = Validator {
+        text,
+        problems: Vec::new(),
+    };
     let experiment = v.experiment(name, file, registry);
     if v.problems.is_empty() {
         Ok(experiment)
@@ -557,17 +625,33 @@ fn yaml_problem(e: &serde_yaml::Error) -> Problem {
     let loc = e.location();
     // serde_yaml's message reads "path: message at line L column C"; the location is
     // reported separately, so strip the suffix.
-    let msg = e.to_string();
-    let msg = match msg.rfind(" at line ") {
-        Some(i) if loc.is_some() => msg[..i].to_string(),
-        _ => msg,
-    };
+    let msg = strip_location(&e.to_string());
     let (path, message) = match msg.split_once(": ") {
         Some((p, m)) if !p.contains(' ') && !p.is_empty() => (p.to_string(), m.to_string()),
         _ => (String::new(), msg),
     };
-    let message = message.replace("unknown field", "unknown field").replace("expected one of", "allowed:");
-    Problem { line: loc.as_ref().map(|l| l.line()), column: loc.as_ref().map(|l| l.column()), path, message }
+    let message = message.replace("expected one of", "allowed:");
+    Problem {
+        line: loc.as_ref().map(|l| l.line()),
+        column: loc.as_ref().map(|l| l.column()),
+        path,
+        message,
+    }
+}
+
+/// Removes serde_yaml's ` at line L column C` (reported separately) from a message.
+fn strip_location(msg: &str) -> String {
+    let Some(i) = msg.find(" at line ") else {
+        return msg.to_string();
+    };
+    let rest = &msg[i + " at line ".len()..];
+    let digits = |s: &str| s.len() - s.trim_start_matches(|c: char| c.is_ascii_digit()).len();
+    let n = digits(rest);
+    let Some(after) = rest[n..].strip_prefix(" column ") else {
+        return msg.to_string();
+    };
+    let m = digits(after);
+    format!("{}{}", &msg[..i], &after[m..])
 }
 
 struct Validator<'a> {
@@ -579,15 +663,28 @@ struct Validator<'a> {
 pub fn is_safe_name(s: &str) -> bool {
     !s.is_empty()
         && s.len() <= 64
-        && s.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-' || b == b'_' || b == b'.' || b == b'@')
+        && s.bytes().all(|b| {
+            b.is_ascii_lowercase()
+                || b.is_ascii_digit()
+                || b == b'-'
+                || b == b'_'
+                || b == b'.'
+                || b == b'@'
+        })
         && !s.starts_with('.')
         && !s.contains("..")
 }
 
 impl Validator<'_> {
     fn problem(&mut self, path: &str, message: impl Into<String>) {
-        let (line, column) = locate(self.text, path).map_or((None, None), |(l, c)| (Some(l), Some(c)));
-        self.problems.push(Problem { line, column, path: path.to_string(), message: message.into() });
+        let (line, column) =
+            locate(self.text, path).map_or((None, None), |(l, c)| (Some(l), Some(c)));
+        self.problems.push(Problem {
+            line,
+            column,
+            path: path.to_string(),
+            message: message.into(),
+        });
     }
 
     /// A positive finite number, or a problem.
@@ -595,7 +692,10 @@ impl Validator<'_> {
         if v.is_finite() && v > 0.0 {
             true
         } else {
-            self.problem(path, format!("{v}{unit} is not allowed: a positive finite number is required"));
+            self.problem(
+                path,
+                format!("{v}{unit} is not allowed: a positive finite number is required"),
+            );
             false
         }
     }
@@ -604,7 +704,10 @@ impl Validator<'_> {
         if v.is_finite() && v >= 0.0 {
             true
         } else {
-            self.problem(path, format!("{v}{unit} is not allowed: a finite number ≥ 0 is required"));
+            self.problem(
+                path,
+                format!("{v}{unit} is not allowed: a finite number ≥ 0 is required"),
+            );
             false
         }
     }
@@ -613,7 +716,10 @@ impl Validator<'_> {
         if v.is_finite() {
             true
         } else {
-            self.problem(path, format!("{v} is not allowed: a finite number is required"));
+            self.problem(
+                path,
+                format!("{v} is not allowed: a finite number is required"),
+            );
             false
         }
     }
@@ -638,7 +744,13 @@ impl Validator<'_> {
         every as u64
     }
 
-    fn prior(&mut self, path: &str, mean: [f64; 2], std: Option<[f64; 2]>, cov: Option<[[f64; 2]; 2]>) -> Prior {
+    fn prior(
+        &mut self,
+        path: &str,
+        mean: [f64; 2],
+        std: Option<[f64; 2]>,
+        cov: Option<[[f64; 2]; 2]>,
+    ) -> Prior {
         for (i, m) in mean.iter().enumerate() {
             self.finite(&format!("{path}.mean[{i}]"), *m);
         }
@@ -655,7 +767,10 @@ impl Validator<'_> {
             }
             (None, Some(c)) => {
                 let m = Matrix2::new(c[0][0], c[0][1], c[1][0], c[1][1]);
-                if !m.iter().all(|v| v.is_finite()) || m != m.transpose() || Cholesky::new(m).is_none() {
+                if !m.iter().all(|v| v.is_finite())
+                    || m != m.transpose()
+                    || Cholesky::new(m).is_none()
+                {
                     self.problem(
                         &format!("{path}.cov"),
                         format!(
@@ -670,7 +785,10 @@ impl Validator<'_> {
                 Matrix2::new(s[0] * s[0], 0.0, 0.0, s[1] * s[1])
             }
         };
-        Prior { mean: Vector2::new(mean[0], mean[1]), cov }
+        Prior {
+            mean: Vector2::new(mean[0], mean[1]),
+            cov,
+        }
     }
 
     fn experiment(&mut self, name: &str, f: ExperimentFile, registry: &Registry) -> Experiment {
@@ -678,7 +796,10 @@ impl Validator<'_> {
             self.problem("", format!("the file name `{name}` is not a safe experiment name (lower-case letters, digits, `-`, `_`)"));
         }
         if f.description.trim().is_empty() {
-            self.problem("description", "is empty: say in a sentence what the experiment shows");
+            self.problem(
+                "description",
+                "is empty: say in a sentence what the experiment shows",
+            );
         }
         if f.runs == 0 {
             self.problem("runs", "0 is not allowed: at least 1 run is required");
@@ -686,7 +807,11 @@ impl Validator<'_> {
         self.positive("duration_s", f.duration_s, " s");
         self.positive("rates.filter_hz", f.rates.filter_hz, " Hz");
         let every = self.sensor_every("rates.sensor_hz", f.rates.filter_hz, f.rates.sensor_hz);
-        let dt = if f.rates.filter_hz > 0.0 { 1.0 / f.rates.filter_hz } else { 1.0 };
+        let dt = if f.rates.filter_hz > 0.0 {
+            1.0 / f.rates.filter_hz
+        } else {
+            1.0
+        };
         let steps = if f.duration_s.is_finite() && f.duration_s > 0.0 && f.rates.filter_hz > 0.0 {
             (f.duration_s * f.rates.filter_hz).round().max(1.0) as u64
         } else {
@@ -697,7 +822,10 @@ impl Validator<'_> {
         self.positive("plant.mass", f.plant.mass, " kg");
         self.non_negative("plant.damping", f.plant.damping, " 1/s");
         if f.plant.substeps == 0 {
-            self.problem("plant.substeps", "0 is not allowed: at least 1 RK4 substep is required");
+            self.problem(
+                "plant.substeps",
+                "0 is not allowed: at least 1 RK4 substep is required",
+            );
         }
         self.non_negative("noise.q", f.noise.q, " rad²/s³");
         self.positive("noise.sigma_z", f.noise.sigma_z, " rad");
@@ -706,13 +834,27 @@ impl Validator<'_> {
         self.positive("controller.torque_limit", f.controller.torque_limit, " N·m");
         self.positive("filter.q_scale", f.filter.q_scale, "");
         let prior = self.prior("prior", f.prior.mean, f.prior.std, f.prior.cov);
-        let plant = PendulumParams { g: f.plant.g, length: f.plant.length, mass: f.plant.mass, damping: f.plant.damping };
+        let plant = PendulumParams {
+            g: f.plant.g,
+            length: f.plant.length,
+            mass: f.plant.mass,
+            damping: f.plant.damping,
+        };
 
         let estimators = self.estimators(&f, registry);
         if f.scenarios.is_empty() {
-            self.problem("scenarios", "is empty: at least one scenario is required (a nominal one has no events)");
+            self.problem(
+                "scenarios",
+                "is empty: at least one scenario is required (a nominal one has no events)",
+            );
         }
-        let nominal_sensor = Sensor { every, sigma: f.noise.sigma_z, bias: 0.0, outlier_prob: 0.0, outlier_sigma: 0.0 };
+        let nominal_sensor = Sensor {
+            every,
+            sigma: f.noise.sigma_z,
+            bias: 0.0,
+            outlier_prob: 0.0,
+            outlier_sigma: 0.0,
+        };
         let mut scenarios = Vec::new();
         let mut seen = Vec::<String>::new();
         for (i, s) in f.scenarios.iter().enumerate() {
@@ -721,7 +863,13 @@ impl Validator<'_> {
                 self.problem(&format!("{path}.name"), format!("`{}` is not allowed: use lower-case letters, digits, `-` and `_` (it names files)", s.name));
             }
             if seen.contains(&s.name) {
-                self.problem(&format!("{path}.name"), format!("`{}` is used by two scenarios: names must be unique", s.name));
+                self.problem(
+                    &format!("{path}.name"),
+                    format!(
+                        "`{}` is used by two scenarios: names must be unique",
+                        s.name
+                    ),
+                );
             }
             seen.push(s.name.clone());
             scenarios.push(self.scenario(&path, s, &f, dt, steps, plant, prior, nominal_sensor));
@@ -763,13 +911,26 @@ impl Validator<'_> {
 
     fn estimators(&mut self, f: &ExperimentFile, registry: &Registry) -> Vec<EstimatorSpec> {
         if f.estimators.is_empty() {
-            self.problem("estimators", format!("is empty: list at least one of {}", registry.names().join(", ")));
+            self.problem(
+                "estimators",
+                format!(
+                    "is empty: list at least one of {}",
+                    registry.names().join(", ")
+                ),
+            );
         }
         let mut out = Vec::new();
         for (i, e) in f.estimators.iter().enumerate() {
             let path = format!("estimators[{i}]");
             let Some(entry) = registry.get(&e.name) else {
-                self.problem(&format!("{path}.name"), format!("unknown estimator `{}` (known: {})", e.name, registry.names().join(", ")));
+                self.problem(
+                    &format!("{path}.name"),
+                    format!(
+                        "unknown estimator `{}` (known: {})",
+                        e.name,
+                        registry.names().join(", ")
+                    ),
+                );
                 continue;
             };
             let q_scale = e.q_scale.unwrap_or(f.filter.q_scale);
@@ -782,10 +943,18 @@ impl Validator<'_> {
                     match &f.sweep {
                         Some(sweep) if kind.is_model_based() => {
                             for &qs in &sweep.q_scale {
-                                out.push(EstimatorSpec { label: format!("{label}@q{qs}"), kind: kind.clone(), q_scale: qs });
+                                out.push(EstimatorSpec {
+                                    label: format!("{label}@q{qs}"),
+                                    kind: kind.clone(),
+                                    q_scale: qs,
+                                });
                             }
                         }
-                        _ => out.push(EstimatorSpec { label, kind, q_scale }),
+                        _ => out.push(EstimatorSpec {
+                            label,
+                            kind,
+                            q_scale,
+                        }),
                     }
                 }
                 Err((field, msg)) => self.problem(&format!("{path}.{field}"), msg),
@@ -793,7 +962,10 @@ impl Validator<'_> {
         }
         if let Some(sweep) = &f.sweep {
             if sweep.q_scale.is_empty() {
-                self.problem("sweep.q_scale", "is empty: list the q_scale values to sweep");
+                self.problem(
+                    "sweep.q_scale",
+                    "is empty: list the q_scale values to sweep",
+                );
             }
             for (i, v) in sweep.q_scale.iter().enumerate() {
                 self.positive(&format!("sweep.q_scale[{i}]"), *v, "");
@@ -802,10 +974,22 @@ impl Validator<'_> {
         let mut labels: Vec<&str> = Vec::new();
         for (i, e) in out.iter().enumerate() {
             if !is_safe_name(&e.label) {
-                self.problem(&format!("estimators[{i}].label"), format!("`{}` is not allowed: use lower-case letters, digits, `-`, `_`, `.`, `@`", e.label));
+                self.problem(
+                    &format!("estimators[{i}].label"),
+                    format!(
+                        "`{}` is not allowed: use lower-case letters, digits, `-`, `_`, `.`, `@`",
+                        e.label
+                    ),
+                );
             }
             if labels.contains(&e.label.as_str()) {
-                self.problem(&format!("estimators[{i}]"), format!("`{}` appears twice: give one of them a distinct `label`", e.label));
+                self.problem(
+                    &format!("estimators[{i}]"),
+                    format!(
+                        "`{}` appears twice: give one of them a distinct `label`",
+                        e.label
+                    ),
+                );
             }
             labels.push(&e.label);
         }
@@ -850,7 +1034,12 @@ impl Validator<'_> {
                 }
                 EventCfg::Dropout(d) => {
                     let p = format!("{ep}.dropout");
-                    if !(d.start.is_finite() && d.end.is_finite() && 0.0 <= d.start && d.start < d.end && d.end <= duration) {
+                    if !(d.start.is_finite()
+                        && d.end.is_finite()
+                        && 0.0 <= d.start
+                        && d.start < d.end
+                        && d.end <= duration)
+                    {
                         self.problem(&p, format!("[{}, {}) s is not a window inside the run: allowed 0 ≤ start < end ≤ duration_s = {duration} s", d.start, d.end));
                     } else {
                         for (a, b, other) in &dropout_times {
@@ -892,7 +1081,8 @@ impl Validator<'_> {
                 EventCfg::Sensor(c) => {
                     let p = format!("{ep}.sensor");
                     if let Some(r) = c.rate_hz {
-                        sc.sensor.every = self.sensor_every(&format!("{p}.rate_hz"), f.rates.filter_hz, r);
+                        sc.sensor.every =
+                            self.sensor_every(&format!("{p}.rate_hz"), f.rates.filter_hz, r);
                     }
                     if let Some(v) = c.sigma {
                         self.positive(&format!("{p}.sigma"), v, " rad");
@@ -904,7 +1094,10 @@ impl Validator<'_> {
                     }
                     if let Some(v) = c.outlier_prob {
                         if !(0.0..=1.0).contains(&v) {
-                            self.problem(&format!("{p}.outlier_prob"), format!("{v} is not a probability: allowed 0 ≤ p ≤ 1"));
+                            self.problem(
+                                &format!("{p}.outlier_prob"),
+                                format!("{v} is not a probability: allowed 0 ≤ p ≤ 1"),
+                            );
                         }
                         sc.sensor.outlier_prob = v;
                     }
@@ -913,7 +1106,10 @@ impl Validator<'_> {
                         sc.sensor.outlier_sigma = v;
                     }
                     if sc.sensor.outlier_prob > 0.0 && sc.sensor.outlier_sigma == 0.0 {
-                        self.problem(&format!("{p}.outlier_sigma"), "is required (> 0) when outlier_prob > 0");
+                        self.problem(
+                            &format!("{p}.outlier_sigma"),
+                            "is required (> 0) when outlier_prob > 0",
+                        );
                     }
                 }
             }
@@ -956,17 +1152,27 @@ pub fn locate(text: &str, path: &str) -> Option<(usize, usize)> {
         for (n, line) in lines.iter().enumerate().take(hi).skip(lo) {
             let indent = line.len() - line.trim_start().len();
             let trimmed = line.trim_start().trim_start_matches("- ");
-            if (indent as isize) <= parent_indent && n > lo && !line.trim().is_empty() && !line.trim_start().starts_with('#') {
+            if (indent as isize) <= parent_indent
+                && n > lo
+                && !line.trim().is_empty()
+                && !line.trim_start().starts_with('#')
+            {
                 break;
             }
             if let Some(col) = find_key(line, key) {
-                if trimmed.starts_with(key) || line[..col].contains('{') || line[..col].trim_end().ends_with(',') || line[..col].trim_end().ends_with('-') {
+                if trimmed.starts_with(key)
+                    || line[..col].contains('{')
+                    || line[..col].trim_end().ends_with(',')
+                    || line[..col].trim_end().ends_with('-')
+                {
                     hit = Some((n, col, indent));
                     break;
                 }
             }
         }
-        let Some((n, col, indent)) = hit else { return found };
+        let Some((n, col, indent)) = hit else {
+            return found;
+        };
         found = Some((n + 1, col + 1));
         lo = n;
         parent_indent = indent as isize;

@@ -4,16 +4,20 @@
 //!   messages, and the checked [`config::Experiment`].
 //! * [`registry`] — estimator names → estimators ([`registry::Registry`]).
 //! * [`noise`] — common random numbers: named, independent, seeded streams.
+//! * [`output`] — staged writes: temporary names, then atomic renames under a lock.
 //! * [`runner`] — one step in the order `shared/DOMAIN.md` fixes, one run, and a
 //!   parallel driver whose output does not depend on the thread count.
+//! * [`style`] — one colour per estimator, for plots and recordings.
 //!
 //! Not here: what is done with a run's trace (tables: `estlab-tables`,
 //! recordings: `estlab-recording`).
 
 pub mod config;
 pub mod noise;
+pub mod output;
 pub mod registry;
 pub mod runner;
+pub mod style;
 
 pub use config::{ConfigError, Experiment, Problem, Scenario, load, parse};
 pub use registry::Registry;

@@ -58,9 +58,19 @@ impl NoiseTape {
     pub fn draw(run_seed: u64, steps: u64) -> Self {
         let n = steps as usize;
         let mut init = stream(run_seed, Stream::Initial);
-        let initial = [StandardNormal.sample(&mut init), StandardNormal.sample(&mut init)];
+        let initial = [
+            StandardNormal.sample(&mut init),
+            StandardNormal.sample(&mut init),
+        ];
         let mut proc = stream(run_seed, Stream::Process);
-        let process = (0..n).map(|_| [StandardNormal.sample(&mut proc), StandardNormal.sample(&mut proc)]).collect();
+        let process = (0..n)
+            .map(|_| {
+                [
+                    StandardNormal.sample(&mut proc),
+                    StandardNormal.sample(&mut proc),
+                ]
+            })
+            .collect();
         let mut meas = stream(run_seed, Stream::Measurement);
         let measurement = (0..n).map(|_| StandardNormal.sample(&mut meas)).collect();
         let mut out = stream(run_seed, Stream::Outlier);
@@ -69,7 +79,13 @@ impl NoiseTape {
             outlier_u.push(StandardUniform.sample(&mut out));
             outlier_n.push(StandardNormal.sample(&mut out));
         }
-        Self { initial, process, measurement, outlier_u, outlier_n }
+        Self {
+            initial,
+            process,
+            measurement,
+            outlier_u,
+            outlier_n,
+        }
     }
 }
 
@@ -86,7 +102,10 @@ mod tests {
         assert_eq!(&long.measurement[..100], &a.measurement[..]);
         assert_ne!(a.measurement, NoiseTape::draw(8, 100).measurement);
         // Streams of one seed are not copies of each other.
-        assert_ne!(a.process.iter().map(|p| p[0]).collect::<Vec<_>>(), a.measurement);
+        assert_ne!(
+            a.process.iter().map(|p| p[0]).collect::<Vec<_>>(),
+            a.measurement
+        );
     }
 
     #[test]

@@ -5,7 +5,10 @@
 //! [`Entry`] line to [`Registry::builtin`].
 
 use crate::config::{EstimatorCfg, Prior};
-use estlab_estimators::{Ekf, Estimator, EstimatorError, FdScheme, JacobianSource, NaiveDiff, SigmaWeights, Ukf, UkfParams};
+use estlab_estimators::{
+    Ekf, Estimator, EstimatorError, FdScheme, JacobianSource, NaiveDiff, SigmaWeights, Ukf,
+    UkfParams,
+};
 use estlab_model::Pendulum;
 use nalgebra::{Matrix1, Matrix2};
 
@@ -57,7 +60,9 @@ pub struct EstimatorKind {
 /// (builder pointers are not comparable).
 impl PartialEq for EstimatorKind {
     fn eq(&self, other: &Self) -> bool {
-        self.name == other.name && self.params == other.params && self.model_based == other.model_based
+        self.name == other.name
+            && self.params == other.params
+            && self.model_based == other.model_based
     }
 }
 
@@ -105,10 +110,34 @@ impl Registry {
     pub fn builtin() -> Self {
         Self {
             entries: vec![
-                Entry { name: "ekf-analytic", summary: "EKF, analytical Jacobian, Joseph update", accepts: &[], model_based: true, build: build_ekf },
-                Entry { name: "ekf-fd", summary: "EKF, finite-difference Jacobian (scheme: central|forward)", accepts: &["scheme"], model_based: true, build: build_ekf },
-                Entry { name: "ukf", summary: "UKF, Merwe scaled sigma points (alpha, beta, kappa)", accepts: &["alpha", "beta", "kappa"], model_based: true, build: build_ukf },
-                Entry { name: "naive-diff", summary: "last angle and difference quotient, no model", accepts: &[], model_based: false, build: build_naive },
+                Entry {
+                    name: "ekf-analytic",
+                    summary: "EKF, analytical Jacobian, Joseph update",
+                    accepts: &[],
+                    model_based: true,
+                    build: build_ekf,
+                },
+                Entry {
+                    name: "ekf-fd",
+                    summary: "EKF, finite-difference Jacobian (scheme: central|forward)",
+                    accepts: &["scheme"],
+                    model_based: true,
+                    build: build_ekf,
+                },
+                Entry {
+                    name: "ukf",
+                    summary: "UKF, Merwe scaled sigma points (alpha, beta, kappa)",
+                    accepts: &["alpha", "beta", "kappa"],
+                    model_based: true,
+                    build: build_ukf,
+                },
+                Entry {
+                    name: "naive-diff",
+                    summary: "last angle and difference quotient, no model",
+                    accepts: &[],
+                    model_based: false,
+                    build: build_naive,
+                },
             ],
         }
     }
@@ -138,28 +167,58 @@ impl Registry {
 impl Entry {
     /// Parses the entry's parameters from a file entry; `Err((field, message))`.
     pub fn parse(&self, e: &EstimatorCfg) -> Result<EstimatorKind, (String, String)> {
-        let given = [("scheme", e.scheme.is_some()), ("alpha", e.alpha.is_some()), ("beta", e.beta.is_some()), ("kappa", e.kappa.is_some())];
+        let given = [
+            ("scheme", e.scheme.is_some()),
+            ("alpha", e.alpha.is_some()),
+            ("beta", e.beta.is_some()),
+            ("kappa", e.kappa.is_some()),
+        ];
         for (field, present) in given {
             if present && !self.accepts.contains(&field) {
-                let allowed = if self.accepts.is_empty() { "none besides label and q_scale".to_string() } else { self.accepts.join(", ") };
-                return Err((field.into(), format!("`{}` takes no `{field}` (its parameters: {allowed})", self.name)));
+                let allowed = if self.accepts.is_empty() {
+                    "none besides label and q_scale".to_string()
+                } else {
+                    self.accepts.join(", ")
+                };
+                return Err((
+                    field.into(),
+                    format!(
+                        "`{}` takes no `{field}` (its parameters: {allowed})",
+                        self.name
+                    ),
+                ));
             }
         }
         let params = if self.accepts.contains(&"scheme") {
             Params::Fd(match e.scheme.as_deref() {
                 None | Some("central") => FdScheme::Central,
                 Some("forward") => FdScheme::Forward,
-                Some(other) => return Err(("scheme".into(), format!("unknown scheme `{other}` (allowed: central, forward)"))),
+                Some(other) => {
+                    return Err((
+                        "scheme".into(),
+                        format!("unknown scheme `{other}` (allowed: central, forward)"),
+                    ));
+                }
             })
         } else if self.accepts.contains(&"alpha") {
             let d = UkfParams::default();
-            let p = UkfParams { alpha: e.alpha.unwrap_or(d.alpha), beta: e.beta.unwrap_or(d.beta), kappa: e.kappa.or(d.kappa) };
-            SigmaWeights::new(2, &p).map_err(|err| ("alpha".to_string(), err.to_string()))?;
+            let p = UkfParams {
+                alpha: e.alpha.unwrap_or(d.alpha),
+                beta: e.beta.unwrap_or(d.beta),
+                kappa: e.kappa.or(d.kappa),
+            };
+            let field = if e.kappa.is_some() { "kappa" } else { "alpha" };
+            SigmaWeights::new(2, &p).map_err(|err| (field.to_string(), err.to_string()))?;
             Params::Ukf(p)
         } else {
             Params::None
         };
-        Ok(EstimatorKind { name: self.name, params, model_based: self.model_based, build: self.build })
+        Ok(EstimatorKind {
+            name: self.name,
+            params,
+            model_based: self.model_based,
+            build: self.build,
+        })
     }
 }
 
@@ -168,7 +227,15 @@ fn build_ekf(ctx: &BuildContext<'_>) -> Result<Boxed, EstimatorError> {
         Params::Fd(scheme) => ("ekf-fd", JacobianSource::FiniteDifference(*scheme)),
         _ => ("ekf-analytic", JacobianSource::Analytic),
     };
-    Ok(Box::new(Ekf::new(name, ctx.model, jacobian, ctx.q, Matrix1::new(ctx.r), ctx.prior.mean, ctx.prior.cov)?))
+    Ok(Box::new(Ekf::new(
+        name,
+        ctx.model,
+        jacobian,
+        ctx.q,
+        Matrix1::new(ctx.r),
+        ctx.prior.mean,
+        ctx.prior.cov,
+    )?))
 }
 
 fn build_ukf(ctx: &BuildContext<'_>) -> Result<Boxed, EstimatorError> {
@@ -176,9 +243,21 @@ fn build_ukf(ctx: &BuildContext<'_>) -> Result<Boxed, EstimatorError> {
         Params::Ukf(p) => *p,
         _ => UkfParams::default(),
     };
-    Ok(Box::new(Ukf::new(ctx.model, params, ctx.q, Matrix1::new(ctx.r), ctx.prior.mean, ctx.prior.cov)?))
+    Ok(Box::new(Ukf::new(
+        ctx.model,
+        params,
+        ctx.q,
+        Matrix1::new(ctx.r),
+        ctx.prior.mean,
+        ctx.prior.cov,
+    )?))
 }
 
 fn build_naive(ctx: &BuildContext<'_>) -> Result<Boxed, EstimatorError> {
-    Ok(Box::new(NaiveDiff::new(ctx.model.dt, ctx.r, ctx.prior.mean, ctx.prior.cov)?))
+    Ok(Box::new(NaiveDiff::new(
+        ctx.model.dt,
+        ctx.r,
+        ctx.prior.mean,
+        ctx.prior.cov,
+    )?))
 }

@@ -117,7 +117,17 @@ impl RunTrace {
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn push(&mut self, x: Vector2<f64>, z: Option<f64>, u_cmd: f64, u: f64, xh: Vector2<f64>, p: Matrix2<f64>, nees: f64, nis: Option<f64>) {
+    fn push(
+        &mut self,
+        x: Vector2<f64>,
+        z: Option<f64>,
+        u_cmd: f64,
+        u: f64,
+        xh: Vector2<f64>,
+        p: Matrix2<f64>,
+        nees: f64,
+        nis: Option<f64>,
+    ) {
         self.theta_true.push(x[0]);
         self.omega_true.push(x[1]);
         self.z.push(z);
@@ -159,15 +169,31 @@ pub enum RunError {
 }
 
 /// Simulates one (scenario, estimator) pair of one run on its noise tape.
-pub fn simulate(exp: &Experiment, scenario: usize, estimator: usize, run: u64, tape: &NoiseTape) -> RunTrace {
+pub fn simulate(
+    exp: &Experiment,
+    scenario: usize,
+    estimator: usize,
+    run: u64,
+    tape: &NoiseTape,
+) -> RunTrace {
     let sc: &Scenario = &exp.scenarios[scenario];
     let spec = &exp.estimators[estimator];
     let dt = exp.dt;
     let q_true = white_accel_q(exp.q, dt);
     // Q_true is PD for q > 0; q = 0 means no process noise.
-    let q_chol = Cholesky::new(q_true).map(|c| c.unpack()).unwrap_or_else(Matrix2::zeros);
-    let p0_chol = Cholesky::new(sc.prior.cov).map(|c| c.unpack()).unwrap_or_else(Matrix2::zeros);
-    let mut trace = RunTrace { scenario, estimator, run, seed: exp.run_seed(run), ..RunTrace::default() };
+    let q_chol = Cholesky::new(q_true)
+        .map(|c| c.unpack())
+        .unwrap_or_else(Matrix2::zeros);
+    let p0_chol = Cholesky::new(sc.prior.cov)
+        .map(|c| c.unpack())
+        .unwrap_or_else(Matrix2::zeros);
+    let mut trace = RunTrace {
+        scenario,
+        estimator,
+        run,
+        seed: exp.run_seed(run),
+        ..RunTrace::default()
+    };
     let ctx = BuildContext {
         model: Pendulum::new(exp.plant, dt),
         q: q_true * spec.q_scale,
@@ -176,19 +202,41 @@ pub fn simulate(exp: &Experiment, scenario: usize, estimator: usize, run: u64, t
         params: &spec.kind.params,
     };
     let diverge = |trace: &mut RunTrace, k: u64, reason: String| {
-        trace.outcome = Outcome::Diverged { step: k, t: exp.time(k), reason };
+        trace.outcome = Outcome::Diverged {
+            step: k,
+            t: exp.time(k),
+            reason,
+        };
     };
     let mut x = sc.prior.mean + p0_chol * Vector2::new(tape.initial[0], tape.initial[1]);
     let mut est = match spec.kind.build(&ctx) {
         Ok(e) => e,
         Err(e) => {
-            trace.push(x, None, f64::NAN, f64::NAN, Vector2::repeat(f64::NAN), Matrix2::repeat(f64::NAN), f64::NAN, None);
+            trace.push(
+                x,
+                None,
+                f64::NAN,
+                f64::NAN,
+                Vector2::repeat(f64::NAN),
+                Matrix2::repeat(f64::NAN),
+                f64::NAN,
+                None,
+            );
             diverge(&mut trace, 0, format!("estimator could not start: {e}"));
             return trace;
         }
     };
     let nan_row = |trace: &mut RunTrace, x, z| {
-        trace.push(x, z, f64::NAN, f64::NAN, Vector2::repeat(f64::NAN), Matrix2::repeat(f64::NAN), f64::NAN, None)
+        trace.push(
+            x,
+            z,
+            f64::NAN,
+            f64::NAN,
+            Vector2::repeat(f64::NAN),
+            Matrix2::repeat(f64::NAN),
+            f64::NAN,
+            None,
+        )
     };
     let mut pending: Option<String> = None;
     let mut kicks = sc.kicks.iter().peekable();
@@ -197,7 +245,11 @@ pub fn simulate(exp: &Experiment, scenario: usize, estimator: usize, run: u64, t
         // 1. measurement and update
         let z = sc.measures_at(k).then(|| {
             let s = &sc.sensor;
-            let err = if tape.outlier_u[i] < s.outlier_prob { s.outlier_sigma * tape.outlier_n[i] } else { s.sigma * tape.measurement[i] };
+            let err = if tape.outlier_u[i] < s.outlier_prob {
+                s.outlier_sigma * tape.outlier_n[i]
+            } else {
+                s.sigma * tape.measurement[i]
+            };
             x[0] + s.bias + err
         });
         if let Some(reason) = pending.take() {
@@ -224,15 +276,30 @@ pub fn simulate(exp: &Experiment, scenario: usize, estimator: usize, run: u64, t
         let nees = mahalanobis_sq(&(x - xh), &p).unwrap_or(f64::NAN);
         trace.push(x, z, u_cmd, u, xh, p, nees, nis);
         if !u.is_finite() || !nees.is_finite() {
-            diverge(&mut trace, k, format!("{}: non-finite estimate or NEES", spec.label));
+            diverge(
+                &mut trace,
+                k,
+                format!("{}: non-finite estimate or NEES", spec.label),
+            );
             return trace;
         }
         if nees > NEES_DIVERGENCE {
-            diverge(&mut trace, k, format!("{}: NEES {nees:.3e} exceeds {NEES_DIVERGENCE:e}", spec.label));
+            diverge(
+                &mut trace,
+                k,
+                format!(
+                    "{}: NEES {nees:.3e} exceeds {NEES_DIVERGENCE:e}",
+                    spec.label
+                ),
+            );
             return trace;
         }
         if x[0].abs() > std::f64::consts::FRAC_PI_2 {
-            diverge(&mut trace, k, format!("pendulum fell: |θ| = {:.3} rad > π/2", x[0].abs()));
+            diverge(
+                &mut trace,
+                k,
+                format!("pendulum fell: |θ| = {:.3} rad > π/2", x[0].abs()),
+            );
             return trace;
         }
         if k + 1 == exp.steps {

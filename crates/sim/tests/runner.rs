@@ -4,7 +4,9 @@ use estlab_sim::{Outcome, Registry, config, simulate_run};
 use std::path::Path;
 
 fn experiment(name: &str) -> config::Experiment {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments").join(format!("{name}.yaml"));
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../experiments")
+        .join(format!("{name}.yaml"));
     config::load(&path, &Registry::builtin()).unwrap()
 }
 
@@ -36,7 +38,10 @@ fn every_estimator_sees_the_same_measurement_noise() {
         assert_eq!(measured, 100 * out.traces.len());
         // And the same initial truth, bit for bit.
         for t in &out.traces {
-            assert_eq!((t.theta_true[0], t.omega_true[0]), (out.traces[0].theta_true[0], out.traces[0].omega_true[0]));
+            assert_eq!(
+                (t.theta_true[0], t.omega_true[0]),
+                (out.traces[0].theta_true[0], out.traces[0].omega_true[0])
+            );
         }
     }
 }
@@ -66,7 +71,9 @@ fn adding_an_estimator_or_scenario_changes_no_one_elses_trace() {
     let mut bigger = exp.clone();
     bigger.estimators.insert(0, exp.estimators[2].clone());
     bigger.estimators[0].label = "extra".into();
-    bigger.scenarios.insert(0, experiment("nominal").scenarios[0].clone());
+    bigger
+        .scenarios
+        .insert(0, experiment("nominal").scenarios[0].clone());
     let a = simulate_run(&exp, 4);
     let b = simulate_run(&bigger, 4);
     let ne = bigger.estimators.len();

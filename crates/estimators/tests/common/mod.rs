@@ -15,7 +15,10 @@ pub fn rng(seed: u64) -> ChaCha8Rng {
 }
 
 pub fn prior() -> (Vector2<f64>, Matrix2<f64>) {
-    (Vector2::new(0.1, 0.0), Matrix2::new(0.1 * 0.1, 0.0, 0.0, 0.5 * 0.5))
+    (
+        Vector2::new(0.1, 0.0),
+        Matrix2::new(0.1 * 0.1, 0.0, 0.0, 0.5 * 0.5),
+    )
 }
 
 /// The three model-based estimators on `model`, with noise `(q, r)` and the prior.
@@ -27,10 +30,29 @@ pub fn model_based<Mdl: Model<2, 1> + Clone + 'static>(
     let (x0, p0) = prior();
     let r = Matrix1::new(r);
     vec![
-        Box::new(Ekf::new("ekf-analytic", model.clone(), JacobianSource::Analytic, q, r, x0, p0).unwrap()),
         Box::new(
-            Ekf::new("ekf-fd", model.clone(), JacobianSource::FiniteDifference(FdScheme::Central), q, r, x0, p0)
-                .unwrap(),
+            Ekf::new(
+                "ekf-analytic",
+                model.clone(),
+                JacobianSource::Analytic,
+                q,
+                r,
+                x0,
+                p0,
+            )
+            .unwrap(),
+        ),
+        Box::new(
+            Ekf::new(
+                "ekf-fd",
+                model.clone(),
+                JacobianSource::FiniteDifference(FdScheme::Central),
+                q,
+                r,
+                x0,
+                p0,
+            )
+            .unwrap(),
         ),
         Box::new(Ukf::new(model, UkfParams::default(), q, r, x0, p0).unwrap()),
     ]
@@ -46,6 +68,9 @@ pub fn assert_close(a: &[f64], b: &[f64], tol: f64, what: &str) {
     assert_eq!(a.len(), b.len());
     for (i, (x, y)) in a.iter().zip(b).enumerate() {
         let err = (x - y).abs() / y.abs().max(1.0);
-        assert!(err <= tol, "{what}[{i}]: {x} vs {y} (scaled error {err:e} > {tol:e})");
+        assert!(
+            err <= tol,
+            "{what}[{i}]: {x} vs {y} (scaled error {err:e} > {tol:e})"
+        );
     }
 }

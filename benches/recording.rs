@@ -1,0 +1,29 @@
+//! Timesteps written to an `.rrd` per second: one run recording of the kick
+//! scenario (four estimators × 500 steps), so logging never dominates.
+
+mod common;
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use estlab_sim::simulate_run;
+
+fn recording(c: &mut Criterion) {
+    let exp = common::kick();
+    let out = simulate_run(&exp, 0);
+    let steps: usize = out.traces.iter().map(|t| t.len()).sum();
+    let path = std::env::temp_dir().join(format!("estlab-bench-{}.rrd", std::process::id()));
+    let mut g = c.benchmark_group("recording");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements(steps as u64));
+    g.bench_function("kick-run", |b| {
+        b.iter(|| {
+            if let Err(e) = estlab_recording::write_run(&exp, &out, 0, &path) {
+                panic!("{e}");
+            }
+        })
+    });
+    g.finish();
+    let _ = std::fs::remove_file(&path);
+}
+
+criterion_group!(benches, recording);
+criterion_main!(benches);

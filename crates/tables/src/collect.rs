@@ -1,0 +1,135 @@
+//! Per-run metrics and Monte-Carlo accumulators, fed run by run in run order.
+
+use estlab_metrics::consistency::{Consistency, ConsistencyAcc};
+use estlab_metrics::run::{RunMetrics, TraceRef};
+use estlab_sim::{Experiment, Outcome, RunOutput, RunTrace};
+
+/// One row of `metrics.parquet`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MetricsRow {
+    /// Scenario index.
+    pub scenario: usize,
+    /// Estimator index.
+    pub estimator: usize,
+    /// Run index.
+    pub run: u64,
+    /// Run seed.
+    pub seed: u64,
+    /// How the run ended.
+    pub outcome: Outcome,
+    /// Its metrics (over the recorded steps before any divergence).
+    pub metrics: RunMetrics,
+}
+
+/// Per-step accumulators of one (scenario, estimator).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Series {
+    /// ANEES/ANIS sums.
+    pub consistency: ConsistencyAcc,
+    /// Σ (θ − θ̂)² per step over completed runs.
+    pub sq_err_theta: Vec<f64>,
+    /// Σ (ω − ω̂)² per step over completed runs.
+    pub sq_err_omega: Vec<f64>,
+}
+
+/// Everything the tables need, accumulated in run order.
+#[derive(Debug, Clone)]
+pub struct Collector {
+    /// Per-run rows, in (run, scenario, estimator) order.
+    pub rows: Vec<MetricsRow>,
+    /// `series[s * estimators + e]`.
+    pub series: Vec<Series>,
+    estimators: usize,
+}
+
+/// The metric view of a trace, without a divergence row's undefined values.
+pub fn trace_ref<'a>(exp: &Experiment, tr: &'a RunTrace) -> TraceRef<'a> {
+    let sc = &exp.scenarios[tr.scenario];
+    let n = match tr.outcome {
+        Outcome::Diverged { .. } if !tr.theta_hat.last().is_some_and(|v| v.is_finite()) => {
+            tr.len().saturating_sub(1)
+        }
+        _ => tr.len(),
+    };
+    let fell = matches!(&tr.outcome, Outcome::Diverged { reason, .. } if reason.starts_with("pendulum fell"));
+    TraceRef {
+        dt: exp.dt,
+        torque_limit: exp.torque_limit,
+        disturbance: sc.disturbance_step().map(|d| d as usize),
+        planned_steps: exp.steps as usize,
+        theta_true: &tr.theta_true[..n],
+        omega_true: &tr.omega_true[..n],
+        theta_hat: &tr.theta_hat[..n],
+        omega_hat: &tr.omega_hat[..n],
+        p_tt: &tr.p_tt[..n],
+        p_oo: &tr.p_oo[..n],
+        nees: &tr.nees[..n],
+        nis: &tr.nis[..n],
+        u: &tr.u[..n],
+        u_cmd: &tr.u_cmd[..n],
+        fell,
+    }
+}
+
+impl Collector {
+    /// An empty collector for `exp`.
+    pub fn new(exp: &Experiment) -> Self {
+        let steps = exp.steps as usize;
+        let n = exp.scenarios.len() * exp.estimators.len();
+        let series = (0..n)
+            .map(|_| Series {
+                consistency: ConsistencyAcc::new(steps),
+                sq_err_theta: vec![0.0; steps],
+                sq_err_omega: vec![0.0; steps],
+            })
+            .collect();
+        Self {
+            rows: Vec::new(),
+            series,
+            estimators: exp.estimators.len(),
+        }
+    }
+
+    /// Adds one run. Call in run order.
+    pub fn add(&mut self, exp: &Experiment, out: &RunOutput) {
+        for tr in &out.traces {
+            let view = trace_ref(exp, tr);
+            self.rows.push(MetricsRow {
+                scenario: tr.scenario,
+                estimator: tr.estimator,
+                run: tr.run,
+                seed: tr.seed,
+                outcome: tr.outcome.clone(),
+                metrics: RunMetrics::compute(&view),
+            });
+            if tr.outcome == Outcome::Completed {
+                let s = &mut self.series[tr.scenario * self.estimators + tr.estimator];
+                if s.consistency.add(&tr.nees, &tr.nis) {
+                    for i in 0..tr.len() {
+                        s.sq_err_theta[i] += (tr.theta_true[i] - tr.theta_hat[i]).powi(2);
+                        s.sq_err_omega[i] += (tr.omega_true[i] - tr.omega_hat[i]).powi(2);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The finished consistency series of (scenario, estimator).
+    pub fn consistency(&self, scenario: usize, estimator: usize) -> Consistency {
+        self.series[scenario * self.estimators + estimator]
+            .consistency
+            .finish()
+    }
+
+    /// RMS θ and ω error per step across the completed runs of (scenario, estimator).
+    pub fn rmse_per_step(&self, scenario: usize, estimator: usize) -> (Vec<f64>, Vec<f64>) {
+        let s = &self.series[scenario * self.estimators + estimator];
+        let n = s.consistency.runs() as f64;
+        let f = |v: &[f64]| {
+            v.iter()
+                .map(|x| if n > 0.0 { (x / n).sqrt() } else { f64::NAN })
+                .collect()
+        };
+        (f(&s.sq_err_theta), f(&s.sq_err_omega))
+    }
+}

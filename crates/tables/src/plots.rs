@@ -1,0 +1,233 @@
+//! SVG plots for `summary.md`: ANEES against time with its χ² band, the RMS
+//! velocity error against time (recovery after the disturbance), and RMSE(ω) per
+//! estimator with its confidence interval.
+
+use crate::TableError;
+use crate::collect::Collector;
+use crate::summary::Tables;
+use estlab_sim::Experiment;
+use estlab_sim::style::estimator_color;
+use plotters::prelude::*;
+use std::path::Path;
+
+fn err(path: &Path, e: impl std::fmt::Display) -> TableError {
+    TableError::Mismatch(format!("drawing {}: {e}", path.display()))
+}
+
+fn rgb(i: usize) -> RGBColor {
+    let [r, g, b] = estimator_color(i);
+    RGBColor(r, g, b)
+}
+
+/// Plots a set of per-step series (one per estimator) on a log-scale y axis.
+#[allow(clippy::too_many_arguments)]
+fn time_series(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    exp: &Experiment,
+    series: &[(String, Vec<f64>)],
+    band: Option<(f64, f64)>,
+    marker_t: Option<f64>,
+) -> Result<(), TableError> {
+    let tmax = exp.steps as f64 * exp.dt;
+    let finite = series
+        .iter()
+        .flat_map(|(_, v)| v.iter().copied())
+        .filter(|v| v.is_finite() && *v > 0.0);
+    let (lo, hi) = finite.fold((f64::INFINITY, 0.0f64), |(lo, hi), v| {
+        (lo.min(v), hi.max(v))
+    });
+    let (mut lo, mut hi) = if lo.is_finite() {
+        (lo, hi)
+    } else {
+        (0.1, 10.0)
+    };
+    if let Some((a, b)) = band {
+        lo = lo.min(a);
+        hi = hi.max(b);
+    }
+    let (lo, hi) = (lo * 0.8, hi * 1.25);
+    let root = SVGBackend::new(path, (960, 480)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0f64..tmax, (lo..hi).log_scale())
+        .map_err(|e| err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("t (s)")
+        .y_desc(y_label)
+        .draw()
+        .map_err(|e| err(path, e))?;
+    if let Some((a, b)) = band {
+        let grey = RGBColor(150, 150, 150);
+        for (v, name) in [(a, "95 % band"), (b, "")] {
+            let s = chart
+                .draw_series(LineSeries::new([(0.0, v), (tmax, v)], grey.stroke_width(2)))
+                .map_err(|e| err(path, e))?;
+            if !name.is_empty() {
+                s.label(name).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(2))
+                });
+            }
+        }
+    }
+    if let Some(t) = marker_t {
+        chart
+            .draw_series(LineSeries::new(
+                [(t, lo), (t, hi)],
+                RGBColor(200, 200, 200).stroke_width(1),
+            ))
+            .map_err(|e| err(path, e))?;
+    }
+    for (i, (name, v)) in series.iter().enumerate() {
+        let c = rgb(i);
+        let pts = v
+            .iter()
+            .enumerate()
+            .filter(|(_, y)| y.is_finite() && **y > 0.0)
+            .map(|(k, y)| (k as f64 * exp.dt, *y));
+        chart
+            .draw_series(LineSeries::new(pts, c.stroke_width(2)))
+            .map_err(|e| err(path, e))?
+            .label(name.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| err(path, e))?;
+    root.present().map_err(|e| err(path, e))?;
+    Ok(())
+}
+
+fn bars(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    items: &[(String, f64, f64)],
+) -> Result<(), TableError> {
+    let hi = items
+        .iter()
+        .map(|(_, m, h)| m + if h.is_finite() { *h } else { 0.0 })
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max);
+    let hi = if hi > 0.0 { hi * 1.15 } else { 1.0 };
+    let root = SVGBackend::new(path, (720, 420)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let n = items.len().max(1);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0f64..n as f64, 0f64..hi)
+        .map_err(|e| err(path, e))?;
+    let names: Vec<String> = items.iter().map(|i| i.0.clone()).collect();
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(n)
+        .x_label_formatter(&|x| names.get(x.floor() as usize).cloned().unwrap_or_default())
+        .y_desc(y_label)
+        .draw()
+        .map_err(|e| err(path, e))?;
+    for (i, (_, m, h)) in items.iter().enumerate() {
+        if !m.is_finite() {
+            continue;
+        }
+        let x = i as f64;
+        chart
+            .draw_series([Rectangle::new(
+                [(x + 0.2, 0.0), (x + 0.8, *m)],
+                rgb(i).filled(),
+            )])
+            .map_err(|e| err(path, e))?;
+        if h.is_finite() {
+            chart
+                .draw_series(LineSeries::new(
+                    [(x + 0.5, m - h), (x + 0.5, m + h)],
+                    BLACK.stroke_width(2),
+                ))
+                .map_err(|e| err(path, e))?;
+        }
+    }
+    root.present().map_err(|e| err(path, e))?;
+    Ok(())
+}
+
+/// The plots of one experiment: `(file name, path to write)` pairs are chosen by
+/// `stage`, which returns the (temporary) path to draw into.
+pub fn draw_all(
+    exp: &Experiment,
+    c: &Collector,
+    t: &Tables,
+    mut stage: impl FnMut(&str) -> Result<std::path::PathBuf, TableError>,
+) -> Result<Vec<String>, TableError> {
+    let mut files = Vec::new();
+    for (s, sc) in exp.scenarios.iter().enumerate() {
+        let marker = sc.disturbance_step().map(|d| d as f64 * exp.dt);
+        let anees: Vec<(String, Vec<f64>)> = exp
+            .estimators
+            .iter()
+            .enumerate()
+            .map(|(e, es)| (es.label.clone(), c.consistency(s, e).anees))
+            .collect();
+        let band = c.consistency(s, 0).nees_band.map(|b| (b.lo, b.hi));
+        let name = format!("anees_{}.svg", sc.name);
+        time_series(
+            &stage(&name)?,
+            &format!("{}: ANEES against time (95 % χ² band)", sc.name),
+            "ANEES",
+            exp,
+            &anees,
+            band,
+            marker,
+        )?;
+        files.push(name);
+
+        let err_omega: Vec<(String, Vec<f64>)> = exp
+            .estimators
+            .iter()
+            .enumerate()
+            .map(|(e, es)| (es.label.clone(), c.rmse_per_step(s, e).1))
+            .collect();
+        let name = format!("omega_error_{}.svg", sc.name);
+        time_series(
+            &stage(&name)?,
+            &format!("{}: RMS ω error across runs", sc.name),
+            "RMS ω error (rad/s)",
+            exp,
+            &err_omega,
+            None,
+            marker,
+        )?;
+        files.push(name);
+
+        let items: Vec<(String, f64, f64)> = t
+            .summary
+            .iter()
+            .filter(|r| r.scenario == sc.name)
+            .map(|r| {
+                let m = r.metrics[1];
+                (r.estimator.clone(), m.mean, m.half_width)
+            })
+            .collect();
+        let name = format!("rmse_omega_{}.svg", sc.name);
+        bars(
+            &stage(&name)?,
+            &format!("{}: RMSE ω per estimator (mean ± 95 % CI)", sc.name),
+            "RMSE ω (rad/s)",
+            &items,
+        )?;
+        files.push(name);
+    }
+    Ok(files)
+}

@@ -1,0 +1,312 @@
+//! `runs.parquet`: one row per (run, scenario, estimator, step), in that order.
+//!
+//! Columns: `experiment, scenario, estimator, seed, step, t, theta_true,
+//! omega_true, z, u_cmd, u, theta_hat, omega_hat, p_tt, p_to, p_oo, nees, nis,
+//! status, run, reason`. `z` and `nis` are null off measurement/update steps;
+//! the estimate, covariance, torques and NEES are null on a `diverged` row; `reason`
+//! is null except on that row.
+
+use crate::{Context, TableError, finite};
+use estlab_sim::{Experiment, Outcome, RunOutput, RunTrace};
+use polars::prelude::*;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+/// The column names, in order.
+pub const COLUMNS: [&str; 21] = [
+    "experiment",
+    "scenario",
+    "estimator",
+    "seed",
+    "step",
+    "t",
+    "theta_true",
+    "omega_true",
+    "z",
+    "u_cmd",
+    "u",
+    "theta_hat",
+    "omega_hat",
+    "p_tt",
+    "p_to",
+    "p_oo",
+    "nees",
+    "nis",
+    "status",
+    "run",
+    "reason",
+];
+
+fn opt(v: &[f64]) -> Vec<Option<f64>> {
+    v.iter().map(|x| finite(*x)).collect()
+}
+
+/// The rows of one run's traces as a frame.
+pub fn frame(exp: &Experiment, out: &RunOutput) -> Result<DataFrame, TableError> {
+    let rows: usize = out.traces.iter().map(RunTrace::len).sum();
+    let mut experiment = Vec::with_capacity(rows);
+    let (mut scenario, mut estimator, mut status, mut reason) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut seed, mut run, mut step, mut t) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut theta_true, mut omega_true) = (Vec::with_capacity(rows), Vec::with_capacity(rows));
+    let (mut z, mut nis) = (Vec::with_capacity(rows), Vec::with_capacity(rows));
+    // Nullable floats: u_cmd, u, theta_hat, omega_hat, p_tt, p_to, p_oo, nees.
+    let mut nullable: [Vec<Option<f64>>; 8] = Default::default();
+    for tr in &out.traces {
+        let n = tr.len();
+        let sc = exp.scenarios[tr.scenario].name.as_str();
+        let es = exp.estimators[tr.estimator].label.as_str();
+        for i in 0..n {
+            experiment.push(exp.name.as_str());
+            scenario.push(sc);
+            estimator.push(es);
+            seed.push(tr.seed);
+            run.push(tr.run);
+            step.push(i as u64);
+            t.push(exp.time(i as u64));
+            status.push(tr.row_status(i));
+            reason.push(match &tr.outcome {
+                Outcome::Diverged { reason, .. } if i + 1 == n => Some(reason.as_str()),
+                _ => None,
+            });
+        }
+        theta_true.extend_from_slice(&tr.theta_true);
+        omega_true.extend_from_slice(&tr.omega_true);
+        z.extend_from_slice(&tr.z);
+        nis.extend_from_slice(&tr.nis);
+        let sources = [
+            &tr.u_cmd,
+            &tr.u,
+            &tr.theta_hat,
+            &tr.omega_hat,
+            &tr.p_tt,
+            &tr.p_to,
+            &tr.p_oo,
+            &tr.nees,
+        ];
+        for (dst, src) in nullable.iter_mut().zip(sources) {
+            dst.extend(opt(src));
+        }
+    }
+    let [u_cmd, u, theta_hat, omega_hat, p_tt, p_to, p_oo, nees] = nullable;
+    let columns = vec![
+        Column::new("experiment".into(), experiment),
+        Column::new("scenario".into(), scenario),
+        Column::new("estimator".into(), estimator),
+        Column::new("seed".into(), seed),
+        Column::new("step".into(), step),
+        Column::new("t".into(), t),
+        Column::new("theta_true".into(), theta_true),
+        Column::new("omega_true".into(), omega_true),
+        Column::new("z".into(), z),
+        Column::new("u_cmd".into(), u_cmd),
+        Column::new("u".into(), u),
+        Column::new("theta_hat".into(), theta_hat),
+        Column::new("omega_hat".into(), omega_hat),
+        Column::new("p_tt".into(), p_tt),
+        Column::new("p_to".into(), p_to),
+        Column::new("p_oo".into(), p_oo),
+        Column::new("nees".into(), nees),
+        Column::new("nis".into(), nis),
+        Column::new("status".into(), status),
+        Column::new("run".into(), run),
+        Column::new("reason".into(), reason),
+    ];
+    DataFrame::new(rows, columns).ctx(|| "building the runs frame".into())
+}
+
+/// Streams runs into a Parquet file, one row group per run.
+pub struct RunsWriter {
+    writer: Option<polars::io::parquet::write::BatchedWriter<File>>,
+    path: PathBuf,
+    rows: u64,
+}
+
+impl RunsWriter {
+    /// Writes to `path` (a staged temporary path).
+    pub fn create(path: &Path) -> Result<Self, TableError> {
+        Ok(Self {
+            writer: None,
+            path: path.to_path_buf(),
+            rows: 0,
+        })
+    }
+
+    /// Appends the rows of one run.
+    pub fn write(&mut self, exp: &Experiment, out: &RunOutput) -> Result<(), TableError> {
+        let df = frame(exp, out)?;
+        if self.writer.is_none() {
+            let file =
+                File::create(&self.path).ctx(|| format!("creating {}", self.path.display()))?;
+            let w = ParquetWriter::new(file)
+                .with_compression(ParquetCompression::Zstd(None))
+                .batched(df.schema())
+                .ctx(|| format!("starting {}", self.path.display()))?;
+            self.writer = Some(w);
+        }
+        if let Some(w) = self.writer.as_mut() {
+            w.write_batch(&df)
+                .ctx(|| format!("writing {}", self.path.display()))?;
+        }
+        self.rows += df.height() as u64;
+        Ok(())
+    }
+
+    /// Finishes the file; returns the rows written.
+    pub fn finish(self, exp: &Experiment) -> Result<u64, TableError> {
+        match self.writer {
+            Some(w) => {
+                w.finish()
+                    .ctx(|| format!("finishing {}", self.path.display()))?;
+            }
+            None => {
+                // No run at all: still write a valid, empty file with the schema.
+                let empty = RunOutput {
+                    run: 0,
+                    seed: 0,
+                    traces: Vec::new(),
+                };
+                let mut df = frame(exp, &empty)?;
+                let file =
+                    File::create(&self.path).ctx(|| format!("creating {}", self.path.display()))?;
+                ParquetWriter::new(file)
+                    .finish(&mut df)
+                    .ctx(|| format!("writing {}", self.path.display()))?;
+            }
+        }
+        Ok(self.rows)
+    }
+}
+
+/// Reads a `runs.parquet` back into runs, in file order.
+pub fn read(exp: &Experiment, path: &Path) -> Result<Vec<RunOutput>, TableError> {
+    let file = File::open(path).ctx(|| format!("opening {}", path.display()))?;
+    let df = ParquetReader::new(file)
+        .finish()
+        .ctx(|| format!("reading {}", path.display()))?;
+    let bad = |what: String| TableError::Mismatch(format!("{}: {what}", path.display()));
+    let s = |name: &str| -> Result<Vec<Option<String>>, TableError> {
+        let c = df
+            .column(name)
+            .ctx(|| format!("{}: column {name}", path.display()))?;
+        let ca = c
+            .str()
+            .ctx(|| format!("{}: column {name}", path.display()))?;
+        Ok(ca.iter().map(|v| v.map(str::to_string)).collect())
+    };
+    let u = |name: &str| -> Result<Vec<u64>, TableError> {
+        let c = df
+            .column(name)
+            .ctx(|| format!("{}: column {name}", path.display()))?;
+        Ok(c.u64()
+            .ctx(|| format!("{}: column {name}", path.display()))?
+            .iter()
+            .map(|v| v.unwrap_or(0))
+            .collect())
+    };
+    let f = |name: &str| -> Result<Vec<Option<f64>>, TableError> {
+        let c = df
+            .column(name)
+            .ctx(|| format!("{}: column {name}", path.display()))?;
+        Ok(c.f64()
+            .ctx(|| format!("{}: column {name}", path.display()))?
+            .iter()
+            .collect())
+    };
+    let (experiment, scenario, estimator, status, reason) = (
+        s("experiment")?,
+        s("scenario")?,
+        s("estimator")?,
+        s("status")?,
+        s("reason")?,
+    );
+    let (seed, run, step) = (u("seed")?, u("run")?, u("step")?);
+    let names = [
+        "theta_true",
+        "omega_true",
+        "z",
+        "u_cmd",
+        "u",
+        "theta_hat",
+        "omega_hat",
+        "p_tt",
+        "p_to",
+        "p_oo",
+        "nees",
+        "nis",
+    ];
+    let mut v: Vec<Vec<Option<f64>>> = Vec::new();
+    for n in names {
+        v.push(f(n)?);
+    }
+    let nan = |x: Option<f64>| x.unwrap_or(f64::NAN);
+    let mut outs: Vec<RunOutput> = Vec::new();
+    let mut i = 0;
+    let height = df.height();
+    while i < height {
+        if experiment[i].as_deref() != Some(exp.name.as_str()) {
+            return Err(bad(format!(
+                "row {i} belongs to experiment {:?}, not {}",
+                experiment[i], exp.name
+            )));
+        }
+        let sc = exp
+            .scenarios
+            .iter()
+            .position(|x| Some(x.name.as_str()) == scenario[i].as_deref());
+        let es = exp
+            .estimators
+            .iter()
+            .position(|x| Some(x.label.as_str()) == estimator[i].as_deref());
+        let (Some(sc), Some(es)) = (sc, es) else {
+            return Err(bad(format!(
+                "row {i}: scenario {:?} / estimator {:?} is not in the experiment file",
+                scenario[i], estimator[i]
+            )));
+        };
+        let mut tr = RunTrace {
+            scenario: sc,
+            estimator: es,
+            run: run[i],
+            seed: seed[i],
+            ..RunTrace::default()
+        };
+        let start = i;
+        while i < height
+            && run[i] == tr.run
+            && scenario[i] == scenario[start]
+            && estimator[i] == estimator[start]
+            && (i == start || step[i] == step[i - 1] + 1)
+        {
+            tr.theta_true.push(nan(v[0][i]));
+            tr.omega_true.push(nan(v[1][i]));
+            tr.z.push(v[2][i]);
+            tr.u_cmd.push(nan(v[3][i]));
+            tr.u.push(nan(v[4][i]));
+            tr.theta_hat.push(nan(v[5][i]));
+            tr.omega_hat.push(nan(v[6][i]));
+            tr.p_tt.push(nan(v[7][i]));
+            tr.p_to.push(nan(v[8][i]));
+            tr.p_oo.push(nan(v[9][i]));
+            tr.nees.push(nan(v[10][i]));
+            tr.nis.push(v[11][i]);
+            if status[i].as_deref() == Some("diverged") {
+                tr.outcome = Outcome::Diverged {
+                    step: step[i],
+                    t: exp.time(step[i]),
+                    reason: reason[i].clone().unwrap_or_default(),
+                };
+            }
+            i += 1;
+        }
+        match outs.last_mut() {
+            Some(o) if o.run == tr.run => o.traces.push(tr),
+            _ => outs.push(RunOutput {
+                run: tr.run,
+                seed: tr.seed,
+                traces: vec![tr],
+            }),
+        }
+    }
+    Ok(outs)
+}

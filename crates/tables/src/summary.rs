@@ -1,0 +1,976 @@
+//! The tables a reader acts on: `metrics.parquet`, `consistency.parquet`,
+//! `summary.csv`, `paired.csv` and `summary.md` (verdict first).
+
+use crate::collect::{Collector, MetricsRow};
+use crate::{Context, TableError, finite};
+use estlab_metrics::run::{RunMetrics, Windows};
+use estlab_metrics::stats::{MeanCi, mean_ci};
+use estlab_sim::{Experiment, Outcome};
+use polars::prelude::*;
+use std::fmt::Write as _;
+use std::fs::File;
+use std::path::Path;
+
+/// A per-run metric: its column name, unit, human label and accessor.
+#[derive(Debug, Clone, Copy)]
+pub struct MetricDef {
+    /// Column name.
+    pub name: &'static str,
+    /// Unit ("" for a share or a pure number).
+    pub unit: &'static str,
+    /// Human label.
+    pub label: &'static str,
+    /// Accessor.
+    pub get: fn(&RunMetrics) -> f64,
+}
+
+macro_rules! metric {
+    ($name:ident, $unit:expr, $label:expr) => {
+        MetricDef {
+            name: stringify!($name),
+            unit: $unit,
+            label: $label,
+            get: |m| m.$name,
+        }
+    };
+}
+
+/// Every per-run metric, in table order.
+pub const METRICS: [MetricDef; 21] = [
+    metric!(rmse_theta, "rad", "RMSE θ"),
+    metric!(rmse_omega, "rad/s", "RMSE ω"),
+    metric!(rmse_theta_pre, "rad", "RMSE θ before"),
+    metric!(rmse_omega_pre, "rad/s", "RMSE ω before"),
+    metric!(rmse_theta_post, "rad", "RMSE θ first 1 s after"),
+    metric!(rmse_omega_post, "rad/s", "RMSE ω first 1 s after"),
+    metric!(rmse_theta_rest, "rad", "RMSE θ rest"),
+    metric!(rmse_omega_rest, "rad/s", "RMSE ω rest"),
+    metric!(peak_omega_error, "rad/s", "peak |ω error| after"),
+    metric!(recovery_time, "s", "recovery time"),
+    metric!(convergence_time, "s", "convergence time"),
+    metric!(mean_nees, "", "mean NEES"),
+    metric!(mean_nis, "", "mean NIS"),
+    metric!(nees_above_share, "", "share NEES > χ²₂(0.95)"),
+    metric!(coverage_theta, "", "2σ coverage θ"),
+    metric!(coverage_omega, "", "2σ coverage ω"),
+    metric!(rms_torque, "N·m", "RMS torque"),
+    metric!(saturated_share, "", "share saturated"),
+    metric!(max_abs_theta, "rad", "max |θ|"),
+    MetricDef {
+        name: "stayed_up",
+        unit: "",
+        label: "stayed up",
+        get: |m| if m.stayed_up { 1.0 } else { 0.0 },
+    },
+    metric!(settling_time, "s", "settling time"),
+];
+
+/// Metrics compared pairwise against the baseline estimator.
+pub const PAIRED: [&str; 6] = [
+    "rmse_theta",
+    "rmse_omega",
+    "rmse_omega_post",
+    "peak_omega_error",
+    "recovery_time",
+    "mean_nees",
+];
+
+fn metric(name: &str) -> &'static MetricDef {
+    METRICS
+        .iter()
+        .find(|m| m.name == name)
+        .unwrap_or(&METRICS[0])
+}
+
+/// The across-run summary of one (scenario, estimator).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SummaryRow {
+    /// Scenario name.
+    pub scenario: String,
+    /// Estimator label.
+    pub estimator: String,
+    /// Runs.
+    pub runs: usize,
+    /// Completed runs (the metrics are over these).
+    pub completed: usize,
+    /// Diverged runs.
+    pub diverged: usize,
+    /// Mean and CI of every metric in [`METRICS`] order.
+    pub metrics: Vec<MeanCi>,
+    /// Time-averaged ANEES.
+    pub anees: f64,
+    /// ANEES band.
+    pub anees_band: (f64, f64),
+    /// Share of steps with ANEES in band: all, pre, post, rest.
+    pub anees_in_band: [f64; 4],
+    /// Time-averaged ANEES in the windows all, pre, post, rest.
+    pub anees_windows: [f64; 4],
+    /// Average ANIS.
+    pub anis: f64,
+    /// ANIS band.
+    pub anis_band: (f64, f64),
+    /// Share of update steps with ANIS in band: all, pre, post, rest.
+    pub anis_in_band: [f64; 4],
+}
+
+impl SummaryRow {
+    /// Mean of metric `name`.
+    pub fn mean(&self, name: &str) -> f64 {
+        METRICS
+            .iter()
+            .position(|m| m.name == name)
+            .map_or(f64::NAN, |i| self.metrics[i].mean)
+    }
+    fn ci(&self, name: &str) -> MeanCi {
+        METRICS.iter().position(|m| m.name == name).map_or(
+            MeanCi {
+                n: 0,
+                mean: f64::NAN,
+                half_width: f64::NAN,
+            },
+            |i| self.metrics[i],
+        )
+    }
+}
+
+/// A paired difference `estimator − baseline` over the seeds where both completed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PairedRow {
+    /// Scenario name.
+    pub scenario: String,
+    /// Estimator label.
+    pub estimator: String,
+    /// Baseline label.
+    pub baseline: String,
+    /// Metric name.
+    pub metric: &'static str,
+    /// Mean of the baseline over the paired seeds.
+    pub baseline_mean: f64,
+    /// Mean difference and its CI.
+    pub diff: MeanCi,
+}
+
+impl PairedRow {
+    /// Relative difference `Δ / baseline`.
+    pub fn relative(&self) -> f64 {
+        self.diff.mean / self.baseline_mean
+    }
+    /// Whether the 95 % CI excludes zero.
+    pub fn significant(&self) -> bool {
+        self.diff.lo() > 0.0 || self.diff.hi() < 0.0
+    }
+}
+
+/// All tables of an experiment.
+#[derive(Debug, Clone)]
+pub struct Tables {
+    /// Summary rows, scenario-major.
+    pub summary: Vec<SummaryRow>,
+    /// Paired comparisons.
+    pub paired: Vec<PairedRow>,
+    /// The baseline estimator of the paired comparisons.
+    pub baseline: usize,
+}
+
+/// The baseline: `ekf-analytic` if present, else the first estimator.
+pub fn baseline(exp: &Experiment) -> usize {
+    exp.estimators
+        .iter()
+        .position(|e| e.label == "ekf-analytic")
+        .unwrap_or(0)
+}
+
+fn windows(exp: &Experiment, s: usize) -> Windows {
+    Windows::new(
+        exp.steps as usize,
+        exp.dt,
+        exp.scenarios[s].disturbance_step().map(|d| d as usize),
+    )
+}
+
+/// Builds the summary and paired tables.
+pub fn tables(exp: &Experiment, c: &Collector) -> Tables {
+    let ne = exp.estimators.len();
+    let steps = exp.steps as usize;
+    let mut summary = Vec::new();
+    for (s, sc) in exp.scenarios.iter().enumerate() {
+        let w = windows(exp, s);
+        let ranges = [
+            Some(0..steps),
+            w.pre.clone(),
+            w.post.clone(),
+            w.rest.clone(),
+        ];
+        for (e, es) in exp.estimators.iter().enumerate() {
+            let rows: Vec<&MetricsRow> = c
+                .rows
+                .iter()
+                .filter(|r| r.scenario == s && r.estimator == e)
+                .collect();
+            let completed: Vec<&MetricsRow> = rows
+                .iter()
+                .copied()
+                .filter(|r| r.outcome == Outcome::Completed)
+                .collect();
+            let metrics = METRICS
+                .iter()
+                .map(|m| {
+                    mean_ci(
+                        &completed
+                            .iter()
+                            .map(|r| (m.get)(&r.metrics))
+                            .collect::<Vec<_>>(),
+                    )
+                })
+                .collect();
+            let cons = c.consistency(s, e);
+            let band = |b: Option<estlab_metrics::chi2::Band>| {
+                b.map_or((f64::NAN, f64::NAN), |b| (b.lo, b.hi))
+            };
+            let share = |f: &dyn Fn(std::ops::Range<usize>) -> f64| {
+                ranges
+                    .clone()
+                    .map(|r| r.map_or(f64::NAN, |r| if r.is_empty() { f64::NAN } else { f(r) }))
+            };
+            summary.push(SummaryRow {
+                scenario: sc.name.clone(),
+                estimator: es.label.clone(),
+                runs: rows.len(),
+                completed: completed.len(),
+                diverged: rows.len() - completed.len(),
+                metrics,
+                anees: cons.mean_anees(0..steps),
+                anees_band: band(cons.nees_band),
+                anees_in_band: share(&|r| cons.anees_in_band(r)),
+                anees_windows: share(&|r| cons.mean_anees(r)),
+                anis: cons.mean_anis(0..steps),
+                anis_band: band(cons.nis_band),
+                anis_in_band: share(&|r| cons.anis_in_band(r)),
+            });
+        }
+    }
+    let base = baseline(exp);
+    let mut paired = Vec::new();
+    for s in 0..exp.scenarios.len() {
+        for e in (0..ne).filter(|&e| e != base) {
+            for name in PAIRED {
+                let (diff, baseline_mean) = paired_diff(c, s, e, base, name);
+                paired.push(PairedRow {
+                    scenario: exp.scenarios[s].name.clone(),
+                    estimator: exp.estimators[e].label.clone(),
+                    baseline: exp.estimators[base].label.clone(),
+                    metric: metric(name).name,
+                    baseline_mean,
+                    diff,
+                });
+            }
+        }
+    }
+    Tables {
+        summary,
+        paired,
+        baseline: base,
+    }
+}
+
+/// The per-seed difference `a − b` of metric `name` in scenario `s`, over the
+/// seeds where both runs completed with a finite value; and the mean of `b` there.
+pub fn paired_diff(c: &Collector, s: usize, a: usize, b: usize, name: &str) -> (MeanCi, f64) {
+    let m = metric(name);
+    let pick = |e: usize| -> Vec<&MetricsRow> {
+        c.rows
+            .iter()
+            .filter(|r| r.scenario == s && r.estimator == e)
+            .collect()
+    };
+    let (rows_a, rows_b) = (pick(a), pick(b));
+    let (mut diffs, mut bases) = (Vec::new(), Vec::new());
+    for r in &rows_a {
+        let Some(q) = rows_b.iter().find(|q| q.run == r.run) else {
+            continue;
+        };
+        if r.outcome != Outcome::Completed || q.outcome != Outcome::Completed {
+            continue;
+        }
+        let (x, y) = ((m.get)(&r.metrics), (m.get)(&q.metrics));
+        if x.is_finite() && y.is_finite() {
+            diffs.push(x - y);
+            bases.push(y);
+        }
+    }
+    (mean_ci(&diffs), mean_ci(&bases).mean)
+}
+
+// ---------------------------------------------------------------------------
+// Frames and files
+// ---------------------------------------------------------------------------
+
+/// `metrics.parquet`: one row per (scenario, estimator, run).
+pub fn metrics_frame(exp: &Experiment, c: &Collector) -> Result<DataFrame, TableError> {
+    let n = c.rows.len();
+    let mut cols = vec![
+        Column::new("experiment".into(), vec![exp.name.as_str(); n]),
+        Column::new(
+            "scenario".into(),
+            c.rows
+                .iter()
+                .map(|r| exp.scenarios[r.scenario].name.as_str())
+                .collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "estimator".into(),
+            c.rows
+                .iter()
+                .map(|r| exp.estimators[r.estimator].label.as_str())
+                .collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "seed".into(),
+            c.rows.iter().map(|r| r.seed).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "run".into(),
+            c.rows.iter().map(|r| r.run).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "status".into(),
+            c.rows
+                .iter()
+                .map(|r| r.outcome.status())
+                .collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "diverged_t".into(),
+            c.rows
+                .iter()
+                .map(|r| match r.outcome {
+                    Outcome::Diverged { t, .. } => Some(t),
+                    _ => None,
+                })
+                .collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "reason".into(),
+            c.rows
+                .iter()
+                .map(|r| match &r.outcome {
+                    Outcome::Diverged { reason, .. } => Some(reason.as_str()),
+                    _ => None,
+                })
+                .collect::<Vec<_>>(),
+        ),
+    ];
+    for m in METRICS {
+        if m.name == "stayed_up" {
+            cols.push(Column::new(
+                m.name.into(),
+                c.rows
+                    .iter()
+                    .map(|r| r.metrics.stayed_up)
+                    .collect::<Vec<_>>(),
+            ));
+        } else {
+            cols.push(Column::new(
+                m.name.into(),
+                c.rows
+                    .iter()
+                    .map(|r| finite((m.get)(&r.metrics)))
+                    .collect::<Vec<_>>(),
+            ));
+        }
+    }
+    DataFrame::new(n, cols).ctx(|| "building the metrics frame".into())
+}
+
+/// `consistency.parquet`: per (scenario, estimator, step) ANEES, ANIS, bands, and
+/// the RMS errors across runs.
+pub fn consistency_frame(exp: &Experiment, c: &Collector) -> Result<DataFrame, TableError> {
+    let steps = exp.steps as usize;
+    let (mut sc, mut es, mut step, mut t) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut anees, mut anis, mut runs) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut nlo, mut nhi, mut ilo, mut ihi) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut rt, mut ro) = (Vec::new(), Vec::new());
+    for (s, scn) in exp.scenarios.iter().enumerate() {
+        for (e, est) in exp.estimators.iter().enumerate() {
+            let cons = c.consistency(s, e);
+            let (et, eo) = c.rmse_per_step(s, e);
+            for k in 0..steps {
+                sc.push(scn.name.as_str());
+                es.push(est.label.as_str());
+                step.push(k as u64);
+                t.push(exp.time(k as u64));
+                anees.push(finite(cons.anees[k]));
+                anis.push(cons.anis[k]);
+                runs.push(cons.runs as u64);
+                nlo.push(cons.nees_band.map(|b| b.lo));
+                nhi.push(cons.nees_band.map(|b| b.hi));
+                ilo.push(cons.nis_band.map(|b| b.lo));
+                ihi.push(cons.nis_band.map(|b| b.hi));
+                rt.push(finite(et[k]));
+                ro.push(finite(eo[k]));
+            }
+        }
+    }
+    let n = sc.len();
+    DataFrame::new(
+        n,
+        vec![
+            Column::new("scenario".into(), sc),
+            Column::new("estimator".into(), es),
+            Column::new("step".into(), step),
+            Column::new("t".into(), t),
+            Column::new("runs".into(), runs),
+            Column::new("anees".into(), anees),
+            Column::new("anees_band_lo".into(), nlo),
+            Column::new("anees_band_hi".into(), nhi),
+            Column::new("anis".into(), anis),
+            Column::new("anis_band_lo".into(), ilo),
+            Column::new("anis_band_hi".into(), ihi),
+            Column::new("rmse_theta".into(), rt),
+            Column::new("rmse_omega".into(), ro),
+        ],
+    )
+    .ctx(|| "building the consistency frame".into())
+}
+
+/// `summary.csv`: the required columns first, then every metric's mean and CI.
+pub fn summary_frame(t: &Tables) -> Result<DataFrame, TableError> {
+    let r = &t.summary;
+    let n = r.len();
+    let f = |g: &dyn Fn(&SummaryRow) -> f64| r.iter().map(|x| finite(g(x))).collect::<Vec<_>>();
+    let mut cols = vec![
+        Column::new(
+            "scenario".into(),
+            r.iter().map(|x| x.scenario.as_str()).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "estimator".into(),
+            r.iter().map(|x| x.estimator.as_str()).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "runs".into(),
+            r.iter().map(|x| x.runs as u64).collect::<Vec<_>>(),
+        ),
+        Column::new("rmse_theta".into(), f(&|x| x.mean("rmse_theta"))),
+        Column::new("rmse_omega".into(), f(&|x| x.mean("rmse_omega"))),
+        Column::new("anees".into(), f(&|x| x.anees)),
+        Column::new("anees_band_lo".into(), f(&|x| x.anees_band.0)),
+        Column::new("anees_band_hi".into(), f(&|x| x.anees_band.1)),
+        Column::new("anees_in_band_share".into(), f(&|x| x.anees_in_band[0])),
+        Column::new("anis".into(), f(&|x| x.anis)),
+        Column::new("anis_band_lo".into(), f(&|x| x.anis_band.0)),
+        Column::new("anis_band_hi".into(), f(&|x| x.anis_band.1)),
+        Column::new("anis_in_band_share".into(), f(&|x| x.anis_in_band[0])),
+        Column::new(
+            "diverged".into(),
+            r.iter().map(|x| x.diverged as u64).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "completed".into(),
+            r.iter().map(|x| x.completed as u64).collect::<Vec<_>>(),
+        ),
+    ];
+    for (i, w) in ["pre", "post", "rest"].iter().enumerate() {
+        cols.push(Column::new(
+            format!("anees_in_band_{w}").into(),
+            f(&|x| x.anees_in_band[i + 1]),
+        ));
+        cols.push(Column::new(
+            format!("anis_in_band_{w}").into(),
+            f(&|x| x.anis_in_band[i + 1]),
+        ));
+    }
+    for (i, m) in METRICS.iter().enumerate() {
+        if !matches!(m.name, "rmse_theta" | "rmse_omega") {
+            cols.push(Column::new(m.name.into(), f(&|x| x.metrics[i].mean)));
+        }
+        cols.push(Column::new(
+            format!("{}_ci95", m.name).into(),
+            f(&|x| x.metrics[i].half_width),
+        ));
+    }
+    DataFrame::new(n, cols).ctx(|| "building the summary frame".into())
+}
+
+/// `paired.csv`.
+pub fn paired_frame(t: &Tables) -> Result<DataFrame, TableError> {
+    let p = &t.paired;
+    let f = |g: &dyn Fn(&PairedRow) -> f64| p.iter().map(|x| finite(g(x))).collect::<Vec<_>>();
+    DataFrame::new(
+        p.len(),
+        vec![
+            Column::new(
+                "scenario".into(),
+                p.iter().map(|x| x.scenario.as_str()).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "estimator".into(),
+                p.iter().map(|x| x.estimator.as_str()).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "baseline".into(),
+                p.iter().map(|x| x.baseline.as_str()).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "metric".into(),
+                p.iter().map(|x| x.metric).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "pairs".into(),
+                p.iter().map(|x| x.diff.n as u64).collect::<Vec<_>>(),
+            ),
+            Column::new("baseline_mean".into(), f(&|x| x.baseline_mean)),
+            Column::new("diff_mean".into(), f(&|x| x.diff.mean)),
+            Column::new("diff_ci_lo".into(), f(&|x| x.diff.lo())),
+            Column::new("diff_ci_hi".into(), f(&|x| x.diff.hi())),
+            Column::new("relative".into(), f(&|x| x.relative())),
+            Column::new(
+                "significant".into(),
+                p.iter().map(|x| x.significant()).collect::<Vec<_>>(),
+            ),
+        ],
+    )
+    .ctx(|| "building the paired frame".into())
+}
+
+/// Writes a frame as Parquet.
+pub fn write_parquet(df: &mut DataFrame, path: &Path) -> Result<(), TableError> {
+    let file = File::create(path).ctx(|| format!("creating {}", path.display()))?;
+    ParquetWriter::new(file)
+        .with_compression(ParquetCompression::Zstd(None))
+        .finish(df)
+        .ctx(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+/// Writes a frame as CSV with a header.
+pub fn write_csv(df: &mut DataFrame, path: &Path) -> Result<(), TableError> {
+    let mut file = File::create(path).ctx(|| format!("creating {}", path.display()))?;
+    CsvWriter::new(&mut file)
+        .include_header(true)
+        .finish(df)
+        .ctx(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------
+// Markdown
+// ---------------------------------------------------------------------------
+
+/// A signed number for prose.
+struct Num(f64);
+
+impl std::fmt::Display for Num {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let s = num(self.0);
+        if f.sign_plus() && self.0 >= 0.0 {
+            write!(f, "+{s}")
+        } else {
+            f.write_str(&s)
+        }
+    }
+}
+
+/// A number for a table: 3–4 significant digits, `—` when undefined.
+pub fn num(v: f64) -> String {
+    if !v.is_finite() {
+        return "—".into();
+    }
+    let a = v.abs();
+    if a == 0.0 {
+        "0".into()
+    } else if a >= 100.0 {
+        format!("{v:.1}")
+    } else if a >= 10.0 {
+        format!("{v:.2}")
+    } else if a >= 0.1 {
+        format!("{v:.3}")
+    } else if a >= 0.001 {
+        format!("{v:.4}")
+    } else {
+        format!("{v:.2e}")
+    }
+}
+
+fn pct(v: f64) -> String {
+    if v.is_finite() {
+        format!("{:.0} %", 100.0 * v)
+    } else {
+        "—".into()
+    }
+}
+
+fn ci(m: &MeanCi) -> String {
+    if m.half_width.is_finite() {
+        format!("{} ± {}", num(m.mean), num(m.half_width))
+    } else {
+        num(m.mean)
+    }
+}
+
+/// Share of steps in band outside the disturbance (pre and rest, weighted by
+/// length), or over the whole run without one.
+fn quiet_share(exp: &Experiment, s: usize, r: &SummaryRow) -> f64 {
+    let w = windows(exp, s);
+    match (w.pre, w.rest) {
+        (Some(pre), Some(rest)) => {
+            let (a, b) = (pre.len() as f64, rest.len() as f64);
+            let (x, y) = (r.anees_in_band[1], r.anees_in_band[3]);
+            match (x.is_finite(), y.is_finite()) {
+                (true, true) => (x * a + y * b) / (a + b),
+                (true, false) => x,
+                (false, true) => y,
+                _ => f64::NAN,
+            }
+        }
+        _ => r.anees_in_band[0],
+    }
+}
+
+/// Time-averaged ANEES outside the disturbance (pre and rest), or over the run.
+fn quiet_anees(exp: &Experiment, s: usize, r: &SummaryRow) -> f64 {
+    let w = windows(exp, s);
+    match (w.pre, w.rest) {
+        (Some(pre), Some(rest)) => {
+            let (a, b) = (pre.len() as f64, rest.len() as f64);
+            let (x, y) = (r.anees_windows[1], r.anees_windows[3]);
+            match (x.is_finite(), y.is_finite()) {
+                (true, true) => (x * a + y * b) / (a + b),
+                (true, false) => x,
+                (false, true) => y,
+                _ => f64::NAN,
+            }
+        }
+        _ => r.anees_windows[0],
+    }
+}
+
+/// The share of quiet steps in band above which a filter is called consistent.
+pub const CONSISTENT_SHARE: f64 = 0.9;
+
+/// The generated verdict: best estimator per metric, consistency, the cost of
+/// naive differencing, divergences. Plain statements of the numbers.
+pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
+    let mut out = String::new();
+    for (s, sc) in exp.scenarios.iter().enumerate() {
+        let rows: Vec<&SummaryRow> = t.summary.iter().filter(|r| r.scenario == sc.name).collect();
+        let _ = write!(out, "**{}**", sc.name);
+        if !sc.description.is_empty() {
+            let _ = write!(out, " ({})", sc.description.trim_end_matches('.'));
+        }
+        out.push_str(". ");
+        for (metric, what) in [
+            ("rmse_omega", "velocity error"),
+            ("rmse_theta", "angle error"),
+        ] {
+            let mut ranked: Vec<&&SummaryRow> =
+                rows.iter().filter(|r| r.mean(metric).is_finite()).collect();
+            ranked.sort_by(|a, b| a.mean(metric).total_cmp(&b.mean(metric)));
+            let Some(best) = ranked.first() else { continue };
+            let unit = self::metric(metric).unit;
+            let _ = write!(
+                out,
+                "Lowest {what}: `{}` (RMSE {} {unit})",
+                best.estimator,
+                num(best.mean(metric))
+            );
+            let idx = |label: &str| {
+                exp.estimators
+                    .iter()
+                    .position(|e| e.label == label)
+                    .unwrap_or(0)
+            };
+            let mut others = Vec::new();
+            for other in ranked.iter().skip(1) {
+                let (d, base) =
+                    paired_diff(c, s, idx(&other.estimator), idx(&best.estimator), metric);
+                let verdict = if d.mean.abs() <= 1e-9 * base.abs() {
+                    "identical up to round-off".to_string()
+                } else if !d.half_width.is_finite() {
+                    String::new()
+                } else if d.lo() > 0.0 {
+                    format!("[{}, {}], beyond noise", num(d.lo()), num(d.hi()))
+                } else {
+                    format!("[{}, {}], within noise", num(d.lo()), num(d.hi()))
+                };
+                let rel = if base == 0.0 || d.mean.abs() <= 1e-9 * base.abs() {
+                    String::new()
+                } else {
+                    let r = 100.0 * d.mean / base;
+                    if r.abs() >= 1.0 {
+                        format!(" ({r:+.1} %)")
+                    } else {
+                        format!(" ({r:+.3} %)")
+                    }
+                };
+                others.push(format!(
+                    "`{}` {:+}{rel} {verdict}",
+                    other.estimator,
+                    Num(d.mean)
+                ));
+            }
+            if !others.is_empty() {
+                let _ = write!(out, "; paired differences: {}", others.join("; "));
+            }
+            out.push_str(". ");
+        }
+        // Consistency.
+        let (mut ok, mut low, mut high) = (Vec::new(), Vec::new(), Vec::new());
+        for r in &rows {
+            let share = quiet_share(exp, s, r);
+            let quiet = quiet_anees(exp, s, r);
+            let label = format!(
+                "`{}` ({} of steps in band, ANEES {})",
+                r.estimator,
+                pct(share),
+                num(quiet)
+            );
+            if share >= CONSISTENT_SHARE {
+                ok.push(label);
+            } else if quiet < r.anees_band.0 {
+                low.push(label);
+            } else {
+                high.push(label);
+            }
+        }
+        let window = if sc.disturbance_step().is_some() {
+            "outside the first second after the disturbance"
+        } else {
+            "over the run"
+        };
+        let band = rows
+            .first()
+            .map(|r| format!("[{}, {}]", num(r.anees_band.0), num(r.anees_band.1)))
+            .unwrap_or_default();
+        let _ = write!(
+            out,
+            "Consistency (ANEES in its 95 % band {band} on ≥ {:.0} % of steps {window}): ",
+            100.0 * CONSISTENT_SHARE
+        );
+        let list = |v: &Vec<String>| {
+            if v.is_empty() {
+                "none".to_string()
+            } else {
+                v.join(", ")
+            }
+        };
+        let _ = write!(
+            out,
+            "consistent: {}; conservative (ANEES below the band): {}; overconfident or biased (above it): {}. ",
+            list(&ok),
+            list(&low),
+            list(&high)
+        );
+        // Naive differencing.
+        if let Some(naive) = rows.iter().find(|r| r.estimator == "naive-diff") {
+            let best = rows
+                .iter()
+                .filter(|r| r.estimator != "naive-diff")
+                .min_by(|a, b| a.mean("rmse_omega").total_cmp(&b.mean("rmse_omega")));
+            if let Some(best) = best {
+                let ratio = naive.mean("rmse_omega") / best.mean("rmse_omega");
+                let _ = write!(
+                    out,
+                    "Naive differencing costs {}× the velocity error of `{}` ({} vs {} rad/s). ",
+                    num(ratio),
+                    best.estimator,
+                    num(naive.mean("rmse_omega")),
+                    num(best.mean("rmse_omega"))
+                );
+            }
+        }
+        let diverged: Vec<String> = rows
+            .iter()
+            .filter(|r| r.diverged > 0)
+            .map(|r| format!("`{}` {} of {}", r.estimator, r.diverged, r.runs))
+            .collect();
+        if diverged.is_empty() {
+            out.push_str("No run diverged.");
+        } else {
+            let _ = write!(
+                out,
+                "Diverged runs: {} (their metrics are left out of the means).",
+                diverged.join(", ")
+            );
+        }
+        out.push_str("\n\n");
+    }
+    out
+}
+
+/// The error and consistency tables in Markdown (also printed to the terminal).
+pub fn markdown_tables(exp: &Experiment, t: &Tables) -> String {
+    let mut out = String::new();
+    for sc in &exp.scenarios {
+        let rows: Vec<&SummaryRow> = t.summary.iter().filter(|r| r.scenario == sc.name).collect();
+        let has_dist = sc.disturbance_step().is_some();
+        let _ = writeln!(
+            out,
+            "### {} — error and control (mean ± 95 % CI over completed runs)\n",
+            sc.name
+        );
+        out.push_str("| estimator | runs | diverged | RMSE θ (rad) | RMSE ω (rad/s) |");
+        if has_dist {
+            out.push_str(" RMSE ω 1 s after (rad/s) | peak ω err (rad/s) | recovery (s) |");
+        }
+        out.push_str(
+            " 2σ cov. θ | 2σ cov. ω | RMS u (N·m) | saturated |\n|---|---:|---:|---:|---:|",
+        );
+        if has_dist {
+            out.push_str("---:|---:|---:|");
+        }
+        out.push_str("---:|---:|---:|---:|\n");
+        for r in &rows {
+            let _ = write!(
+                out,
+                "| `{}` | {} | {} | {} | {} |",
+                r.estimator,
+                r.runs,
+                r.diverged,
+                ci(&r.ci("rmse_theta")),
+                ci(&r.ci("rmse_omega"))
+            );
+            if has_dist {
+                let _ = write!(
+                    out,
+                    " {} | {} | {} |",
+                    ci(&r.ci("rmse_omega_post")),
+                    ci(&r.ci("peak_omega_error")),
+                    ci(&r.ci("recovery_time"))
+                );
+            }
+            let _ = writeln!(
+                out,
+                " {} | {} | {} | {} |",
+                pct(r.mean("coverage_theta")),
+                pct(r.mean("coverage_omega")),
+                num(r.mean("rms_torque")),
+                pct(r.mean("saturated_share"))
+            );
+        }
+        let n = rows.first().map_or(0, |r| r.completed);
+        let _ = writeln!(
+            out,
+            "\n### {} — consistency (Monte-Carlo over {n} completed runs)\n",
+            sc.name
+        );
+        if has_dist {
+            out.push_str("| estimator | ANEES | 95 % band | in band: before | first 1 s after | rest | ANIS | 95 % band | in band |\n|---|---:|---|---:|---:|---:|---:|---|---:|\n");
+        } else {
+            out.push_str("| estimator | ANEES | 95 % band | in band | ANIS | 95 % band | in band |\n|---|---:|---|---:|---:|---|---:|\n");
+        }
+        for r in &rows {
+            let band = |b: (f64, f64)| format!("[{}, {}]", num(b.0), num(b.1));
+            if has_dist {
+                let _ = writeln!(
+                    out,
+                    "| `{}` | {} | {} | {} | {} | {} | {} | {} | {} |",
+                    r.estimator,
+                    num(r.anees),
+                    band(r.anees_band),
+                    pct(r.anees_in_band[1]),
+                    pct(r.anees_in_band[2]),
+                    pct(r.anees_in_band[3]),
+                    num(r.anis),
+                    band(r.anis_band),
+                    pct(r.anis_in_band[0])
+                );
+            } else {
+                let _ = writeln!(
+                    out,
+                    "| `{}` | {} | {} | {} | {} | {} | {} |",
+                    r.estimator,
+                    num(r.anees),
+                    band(r.anees_band),
+                    pct(r.anees_in_band[0]),
+                    num(r.anis),
+                    band(r.anis_band),
+                    pct(r.anis_in_band[0])
+                );
+            }
+        }
+        out.push('\n');
+    }
+    out
+}
+
+fn paired_markdown(t: &Tables) -> String {
+    let mut out = String::new();
+    let Some(first) = t.paired.first() else {
+        return out;
+    };
+    let _ = writeln!(
+        out,
+        "Per-seed differences `estimator − {}` (all estimators share their random numbers), mean with 95 % CI; “yes” where the interval excludes 0.\n",
+        first.baseline
+    );
+    out.push_str("| scenario | estimator | metric | baseline mean | Δ mean [95 % CI] | relative | beyond noise |\n|---|---|---|---:|---|---:|---|\n");
+    for p in &t.paired {
+        let m = metric(p.metric);
+        let unit = if m.unit.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", m.unit)
+        };
+        let _ = writeln!(
+            out,
+            "| {} | `{}` | {}{} | {} | {} [{}, {}] | {} | {} |",
+            p.scenario,
+            p.estimator,
+            m.label,
+            unit,
+            num(p.baseline_mean),
+            num(p.diff.mean),
+            num(p.diff.lo()),
+            num(p.diff.hi()),
+            if p.relative().is_finite() {
+                format!("{:+.1} %", 100.0 * p.relative())
+            } else {
+                "—".into()
+            },
+            if p.significant() { "yes" } else { "no" }
+        );
+    }
+    out
+}
+
+/// The whole `summary.md`.
+pub fn summary_markdown(
+    exp: &Experiment,
+    c: &Collector,
+    t: &Tables,
+    command: &str,
+    plots: &[String],
+) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "# {} — summary\n\n{}\n", exp.name, exp.description);
+    let _ = writeln!(
+        out,
+        "{} runs × {} scenario(s) × {} estimators, {} s at {} Hz (sensor every {} steps), seed {}.\n",
+        exp.runs,
+        exp.scenarios.len(),
+        exp.estimators.len(),
+        num(exp.steps as f64 * exp.dt),
+        num(1.0 / exp.dt),
+        exp.scenarios.first().map_or(0, |s| s.sensor.every),
+        exp.seed
+    );
+    out.push_str("## Verdict\n\n");
+    out.push_str(&verdict(exp, c, t));
+    out.push_str("## Tables\n\nUnits: rad, rad/s, s, N·m. Coverage: share of steps with the error inside the filter's own ±2σ (≈ 95 % for an honest filter). Windows: before the disturbance, its first second, the rest.\n\n");
+    out.push_str(&markdown_tables(exp, t));
+    out.push_str("### Paired comparisons\n\n");
+    out.push_str(&paired_markdown(t));
+    if !plots.is_empty() {
+        out.push_str("\n## Plots\n\n");
+        for p in plots {
+            let _ = writeln!(out, "![{p}]({p})\n");
+        }
+    }
+    let _ = writeln!(
+        out,
+        "## Reproduce\n\n```sh\n{command}\n```\n\nPer-step data: `data/{0}/runs.parquet`; per-run metrics: `data/{0}/metrics.parquet`; ANEES/ANIS per step: `data/{0}/consistency.parquet`; all columns of this table: `reports/{0}/summary.csv`, `reports/{0}/paired.csv`.",
+        exp.name
+    );
+    out
+}

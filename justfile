@@ -1,0 +1,53 @@
+# estlab — run `just --list` for the recipes. Everything builds with the one
+# release profile, so run, test and bench share their artifacts.
+
+# Run an experiment from experiments/NAME.yaml (extra flags go to estlab)
+experiment NAME *ARGS:
+    cargo run --release -- experiment {{NAME}} {{ARGS}}
+
+# Run the whole test suite (the README's test command)
+test:
+    cargo test --workspace --release
+
+# Run every criterion benchmark (HTML report: target/criterion/report/index.html)
+bench:
+    cargo bench --workspace
+
+# Run the step benchmark briefly (under 3 minutes)
+bench-quick:
+    cargo bench --bench step -- --quick
+
+# Write reports/bench/README.md from criterion's latest estimates
+bench-report:
+    python3 benches/report.py
+
+# Open the recordings of an experiment in the Rerun viewer
+view NAME:
+    #!/usr/bin/env bash
+    set -euo pipefail
+    if ! command -v rerun >/dev/null; then
+        echo "The Rerun viewer is not installed. Install the version matching estlab's SDK:"
+        echo "    pip install rerun-sdk==0.36.3        (or: cargo install rerun-cli --version 0.36.3 --locked)"
+        exit 1
+    fi
+    shopt -s nullglob
+    files=(reports/{{NAME}}/recordings/*.rrd reports/{{NAME}}/summary.rrd)
+    if [ ${#files[@]} -eq 0 ]; then
+        echo "No recordings in reports/{{NAME}}/: run \`just experiment {{NAME}}\` first."
+        exit 1
+    fi
+    rerun "${files[@]}"
+
+# Render a screenshot of the first kick recording into reports/screenshots/
+screenshot:
+    #!/usr/bin/env bash
+    set -euo pipefail
+    command -v rerun >/dev/null || { echo "needs the viewer: pip install rerun-sdk==0.36.3"; exit 1; }
+    test -f reports/kick/recordings/kick_seed2026.rrd || cargo run --release -- experiment kick --quiet
+    mkdir -p reports/screenshots
+    rerun --headless --window-size 1400x900 --screenshot-to reports/screenshots/kick.png reports/kick/recordings/kick_seed2026.rrd
+
+# Format and lint (clippy with warnings as errors)
+lint:
+    cargo fmt --all -- --check
+    cargo clippy --workspace --all-targets -- -D warnings

@@ -1,0 +1,4 @@
+# expect: missing field `description`
+runs: 3
+scenarios:
+  - name: a

@@ -1,0 +1,7 @@
+# expect: unknown-estimator.yaml:5:5: estimators[1].name: unknown estimator `kalman` (known: ekf-analytic, ekf-fd, ukf, naive-diff)
+description: an estimator that does not exist
+estimators:
+  - ukf
+  - name: kalman
+scenarios:
+  - name: a

@@ -1,0 +1,5 @@
+# expect: unknown-field.yaml:3:1: unknown field `estimater`
+description: typo in a field name
+estimater: [ukf]
+scenarios:
+  - name: a

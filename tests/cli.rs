@@ -1,0 +1,292 @@
+//! The real binary, end to end, on a small kick experiment.
+
+use polars::prelude::*;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const SMALL_KICK: &str = r#"
+description: A small kick experiment for the integration tests.
+runs: 4
+seed: 77
+duration_s: 3.0
+scenarios:
+  - name: kick
+    events:
+      - kick: { t: 1.5, delta_omega: 2.2 }
+"#;
+
+fn estlab(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_estlab"))
+        .args(args)
+        .output()
+        .expect("the estlab binary runs")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("estlab-cli-{name}-{}", std::process::id()));
+    let _ = fs::remove_dir_all(&dir);
+    fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn run_ok(args: &[&str]) {
+    let out = estlab(args);
+    assert!(
+        out.status.success(),
+        "estlab {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn read(path: &Path) -> DataFrame {
+    ParquetReader::new(fs::File::open(path).unwrap())
+        .finish()
+        .unwrap()
+}
+
+fn experiment_file(dir: &Path) -> PathBuf {
+    let p = dir.join("small-kick.yaml");
+    fs::write(&p, SMALL_KICK).unwrap();
+    p
+}
+
+#[test]
+fn kick_outputs_have_the_contracted_shape_and_are_reproducible() {
+    let dir = scratch("shape");
+    let file = experiment_file(&dir);
+    let file = file.to_str().unwrap();
+    let one = dir.join("one");
+    let two = dir.join("two");
+    run_ok(&[
+        "experiment",
+        file,
+        "--out",
+        one.to_str().unwrap(),
+        "--threads",
+        "1",
+        "--quiet",
+        "--record",
+        "none",
+    ]);
+    run_ok(&[
+        "experiment",
+        file,
+        "--out",
+        two.to_str().unwrap(),
+        "--threads",
+        "2",
+        "--quiet",
+        "--record",
+        "none",
+    ]);
+
+    let runs = read(&one.join("data/small-kick/runs.parquet"));
+    let expected = [
+        "experiment",
+        "scenario",
+        "estimator",
+        "seed",
+        "step",
+        "t",
+        "theta_true",
+        "omega_true",
+        "z",
+        "u_cmd",
+        "u",
+        "theta_hat",
+        "omega_hat",
+        "p_tt",
+        "p_to",
+        "p_oo",
+        "nees",
+        "nis",
+        "status",
+    ];
+    let names: Vec<String> = runs
+        .get_column_names()
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    assert_eq!(&names[..expected.len()], &expected[..], "column order");
+    // 4 runs × 4 estimators × 150 steps.
+    assert_eq!(runs.height(), 4 * 4 * 150);
+    let step = runs.column("step").unwrap().u64().unwrap().clone();
+    let z = runs.column("z").unwrap().f64().unwrap().clone();
+    for (k, z) in step.iter().zip(z.iter()) {
+        assert_eq!(z.is_some(), k.unwrap() % 5 == 0, "z on step {k:?}");
+    }
+    let nis = runs.column("nis").unwrap().f64().unwrap().clone();
+    assert_eq!(
+        nis.null_count(),
+        z.null_count(),
+        "NIS exactly on update steps"
+    );
+    let u = runs.column("u").unwrap().f64().unwrap().clone();
+    assert!(
+        u.iter().all(|u| u.unwrap().abs() <= 15.0),
+        "applied torque within the limit"
+    );
+    let status = runs.column("status").unwrap().str().unwrap().clone();
+    assert!(status.iter().all(|s| s == Some("ok")));
+
+    // Bit-identical for 1 and 2 threads, every table.
+    let other = read(&two.join("data/small-kick/runs.parquet"));
+    assert!(
+        runs.equals_missing(&other),
+        "runs.parquet differs between 1 and 2 threads"
+    );
+    for f in [
+        "data/small-kick/metrics.parquet",
+        "data/small-kick/consistency.parquet",
+    ] {
+        assert!(
+            read(&one.join(f)).equals_missing(&read(&two.join(f))),
+            "{f} differs between 1 and 2 threads"
+        );
+    }
+    for f in [
+        "reports/small-kick/summary.csv",
+        "reports/small-kick/paired.csv",
+        "reports/small-kick/summary.md",
+    ] {
+        assert_eq!(
+            fs::read(one.join(f)).unwrap(),
+            fs::read(two.join(f)).unwrap(),
+            "{f} differs between 1 and 2 threads"
+        );
+    }
+    let metrics = read(&one.join("data/small-kick/metrics.parquet"));
+    assert_eq!(metrics.height(), 4 * 4);
+
+    // Shards + aggregate give the same rows and tables.
+    let sharded = dir.join("sharded");
+    let s = sharded.to_str().unwrap();
+    run_ok(&[
+        "experiment",
+        file,
+        "--out",
+        s,
+        "--shard",
+        "1/2",
+        "--quiet",
+        "--record",
+        "none",
+    ]);
+    run_ok(&[
+        "experiment",
+        file,
+        "--out",
+        s,
+        "--shard",
+        "2/2",
+        "--quiet",
+        "--record",
+        "none",
+    ]);
+    run_ok(&["aggregate", file, "--out", s, "--quiet"]);
+    assert!(
+        runs.equals_missing(&read(&sharded.join("data/small-kick/runs.parquet"))),
+        "sharded runs.parquet differs"
+    );
+    for f in [
+        "data/small-kick/metrics.parquet",
+        "data/small-kick/consistency.parquet",
+    ] {
+        assert!(
+            read(&one.join(f)).equals_missing(&read(&sharded.join(f))),
+            "{f} differs after sharding"
+        );
+    }
+    assert_eq!(
+        fs::read(one.join("reports/small-kick/summary.csv")).unwrap(),
+        fs::read(sharded.join("reports/small-kick/summary.csv")).unwrap(),
+        "summary.csv differs after sharding"
+    );
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn summary_has_the_required_columns_and_a_verdict() {
+    let dir = scratch("summary");
+    let file = experiment_file(&dir);
+    let out = dir.join("out");
+    run_ok(&[
+        "experiment",
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+        "--record",
+        "none",
+    ]);
+    let csv = fs::read_to_string(out.join("reports/small-kick/summary.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let required = [
+        "scenario",
+        "estimator",
+        "runs",
+        "rmse_theta",
+        "rmse_omega",
+        "anees",
+        "anees_band_lo",
+        "anees_band_hi",
+        "anees_in_band_share",
+        "anis",
+        "anis_band_lo",
+        "anis_band_hi",
+        "anis_in_band_share",
+        "diverged",
+    ];
+    assert_eq!(&header[..required.len()], &required[..]);
+    assert_eq!(
+        csv.lines().count(),
+        1 + 4,
+        "one row per (scenario, estimator)"
+    );
+    let md = fs::read_to_string(out.join("reports/small-kick/summary.md")).unwrap();
+    let verdict = md.find("## Verdict").unwrap();
+    let tables = md.find("## Tables").unwrap();
+    let reproduce = md.find("## Reproduce").unwrap();
+    assert!(
+        verdict < tables && tables < reproduce,
+        "verdict first, then tables, then how to reproduce"
+    );
+    for plot in [
+        "anees_kick.svg",
+        "omega_error_kick.svg",
+        "rmse_omega_kick.svg",
+    ] {
+        assert!(md.contains(plot), "summary links {plot}");
+        let svg = fs::read_to_string(out.join("reports/small-kick").join(plot)).unwrap();
+        assert!(
+            svg.starts_with("<svg") && svg.contains("polyline") || svg.contains("rect"),
+            "{plot} draws something"
+        );
+    }
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_input_exits_2_and_names_the_file_and_field() {
+    let dir = scratch("bad");
+    let bad = dir.join("bad.yaml");
+    fs::write(
+        &bad,
+        "description: x\nrates:\n  sensor_hz: 7\nscenarios:\n  - name: a\n",
+    )
+    .unwrap();
+    let out = estlab(&["validate", bad.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(
+            "bad.yaml:3:3: rates.sensor_hz: 7 Hz does not divide the filter rate of 50 Hz"
+        ),
+        "{err}"
+    );
+    let out = estlab(&["experiment", "no-such-experiment"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no experiment `no-such-experiment`"));
+    fs::remove_dir_all(&dir).unwrap();
+}
