@@ -1,0 +1,121 @@
+//! Recordings read back by an independent reader: the pinned `rerun-sdk`
+//! Python package (`rerun.experimental.RrdReader`) and `rerun rrd verify`.
+//!
+//! Without that package the test says it is skipped; with
+//! `ESTLAB_REQUIRE_RRD_READER=1` (set by `.ci/run`) it is required.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const SMALL: &str = r#"
+description: Two scenarios, three runs, for the recording tests.
+runs: 3
+seed: 40
+duration_s: 2.0
+scenarios:
+  - name: kick
+    events:
+      - kick: { t: 1.0, delta_omega: 2.2 }
+  - name: blind
+    events:
+      - dropout: { start: 0.5, end: 1.2 }
+"#;
+
+fn reader_available() -> bool {
+    let ok = Command::new("python3")
+        .args([
+            "-c",
+            "import rerun, rerun.experimental; assert rerun.__version__ == '0.36.3'",
+        ])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        if std::env::var("ESTLAB_REQUIRE_RRD_READER").is_ok_and(|v| v == "1") {
+            panic!("rerun-sdk 0.36.3 is required: pip install \"rerun-sdk[catalog]==0.36.3\"");
+        }
+        eprintln!(
+            "skipped: the recording reader needs `pip install \"rerun-sdk[catalog]==0.36.3\"`"
+        );
+    }
+    ok
+}
+
+fn run(dir: &Path, out: &Path) {
+    let file = dir.join("rec-small.yaml");
+    fs::write(&file, SMALL).unwrap();
+    let status = Command::new(env!("CARGO_BIN_EXE_estlab"))
+        .args([
+            "experiment",
+            file.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+            "--record",
+            "all",
+        ])
+        .status()
+        .unwrap();
+    assert!(status.success());
+}
+
+fn python(args: &[&str]) {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/read_rrd.py");
+    let out = Command::new("python3")
+        .arg(script)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "read_rrd.py {args:?} failed:\n{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn recordings_read_back_match_the_parquet_data_and_are_reproducible() {
+    if !reader_available() {
+        return;
+    }
+    let dir: PathBuf = std::env::temp_dir().join(format!("estlab-rec-{}", std::process::id()));
+    let _ = fs::remove_dir_all(&dir);
+    fs::create_dir_all(&dir).unwrap();
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    run(&dir, &a);
+    run(&dir, &b);
+    let reports = a.join("reports/rec-small");
+    let runs = a.join("data/rec-small/runs.parquet");
+    python(&[
+        "check",
+        reports.to_str().unwrap(),
+        runs.to_str().unwrap(),
+        "rec-small",
+        "5",
+    ]);
+    python(&[
+        "compare",
+        reports.to_str().unwrap(),
+        b.join("reports/rec-small").to_str().unwrap(),
+    ]);
+    let mut files: Vec<PathBuf> = fs::read_dir(reports.join("recordings"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.push(reports.join("summary.rrd"));
+    assert_eq!(files.len(), 2 * 3 + 1);
+    let verify = Command::new("rerun")
+        .arg("rrd")
+        .arg("verify")
+        .args(&files)
+        .env("RERUN_ANALYTICS", "false")
+        .output()
+        .unwrap();
+    assert!(
+        verify.status.success(),
+        "rerun rrd verify failed: {}",
+        String::from_utf8_lossy(&verify.stderr)
+    );
+    fs::remove_dir_all(&dir).unwrap();
+}
