@@ -18,6 +18,7 @@ const RUNS: usize = 200;
 const STEPS: usize = 500;
 
 #[test]
+#[allow(clippy::needless_range_loop)] // k indexes steps across several arrays
 fn anees_of_kalman_equivalent_filters_lies_in_the_chi2_band() {
     let model = LinearModel::small_angle_pendulum(&PendulumParams::default(), DT);
     let q = white_accel_q(0.05, DT);

@@ -94,10 +94,10 @@ fn rgba([r, g, b]: [u8; 3], a: u8) -> rerun::Color {
     rerun::Color::from_unmultiplied_rgba(r, g, b, a)
 }
 
-/// A lighter version of a colour, for bands.
+/// A lighter (translucent) version of a colour, for bands: it reads as lighter
+/// on the viewer's dark background and keeps the estimator's hue.
 fn light(c: [u8; 3]) -> rerun::Color {
-    let mix = |v: u8| ((u16::from(v) + 2 * 255) / 3) as u8;
-    rgba([mix(c[0]), mix(c[1]), mix(c[2])], 255)
+    rgba(c, 110)
 }
 
 /// The layout every run recording opens on: the four time series stacked on the
@@ -237,7 +237,8 @@ fn steps_of(n: usize) -> Vec<i64> {
 /// A sampled 2σ ellipse of the covariance `[[a, b], [b, c]]` around `(x, y)`:
 /// `x + 2·L·[cos φ, sin φ]` with `L` the Cholesky factor.
 pub fn ellipse(x: f64, y: f64, a: f64, b: f64, c: f64) -> Vec<[f32; 2]> {
-    if !(a > 0.0) || !(a * c - b * b > 0.0) {
+    let positive_definite = a > 0.0 && a * c - b * b > 0.0;
+    if !positive_definite {
         return Vec::new();
     }
     let l11 = a.sqrt();
@@ -427,7 +428,7 @@ fn log_run(
         )?;
         w.lines_style(
             &format!("nees/{label}"),
-            &[label.clone()],
+            std::slice::from_ref(label),
             vec![rgba(c, 255)],
             vec![1.5],
         )?;
@@ -636,7 +637,7 @@ pub fn write_summary(
                 let c = rgba(estimator_color(s.estimator), 255);
                 w.lines_style(
                     &format!("{name}/anees/{label}"),
-                    &[label.clone()],
+                    std::slice::from_ref(label),
                     vec![c],
                     vec![2.0],
                 )?;
@@ -664,7 +665,7 @@ pub fn write_summary(
                 )?;
                 w.lines_style(
                     &format!("{name}/rmse_omega/{label}"),
-                    &[label.clone()],
+                    std::slice::from_ref(label),
                     vec![c],
                     vec![2.0],
                 )?;

@@ -450,7 +450,8 @@ pub struct Scenario {
 impl Scenario {
     /// Whether a reading arrives at step `k`.
     pub fn measures_at(&self, k: u64) -> bool {
-        k % self.sensor.every == 0 && !self.dropouts.iter().any(|&(a, b)| (a..b).contains(&k))
+        k.is_multiple_of(self.sensor.every)
+            && !self.dropouts.iter().any(|&(a, b)| (a..b).contains(&k))
     }
 
     /// The step of the first disturbance (kick or dropout start), if any: the
@@ -726,7 +727,7 @@ impl Validator<'_> {
 
     /// Steps per sensor reading for a sensor rate, or a problem.
     fn sensor_every(&mut self, path: &str, filter_hz: f64, sensor_hz: f64) -> u64 {
-        if !self.positive(path, sensor_hz, " Hz") || !(filter_hz.is_finite() && filter_hz > 0.0) {
+        if !(self.positive(path, sensor_hz, " Hz") && filter_hz.is_finite() && filter_hz > 0.0) {
             return 1;
         }
         let ratio = filter_hz / sensor_hz;
@@ -1159,15 +1160,14 @@ pub fn locate(text: &str, path: &str) -> Option<(usize, usize)> {
             {
                 break;
             }
-            if let Some(col) = find_key(line, key) {
-                if trimmed.starts_with(key)
+            if let Some(col) = find_key(line, key)
+                && (trimmed.starts_with(key)
                     || line[..col].contains('{')
                     || line[..col].trim_end().ends_with(',')
-                    || line[..col].trim_end().ends_with('-')
-                {
-                    hit = Some((n, col, indent));
-                    break;
-                }
+                    || line[..col].trim_end().ends_with('-'))
+            {
+                hit = Some((n, col, indent));
+                break;
             }
         }
         let Some((n, col, indent)) = hit else {

@@ -26,9 +26,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 pub const NEES_DIVERGENCE: f64 = 1e6;
 
 /// How a run ended.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub enum Outcome {
     /// Every step was simulated.
+    #[default]
     Completed,
     /// The run ended early at `step`.
     Diverged {
@@ -89,12 +90,6 @@ pub struct RunTrace {
     pub nis: Vec<Option<f64>>,
     /// How the run ended.
     pub outcome: Outcome,
-}
-
-impl Default for Outcome {
-    fn default() -> Self {
-        Outcome::Completed
-    }
 }
 
 impl RunTrace {

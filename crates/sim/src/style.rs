@@ -14,8 +14,8 @@ pub const PALETTE: [[u8; 3]; 10] = [
     [23, 190, 207],
 ];
 
-/// Colour of the truth.
-pub const TRUTH: [u8; 3] = [20, 20, 20];
+/// Colour of the truth (light grey: the Rerun viewer's background is dark).
+pub const TRUTH: [u8; 3] = [225, 225, 225];
 
 /// The colour of estimator `i`.
 pub fn estimator_color(i: usize) -> [u8; 3] {
