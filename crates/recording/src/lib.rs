@@ -16,7 +16,7 @@
 //! | `torque/<est>`, `torque/limit` | commanded and applied torque; ±limit |
 //! | `nees/<est>`, `nees/bound` | NEES; single-run χ²(2) 95 % bound |
 //! | `nis/<est>` | NIS on update steps (points) |
-//! | `pendulum/<est>`, `pendulum/truth` | rod and bob in 2D |
+//! | `pendulum/<est>`, `pendulum/truth` | the rod in 2D (upright is up), with `pivot` and `ground` |
 //! | `phase/<est>`, `phase/<est>/ellipse`, `phase/truth` | (θ, ω), its 2σ ellipse |
 //! | `events` | a text entry when a run diverges |
 //!
@@ -118,7 +118,7 @@ pub fn run_blueprint() -> Blueprint {
         ])
         .into(),
         Vertical::new([
-            Spatial2DView::new("phase space (θ, ω) with 2σ ellipses")
+            Spatial2DView::new("phase space (θ →, ω ↓) with 2σ ellipses")
                 .with_origin("/phase")
                 .into(),
             Spatial2DView::new("pendulum")
@@ -346,12 +346,29 @@ fn log_run(
     )?;
     w.scalars("nees/bound", &steps, dt, 1, vec![bound; n0])?;
     let l = exp.plant.length;
+    // The 2D view's y axis points down: upright (θ = 0) is drawn at negative y.
     let rod = |theta: f64| {
         vec![
             [0.0f32, 0.0],
-            [(l * theta.sin()) as f32, (l * theta.cos()) as f32],
+            [(l * theta.sin()) as f32, (-l * theta.cos()) as f32],
         ]
     };
+    let ground = vec![
+        [-1.3 * l as f32, 0.3 * l as f32],
+        [1.3 * l as f32, 0.3 * l as f32],
+    ];
+    w.style(
+        "pendulum/ground",
+        &rerun::LineStrips2D::new([ground])
+            .with_colors([rgba([120, 120, 120], 255)])
+            .with_radii([0.01f32]),
+    )?;
+    w.style(
+        "pendulum/pivot",
+        &rerun::Points2D::new([[0.0f32, 0.0]])
+            .with_radii([0.04f32])
+            .with_colors([rgba(TRUTH, 255)]),
+    )?;
     w.style(
         "pendulum/truth",
         &rerun::LineStrips2D::update_fields()
