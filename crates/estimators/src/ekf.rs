@@ -2,7 +2,7 @@
 
 use crate::{
     Estimator, EstimatorError, FdScheme, Innovation, Stage, check_state, fd_jacobian,
-    innovation_cholesky, symmetrise,
+    innovation_cholesky, kalman_gain, symmetrise,
 };
 use estlab_model::Model;
 use nalgebra::{SMatrix, SVector};
@@ -110,9 +110,7 @@ impl<Mdl: Model<N, M>, const N: usize, const M: usize> Estimator<N, M> for Ekf<M
         let nu = z - self.model.measure(&self.x);
         let pht = self.p * h.transpose();
         let s_innov = h * pht + self.r;
-        let chol = innovation_cholesky(&s_innov)?;
-        // K = P Hᵀ S⁻¹  ⇔  Kᵀ = S⁻¹ (P Hᵀ)ᵀ, S symmetric.
-        let gain: SMatrix<f64, N, M> = chol.solve(&pht.transpose()).transpose();
+        let gain = kalman_gain(&pht, &s_innov)?;
         let x_post = self.x + gain * nu;
         let i_kh = SMatrix::<f64, N, N>::identity() - gain * h;
         let p_post =

@@ -160,13 +160,54 @@ pub(crate) fn check_state<const N: usize>(
             what: "covariance",
         });
     }
-    if Cholesky::new(*p).is_none() {
+    if !is_positive_definite(p) {
         return Err(EstimatorError::NotPositiveDefinite {
             stage,
             what: "covariance",
         });
     }
     Ok(())
+}
+
+/// Whether a symmetric matrix is positive definite. For `N ≤ 2` by Sylvester's
+/// criterion (leading minors positive: `p₀₀ > 0`, `det P > 0`), which the compiler
+/// resolves at compile time; otherwise by attempting a Cholesky factorisation.
+/// NaN entries are never positive definite.
+#[inline]
+pub fn is_positive_definite<const N: usize>(p: &SMatrix<f64, N, N>) -> bool {
+    match N {
+        1 => p[(0, 0)] > 0.0,
+        2 => p[(0, 0)] > 0.0 && p[(0, 0)] * p[(1, 1)] - p[(0, 1)] * p[(1, 0)] > 0.0,
+        _ => Cholesky::new(*p).is_some(),
+    }
+}
+
+/// The Kalman gain `K = P_xz · S⁻¹` (for the EKF `P_xz = P Hᵀ`), or the typed
+/// error that says `S` is unusable. A scalar `S` is divided directly; larger ones
+/// go through a Cholesky solve (`Kᵀ = S⁻¹ P_xzᵀ`, `S` symmetric).
+#[inline]
+pub(crate) fn kalman_gain<const N: usize, const M: usize>(
+    p_xz: &SMatrix<f64, N, M>,
+    s_innov: &SMatrix<f64, M, M>,
+) -> Result<SMatrix<f64, N, M>, EstimatorError> {
+    if M == 1 {
+        let s = s_innov[(0, 0)];
+        if !s.is_finite() {
+            return Err(EstimatorError::NonFinite {
+                stage: Stage::Update,
+                what: "innovation covariance S",
+            });
+        }
+        if s <= 0.0 {
+            return Err(EstimatorError::NotPositiveDefinite {
+                stage: Stage::Update,
+                what: "innovation covariance S",
+            });
+        }
+        return Ok(p_xz / s);
+    }
+    let chol = innovation_cholesky(s_innov)?;
+    Ok(chol.solve(&p_xz.transpose()).transpose())
 }
 
 /// Cholesky factor of `S`, or the typed error that says `S` is unusable.

@@ -1,7 +1,8 @@
 //! The unscented Kalman filter with Merwe scaled sigma points.
 
 use crate::{
-    Estimator, EstimatorError, Innovation, Stage, check_state, innovation_cholesky, symmetrise,
+    Estimator, EstimatorError, Innovation, Stage, check_state, innovation_cholesky, kalman_gain,
+    symmetrise,
 };
 use estlab_model::Model;
 use nalgebra::{Cholesky, SMatrix, SVector};
@@ -241,9 +242,8 @@ impl<Mdl: Model<N, M>, const N: usize, const M: usize> Estimator<N, M> for Ukf<M
             model.measure(x)
         })?;
         let s_innov = ut.cov + self.r;
-        let chol = innovation_cholesky(&s_innov)?;
+        let gain = kalman_gain(&ut.cross, &s_innov)?;
         let nu = z - ut.mean;
-        let gain: SMatrix<f64, N, M> = chol.solve(&ut.cross.transpose()).transpose();
         let x_post = self.x + gain * nu;
         let p_post = symmetrise(&(self.p - gain * s_innov * gain.transpose()));
         check_state(Stage::Update, &x_post, &p_post)?;

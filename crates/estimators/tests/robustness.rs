@@ -61,3 +61,34 @@ fn ten_thousand_extreme_steps_keep_covariances_valid_or_error() {
     // Errors are allowed, but the model-free baseline never has a reason for one.
     assert_eq!(errors[3], 0, "naive-diff errored on finite input");
 }
+
+#[test]
+fn closed_form_definiteness_agrees_with_cholesky() {
+    use estlab_estimators::is_positive_definite;
+    use nalgebra::{Matrix2, Matrix3};
+    let mut rng = rng(22);
+    let mut both = [0usize; 2];
+    for _ in 0..20_000 {
+        let (a, b, c) = (
+            rng.random_range(-2.0..2.0),
+            rng.random_range(-2.0..2.0),
+            rng.random_range(-2.0..2.0),
+        );
+        let p = Matrix2::new(a, b, b, c);
+        let pd = is_positive_definite(&p);
+        assert_eq!(pd, Cholesky::new(p).is_some(), "{p}");
+        both[usize::from(pd)] += 1;
+        let q = Matrix3::new(a, b, 0.1, b, c, 0.2, 0.1, 0.2, a.abs());
+        assert_eq!(is_positive_definite(&q), Cholesky::new(q).is_some());
+    }
+    assert!(
+        both[0] > 1000 && both[1] > 1000,
+        "both outcomes exercised: {both:?}"
+    );
+    assert!(!is_positive_definite(&Matrix2::new(
+        f64::NAN,
+        0.0,
+        0.0,
+        1.0
+    )));
+}
