@@ -16,7 +16,7 @@ fn recording(c: &mut Criterion) {
     g.throughput(Throughput::Elements(steps as u64));
     g.bench_function("kick-run", |b| {
         b.iter(|| {
-            if let Err(e) = estlab_recording::write_run(&exp, &out, 0, &path) {
+            if let Err(e) = estlab_recording::write_run(&exp, &out, 0, &path, false) {
                 panic!("{e}");
             }
         })

@@ -38,6 +38,10 @@ pub struct ExperimentArgs {
     /// Per-step Rerun recordings: every run, the first run of each scenario, or none.
     #[arg(long, value_enum, default_value_t = Record::All)]
     pub record: Record,
+    /// Also stream the first run of each scenario and the summary to a Rerun
+    /// viewer (started if `rerun` is on PATH).
+    #[arg(long)]
+    pub live: bool,
     /// No progress bar, no tables on the terminal.
     #[arg(long)]
     pub quiet: bool,
@@ -299,6 +303,9 @@ pub fn experiment(args: &ExperimentArgs) -> Result<(), Failure> {
     let t0 = Instant::now();
     let mut parquet = Duration::ZERO;
     let policy = RecordPolicy::from(args.record);
+    if args.live {
+        eprintln!("{}", estlab_recording::spawn_viewer());
+    }
     let record_nanos = AtomicU64::new(0);
     let record_bytes = AtomicU64::new(0);
     let recordings = layout.reports.join("recordings");
@@ -308,27 +315,34 @@ pub fn experiment(args: &ExperimentArgs) -> Result<(), Failure> {
         args.threads,
         &cancel,
         |out: &RunOutput| {
-            if !policy.records(out.run) {
-                return Ok(());
+            // On the workers: the recording, the run's Parquet rows and its metrics.
+            if policy.records(out.run) {
+                let t = Instant::now();
+                for (s, sc) in exp.scenarios.iter().enumerate() {
+                    let path = recordings.join(estlab_recording::run_file_name(&sc.name, out.seed));
+                    let tmp = staging.stage(&path)?;
+                    estlab_recording::write_run(
+                        &exp,
+                        out,
+                        s,
+                        &tmp,
+                        args.live && out.run == range.start,
+                    )?;
+                    record_bytes.fetch_add(
+                        std::fs::metadata(&tmp).map(|m| m.len()).unwrap_or(0),
+                        Ordering::Relaxed,
+                    );
+                }
+                record_nanos.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
             }
-            let t = Instant::now();
-            for (s, sc) in exp.scenarios.iter().enumerate() {
-                let path = recordings.join(estlab_recording::run_file_name(&sc.name, out.seed));
-                let tmp = staging.stage(&path)?;
-                estlab_recording::write_run(&exp, out, s, &tmp)?;
-                record_bytes.fetch_add(
-                    std::fs::metadata(&tmp).map(|m| m.len()).unwrap_or(0),
-                    Ordering::Relaxed,
-                );
-            }
-            record_nanos.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
-            Ok(())
+            Ok((runs::frame(&exp, out)?, Collector::prepare(&exp, out)))
         },
-        |out, ()| {
+        |out, (frame, rows)| {
+            // On the calling thread, in run order: append and accumulate.
             let t = Instant::now();
-            writer.write(&exp, &out)?;
+            writer.write_frame(frame)?;
             parquet += t.elapsed();
-            collector.add(&exp, &out);
+            collector.add_prepared(&out, rows);
             pb.inc(1);
             Ok(())
         },
@@ -369,7 +383,8 @@ pub fn experiment(args: &ExperimentArgs) -> Result<(), Failure> {
     let text = write_tables(&exp, &collector, &layout, &staging, &command).map_err(Failure::Run)?;
     timing.tables = t.elapsed();
     let t = Instant::now();
-    write_summary_recording(&exp, &collector, &layout, &staging).map_err(Failure::Run)?;
+    write_summary_recording(&exp, &collector, &layout, &staging, args.live)
+        .map_err(Failure::Run)?;
     let summary_rrd = t.elapsed();
     if cancel.load(Ordering::SeqCst) {
         return Err(Failure::Interrupted(format!(
@@ -447,6 +462,7 @@ fn write_summary_recording(
     c: &Collector,
     layout: &Layout,
     staging: &Staging,
+    live: bool,
 ) -> anyhow::Result<()> {
     let tables = summary::tables(exp, c);
     let mut per_scenario = Vec::new();
@@ -475,7 +491,7 @@ fn write_summary_recording(
     let tmp = staging
         .stage(&path)
         .with_context(|| format!("staging {}", path.display()))?;
-    estlab_recording::write_summary(exp, &per_scenario, &tmp)?;
+    estlab_recording::write_summary(exp, &per_scenario, &tmp, live)?;
     Ok(())
 }
 
@@ -619,7 +635,7 @@ pub fn aggregate(args: &AggregateArgs) -> Result<(), Failure> {
         args.experiment
     );
     let text = write_tables(&exp, &collector, &layout, &staging, &command).map_err(Failure::Run)?;
-    write_summary_recording(&exp, &collector, &layout, &staging).map_err(Failure::Run)?;
+    write_summary_recording(&exp, &collector, &layout, &staging, false).map_err(Failure::Run)?;
     // Run recordings were written by the shards themselves: keep them.
     let stale: Vec<PathBuf> = stale_outputs(&layout)
         .into_iter()

@@ -290,3 +290,35 @@ fn bad_input_exits_2_and_names_the_file_and_field() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("no experiment `no-such-experiment`"));
     fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn list_marks_invalid_files_instead_of_failing() {
+    let dir = scratch("list");
+    fs::write(dir.join("good.yaml"), SMALL_KICK).unwrap();
+    fs::write(
+        dir.join("broken.yaml"),
+        "description: x\nestimater: []\nscenarios: []\n",
+    )
+    .unwrap();
+    let out = estlab(&["list", "--dir", dir.to_str().unwrap()]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("good")
+            && text.contains("4 runs, 1 scenario(s), 4 estimators — A small kick experiment"),
+        "{text}"
+    );
+    assert!(
+        text.contains("broken")
+            && text.contains("INVALID:")
+            && text.contains("unknown field `estimater`"),
+        "{text}"
+    );
+    let out = estlab(&["validate", dir.join("good.yaml").to_str().unwrap()]);
+    assert!(out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stdout)
+            .contains("4 runs × 1 scenario(s) × 4 estimators × 150 steps = 2400 rows")
+    );
+    fs::remove_dir_all(&dir).unwrap();
+}

@@ -134,23 +134,53 @@ fn open(
     app: &str,
     id: &str,
     blueprint: Option<Blueprint>,
+    live: bool,
 ) -> Result<RecordingStream, RecordingError> {
     let app = rerun::ApplicationId::try_new(app).map_err(|e| fail(path, e))?;
     let mut b = RecordingStreamBuilder::new(app).recording_id(id.to_string());
     if let Some(bp) = blueprint {
         b = b.with_blueprint(bp);
     }
-    let rec = b.save(path).map_err(|e| fail(path, e))?;
+    let rec = if live {
+        let file = rerun::sink::FileSink::new(path).map_err(|e| fail(path, e))?;
+        let sinks: Vec<Box<dyn rerun::sink::LogSink>> =
+            vec![Box::new(file), Box::new(rerun::sink::GrpcSink::default())];
+        b.set_sinks(sinks).map_err(|e| fail(path, e))?
+    } else {
+        b.save(path).map_err(|e| fail(path, e))?
+    };
     rec.set_log_time_enabled(false);
     rec.set_log_tick_enabled(false);
     Ok(rec)
 }
 
 /// Closes a stream: flush, then drop the last handle (which writes the footer).
-fn close(rec: RecordingStream, path: &Path) -> Result<(), RecordingError> {
-    let r = rec.flush_blocking().map_err(|e| fail(path, e));
+/// A live stream waits at most 10 s for the viewer, so a missing viewer never
+/// hangs the experiment; the file is complete either way.
+fn close(rec: RecordingStream, path: &Path, live: bool) -> Result<(), RecordingError> {
+    let r = if live {
+        let _ = rec.flush_with_timeout(std::time::Duration::from_secs(10));
+        Ok(())
+    } else {
+        rec.flush_blocking().map_err(|e| fail(path, e))
+    };
     drop(rec);
     r
+}
+
+/// Starts a Rerun viewer for `--live` if the `rerun` binary is on PATH (one that
+/// is already listening is reused). Returns what happened, for the user.
+pub fn spawn_viewer() -> String {
+    match rerun::spawn(&rerun::SpawnOptions::default()) {
+        Ok(_) => format!(
+            "streaming to the Rerun viewer at {}",
+            rerun::DEFAULT_CONNECT_URL
+        ),
+        Err(e) => format!(
+            "could not start a Rerun viewer ({e}); streaming to {} in case one is running (install one with `pip install rerun-sdk==0.36.3`)",
+            rerun::DEFAULT_CONNECT_URL
+        ),
+    }
 }
 
 struct Writer<'a> {
@@ -253,12 +283,14 @@ pub fn ellipse(x: f64, y: f64, a: f64, b: f64, c: f64) -> Vec<[f32; 2]> {
         .collect()
 }
 
-/// Writes the recording of one (scenario, seed) with all its estimators to `path`.
+/// Writes the recording of one (scenario, seed) with all its estimators to `path`,
+/// and streams it to a viewer as well when `live`.
 pub fn write_run(
     exp: &Experiment,
     out: &RunOutput,
     scenario: usize,
     path: &Path,
+    live: bool,
 ) -> Result<(), RecordingError> {
     let sc = &exp.scenarios[scenario];
     let rec = open(
@@ -266,9 +298,10 @@ pub fn write_run(
         &application_id(exp),
         &recording_id(exp, &sc.name, out.seed),
         Some(run_blueprint()),
+        live,
     )?;
     let result = log_run(&rec, path, exp, out, scenario);
-    let closed = close(rec, path);
+    let closed = close(rec, path, live);
     result.and(closed)
 }
 
@@ -584,6 +617,7 @@ pub fn write_summary(
     exp: &Experiment,
     per_scenario: &[(String, usize, Vec<SummarySeries>)],
     path: &Path,
+    live: bool,
 ) -> Result<(), RecordingError> {
     let mut views = Vec::new();
     for (name, _, _) in per_scenario {
@@ -608,6 +642,7 @@ pub fn write_summary(
         &application_id(exp),
         &format!("{}-summary", exp.name),
         Some(bp),
+        live,
     )?;
     let result = (|| {
         let w = Writer { rec: &rec, path };
@@ -719,6 +754,6 @@ pub fn write_summary(
         }
         Ok(())
     })();
-    let closed = close(rec, path);
+    let closed = close(rec, path, live);
     result.and(closed)
 }

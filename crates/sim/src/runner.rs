@@ -18,9 +18,10 @@ use crate::registry::BuildContext;
 use estlab_estimators::mahalanobis_sq;
 use estlab_model::{Pendulum, rk4, white_accel_q};
 use nalgebra::{Cholesky, Matrix2, Vector1, Vector2};
-use rayon::prelude::*;
+use std::collections::BTreeMap;
 use std::ops::Range;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Condvar, Mutex, mpsc};
 
 /// A NEES above this ends the run: for a consistent filter `P(χ²(2) > 10⁶) = e^{−5·10⁵}`.
 pub const NEES_DIVERGENCE: f64 = 1e6;
@@ -331,10 +332,17 @@ pub fn simulate_run(exp: &Experiment, run: u64) -> RunOutput {
     RunOutput { run, seed, traces }
 }
 
-/// Runs `runs` on `threads` worker threads (0: all cores) in chunks, calling
-/// `per_run` on the workers (e.g. to write a recording) and then `sink` on the
-/// calling thread **in run order**, so outputs do not depend on the thread count.
-/// Checks `cancel` before every run.
+/// Runs `runs` on `threads` worker threads (0: all cores), calling `per_run` on
+/// the workers (simulation's companions: a recording, a frame, metrics) and then
+/// `sink` on the calling thread **in run order**, so outputs do not depend on the
+/// thread count or on scheduling.
+///
+/// Workers take the next run index from a shared counter, so runs finish roughly
+/// in order; results are reordered on the calling thread while the workers go on
+/// (no barrier between batches). A worker does not start a run more than a small
+/// window ahead of the sink, which bounds memory however many runs there are.
+/// `cancel` is checked before every run; the first error in run order stops
+/// everything and is returned.
 pub fn drive<T: Send>(
     exp: &Experiment,
     runs: Range<u64>,
@@ -347,33 +355,74 @@ pub fn drive<T: Send>(
         .num_threads(threads)
         .build()
         .map_err(|e| RunError::Threads(threads, e.to_string()))?;
-    let workers = pool.current_num_threads() as u64;
-    // Enough runs per chunk to keep every worker busy, few enough to bound memory.
-    let chunk = (workers * 4).max(8);
-    let mut start = runs.start;
-    while start < runs.end {
-        let end = (start + chunk).min(runs.end);
-        let results: Vec<Result<(RunOutput, T), RunError>> = pool.install(|| {
-            (start..end)
-                .into_par_iter()
-                .map(|run| {
-                    if cancel.load(Ordering::Relaxed) {
-                        return Err(RunError::Cancelled);
+    let workers = pool.current_num_threads();
+    let window = (workers as u64 * 4).max(8);
+    let next = AtomicU64::new(runs.start);
+    let consumed = (Mutex::new(runs.start), Condvar::new());
+    let stop = AtomicBool::new(false);
+    let halt = |stop: &AtomicBool| {
+        stop.store(true, Ordering::SeqCst);
+        let _guard = consumed.0.lock().unwrap_or_else(|e| e.into_inner());
+        consumed.1.notify_all();
+    };
+    let (tx, rx) = mpsc::channel::<(u64, Result<(RunOutput, T), RunError>)>();
+    let mut result = Ok(());
+    pool.in_place_scope(|scope| {
+        for _ in 0..workers {
+            let tx = tx.clone();
+            let (next, consumed, stop, per_run, end) =
+                (&next, &consumed, &stop, &per_run, runs.end);
+            scope.spawn(move |_| {
+                loop {
+                    if stop.load(Ordering::SeqCst) {
+                        break;
                     }
-                    let out = simulate_run(exp, run);
-                    let extra = per_run(&out)?;
-                    Ok((out, extra))
-                })
-                .collect()
-        });
-        for r in results {
-            let (out, extra) = r?;
-            sink(out, extra)?;
+                    let run = next.fetch_add(1, Ordering::SeqCst);
+                    if run >= end {
+                        break;
+                    }
+                    let mut done = consumed.0.lock().unwrap_or_else(|e| e.into_inner());
+                    while run >= *done + window && !stop.load(Ordering::SeqCst) {
+                        done = consumed.1.wait(done).unwrap_or_else(|e| e.into_inner());
+                    }
+                    drop(done);
+                    if stop.load(Ordering::SeqCst) {
+                        break;
+                    }
+                    let r = if cancel.load(Ordering::SeqCst) {
+                        Err(RunError::Cancelled)
+                    } else {
+                        let out = simulate_run(exp, run);
+                        per_run(&out)
+                            .map(|extra| (out, extra))
+                            .map_err(RunError::from)
+                    };
+                    if tx.send((run, r)).is_err() {
+                        break;
+                    }
+                }
+            });
         }
-        if cancel.load(Ordering::Relaxed) {
-            return Err(RunError::Cancelled);
+        drop(tx);
+        let mut pending = BTreeMap::new();
+        let mut expect = runs.start;
+        'receive: for (run, r) in rx.iter() {
+            pending.insert(run, r);
+            while let Some(r) = pending.remove(&expect) {
+                if let Err(e) = r.and_then(|(out, extra)| sink(out, extra).map_err(RunError::from))
+                {
+                    result = Err(e);
+                    halt(&stop);
+                    break 'receive;
+                }
+                expect += 1;
+                *consumed.0.lock().unwrap_or_else(|e| e.into_inner()) = expect;
+                consumed.1.notify_all();
+            }
         }
-        start = end;
+    });
+    if result.is_ok() && cancel.load(Ordering::SeqCst) {
+        result = Err(RunError::Cancelled);
     }
-    Ok(())
+    result
 }

@@ -90,18 +90,27 @@ impl Collector {
         }
     }
 
-    /// Adds one run. Call in run order.
-    pub fn add(&mut self, exp: &Experiment, out: &RunOutput) {
-        for tr in &out.traces {
-            let view = trace_ref(exp, tr);
-            self.rows.push(MetricsRow {
+    /// The metrics rows of one run: pure, so workers can compute them in parallel
+    /// and hand them to [`add_prepared`](Self::add_prepared).
+    pub fn prepare(exp: &Experiment, out: &RunOutput) -> Vec<MetricsRow> {
+        out.traces
+            .iter()
+            .map(|tr| MetricsRow {
                 scenario: tr.scenario,
                 estimator: tr.estimator,
                 run: tr.run,
                 seed: tr.seed,
                 outcome: tr.outcome.clone(),
-                metrics: RunMetrics::compute(&view),
-            });
+                metrics: RunMetrics::compute(&trace_ref(exp, tr)),
+            })
+            .collect()
+    }
+
+    /// Adds one run whose rows [`prepare`](Self::prepare) computed. Call in run
+    /// order: the per-step sums are accumulated here.
+    pub fn add_prepared(&mut self, out: &RunOutput, rows: Vec<MetricsRow>) {
+        self.rows.extend(rows);
+        for tr in &out.traces {
             if tr.outcome == Outcome::Completed {
                 let s = &mut self.series[tr.scenario * self.estimators + tr.estimator];
                 if s.consistency.add(&tr.nees, &tr.nis) {
@@ -112,6 +121,13 @@ impl Collector {
                 }
             }
         }
+    }
+
+    /// Adds one run ([`prepare`](Self::prepare) then
+    /// [`add_prepared`](Self::add_prepared)). Call in run order.
+    pub fn add(&mut self, exp: &Experiment, out: &RunOutput) {
+        let rows = Self::prepare(exp, out);
+        self.add_prepared(out, rows);
     }
 
     /// The finished consistency series of (scenario, estimator).

@@ -1,4 +1,5 @@
-//! `runs.parquet`: one row per (run, scenario, estimator, step), in that order.
+//! `runs.parquet`: one row per (run, scenario, estimator, step), in that order,
+//! in row groups of [`ROW_GROUP_ROWS`] rows.
 //!
 //! Columns: `experiment, scenario, estimator, seed, step, t, theta_true,
 //! omega_true, z, u_cmd, u, theta_hat, omega_hat, p_tt, p_to, p_oo, nees, nis,
@@ -115,10 +116,17 @@ pub fn frame(exp: &Experiment, out: &RunOutput) -> Result<DataFrame, TableError>
     DataFrame::new(rows, columns).ctx(|| "building the runs frame".into())
 }
 
-/// Streams runs into a Parquet file, one row group per run.
+/// Rows per Parquet row group: large enough that per-row-group metadata stays
+/// small for 10,000-run studies, small enough to keep memory flat.
+pub const ROW_GROUP_ROWS: usize = 1 << 18;
+
+/// Streams runs into a Parquet file. Frames are buffered into row groups of
+/// [`ROW_GROUP_ROWS`] rows; boundaries depend only on the sequence of runs, so the
+/// same runs in the same order give the same file.
 pub struct RunsWriter {
     writer: Option<polars::io::parquet::write::BatchedWriter<File>>,
     path: PathBuf,
+    buffer: Option<DataFrame>,
     rows: u64,
 }
 
@@ -128,18 +136,47 @@ impl RunsWriter {
         Ok(Self {
             writer: None,
             path: path.to_path_buf(),
+            buffer: None,
             rows: 0,
         })
     }
 
     /// Appends the rows of one run.
     pub fn write(&mut self, exp: &Experiment, out: &RunOutput) -> Result<(), TableError> {
-        let df = frame(exp, out)?;
+        self.write_frame(frame(exp, out)?)
+    }
+
+    /// Appends a frame built by [`frame`] (e.g. on a worker thread).
+    pub fn write_frame(&mut self, df: DataFrame) -> Result<(), TableError> {
+        self.rows += df.height() as u64;
+        match self.buffer.as_mut() {
+            None => self.buffer = Some(df),
+            Some(b) => {
+                b.vstack_mut_owned(df)
+                    .ctx(|| format!("buffering rows for {}", self.path.display()))?;
+            }
+        }
+        if self
+            .buffer
+            .as_ref()
+            .is_some_and(|b| b.height() >= ROW_GROUP_ROWS)
+        {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self) -> Result<(), TableError> {
+        let Some(mut df) = self.buffer.take() else {
+            return Ok(());
+        };
+        df.align_chunks();
         if self.writer.is_none() {
             let file =
                 File::create(&self.path).ctx(|| format!("creating {}", self.path.display()))?;
             let w = ParquetWriter::new(file)
-                .with_compression(ParquetCompression::Zstd(None))
+                .with_compression(ParquetCompression::Lz4Raw)
+                .with_row_group_size(Some(ROW_GROUP_ROWS))
                 .batched(df.schema())
                 .ctx(|| format!("starting {}", self.path.display()))?;
             self.writer = Some(w);
@@ -148,12 +185,12 @@ impl RunsWriter {
             w.write_batch(&df)
                 .ctx(|| format!("writing {}", self.path.display()))?;
         }
-        self.rows += df.height() as u64;
         Ok(())
     }
 
     /// Finishes the file; returns the rows written.
-    pub fn finish(self, exp: &Experiment) -> Result<u64, TableError> {
+    pub fn finish(mut self, exp: &Experiment) -> Result<u64, TableError> {
+        self.flush()?;
         match self.writer {
             Some(w) => {
                 w.finish()
