@@ -39,7 +39,9 @@ def estimates():
 
 
 def ns(v):
-    return f"{v:.1f}" if v < 1000 else f"{v / 1000:.2f} µs" if v < 1e6 else f"{v / 1e6:.2f} ms"
+    if v != v:  # NaN: not measured
+        return "—"
+    return f"{v:.1f} ns" if v < 1000 else f"{v / 1000:.2f} µs" if v < 1e6 else f"{v / 1e6:.2f} ms"
 
 
 def fit_exponent(points):
@@ -71,7 +73,7 @@ def main():
                   "`cycle` is one 50 Hz sensor period (one update, five predicts) divided by 5. The floors are "
                   "hand-unrolled scalar implementations of the same EKF and UKF steps, checked to give the same "
                   "numbers as the estimators before they are timed.", "",
-                  "| estimator | predict (ns) | update (ns) | per step in a cycle (ns) | × floor |", "|---|---:|---:|---:|---:|"]
+                  "| estimator | predict | update | per step in a cycle | × floor |", "|---|---:|---:|---:|---:|"]
         floors = {"ekf-analytic": "floor-ekf", "ekf-fd": "floor-ekf", "ukf": "floor-ukf"}
         for name in ["ekf-analytic", "ekf-fd", "ukf", "naive-diff", "floor-ekf", "floor-ukf"]:
             get = lambda what: step.get((f"{name}/{what}", ""), (math.nan,))[0]
@@ -89,7 +91,7 @@ def main():
 
     jac = {f: t for (g, f, v), t in e.items() if g == "jacobian"}
     if jac:
-        lines += ["## Jacobian alone (`benches/jacobian.rs`)", "", "| method | ns |", "|---|---:|"]
+        lines += ["## Jacobian alone (`benches/jacobian.rs`)", "", "| method | time |", "|---|---:|"]
         for k in ["analytic", "central", "forward", "transition"]:
             if k in jac:
                 lines.append(f"| {k} | {ns(jac[k][0])} |")

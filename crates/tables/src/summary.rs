@@ -712,25 +712,53 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
             if !others.is_empty() {
                 let _ = write!(out, "; paired differences: {}", others.join("; "));
             }
+            let missing: Vec<String> = rows
+                .iter()
+                .filter(|r| !r.mean(metric).is_finite())
+                .map(|r| format!("`{}`", r.estimator))
+                .collect();
+            if !missing.is_empty() {
+                let _ = write!(out, " ({} completed no run)", missing.join(", "));
+            }
             out.push_str(". ");
         }
         // Consistency.
-        let (mut ok, mut low, mut high) = (Vec::new(), Vec::new(), Vec::new());
+        // Consistency, judged outside the disturbance window, against each
+        // estimator's own band (its number of completed runs sets the band).
+        let same_n = rows.windows(2).all(|w| w[0].completed == w[1].completed);
+        let (mut ok, mut low, mut high, mut mixed, mut none) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for r in &rows {
+            if r.completed == 0 {
+                none.push(format!("`{}`", r.estimator));
+                continue;
+            }
             let share = quiet_share(exp, s, r);
             let quiet = quiet_anees(exp, s, r);
+            let band = if same_n {
+                String::new()
+            } else {
+                format!(
+                    ", band [{}, {}] for its {} completed runs",
+                    num(r.anees_band.0),
+                    num(r.anees_band.1),
+                    r.completed
+                )
+            };
             let label = format!(
-                "`{}` ({} of steps in band, ANEES {})",
+                "`{}` (ANEES {}, {} of steps in band{band})",
                 r.estimator,
-                pct(share),
-                num(quiet)
+                num(quiet),
+                pct(share)
             );
             if share >= CONSISTENT_SHARE {
                 ok.push(label);
             } else if quiet < r.anees_band.0 {
                 low.push(label);
-            } else {
+            } else if quiet > r.anees_band.1 {
                 high.push(label);
+            } else {
+                mixed.push(label);
             }
         }
         let window = if sc.disturbance_step().is_some() {
@@ -738,36 +766,42 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
         } else {
             "over the run"
         };
-        let band = rows
-            .first()
-            .map(|r| format!("[{}, {}]", num(r.anees_band.0), num(r.anees_band.1)))
-            .unwrap_or_default();
-        let _ = write!(
-            out,
-            "Consistency (ANEES in its 95 % band {band} on ≥ {:.0} % of steps {window}): ",
-            100.0 * CONSISTENT_SHARE
-        );
-        let list = |v: &Vec<String>| {
-            if v.is_empty() {
-                "none".to_string()
-            } else {
-                v.join(", ")
-            }
+        let band = match rows.iter().find(|r| r.completed > 0) {
+            Some(r) if same_n => format!(" [{}, {}]", num(r.anees_band.0), num(r.anees_band.1)),
+            _ => String::new(),
         };
         let _ = write!(
             out,
-            "consistent: {}; conservative (ANEES below the band): {}; overconfident or biased (above it): {}. ",
-            list(&ok),
-            list(&low),
-            list(&high)
+            "Consistency (ANEES in its 95 % band{band} on ≥ {:.0} % of steps {window}): ",
+            100.0 * CONSISTENT_SHARE
         );
+        let mut parts = Vec::new();
+        for (name, v) in [
+            ("consistent", &ok),
+            ("conservative (ANEES below the band)", &low),
+            ("overconfident or biased (above it)", &high),
+            ("in the band on average but not step by step", &mixed),
+            ("no completed run to judge", &none),
+        ] {
+            if !v.is_empty() || name == "consistent" {
+                parts.push(format!(
+                    "{name}: {}",
+                    if v.is_empty() {
+                        "none".to_string()
+                    } else {
+                        v.join(", ")
+                    }
+                ));
+            }
+        }
+        let _ = write!(out, "{}. ", parts.join("; "));
         // Naive differencing.
         if let Some(naive) = rows.iter().find(|r| r.estimator == "naive-diff") {
             let best = rows
                 .iter()
-                .filter(|r| r.estimator != "naive-diff")
+                .filter(|r| r.estimator != "naive-diff" && r.mean("rmse_omega").is_finite())
                 .min_by(|a, b| a.mean("rmse_omega").total_cmp(&b.mean("rmse_omega")));
-            if let Some(best) = best {
+            if let Some(best) = best.filter(|_| naive.mean("rmse_omega").is_finite()) {
                 let ratio = naive.mean("rmse_omega") / best.mean("rmse_omega");
                 let _ = write!(
                     out,
