@@ -87,11 +87,13 @@ fn adding_an_estimator_or_scenario_changes_no_one_elses_trace() {
 #[test]
 fn dropout_delivers_nothing_inside_its_window() {
     let exp = experiment("dropout");
+    let sc = &exp.scenarios[0];
+    // dropout.yaml: 3.0 s ≤ t < 3.5 s at 50 Hz.
+    assert_eq!(sc.dropouts, vec![(150, 175)]);
     let out = simulate_run(&exp, 0);
     let t = &out.traces[0];
     for (k, z) in t.z.iter().enumerate() {
-        let time = k as f64 * exp.dt;
-        let blind = (3.0 - 1e-9..4.5 - 1e-9).contains(&time);
+        let blind = (150..175).contains(&k);
         assert_eq!(z.is_some(), k % 5 == 0 && !blind, "step {k}");
     }
 }
