@@ -889,7 +889,7 @@ pub fn markdown_tables(exp: &Experiment, t: &Tables) -> String {
             sc.name
         );
         if has_dist {
-            out.push_str("| estimator | ANEES | 95 % band | in band: before | first 1 s after | rest | ANIS | 95 % band | in band |\n|---|---:|---|---:|---:|---:|---:|---|---:|\n");
+            out.push_str("| estimator | ANEES: whole run | before | first 1 s after | rest | 95 % band | in band: before | first 1 s after | rest | ANIS | 95 % band | in band |\n|---|---:|---:|---:|---:|---|---:|---:|---:|---:|---|---:|\n");
         } else {
             out.push_str("| estimator | ANEES | 95 % band | in band | ANIS | 95 % band | in band |\n|---|---:|---|---:|---:|---|---:|\n");
         }
@@ -898,9 +898,12 @@ pub fn markdown_tables(exp: &Experiment, t: &Tables) -> String {
             if has_dist {
                 let _ = writeln!(
                     out,
-                    "| `{}` | {} | {} | {} | {} | {} | {} | {} | {} |",
+                    "| `{}` | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                     r.estimator,
                     num(r.anees),
+                    num(r.anees_windows[1]),
+                    num(r.anees_windows[2]),
+                    num(r.anees_windows[3]),
                     band(r.anees_band),
                     pct(r.anees_in_band[1]),
                     pct(r.anees_in_band[2]),
