@@ -608,14 +608,15 @@ fn ci(m: &MeanCi) -> String {
     }
 }
 
-/// Share of steps in band outside the disturbance (pre and rest, weighted by
-/// length), or over the whole run without one.
-fn quiet_share(exp: &Experiment, s: usize, r: &SummaryRow) -> f64 {
+/// A per-window value (`[all, pre, post, rest]`) outside the disturbance: the
+/// pre and rest windows weighted by their lengths, or the whole run when the
+/// scenario has no disturbance.
+fn quiet(exp: &Experiment, s: usize, per_window: &[f64; 4]) -> f64 {
     let w = windows(exp, s);
     match (w.pre, w.rest) {
         (Some(pre), Some(rest)) => {
             let (a, b) = (pre.len() as f64, rest.len() as f64);
-            let (x, y) = (r.anees_in_band[1], r.anees_in_band[3]);
+            let (x, y) = (per_window[1], per_window[3]);
             match (x.is_finite(), y.is_finite()) {
                 (true, true) => (x * a + y * b) / (a + b),
                 (true, false) => x,
@@ -623,26 +624,18 @@ fn quiet_share(exp: &Experiment, s: usize, r: &SummaryRow) -> f64 {
                 _ => f64::NAN,
             }
         }
-        _ => r.anees_in_band[0],
+        _ => per_window[0],
     }
 }
 
-/// Time-averaged ANEES outside the disturbance (pre and rest), or over the run.
+/// Share of steps with ANEES in band outside the disturbance.
+fn quiet_share(exp: &Experiment, s: usize, r: &SummaryRow) -> f64 {
+    quiet(exp, s, &r.anees_in_band)
+}
+
+/// Time-averaged ANEES outside the disturbance.
 fn quiet_anees(exp: &Experiment, s: usize, r: &SummaryRow) -> f64 {
-    let w = windows(exp, s);
-    match (w.pre, w.rest) {
-        (Some(pre), Some(rest)) => {
-            let (a, b) = (pre.len() as f64, rest.len() as f64);
-            let (x, y) = (r.anees_windows[1], r.anees_windows[3]);
-            match (x.is_finite(), y.is_finite()) {
-                (true, true) => (x * a + y * b) / (a + b),
-                (true, false) => x,
-                (false, true) => y,
-                _ => f64::NAN,
-            }
-        }
-        _ => r.anees_windows[0],
-    }
+    quiet(exp, s, &r.anees_windows)
 }
 
 /// The share of quiet steps in band above which a filter is called consistent.
