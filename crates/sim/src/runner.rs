@@ -94,6 +94,27 @@ pub struct RunTrace {
 }
 
 impl RunTrace {
+    /// An empty trace with room for `steps` rows in every column (no reallocation
+    /// while a run is simulated).
+    pub fn with_capacity(steps: usize) -> Self {
+        let v = || Vec::with_capacity(steps);
+        Self {
+            theta_true: v(),
+            omega_true: v(),
+            z: Vec::with_capacity(steps),
+            u_cmd: v(),
+            u: v(),
+            theta_hat: v(),
+            omega_hat: v(),
+            p_tt: v(),
+            p_to: v(),
+            p_oo: v(),
+            nees: v(),
+            nis: Vec::with_capacity(steps),
+            ..Self::default()
+        }
+    }
+
     /// Number of recorded steps.
     pub fn len(&self) -> usize {
         self.theta_true.len()
@@ -183,13 +204,9 @@ pub fn simulate(
     let p0_chol = Cholesky::new(sc.prior.cov)
         .map(|c| c.unpack())
         .unwrap_or_else(Matrix2::zeros);
-    let mut trace = RunTrace {
-        scenario,
-        estimator,
-        run,
-        seed: exp.run_seed(run),
-        ..RunTrace::default()
-    };
+    let mut trace = RunTrace::with_capacity(exp.steps as usize);
+    (trace.scenario, trace.estimator, trace.run, trace.seed) =
+        (scenario, estimator, run, exp.run_seed(run));
     let ctx = BuildContext {
         model: Pendulum::new(exp.plant, dt),
         q: q_true * spec.q_scale,
