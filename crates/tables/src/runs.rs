@@ -258,22 +258,9 @@ pub fn read(exp: &Experiment, path: &Path) -> Result<Vec<RunOutput>, TableError>
         s("reason")?,
     );
     let (seed, run, step) = (u("seed")?, u("run")?, u("step")?);
-    let names = [
-        "theta_true",
-        "omega_true",
-        "z",
-        "u_cmd",
-        "u",
-        "theta_hat",
-        "omega_hat",
-        "p_tt",
-        "p_to",
-        "p_oo",
-        "nees",
-        "nis",
-    ];
+    // The float columns, in COLUMNS order: theta_true … nis (v[0] … v[11]).
     let mut v: Vec<Vec<Option<f64>>> = Vec::new();
-    for n in names {
+    for n in &COLUMNS[6..18] {
         v.push(f(n)?);
     }
     let nan = |x: Option<f64>| x.unwrap_or(f64::NAN);
