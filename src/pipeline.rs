@@ -380,10 +380,11 @@ pub fn experiment(args: &ExperimentArgs) -> Result<(), Failure> {
     }
     let t = Instant::now();
     let command = reproduce_command(args, &exp);
-    let text = write_tables(&exp, &collector, &layout, &staging, &command).map_err(Failure::Run)?;
+    let (text, tables) =
+        write_tables(&exp, &collector, &layout, &staging, &command).map_err(Failure::Run)?;
     timing.tables = t.elapsed();
     let t = Instant::now();
-    write_summary_recording(&exp, &collector, &layout, &staging, args.live)
+    write_summary_recording(&exp, &collector, &layout, &staging, &tables, args.live)
         .map_err(Failure::Run)?;
     let summary_rrd = t.elapsed();
     if cancel.load(Ordering::SeqCst) {
@@ -462,9 +463,9 @@ fn write_summary_recording(
     c: &Collector,
     layout: &Layout,
     staging: &Staging,
+    tables: &summary::Tables,
     live: bool,
 ) -> anyhow::Result<()> {
-    let tables = summary::tables(exp, c);
     let mut per_scenario = Vec::new();
     for (s, sc) in exp.scenarios.iter().enumerate() {
         let mut series = Vec::new();
@@ -496,14 +497,14 @@ fn write_summary_recording(
 }
 
 /// Writes metrics, consistency, summary, paired tables and plots into staging;
-/// returns the text to print.
+/// returns the text to print and the tables (for the summary recording).
 fn write_tables(
     exp: &Experiment,
     c: &Collector,
     layout: &Layout,
     staging: &Staging,
     command: &str,
-) -> anyhow::Result<String> {
+) -> anyhow::Result<(String, summary::Tables)> {
     let stage = |p: PathBuf| {
         staging
             .stage(&p)
@@ -537,11 +538,12 @@ fn write_tables(
     })?;
     let md = summary::summary_markdown(exp, c, &tables, command, &plots);
     std::fs::write(stage(layout.reports.join("summary.md"))?, &md).context("writing summary.md")?;
-    Ok(format!(
+    let text = format!(
         "## Verdict\n\n{}{}",
         summary::verdict(exp, c, &tables),
         summary::markdown_tables(exp, &tables)
-    ))
+    );
+    Ok((text, tables))
 }
 
 /// `estlab aggregate`.
@@ -634,8 +636,10 @@ pub fn aggregate(args: &AggregateArgs) -> Result<(), Failure> {
         "cargo run --release -- experiment {0} --shard I/N  # for each I, then\ncargo run --release -- aggregate {0}",
         args.experiment
     );
-    let text = write_tables(&exp, &collector, &layout, &staging, &command).map_err(Failure::Run)?;
-    write_summary_recording(&exp, &collector, &layout, &staging, false).map_err(Failure::Run)?;
+    let (text, tables) =
+        write_tables(&exp, &collector, &layout, &staging, &command).map_err(Failure::Run)?;
+    write_summary_recording(&exp, &collector, &layout, &staging, &tables, false)
+        .map_err(Failure::Run)?;
     // Run recordings were written by the shards themselves: keep them.
     let stale: Vec<PathBuf> = stale_outputs(&layout)
         .into_iter()

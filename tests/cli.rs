@@ -260,7 +260,7 @@ fn summary_has_the_required_columns_and_a_verdict() {
         assert!(md.contains(plot), "summary links {plot}");
         let svg = fs::read_to_string(out.join("reports/small-kick").join(plot)).unwrap();
         assert!(
-            svg.starts_with("<svg") && svg.contains("polyline") || svg.contains("rect"),
+            svg.starts_with("<svg") && (svg.contains("polyline") || svg.contains("rect")),
             "{plot} draws something"
         );
     }

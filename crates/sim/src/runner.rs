@@ -133,6 +133,22 @@ impl RunTrace {
         }
     }
 
+    /// A divergence row: the truth and measurement, everything the estimator
+    /// would have produced undefined (NaN).
+    fn push_undefined(&mut self, x: Vector2<f64>, z: Option<f64>) {
+        let nan = f64::NAN;
+        self.push(
+            x,
+            z,
+            nan,
+            nan,
+            Vector2::repeat(nan),
+            Matrix2::repeat(nan),
+            nan,
+            None,
+        );
+    }
+
     #[allow(clippy::too_many_arguments)]
     fn push(
         &mut self,
@@ -225,31 +241,10 @@ pub fn simulate(
     let mut est = match spec.kind.build(&ctx) {
         Ok(e) => e,
         Err(e) => {
-            trace.push(
-                x,
-                None,
-                f64::NAN,
-                f64::NAN,
-                Vector2::repeat(f64::NAN),
-                Matrix2::repeat(f64::NAN),
-                f64::NAN,
-                None,
-            );
+            trace.push_undefined(x, None);
             diverge(&mut trace, 0, format!("estimator could not start: {e}"));
             return trace;
         }
-    };
-    let nan_row = |trace: &mut RunTrace, x, z| {
-        trace.push(
-            x,
-            z,
-            f64::NAN,
-            f64::NAN,
-            Vector2::repeat(f64::NAN),
-            Matrix2::repeat(f64::NAN),
-            f64::NAN,
-            None,
-        )
     };
     let mut pending: Option<String> = None;
     let mut kicks = sc.kicks.iter().peekable();
@@ -266,7 +261,7 @@ pub fn simulate(
             x[0] + s.bias + err
         });
         if let Some(reason) = pending.take() {
-            nan_row(&mut trace, x, z);
+            trace.push_undefined(x, z);
             diverge(&mut trace, k, reason);
             return trace;
         }
@@ -275,7 +270,7 @@ pub fn simulate(
             match est.update(&Vector1::new(zv)) {
                 Ok(innov) => nis = innov.nis(),
                 Err(e) => {
-                    nan_row(&mut trace, x, z);
+                    trace.push_undefined(x, z);
                     diverge(&mut trace, k, format!("{}: {e}", spec.label));
                     return trace;
                 }

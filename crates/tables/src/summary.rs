@@ -283,10 +283,12 @@ pub fn paired_diff(c: &Collector, s: usize, a: usize, b: usize, name: &str) -> (
             .filter(|r| r.scenario == s && r.estimator == e)
             .collect()
     };
-    let (rows_a, rows_b) = (pick(a), pick(b));
+    // Index the second estimator's rows by run, so pairing is linear in runs.
+    let rows_b: std::collections::HashMap<u64, &MetricsRow> =
+        pick(b).into_iter().map(|q| (q.run, q)).collect();
     let (mut diffs, mut bases) = (Vec::new(), Vec::new());
-    for r in &rows_a {
-        let Some(q) = rows_b.iter().find(|q| q.run == r.run) else {
+    for r in pick(a) {
+        let Some(q) = rows_b.get(&r.run) else {
             continue;
         };
         if r.outcome != Outcome::Completed || q.outcome != Outcome::Completed {
