@@ -4,10 +4,16 @@
 #![allow(dead_code)]
 
 use estlab_sim::{Experiment, Registry, config, simulate_run};
-use std::path::Path;
+
+/// The package root as cargo gives it when it runs the test (not as it was at
+/// compile time: a shared target directory may hold a build from another clone).
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
+}
 
 pub fn kick() -> Experiment {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/kick.yaml");
+    let path = manifest_dir().join("experiments/kick.yaml");
     match config::load(&path, &Registry::builtin()) {
         Ok(e) => e,
         Err(e) => panic!("{e}"),

@@ -8,6 +8,13 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+/// The package root as cargo gives it when it runs the test (not as it was at
+/// compile time: a shared target directory may hold a build from another clone).
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
+}
+
 const SMALL: &str = r#"
 description: Two scenarios, three runs, for the recording tests.
 runs: 3
@@ -60,7 +67,7 @@ fn run(dir: &Path, out: &Path) {
 }
 
 fn python(args: &[&str]) {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/read_rrd.py");
+    let script = manifest_dir().join("tests/read_rrd.py");
     let out = Command::new("python3")
         .arg(script)
         .args(args)

@@ -2,11 +2,17 @@
 //! `# expect:` lines what its error must contain, and none may load.
 
 use estlab_sim::{Registry, config};
-use std::path::Path;
+
+/// The package root as cargo gives it when it runs the test (not as it was at
+/// compile time: a shared target directory may hold a build from another clone).
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
+}
 
 #[test]
 fn every_bad_file_is_rejected_with_its_expected_message() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/bad-inputs");
+    let dir = manifest_dir().join("../../tests/bad-inputs");
     let mut files: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().path())
@@ -43,7 +49,7 @@ fn every_bad_file_is_rejected_with_its_expected_message() {
 
 #[test]
 fn shipped_experiments_all_validate() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments");
+    let dir = manifest_dir().join("../../experiments");
     let names: Vec<String> = [
         "kick",
         "nominal",

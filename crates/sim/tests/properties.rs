@@ -6,6 +6,13 @@ use estlab_sim::{Outcome, Registry, config, simulate_run};
 use nalgebra::{Cholesky, Matrix2};
 use proptest::prelude::*;
 
+/// The package root as cargo gives it when it runs the test (not as it was at
+/// compile time: a shared target directory may hold a build from another clone).
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
+}
+
 #[allow(clippy::too_many_arguments)]
 fn yaml(
     filter_hz: f64,
@@ -99,7 +106,7 @@ proptest! {
         edits in prop::collection::vec((0usize..4000, any::<u8>()), 1..12),
     ) {
         let names = ["kick", "nominal", "saturation", "dropout", "mismatch", "large-kick", "q-sweep"];
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments").join(format!("{}.yaml", names[which]));
+        let path = manifest_dir().join("../../experiments").join(format!("{}.yaml", names[which]));
         let mut bytes = std::fs::read(path).unwrap();
         for (pos, byte) in edits {
             let i = pos % bytes.len();

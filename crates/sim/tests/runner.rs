@@ -1,10 +1,16 @@
 //! The closed loop against its contract.
 
 use estlab_sim::{Outcome, Registry, config, simulate_run};
-use std::path::Path;
+
+/// The package root as cargo gives it when it runs the test (not as it was at
+/// compile time: a shared target directory may hold a build from another clone).
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
+}
 
 fn experiment(name: &str) -> config::Experiment {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+    let path = manifest_dir()
         .join("../../experiments")
         .join(format!("{name}.yaml"));
     config::load(&path, &Registry::builtin()).unwrap()
