@@ -2,9 +2,9 @@
 //!
 //! Observes runs and turns them into files:
 //!
-//! * [`runs`] — `data/<exp>/runs.parquet`, every step of every run, streamed one
-//!   run at a time (memory stays flat however many runs), and the reader that
-//!   replays it (for `estlab aggregate`).
+//! * [`runs`] — `data/<exp>/runs.parquet`, every step of every run, streamed in
+//!   row groups of 2¹⁶ rows (memory stays flat however many runs), and the reader
+//!   that replays it (for `estlab aggregate`).
 //! * [`collect`] — per-run metrics and the Monte-Carlo accumulators, fed in run
 //!   order, so the result does not depend on scheduling or sharding.
 //! * [`summary`] — `metrics.parquet`, `consistency.parquet`, the across-run

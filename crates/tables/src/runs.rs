@@ -116,27 +116,41 @@ pub fn frame(exp: &Experiment, out: &RunOutput) -> Result<DataFrame, TableError>
     DataFrame::new(rows, columns).ctx(|| "building the runs frame".into())
 }
 
-/// Rows per Parquet row group: large enough that per-row-group metadata stays
-/// small for 10,000-run studies, small enough to keep memory flat.
-pub const ROW_GROUP_ROWS: usize = 1 << 18;
+/// Rows per Parquet row group. Memory is a trade-off between the rows buffered
+/// for one group (about 0.2 KB a row while a group is rechunked and encoded) and
+/// the metadata polars keeps for every group written until the footer (about
+/// 60 KB a group, measured with heaptrack). 2¹⁶ rows (33 kick runs) keeps the
+/// peak of a 10,000-run experiment within 1.5× of a 100-run one
+/// (`reports/bench/README.md`); 2¹⁸ rows gave 1.7× at a higher absolute peak.
+pub const ROW_GROUP_ROWS: usize = 1 << 16;
 
-/// Streams runs into a Parquet file. Frames are buffered into row groups of
-/// [`ROW_GROUP_ROWS`] rows; boundaries depend only on the sequence of runs, so the
-/// same runs in the same order give the same file.
+/// Streams runs into a Parquet file. Frames are buffered and written in row
+/// groups of exactly [`ROW_GROUP_ROWS`] rows (the last one shorter), so at most
+/// about two row groups of rows are held at once however many runs there are.
+/// Boundaries depend only on the sequence of runs, so the same runs in the same
+/// order give the same file.
 pub struct RunsWriter {
     writer: Option<polars::io::parquet::write::BatchedWriter<File>>,
     path: PathBuf,
     buffer: Option<DataFrame>,
+    group_rows: usize,
     rows: u64,
 }
 
 impl RunsWriter {
-    /// Writes to `path` (a staged temporary path).
+    /// Writes to `path` (a staged temporary path) in row groups of
+    /// [`ROW_GROUP_ROWS`] rows.
     pub fn create(path: &Path) -> Result<Self, TableError> {
+        Self::with_group_rows(path, ROW_GROUP_ROWS)
+    }
+
+    /// Writes to `path` in row groups of `group_rows` rows (at least 1).
+    pub fn with_group_rows(path: &Path, group_rows: usize) -> Result<Self, TableError> {
         Ok(Self {
             writer: None,
             path: path.to_path_buf(),
             buffer: None,
+            group_rows: group_rows.max(1),
             rows: 0,
         })
     }
@@ -156,27 +170,35 @@ impl RunsWriter {
                     .ctx(|| format!("buffering rows for {}", self.path.display()))?;
             }
         }
-        if self
-            .buffer
-            .as_ref()
-            .is_some_and(|b| b.height() >= ROW_GROUP_ROWS)
-        {
-            self.flush()?;
+        let g = self.group_rows;
+        while self.buffer.as_ref().is_some_and(|b| b.height() >= g) {
+            let Some(b) = self.buffer.take() else { break };
+            let rest = b.height() - g;
+            if rest > 0 {
+                // Copy the remainder out so the full group's memory is freed
+                // once it is written (a slice would keep it alive).
+                let mut tail = b.slice(g as i64, rest);
+                tail.rechunk_mut();
+                self.buffer = Some(tail);
+            }
+            let head = b.slice(0, g);
+            drop(b);
+            self.write_group(head)?;
         }
         Ok(())
     }
 
-    fn flush(&mut self) -> Result<(), TableError> {
-        let Some(mut df) = self.buffer.take() else {
-            return Ok(());
-        };
-        df.align_chunks();
+    /// Writes `df` as one row group.
+    fn write_group(&mut self, mut df: DataFrame) -> Result<(), TableError> {
+        // One chunk per column: the batched writer makes one row group of each
+        // chunk, so a frame stacked from runs must be rechunked first.
+        df.rechunk_mut();
         if self.writer.is_none() {
             let file =
                 File::create(&self.path).ctx(|| format!("creating {}", self.path.display()))?;
             let w = ParquetWriter::new(file)
                 .with_compression(ParquetCompression::Lz4Raw)
-                .with_row_group_size(Some(ROW_GROUP_ROWS))
+                .with_row_group_size(Some(self.group_rows))
                 .batched(df.schema())
                 .ctx(|| format!("starting {}", self.path.display()))?;
             self.writer = Some(w);
@@ -186,6 +208,13 @@ impl RunsWriter {
                 .ctx(|| format!("writing {}", self.path.display()))?;
         }
         Ok(())
+    }
+
+    fn flush(&mut self) -> Result<(), TableError> {
+        match self.buffer.take() {
+            Some(df) if df.height() > 0 => self.write_group(df),
+            _ => Ok(()),
+        }
     }
 
     /// Finishes the file; returns the rows written.
@@ -213,6 +242,16 @@ impl RunsWriter {
         }
         Ok(self.rows)
     }
+}
+
+/// The number of rows in each row group of a Parquet file, in file order.
+pub fn row_group_heights(path: &Path) -> Result<Vec<usize>, TableError> {
+    let file = File::open(path).ctx(|| format!("opening {}", path.display()))?;
+    let mut reader = ParquetReader::new(file);
+    let meta = reader
+        .get_metadata()
+        .ctx(|| format!("reading the footer of {}", path.display()))?;
+    Ok(meta.row_groups.iter().map(|g| g.num_rows()).collect())
 }
 
 /// Reads a `runs.parquet` back into runs, in file order.

@@ -1,0 +1,61 @@
+//! `runs.parquet` is written in row groups of exactly the configured size (the
+//! last one shorter) however the runs fall across them, and reads back row for
+//! row. A frame stacked from many runs is one chunk per run; written as it is,
+//! polars makes one row group per run, which costs memory per run and is what
+//! this test guards against.
+
+use estlab_sim::registry::Registry;
+use estlab_sim::{config, simulate_run};
+use estlab_tables::runs::{self, RunsWriter};
+use polars::prelude::*;
+use std::fs::File;
+
+const FILE: &str = r#"
+description: row groups
+runs: 7
+duration_s: 2.0
+estimators: [ekf-analytic, naive-diff]
+scenarios:
+  - name: kick
+    events:
+      - kick: { t: 1.0, delta_omega: 1.0 }
+"#;
+
+#[test]
+fn row_groups_have_the_configured_height_and_rows_round_trip() {
+    let exp = config::parse("groups", FILE, &Registry::builtin()).unwrap();
+    let outs: Vec<_> = (0..exp.runs).map(|r| simulate_run(&exp, r)).collect();
+    let per_run = 2 * 100; // two estimators × 100 steps
+    let total = per_run * outs.len();
+    let dir = std::env::temp_dir().join(format!("estlab-row-groups-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // 330 does not divide 200: groups straddle runs, and one run spans two groups.
+    for group in [330, 200, 1, 100_000] {
+        let path = dir.join(format!("runs-{group}.parquet"));
+        let mut w = RunsWriter::with_group_rows(&path, group).unwrap();
+        for o in &outs {
+            w.write(&exp, o).unwrap();
+        }
+        assert_eq!(w.finish(&exp).unwrap(), total as u64);
+        let heights = runs::row_group_heights(&path).unwrap();
+        let full = total / group;
+        let mut expected = vec![group; full];
+        if total % group != 0 {
+            expected.push(total % group);
+        }
+        assert_eq!(heights, expected, "row groups of {group} rows");
+
+        let read = ParquetReader::new(File::open(&path).unwrap())
+            .finish()
+            .unwrap();
+        let mut want = runs::frame(&exp, &outs[0]).unwrap();
+        for o in &outs[1..] {
+            want.vstack_mut_owned(runs::frame(&exp, o).unwrap())
+                .unwrap();
+        }
+        assert!(read.equals_missing(&want), "rows differ at group {group}");
+        let back = runs::read(&exp, &path).unwrap();
+        assert_eq!(back.len(), outs.len());
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
