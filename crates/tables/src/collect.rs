@@ -83,8 +83,15 @@ impl Collector {
                 sq_err_omega: vec![0.0; steps],
             })
             .collect();
+        // Reserved up front: growing by doubling would hold the old and the new
+        // buffer at once (1.5× the final size) when the last run arrives.
+        // Untouched capacity is not resident, so a shard reserving for every run
+        // costs nothing; the cap keeps a huge study from asking for it all at once.
+        let expected = usize::try_from(exp.runs)
+            .unwrap_or(usize::MAX)
+            .saturating_mul(n);
         Self {
-            rows: Vec::new(),
+            rows: Vec::with_capacity(expected.min(1 << 20)),
             series,
             estimators: exp.estimators.len(),
         }
