@@ -72,7 +72,12 @@ def main():
         lines += ["## One filter step on the pendulum (`benches/step.rs`)", "",
                   "`cycle` is one 50 Hz sensor period (one update, five predicts) divided by 5. The floors are "
                   "hand-unrolled scalar implementations of the same EKF and UKF steps, checked to give the same "
-                  "numbers as the estimators before they are timed.", "",
+                  "numbers as the estimators before they are timed. `predict` and `update` alone start from the "
+                  "filter's own saved states along the recorded run (a filter left predicting drifts to states "
+                  "nothing like a running one's); handing over a saved state costs "
+                  f"{ns(step.get(('overhead/saved-state', ''), (math.nan,))[0])} (`step/overhead/saved-state`), "
+                  "included in those two columns and not in the cycle. Those two time independent steps, which the CPU may "
+                  "overlap; the cycle is a chain of dependent steps, as in a running filter, and is what `× floor` compares.", "",
                   "| estimator | predict | update | per step in a cycle | × floor |", "|---|---:|---:|---:|---:|"]
         floors = {"ekf-analytic": "floor-ekf", "ekf-fd": "floor-ekf", "ukf": "floor-ukf"}
         for name in ["ekf-analytic", "ekf-fd", "ukf", "naive-diff", "floor-ekf", "floor-ukf"]:
@@ -83,10 +88,13 @@ def main():
             lines.append(f"| `{name}` | {ns(get('predict'))} | {ns(get('update'))} | {ns(cycle)} | {ratio} |")
         if ("ekf-fd/predict", "") in step and ("ekf-analytic/predict", "") in step:
             d = step[("ekf-fd/predict", "")][0] - step[("ekf-analytic/predict", "")][0]
-            f = e.get(("jacobian", "transition", ""), (math.nan,))[0]
-            lines += ["", f"`ekf-fd` predicts cost {ns(d)} more than `ekf-analytic`: its central differences evaluate f "
-                          f"2n = 4 more times, and one evaluation of f costs {ns(f)} (`jacobian/transition`) → "
-                          f"{ns(4 * f)} expected."]
+            j = lambda k: e.get(("jacobian", k, ""), (math.nan,))[0]
+            lines += ["", f"`ekf-fd` predicts cost {ns(d)} more than `ekf-analytic`'s. The difference is its Jacobian: "
+                          f"central differences alone take {ns(j('central'))} (`jacobian/central`), of which its "
+                          f"2n = 4 extra evaluations of f at {ns(j('transition'))} each (`jacobian/transition`) are "
+                          f"{ns(4 * j('transition'))} and the steps and divisions the rest; the analytic Jacobian alone "
+                          f"takes {ns(j('analytic'))}, but inside a predict its cos θ and the sin θ of f share one "
+                          "`sincos` call, so there it adds little."]
         lines.append("")
 
     jac = {f: t for (g, f, v), t in e.items() if g == "jacobian"}

@@ -1,14 +1,23 @@
 //! Cost of one filter step for each estimator on the pendulum: predict alone,
 //! update alone, and a full 50 Hz cycle (five predicts and one update), against
 //! hand-unrolled scalar implementations of the same EKF and UKF steps (the floor).
+//!
+//! Predict and update alone start from the filter's own states along the recorded
+//! closed-loop run (saved before every step of it), not from wherever repeated
+//! calls would take it: a filter that only predicts drifts within thousands of
+//! calls to an angle of several radians and a covariance of 10⁶, where the trig
+//! functions and the numbers are nothing like a running filter's.
 
 mod common;
 
-use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
-use estlab_estimators::Estimator;
+use criterion::measurement::WallTime;
+use criterion::{
+    BatchSize, BenchmarkGroup, Criterion, Throughput, criterion_group, criterion_main,
+};
+use estlab_estimators::{Ekf, Estimator, FdScheme, JacobianSource, NaiveDiff, Ukf, UkfParams};
 use estlab_model::white_accel_q;
-use estlab_sim::registry::BuildContext;
-use nalgebra::Vector1;
+use estlab_sim::registry::{BuildContext, Params};
+use nalgebra::{Matrix1, Vector1};
 use std::hint::black_box;
 
 const DT: f64 = 0.02;
@@ -215,112 +224,261 @@ fn check_floors(zs: &[f64], us: &[f64]) {
     }
 }
 
-fn step_benchmarks(c: &mut Criterion) {
-    let seq = common::recorded_sequence();
-    let zs: Vec<f64> = seq.iter().map(|s| s.0).filter(|z| z.is_finite()).collect();
-    let us: Vec<f64> = seq.iter().map(|s| s.1).collect();
-    check_floors(&zs, &us);
-    let mut group = c.benchmark_group("step");
-    for name in ["ekf-analytic", "ekf-fd", "ukf", "naive-diff"] {
-        let mut est = build(name);
-        let mut i = 0usize;
-        group.bench_function(format!("{name}/predict"), |b| {
-            b.iter(|| {
-                i = (i + 1) % us.len();
-                est.predict(black_box(us[i])).ok();
-            })
-        });
-        // Updates from a fresh prediction each time, so P does not collapse.
-        let mut j = 0usize;
-        group.bench_function(format!("{name}/update"), |b| {
-            b.iter_batched_ref(
-                || {
-                    let mut e = build(name);
-                    e.predict(0.0).ok();
-                    e
-                },
-                |e| {
-                    j = (j + 1) % zs.len();
-                    black_box(e.update(&Vector1::new(black_box(zs[j]))).ok());
-                },
-                BatchSize::SmallInput,
-            )
-        });
-        group.throughput(Throughput::Elements(5));
-        let mut est = build(name);
-        let mut k = 0usize;
-        group.bench_function(format!("{name}/cycle"), |b| {
-            b.iter(|| {
-                k = (k + 1) % zs.len();
-                est.update(&Vector1::new(black_box(zs[k]))).ok();
-                for s in 0..5 {
-                    est.predict(black_box(us[(5 * k + s) % us.len()])).ok();
-                }
-            })
-        });
-        group.throughput(Throughput::Elements(1));
+/// One filter, as the benchmark drives it: a step taken from a saved state.
+trait Step: Clone {
+    fn predict(&mut self, u: f64);
+    fn update(&mut self, z: f64);
+    /// The state and covariance `[x0, x1, p00, p01, p11]`.
+    fn numbers(&self) -> [f64; 5];
+}
+
+/// An estimator of the crate, held by its concrete (cloneable) type and called
+/// through `dyn Estimator` as the runner calls it (`black_box` keeps the call
+/// from being devirtualised and inlined).
+#[derive(Clone)]
+struct Est<E>(E);
+
+impl<E: Estimator<2, 1> + Clone> Est<E> {
+    #[inline]
+    fn dyn_mut(&mut self) -> &mut dyn Estimator<2, 1> {
+        black_box(&mut self.0 as &mut dyn Estimator<2, 1>)
     }
-    let mut ekf = ScalarEkf::new();
+}
+
+impl<E: Estimator<2, 1> + Clone> Step for Est<E> {
+    #[inline]
+    fn predict(&mut self, u: f64) {
+        black_box(self.dyn_mut().predict(u).is_ok());
+    }
+    #[inline]
+    fn update(&mut self, z: f64) {
+        black_box(self.dyn_mut().update(&Vector1::new(z)).is_ok());
+    }
+    fn numbers(&self) -> [f64; 5] {
+        let (x, p) = (self.0.state(), self.0.covariance());
+        [x[0], x[1], p[(0, 0)], p[(0, 1)], p[(1, 1)]]
+    }
+}
+
+impl Step for ScalarEkf {
+    #[inline]
+    fn predict(&mut self, u: f64) {
+        ScalarEkf::predict(self, u);
+    }
+    #[inline]
+    fn update(&mut self, z: f64) {
+        ScalarEkf::update(self, z);
+    }
+    fn numbers(&self) -> [f64; 5] {
+        [self.x0, self.x1, self.p00, self.p01, self.p11]
+    }
+}
+
+impl Step for ScalarUkf {
+    #[inline]
+    fn predict(&mut self, u: f64) {
+        ScalarUkf::predict(self, u);
+    }
+    #[inline]
+    fn update(&mut self, z: f64) {
+        ScalarUkf::update(self, z);
+    }
+    fn numbers(&self) -> [f64; 5] {
+        self.e.numbers()
+    }
+}
+
+/// The recorded loop: update with `zs[k]`, then predict with `us[5k .. 5k + 5]`.
+fn input(us: &[f64], k: usize, s: usize) -> f64 {
+    us[(5 * k + s) % us.len()]
+}
+
+/// The filter's states along the recorded loop, each with the input of the step
+/// taken from it: `(before every update, before every predict)`.
+type Saved<S> = (Vec<(S, f64)>, Vec<(S, f64)>);
+
+fn saved_states<S: Step>(mut f: S, zs: &[f64], us: &[f64]) -> Saved<S> {
+    let (mut before_update, mut before_predict) = (Vec::new(), Vec::new());
+    for (k, &z) in zs.iter().enumerate() {
+        before_update.push((f.clone(), z));
+        f.update(z);
+        for s in 0..5 {
+            let u = input(us, k, s);
+            before_predict.push((f.clone(), u));
+            f.predict(u);
+        }
+    }
+    (before_update, before_predict)
+}
+
+/// `name/predict`, `name/update` (each from the saved states in turn) and
+/// `name/cycle` (the loop run continuously, reported per step).
+fn bench_filter<S: Step>(
+    group: &mut BenchmarkGroup<'_, WallTime>,
+    name: &str,
+    f: S,
+    zs: &[f64],
+    us: &[f64],
+) {
+    let (before_update, before_predict) = saved_states(f.clone(), zs, us);
     let mut i = 0usize;
-    group.bench_function("floor-ekf/predict", |b| {
-        b.iter(|| {
-            i = (i + 1) % us.len();
-            ekf.predict(black_box(us[i]));
-        })
-    });
-    let mut j = 0usize;
-    group.bench_function("floor-ekf/update", |b| {
+    group.bench_function(format!("{name}/predict"), |b| {
         b.iter_batched_ref(
             || {
-                let mut e = ScalarEkf::new();
-                e.predict(0.0);
-                e
+                i = (i + 1) % before_predict.len();
+                before_predict[i].clone()
             },
-            |e| {
-                j = (j + 1) % zs.len();
-                e.update(black_box(zs[j]));
-                black_box(e.p00);
+            |(f, u)| {
+                f.predict(black_box(*u));
+                black_box(f);
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    let mut j = 0usize;
+    group.bench_function(format!("{name}/update"), |b| {
+        b.iter_batched_ref(
+            || {
+                j = (j + 1) % before_update.len();
+                before_update[j].clone()
+            },
+            |(f, z)| {
+                f.update(black_box(*z));
+                black_box(f);
             },
             BatchSize::SmallInput,
         )
     });
     group.throughput(Throughput::Elements(5));
-    let mut ekf = ScalarEkf::new();
+    let mut f = f;
     let mut k = 0usize;
-    group.bench_function("floor-ekf/cycle", |b| {
+    group.bench_function(format!("{name}/cycle"), |b| {
         b.iter(|| {
             k = (k + 1) % zs.len();
-            ekf.update(black_box(zs[k]));
+            f.update(black_box(zs[k]));
             for s in 0..5 {
-                ekf.predict(black_box(us[(5 * k + s) % us.len()]));
+                f.predict(black_box(input(us, k, s)));
             }
-            black_box(ekf.p00);
-        })
-    });
-    let mut ukf = ScalarUkf {
-        e: ScalarEkf::new(),
-    };
-    let mut k = 0usize;
-    group.bench_function("floor-ukf/cycle", |b| {
-        b.iter(|| {
-            k = (k + 1) % zs.len();
-            ukf.update(black_box(zs[k]));
-            for s in 0..5 {
-                ukf.predict(black_box(us[(5 * k + s) % us.len()]));
-            }
-            black_box(ukf.e.p00);
+            black_box(&f);
         })
     });
     group.throughput(Throughput::Elements(1));
-    let mut ukf = ScalarUkf {
+}
+
+/// The estimators of kick.yaml by their concrete types (so their states can be
+/// saved), checked to compute exactly what the registry's builds compute.
+fn concrete<E: Estimator<2, 1> + Clone>(
+    name: &str,
+    make: impl FnOnce(&BuildContext<'_>) -> E,
+    zs: &[f64],
+    us: &[f64],
+) -> Est<E> {
+    let exp = common::kick();
+    let spec = exp
+        .estimators
+        .iter()
+        .find(|e| e.label == name)
+        .expect("estimator in kick.yaml");
+    let ctx = BuildContext {
+        model: estlab_model::Pendulum::new(exp.plant, exp.dt),
+        q: white_accel_q(exp.q, exp.dt) * spec.q_scale,
+        r: exp.sigma_z * exp.sigma_z,
+        prior: &exp.scenarios[0].prior,
+        params: &spec.kind.params,
+    };
+    let est = Est(make(&ctx));
+    let (mut a, mut b) = (est.clone(), build(name));
+    for (k, &z) in zs.iter().take(50).enumerate() {
+        a.update(z);
+        b.update(&Vector1::new(z)).ok();
+        for s in 0..5 {
+            a.predict(input(us, k, s));
+            b.predict(input(us, k, s)).ok();
+        }
+    }
+    let (x, p) = (b.state(), b.covariance());
+    assert_eq!(
+        a.numbers(),
+        [x[0], x[1], p[(0, 0)], p[(0, 1)], p[(1, 1)]],
+        "the benchmarked {name} differs from the registry's"
+    );
+    est
+}
+
+fn step_benchmarks(c: &mut Criterion) {
+    let seq = common::recorded_sequence();
+    let zs: Vec<f64> = seq.iter().map(|s| s.0).filter(|z| z.is_finite()).collect();
+    let us: Vec<f64> = seq.iter().map(|s| s.1).collect();
+    check_floors(&zs, &us);
+    let r = |ctx: &BuildContext<'_>| Matrix1::new(ctx.r);
+    let ekf = |name: &'static str, jacobian| {
+        move |ctx: &BuildContext<'_>| {
+            let (m, q, p) = (ctx.model, ctx.q, ctx.prior);
+            Ekf::new(name, m, jacobian, q, r(ctx), p.mean, p.cov).expect("builds")
+        }
+    };
+    let scheme = match common::kick()
+        .estimators
+        .iter()
+        .find(|e| e.label == "ekf-fd")
+    {
+        Some(e) => match e.kind.params {
+            Params::Fd(s) => s,
+            _ => FdScheme::default(),
+        },
+        None => FdScheme::default(),
+    };
+    let mut group = c.benchmark_group("step");
+    let e = concrete(
+        "ekf-analytic",
+        ekf("ekf-analytic", JacobianSource::Analytic),
+        &zs,
+        &us,
+    );
+    let e_for_overhead = e.clone();
+    bench_filter(&mut group, "ekf-analytic", e, &zs, &us);
+    let e = concrete(
+        "ekf-fd",
+        ekf("ekf-fd", JacobianSource::FiniteDifference(scheme)),
+        &zs,
+        &us,
+    );
+    bench_filter(&mut group, "ekf-fd", e, &zs, &us);
+    let ukf = |ctx: &BuildContext<'_>| {
+        let params = match ctx.params {
+            Params::Ukf(p) => *p,
+            _ => UkfParams::default(),
+        };
+        let (m, q, p) = (ctx.model, ctx.q, ctx.prior);
+        Ukf::new(m, params, q, r(ctx), p.mean, p.cov).expect("builds")
+    };
+    bench_filter(&mut group, "ukf", concrete("ukf", ukf, &zs, &us), &zs, &us);
+    let naive = |ctx: &BuildContext<'_>| {
+        let p = ctx.prior;
+        NaiveDiff::new(ctx.model.dt, ctx.r, p.mean, p.cov).expect("builds")
+    };
+    let e = concrete("naive-diff", naive, &zs, &us);
+    bench_filter(&mut group, "naive-diff", e, &zs, &us);
+    bench_filter(&mut group, "floor-ekf", ScalarEkf::new(), &zs, &us);
+    let floor_ukf = ScalarUkf {
         e: ScalarEkf::new(),
     };
+    bench_filter(&mut group, "floor-ukf", floor_ukf, &zs, &us);
+    // What predict and update alone include besides the step: criterion handing
+    // the routine one saved state after another (here the EKF's, doing nothing).
+    let (_, saved) = saved_states(e_for_overhead, &zs, &us);
     let mut i = 0usize;
-    group.bench_function("floor-ukf/predict", |b| {
-        b.iter(|| {
-            i = (i + 1) % us.len();
-            ukf.predict(black_box(us[i]));
-        })
+    group.bench_function("overhead/saved-state", |b| {
+        b.iter_batched_ref(
+            || {
+                i = (i + 1) % saved.len();
+                saved[i].clone()
+            },
+            |state| {
+                black_box(state);
+            },
+            BatchSize::SmallInput,
+        )
     });
     group.finish();
 }
