@@ -618,14 +618,24 @@ pub fn aggregate(args: &AggregateArgs) -> Result<(), Failure> {
     };
     let mut total_runs = 0u64;
     for src in &sources {
-        let outs = runs::read(&exp, src).map_err(|e| Failure::BadInput(e.into()))?;
-        for out in outs {
+        // Streamed a row group at a time. A bad input file is the user's to fix
+        // (exit 2); failing to write the merged file is not.
+        let mut failed_writing = false;
+        runs::for_each_run(&exp, src, |out| {
             if let Some(w) = writer.as_mut() {
-                w.write(&exp, &out).map_err(|e| Failure::Run(e.into()))?;
+                w.write(&exp, &out).inspect_err(|_| failed_writing = true)?;
             }
             collector.add(&exp, &out);
             total_runs += 1;
-        }
+            Ok(())
+        })
+        .map_err(|e| {
+            if failed_writing {
+                Failure::Run(e.into())
+            } else {
+                Failure::BadInput(e.into())
+            }
+        })?;
     }
     let mut exp = exp;
     exp.runs = total_runs;

@@ -4,7 +4,7 @@
 //!
 //! * [`runs`] — `data/<exp>/runs.parquet`, every step of every run, streamed in
 //!   row groups of 2¹⁶ rows (memory stays flat however many runs), and the reader
-//!   that replays it (for `estlab aggregate`).
+//!   that replays it a row group at a time (for `estlab aggregate`).
 //! * [`collect`] — per-run metrics and the Monte-Carlo accumulators, fed in run
 //!   order, so the result does not depend on scheduling or sharding.
 //! * [`summary`] — `metrics.parquet`, `consistency.parquet`, the across-run

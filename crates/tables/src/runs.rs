@@ -254,12 +254,59 @@ pub fn row_group_heights(path: &Path) -> Result<Vec<usize>, TableError> {
     Ok(meta.row_groups.iter().map(|g| g.num_rows()).collect())
 }
 
-/// Reads a `runs.parquet` back into runs, in file order.
+/// Reads a `runs.parquet` back into runs, in file order (all of them in memory;
+/// [`for_each_run`] streams instead).
 pub fn read(exp: &Experiment, path: &Path) -> Result<Vec<RunOutput>, TableError> {
-    let file = File::open(path).ctx(|| format!("opening {}", path.display()))?;
-    let df = ParquetReader::new(file)
-        .finish()
-        .ctx(|| format!("reading {}", path.display()))?;
+    let mut outs = Vec::new();
+    for_each_run(exp, path, |out| {
+        outs.push(out);
+        Ok(())
+    })?;
+    Ok(outs)
+}
+
+/// Replays a `runs.parquet` run by run, in file order, reading one row group at
+/// a time, so memory stays that of a row group and a run however large the file.
+/// A run (or one of its traces) may straddle row groups; it is handed to `visit`
+/// whole, once its last row has been read. Stops at the first error of `visit`.
+pub fn for_each_run(
+    exp: &Experiment,
+    path: &Path,
+    mut visit: impl FnMut(RunOutput) -> Result<(), TableError>,
+) -> Result<(), TableError> {
+    let open = || File::open(path).ctx(|| format!("opening {}", path.display()));
+    let meta = ParquetReader::new(open()?)
+        .get_metadata()
+        .ctx(|| format!("reading the footer of {}", path.display()))?
+        .clone();
+    let mut pending: Option<RunOutput> = None;
+    let mut offset = 0usize;
+    for height in meta.row_groups.iter().map(|g| g.num_rows()) {
+        let mut reader = ParquetReader::new(open()?);
+        reader.set_metadata(meta.clone());
+        let df = reader
+            .with_slice(Some((offset, height)))
+            .finish()
+            .ctx(|| format!("reading {}", path.display()))?;
+        decode(exp, path, &df, offset, &mut pending, &mut visit)?;
+        offset += height;
+    }
+    match pending {
+        Some(out) => visit(out),
+        None => Ok(()),
+    }
+}
+
+/// Decodes the rows of one row group (starting at file row `first_row`) into
+/// traces, extending the pending run; hands on every run that is complete.
+fn decode(
+    exp: &Experiment,
+    path: &Path,
+    df: &DataFrame,
+    first_row: usize,
+    pending: &mut Option<RunOutput>,
+    visit: &mut impl FnMut(RunOutput) -> Result<(), TableError>,
+) -> Result<(), TableError> {
     let bad = |what: String| TableError::Mismatch(format!("{}: {what}", path.display()));
     let s = |name: &str| -> Result<Vec<Option<String>>, TableError> {
         let c = df
@@ -303,13 +350,13 @@ pub fn read(exp: &Experiment, path: &Path) -> Result<Vec<RunOutput>, TableError>
         v.push(f(n)?);
     }
     let nan = |x: Option<f64>| x.unwrap_or(f64::NAN);
-    let mut outs: Vec<RunOutput> = Vec::new();
     let mut i = 0;
     let height = df.height();
     while i < height {
+        let row = first_row + i;
         if experiment[i].as_deref() != Some(exp.name.as_str()) {
             return Err(bad(format!(
-                "row {i} belongs to experiment {:?}, not {}",
+                "row {row} belongs to experiment {:?}, not {}",
                 experiment[i], exp.name
             )));
         }
@@ -323,10 +370,22 @@ pub fn read(exp: &Experiment, path: &Path) -> Result<Vec<RunOutput>, TableError>
             .position(|x| Some(x.label.as_str()) == estimator[i].as_deref());
         let (Some(sc), Some(es)) = (sc, es) else {
             return Err(bad(format!(
-                "row {i}: scenario {:?} / estimator {:?} is not in the experiment file",
+                "row {row}: scenario {:?} / estimator {:?} is not in the experiment file",
                 scenario[i], estimator[i]
             )));
         };
+        // The trace this segment continues: the pending run's last one, if the
+        // previous row group ended inside it.
+        let continues = pending
+            .as_ref()
+            .and_then(|o| o.traces.last())
+            .is_some_and(|t| {
+                t.run == run[i]
+                    && t.scenario == sc
+                    && t.estimator == es
+                    && t.outcome == Outcome::Completed
+                    && step[i] == t.len() as u64
+            });
         let mut tr = RunTrace {
             scenario: sc,
             estimator: es,
@@ -362,14 +421,42 @@ pub fn read(exp: &Experiment, path: &Path) -> Result<Vec<RunOutput>, TableError>
             }
             i += 1;
         }
-        match outs.last_mut() {
-            Some(o) if o.run == tr.run => o.traces.push(tr),
-            _ => outs.push(RunOutput {
-                run: tr.run,
-                seed: tr.seed,
-                traces: vec![tr],
-            }),
+        match pending.as_mut() {
+            Some(o) if o.run == tr.run => {
+                if continues && let Some(last) = o.traces.last_mut() {
+                    extend_trace(last, tr);
+                } else {
+                    o.traces.push(tr);
+                }
+            }
+            _ => {
+                let next = RunOutput {
+                    run: tr.run,
+                    seed: tr.seed,
+                    traces: vec![tr],
+                };
+                if let Some(done) = pending.replace(next) {
+                    visit(done)?;
+                }
+            }
         }
     }
-    Ok(outs)
+    Ok(())
+}
+
+/// Appends the rows of `more` (the same trace, continued) to `tr`.
+fn extend_trace(tr: &mut RunTrace, more: RunTrace) {
+    tr.theta_true.extend(more.theta_true);
+    tr.omega_true.extend(more.omega_true);
+    tr.z.extend(more.z);
+    tr.u_cmd.extend(more.u_cmd);
+    tr.u.extend(more.u);
+    tr.theta_hat.extend(more.theta_hat);
+    tr.omega_hat.extend(more.omega_hat);
+    tr.p_tt.extend(more.p_tt);
+    tr.p_to.extend(more.p_to);
+    tr.p_oo.extend(more.p_oo);
+    tr.nees.extend(more.nees);
+    tr.nis.extend(more.nis);
+    tr.outcome = more.outcome;
 }

@@ -1,6 +1,6 @@
 //! `runs.parquet` is written in row groups of exactly the configured size (the
 //! last one shorter) however the runs fall across them, and reads back row for
-//! row. A frame stacked from many runs is one chunk per run; written as it is,
+//! row, also when streamed a row group at a time. A frame stacked from many runs is one chunk per run; written as it is,
 //! polars makes one row group per run, which costs memory per run and is what
 //! this test guards against.
 
@@ -54,8 +54,22 @@ fn row_groups_have_the_configured_height_and_rows_round_trip() {
                 .unwrap();
         }
         assert!(read.equals_missing(&want), "rows differ at group {group}");
+        // Streamed back a row group at a time, runs and traces that straddle
+        // groups come back whole and equal.
         let back = runs::read(&exp, &path).unwrap();
         assert_eq!(back.len(), outs.len());
+        for (b, o) in back.iter().zip(&outs) {
+            assert_eq!(
+                (b.run, b.seed, b.traces.len()),
+                (o.run, o.seed, o.traces.len())
+            );
+            let (fb, fo) = (runs::frame(&exp, b).unwrap(), runs::frame(&exp, o).unwrap());
+            assert!(
+                fb.equals_missing(&fo),
+                "run {} differs at group {group}",
+                o.run
+            );
+        }
     }
     std::fs::remove_dir_all(&dir).ok();
 }
