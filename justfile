@@ -47,6 +47,10 @@ screenshot:
     mkdir -p reports/screenshots
     rerun --headless --window-size 1400x900 --screenshot-to reports/screenshots/kick.png reports/kick/recordings/kick_seed2026.rrd
 
+# Check that `cargo run` and `cargo test` (release) share every artifact
+check-features:
+    python3 tools/feature_sets.py
+
 # Format and lint (clippy with warnings as errors)
 lint:
     cargo fmt --all -- --check
