@@ -132,7 +132,7 @@ def main():
         rates = {}
         for k, (t, _, elems) in sorted(mc.items()):
             rates[k] = (elems or 1) / (t * 1e-9)
-            lines.append(f"| {k.split('/')[-1]} | {rates[k]:.0f} |")
+            lines.append(f"| {k.split('/')[-1].removesuffix('-threads')} | {rates[k]:.0f} |")
         one = [r for k, r in rates.items() if k.endswith("/1-threads")]
         many = [r for k, r in rates.items() if not k.endswith("/1-threads")]
         if one and many:
