@@ -16,28 +16,37 @@ use criterion::{
 };
 use estlab_estimators::{Ekf, Estimator, FdScheme, JacobianSource, NaiveDiff, Ukf, UkfParams};
 use estlab_model::white_accel_q;
-use estlab_sim::registry::{BuildContext, Params};
+use estlab_sim::registry::{BuildContext, EstimatorKind, Params};
 use nalgebra::{Matrix1, Vector1};
 use std::hint::black_box;
 
 const DT: f64 = 0.02;
 const R: f64 = 0.0036;
 
-fn build(name: &str) -> Box<dyn Estimator<2, 1>> {
+/// Calls `make` with kick.yaml's estimator `name` and the context the runner
+/// builds it in.
+fn with_context<T>(name: &str, make: impl FnOnce(&EstimatorKind, &BuildContext<'_>) -> T) -> T {
     let exp = common::kick();
     let spec = exp
         .estimators
         .iter()
         .find(|e| e.label == name)
         .expect("estimator in kick.yaml");
-    let ctx = BuildContext {
-        model: estlab_model::Pendulum::new(exp.plant, exp.dt),
-        q: white_accel_q(exp.q, exp.dt) * spec.q_scale,
-        r: exp.sigma_z * exp.sigma_z,
-        prior: &exp.scenarios[0].prior,
-        params: &spec.kind.params,
-    };
-    spec.kind.build(&ctx).expect("estimator builds")
+    make(
+        &spec.kind,
+        &BuildContext {
+            model: estlab_model::Pendulum::new(exp.plant, exp.dt),
+            q: white_accel_q(exp.q, exp.dt) * spec.q_scale,
+            r: exp.sigma_z * exp.sigma_z,
+            prior: &exp.scenarios[0].prior,
+            params: &spec.kind.params,
+        },
+    )
+}
+
+/// kick.yaml's estimator `name` as the registry builds it.
+fn build(name: &str) -> Box<dyn Estimator<2, 1>> {
+    with_context(name, |kind, ctx| kind.build(ctx).expect("estimator builds"))
 }
 
 /// The EKF step written out in scalars: the floor `ekf-analytic` is measured against.
@@ -373,20 +382,7 @@ fn concrete<E: Estimator<2, 1> + Clone>(
     zs: &[f64],
     us: &[f64],
 ) -> Est<E> {
-    let exp = common::kick();
-    let spec = exp
-        .estimators
-        .iter()
-        .find(|e| e.label == name)
-        .expect("estimator in kick.yaml");
-    let ctx = BuildContext {
-        model: estlab_model::Pendulum::new(exp.plant, exp.dt),
-        q: white_accel_q(exp.q, exp.dt) * spec.q_scale,
-        r: exp.sigma_z * exp.sigma_z,
-        prior: &exp.scenarios[0].prior,
-        params: &spec.kind.params,
-    };
-    let est = Est(make(&ctx));
+    let est = Est(with_context(name, |_, ctx| make(ctx)));
     let (mut a, mut b) = (est.clone(), build(name));
     for (k, &z) in zs.iter().take(50).enumerate() {
         a.update(z);
