@@ -14,7 +14,7 @@ use criterion::measurement::WallTime;
 use criterion::{
     BatchSize, BenchmarkGroup, Criterion, Throughput, criterion_group, criterion_main,
 };
-use estlab_estimators::{Ekf, Estimator, FdScheme, JacobianSource, NaiveDiff, Ukf, UkfParams};
+use estlab_estimators::{Ekf, Estimator, JacobianSource, NaiveDiff, Ukf, UkfParams};
 use estlab_model::white_accel_q;
 use estlab_sim::registry::{BuildContext, EstimatorKind, Params};
 use nalgebra::{Matrix1, Vector1};
@@ -407,38 +407,21 @@ fn step_benchmarks(c: &mut Criterion) {
     let us: Vec<f64> = seq.iter().map(|s| s.1).collect();
     check_floors(&zs, &us);
     let r = |ctx: &BuildContext<'_>| Matrix1::new(ctx.r);
-    let ekf = |name: &'static str, jacobian| {
+    let ekf = |name: &'static str| {
         move |ctx: &BuildContext<'_>| {
+            let jacobian = match ctx.params {
+                Params::Fd(scheme) => JacobianSource::FiniteDifference(*scheme),
+                _ => JacobianSource::Analytic,
+            };
             let (m, q, p) = (ctx.model, ctx.q, ctx.prior);
             Ekf::new(name, m, jacobian, q, r(ctx), p.mean, p.cov).expect("builds")
         }
     };
-    let scheme = match common::kick()
-        .estimators
-        .iter()
-        .find(|e| e.label == "ekf-fd")
-    {
-        Some(e) => match e.kind.params {
-            Params::Fd(s) => s,
-            _ => FdScheme::default(),
-        },
-        None => FdScheme::default(),
-    };
     let mut group = c.benchmark_group("step");
-    let e = concrete(
-        "ekf-analytic",
-        ekf("ekf-analytic", JacobianSource::Analytic),
-        &zs,
-        &us,
-    );
+    let e = concrete("ekf-analytic", ekf("ekf-analytic"), &zs, &us);
     let e_for_overhead = e.clone();
     bench_filter(&mut group, "ekf-analytic", e, &zs, &us);
-    let e = concrete(
-        "ekf-fd",
-        ekf("ekf-fd", JacobianSource::FiniteDifference(scheme)),
-        &zs,
-        &us,
-    );
+    let e = concrete("ekf-fd", ekf("ekf-fd"), &zs, &us);
     bench_filter(&mut group, "ekf-fd", e, &zs, &us);
     let ukf = |ctx: &BuildContext<'_>| {
         let params = match ctx.params {

@@ -119,9 +119,10 @@ pub fn frame(exp: &Experiment, out: &RunOutput) -> Result<DataFrame, TableError>
 /// Rows per Parquet row group. Memory is a trade-off between the rows buffered
 /// for one group (about 0.2 KB a row while a group is rechunked and encoded) and
 /// the metadata polars keeps for every group written until the footer (about
-/// 60 KB a group, measured with heaptrack). 2¹⁶ rows (33 kick runs) keeps the
-/// peak of a 10,000-run experiment within 1.5× of a 100-run one
-/// (`reports/bench/README.md`); 2¹⁸ rows gave 1.7× at a higher absolute peak.
+/// 60 KB a group, measured with heaptrack). With 2¹⁶ rows (33 kick runs) the
+/// peak of a 10,000-run experiment was 1.5–1.65× that of a 100-run one, about
+/// 95 MB against 60 (`reports/bench/README.md`); 2¹⁸ rows gave 1.7×, 176 MB
+/// against 102.
 pub const ROW_GROUP_ROWS: usize = 1 << 16;
 
 /// Streams runs into a Parquet file. Frames are buffered and written in row
