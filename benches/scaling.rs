@@ -47,29 +47,19 @@ fn measurements(m: usize, steps: usize) -> Vec<Vec<f64>> {
         .collect()
 }
 
-fn bench_nalgebra<const N: usize, const M: usize>(
-    c: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
-) {
+type ChainEkf<const N: usize, const M: usize> = Ekf<PendulumChain<N, M>, N, M>;
+type ChainUkf<const N: usize, const M: usize> = Ukf<PendulumChain<N, M>, N, M>;
+
+/// The nalgebra EKF and UKF on the chain of N/2 pendulums, from the same prior
+/// and noise as the faer filters.
+fn nalgebra_filters<const N: usize, const M: usize>() -> (ChainEkf<N, M>, ChainUkf<N, M>) {
     let chain = PendulumChain::<N, M>::new(PendulumParams::default(), K, DT).expect("N = 2M");
     let x0 = SVector::<f64, N>::from_column_slice(&initial_state(N));
     let p0 = SMatrix::<f64, N, N>::identity() * 0.01;
     let q = SMatrix::<f64, N, N>::identity() * Q;
     let r = SMatrix::<f64, M, M>::identity() * R;
-    let zs: Vec<SVector<f64, M>> = measurements(M, 64)
-        .iter()
-        .map(|z| SVector::<f64, M>::from_column_slice(z))
-        .collect();
-    let mut ekf =
-        Ekf::new("ekf", chain, JacobianSource::Analytic, q, r, x0, p0).expect("valid prior");
-    let mut k = 0;
-    c.bench_with_input(BenchmarkId::new("ekf-nalgebra", N), &N, |b, _| {
-        b.iter(|| {
-            k = (k + 1) % zs.len();
-            ekf.predict(black_box(0.1)).ok();
-            ekf.update(black_box(&zs[k])).ok();
-        })
-    });
-    let mut ukf = Ukf::new(
+    let ekf = Ekf::new("ekf", chain, JacobianSource::Analytic, q, r, x0, p0).expect("valid prior");
+    let ukf = Ukf::new(
         chain,
         UkfParams {
             alpha: 1.0,
@@ -82,6 +72,25 @@ fn bench_nalgebra<const N: usize, const M: usize>(
         p0,
     )
     .expect("valid prior");
+    (ekf, ukf)
+}
+
+fn bench_nalgebra<const N: usize, const M: usize>(
+    c: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+) {
+    let (mut ekf, mut ukf) = nalgebra_filters::<N, M>();
+    let zs: Vec<SVector<f64, M>> = measurements(M, 64)
+        .iter()
+        .map(|z| SVector::<f64, M>::from_column_slice(z))
+        .collect();
+    let mut k = 0;
+    c.bench_with_input(BenchmarkId::new("ekf-nalgebra", N), &N, |b, _| {
+        b.iter(|| {
+            k = (k + 1) % zs.len();
+            ekf.predict(black_box(0.1)).ok();
+            ekf.update(black_box(&zs[k])).ok();
+        })
+    });
     let mut k = 0;
     c.bench_with_input(BenchmarkId::new("ukf-nalgebra", N), &N, |b, _| {
         b.iter(|| {
@@ -277,26 +286,7 @@ fn bench_faer(c: &mut criterion::BenchmarkGroup<'_, criterion::measurement::Wall
 fn check_backends() {
     const N: usize = 8;
     const M: usize = 4;
-    let chain = PendulumChain::<N, M>::new(PendulumParams::default(), K, DT).expect("N = 2M");
-    let x0 = SVector::<f64, N>::from_column_slice(&initial_state(N));
-    let p0 = SMatrix::<f64, N, N>::identity() * 0.01;
-    let q = SMatrix::<f64, N, N>::identity() * Q;
-    let r = SMatrix::<f64, M, M>::identity() * R;
-    let mut ekf =
-        Ekf::new("ekf", chain, JacobianSource::Analytic, q, r, x0, p0).expect("valid prior");
-    let mut ukf = Ukf::new(
-        chain,
-        UkfParams {
-            alpha: 1.0,
-            beta: 2.0,
-            kappa: Some(0.0),
-        },
-        q,
-        r,
-        x0,
-        p0,
-    )
-    .expect("valid prior");
+    let (mut ekf, mut ukf) = nalgebra_filters::<N, M>();
     let (mut fe, mut fu) = (FaerEkf::new(N), FaerUkf { e: FaerEkf::new(N) });
     for z in measurements(M, 20) {
         ekf.predict(0.1).ok();

@@ -30,6 +30,19 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
+/// metrics.parquet and consistency.parquet of two output roots hold equal rows.
+fn same_tables(a: &Path, b: &Path, what: &str) {
+    for f in [
+        "data/small-kick/metrics.parquet",
+        "data/small-kick/consistency.parquet",
+    ] {
+        assert!(
+            read(&a.join(f)).equals_missing(&read(&b.join(f))),
+            "{f} differs {what}"
+        );
+    }
+}
+
 fn run_ok(args: &[&str]) {
     let out = estlab(args);
     assert!(
@@ -136,15 +149,7 @@ fn kick_outputs_have_the_contracted_shape_and_are_reproducible() {
         runs.equals_missing(&other),
         "runs.parquet differs between 1 and 2 threads"
     );
-    for f in [
-        "data/small-kick/metrics.parquet",
-        "data/small-kick/consistency.parquet",
-    ] {
-        assert!(
-            read(&one.join(f)).equals_missing(&read(&two.join(f))),
-            "{f} differs between 1 and 2 threads"
-        );
-    }
+    same_tables(&one, &two, "between 1 and 2 threads");
     for f in [
         "reports/small-kick/summary.csv",
         "reports/small-kick/paired.csv",
@@ -189,15 +194,7 @@ fn kick_outputs_have_the_contracted_shape_and_are_reproducible() {
         runs.equals_missing(&read(&sharded.join("data/small-kick/runs.parquet"))),
         "sharded runs.parquet differs"
     );
-    for f in [
-        "data/small-kick/metrics.parquet",
-        "data/small-kick/consistency.parquet",
-    ] {
-        assert!(
-            read(&one.join(f)).equals_missing(&read(&sharded.join(f))),
-            "{f} differs after sharding"
-        );
-    }
+    same_tables(&one, &sharded, "after sharding");
     assert_eq!(
         fs::read(one.join("reports/small-kick/summary.csv")).unwrap(),
         fs::read(sharded.join("reports/small-kick/summary.csv")).unwrap(),

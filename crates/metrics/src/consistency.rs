@@ -101,17 +101,19 @@ impl Consistency {
         )
     }
 
+    /// The ANIS of the update steps in `range`.
+    fn anis_of_updates(&self, range: Range<usize>) -> impl Iterator<Item = f64> + '_ {
+        self.anis
+            .get(range)
+            .unwrap_or(&[])
+            .iter()
+            .flatten()
+            .copied()
+    }
+
     /// Share of the update steps in `range` whose ANIS lies in its band.
     pub fn anis_in_band(&self, range: Range<usize>) -> f64 {
-        share_in(
-            self.anis
-                .get(range)
-                .unwrap_or(&[])
-                .iter()
-                .flatten()
-                .copied(),
-            self.nis_band,
-        )
+        share_in(self.anis_of_updates(range), self.nis_band)
     }
 
     /// Time average of ANEES over `range`.
@@ -121,14 +123,7 @@ impl Consistency {
 
     /// Average of ANIS over the update steps in `range`.
     pub fn mean_anis(&self, range: Range<usize>) -> f64 {
-        crate::stats::mean(
-            self.anis
-                .get(range)
-                .unwrap_or(&[])
-                .iter()
-                .flatten()
-                .copied(),
-        )
+        crate::stats::mean(self.anis_of_updates(range))
     }
 }
 

@@ -245,14 +245,25 @@ impl RunsWriter {
     }
 }
 
+fn open(path: &Path) -> Result<File, TableError> {
+    File::open(path).ctx(|| format!("opening {}", path.display()))
+}
+
+/// The footer of a Parquet file.
+fn footer(path: &Path) -> Result<polars::io::parquet::metadata::FileMetadataRef, TableError> {
+    Ok(ParquetReader::new(open(path)?)
+        .get_metadata()
+        .ctx(|| format!("reading the footer of {}", path.display()))?
+        .clone())
+}
+
 /// The number of rows in each row group of a Parquet file, in file order.
 pub fn row_group_heights(path: &Path) -> Result<Vec<usize>, TableError> {
-    let file = File::open(path).ctx(|| format!("opening {}", path.display()))?;
-    let mut reader = ParquetReader::new(file);
-    let meta = reader
-        .get_metadata()
-        .ctx(|| format!("reading the footer of {}", path.display()))?;
-    Ok(meta.row_groups.iter().map(|g| g.num_rows()).collect())
+    Ok(footer(path)?
+        .row_groups
+        .iter()
+        .map(|g| g.num_rows())
+        .collect())
 }
 
 /// Reads a `runs.parquet` back into runs, in file order (all of them in memory;
@@ -275,15 +286,11 @@ pub fn for_each_run(
     path: &Path,
     mut visit: impl FnMut(RunOutput) -> Result<(), TableError>,
 ) -> Result<(), TableError> {
-    let open = || File::open(path).ctx(|| format!("opening {}", path.display()));
-    let meta = ParquetReader::new(open()?)
-        .get_metadata()
-        .ctx(|| format!("reading the footer of {}", path.display()))?
-        .clone();
+    let meta = footer(path)?;
     let mut pending: Option<RunOutput> = None;
     let mut offset = 0usize;
     for height in meta.row_groups.iter().map(|g| g.num_rows()) {
-        let mut reader = ParquetReader::new(open()?);
+        let mut reader = ParquetReader::new(open(path)?);
         reader.set_metadata(meta.clone());
         let df = reader
             .with_slice(Some((offset, height)))
