@@ -51,6 +51,10 @@ screenshot:
 check-features:
     python3 tools/feature_sets.py
 
+# Compare two runs' outputs (--out roots): runs.parquet bit for bit, tables to 1e-12 (needs pyarrow)
+compare OLD NEW EXP="kick":
+    python3 tools/compare_outputs.py {{OLD}} {{NEW}} {{EXP}}
+
 # Format and lint (clippy with warnings as errors)
 lint:
     cargo fmt --all -- --check

@@ -26,8 +26,9 @@ pub fn recorded_sequence() -> Vec<(f64, f64)> {
     let exp = kick();
     let out = simulate_run(&exp, 0);
     let t = &out.traces[0];
-    t.z.iter()
-        .zip(&t.u)
+    t.z[0]
+        .iter()
+        .zip(&t.u[0])
         .map(|(z, u)| (z.unwrap_or(f64::NAN), *u))
         .collect()
 }

@@ -4,7 +4,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use estlab_estimators::{FdScheme, fd_jacobian};
 use estlab_model::{Model, Pendulum, PendulumParams};
-use nalgebra::Vector2;
+use nalgebra::{Vector1, Vector2};
 use std::hint::black_box;
 
 fn jacobians(c: &mut Criterion) {
@@ -18,7 +18,7 @@ fn jacobians(c: &mut Criterion) {
     g.bench_function("analytic", |b| {
         b.iter(|| {
             i = (i + 1) % states.len();
-            black_box(model.transition_jacobian(black_box(&states[i]), 1.0))
+            black_box(model.transition_jacobian(black_box(&states[i]), &Vector1::new(1.0)))
         })
     });
     for (name, scheme) in [
@@ -29,7 +29,12 @@ fn jacobians(c: &mut Criterion) {
         g.bench_function(name, |b| {
             b.iter(|| {
                 i = (i + 1) % states.len();
-                black_box(fd_jacobian(&model, black_box(&states[i]), 1.0, scheme))
+                black_box(fd_jacobian(
+                    &model,
+                    black_box(&states[i]),
+                    &Vector1::new(1.0),
+                    scheme,
+                ))
             })
         });
     }
@@ -37,7 +42,7 @@ fn jacobians(c: &mut Criterion) {
     g.bench_function("transition", |b| {
         b.iter(|| {
             i = (i + 1) % states.len();
-            black_box(model.transition(black_box(&states[i]), 1.0))
+            black_box(model.transition(black_box(&states[i]), &Vector1::new(1.0)))
         })
     });
     g.finish();

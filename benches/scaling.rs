@@ -87,7 +87,7 @@ fn bench_nalgebra<const N: usize, const M: usize>(
     c.bench_with_input(BenchmarkId::new("ekf-nalgebra", N), &N, |b, _| {
         b.iter(|| {
             k = (k + 1) % zs.len();
-            ekf.predict(black_box(0.1)).ok();
+            ekf.predict(&nalgebra::Vector1::new(black_box(0.1))).ok();
             ekf.update(black_box(&zs[k])).ok();
         })
     });
@@ -95,7 +95,7 @@ fn bench_nalgebra<const N: usize, const M: usize>(
     c.bench_with_input(BenchmarkId::new("ukf-nalgebra", N), &N, |b, _| {
         b.iter(|| {
             k = (k + 1) % zs.len();
-            ukf.predict(black_box(0.1)).ok();
+            ukf.predict(&nalgebra::Vector1::new(black_box(0.1))).ok();
             ukf.update(black_box(&zs[k])).ok();
         })
     });
@@ -289,9 +289,9 @@ fn check_backends() {
     let (mut ekf, mut ukf) = nalgebra_filters::<N, M>();
     let (mut fe, mut fu) = (FaerEkf::new(N), FaerUkf { e: FaerEkf::new(N) });
     for z in measurements(M, 20) {
-        ekf.predict(0.1).ok();
+        ekf.predict(&nalgebra::Vector1::new(0.1)).ok();
         ekf.update(&SVector::<f64, M>::from_column_slice(&z)).ok();
-        ukf.predict(0.1).ok();
+        ukf.predict(&nalgebra::Vector1::new(0.1)).ok();
         ukf.update(&SVector::<f64, M>::from_column_slice(&z)).ok();
         fe.predict(0.1);
         fe.update(&z);

@@ -14,39 +14,60 @@ use criterion::measurement::WallTime;
 use criterion::{
     BatchSize, BenchmarkGroup, Criterion, Throughput, criterion_group, criterion_main,
 };
-use estlab_estimators::{Ekf, Estimator, JacobianSource, NaiveDiff, Ukf, UkfParams};
+use estlab_estimators::{Ekf, Estimator, FdScheme, JacobianSource, NaiveDiff, Ukf, UkfParams};
 use estlab_model::white_accel_q;
-use estlab_sim::registry::{BuildContext, EstimatorKind, Params};
-use nalgebra::{Matrix1, Vector1};
+use estlab_sim::plants::pendulum::PendulumModel;
+use estlab_sim::plants::{Plant, PlantSpec};
+use nalgebra::{Matrix1, Matrix2, Vector1, Vector2};
 use std::hint::black_box;
 
 const DT: f64 = 0.02;
 const R: f64 = 0.0036;
 
-/// Calls `make` with kick.yaml's estimator `name` and the context the runner
-/// builds it in.
-fn with_context<T>(name: &str, make: impl FnOnce(&EstimatorKind, &BuildContext<'_>) -> T) -> T {
+/// What kick.yaml's estimator `name` is built from, as the runner builds it.
+struct BuildContext {
+    model: PendulumModel,
+    q: Matrix2<f64>,
+    r: f64,
+    mean: Vector2<f64>,
+    cov: Matrix2<f64>,
+    params: estlab_estimators::Params,
+}
+
+/// Calls `make` with the context of kick.yaml's estimator `name`.
+fn with_context<T>(name: &str, make: impl FnOnce(&BuildContext) -> T) -> T {
     let exp = common::kick();
     let spec = exp
         .estimators
         .iter()
         .find(|e| e.label == name)
         .expect("estimator in kick.yaml");
-    make(
-        &spec.kind,
-        &BuildContext {
-            model: estlab_model::Pendulum::new(exp.plant, exp.dt),
-            q: white_accel_q(exp.q, exp.dt) * spec.q_scale,
-            r: exp.sigma_z * exp.sigma_z,
-            prior: &exp.scenarios[0].prior,
-            params: &spec.kind.params,
-        },
-    )
+    let PlantSpec::Pendulum(plant) = &exp.plant else {
+        panic!("kick.yaml is a pendulum experiment")
+    };
+    let prior = &exp.scenarios[0].prior;
+    make(&BuildContext {
+        model: plant.model(),
+        q: plant.q_true() * spec.q_scale,
+        r: plant.r()[(0, 0)],
+        mean: Vector2::from_column_slice(&prior.mean),
+        cov: Matrix2::from_row_slice(&prior.cov),
+        params: spec.params.clone(),
+    })
 }
 
 /// kick.yaml's estimator `name` as the registry builds it.
 fn build(name: &str) -> Box<dyn Estimator<2, 1>> {
-    with_context(name, |kind, ctx| kind.build(ctx).expect("estimator builds"))
+    let exp = common::kick();
+    let PlantSpec::Pendulum(plant) = &exp.plant else {
+        panic!("kick.yaml is a pendulum experiment")
+    };
+    let e = exp
+        .estimators
+        .iter()
+        .position(|e| e.label == name)
+        .expect("estimator in kick.yaml");
+    estlab_sim::runner::build_estimator(&exp, plant, 0, e, exp.seed).expect("estimator builds")
 }
 
 /// The EKF step written out in scalars: the floor `ekf-analytic` is measured against.
@@ -208,8 +229,8 @@ fn check_floors(zs: &[f64], us: &[f64]) {
         fu.update(zs[k]);
         for s in 0..5 {
             let u = us[5 * k + s];
-            ekf.predict(u).ok();
-            ukf.predict(u).ok();
+            ekf.predict(&nalgebra::Vector1::new(u)).ok();
+            ukf.predict(&nalgebra::Vector1::new(u)).ok();
             fe.predict(u);
             fu.predict(u);
         }
@@ -257,7 +278,7 @@ impl<E: Estimator<2, 1> + Clone> Est<E> {
 impl<E: Estimator<2, 1> + Clone> Step for Est<E> {
     #[inline]
     fn predict(&mut self, u: f64) {
-        black_box(self.dyn_mut().predict(u).is_ok());
+        black_box(self.dyn_mut().predict(&nalgebra::Vector1::new(u)).is_ok());
     }
     #[inline]
     fn update(&mut self, z: f64) {
@@ -378,18 +399,18 @@ fn bench_filter<S: Step>(
 /// saved), checked to compute exactly what the registry's builds compute.
 fn concrete<E: Estimator<2, 1> + Clone>(
     name: &str,
-    make: impl FnOnce(&BuildContext<'_>) -> E,
+    make: impl FnOnce(&BuildContext) -> E,
     zs: &[f64],
     us: &[f64],
 ) -> Est<E> {
-    let est = Est(with_context(name, |_, ctx| make(ctx)));
+    let est = Est(with_context(name, make));
     let (mut a, mut b) = (est.clone(), build(name));
     for (k, &z) in zs.iter().take(50).enumerate() {
         a.update(z);
         b.update(&Vector1::new(z)).ok();
         for s in 0..5 {
             a.predict(input(us, k, s));
-            b.predict(input(us, k, s)).ok();
+            b.predict(&Vector1::new(input(us, k, s))).ok();
         }
     }
     let (x, p) = (b.state(), b.covariance());
@@ -406,15 +427,14 @@ fn step_benchmarks(c: &mut Criterion) {
     let zs: Vec<f64> = seq.iter().map(|s| s.0).filter(|z| z.is_finite()).collect();
     let us: Vec<f64> = seq.iter().map(|s| s.1).collect();
     check_floors(&zs, &us);
-    let r = |ctx: &BuildContext<'_>| Matrix1::new(ctx.r);
+    let r = |ctx: &BuildContext| Matrix1::new(ctx.r);
     let ekf = |name: &'static str| {
-        move |ctx: &BuildContext<'_>| {
-            let jacobian = match ctx.params {
-                Params::Fd(scheme) => JacobianSource::FiniteDifference(*scheme),
-                _ => JacobianSource::Analytic,
+        move |ctx: &BuildContext| {
+            let jacobian = match ctx.params.get::<FdScheme>() {
+                Some(scheme) => JacobianSource::FiniteDifference(*scheme),
+                None => JacobianSource::Analytic,
             };
-            let (m, q, p) = (ctx.model, ctx.q, ctx.prior);
-            Ekf::new(name, m, jacobian, q, r(ctx), p.mean, p.cov).expect("builds")
+            Ekf::new(name, ctx.model, jacobian, ctx.q, r(ctx), ctx.mean, ctx.cov).expect("builds")
         }
     };
     let mut group = c.benchmark_group("step");
@@ -423,18 +443,13 @@ fn step_benchmarks(c: &mut Criterion) {
     bench_filter(&mut group, "ekf-analytic", e, &zs, &us);
     let e = concrete("ekf-fd", ekf("ekf-fd"), &zs, &us);
     bench_filter(&mut group, "ekf-fd", e, &zs, &us);
-    let ukf = |ctx: &BuildContext<'_>| {
-        let params = match ctx.params {
-            Params::Ukf(p) => *p,
-            _ => UkfParams::default(),
-        };
-        let (m, q, p) = (ctx.model, ctx.q, ctx.prior);
-        Ukf::new(m, params, q, r(ctx), p.mean, p.cov).expect("builds")
+    let ukf = |ctx: &BuildContext| {
+        let params = ctx.params.get::<UkfParams>().copied().unwrap_or_default();
+        Ukf::new(ctx.model, params, ctx.q, r(ctx), ctx.mean, ctx.cov).expect("builds")
     };
     bench_filter(&mut group, "ukf", concrete("ukf", ukf, &zs, &us), &zs, &us);
-    let naive = |ctx: &BuildContext<'_>| {
-        let p = ctx.prior;
-        NaiveDiff::new(ctx.model.dt, ctx.r, p.mean, p.cov).expect("builds")
+    let naive = |ctx: &BuildContext| {
+        NaiveDiff::pendulum(ctx.model.dt, ctx.r, ctx.mean, ctx.cov).expect("builds")
     };
     let e = concrete("naive-diff", naive, &zs, &us);
     bench_filter(&mut group, "naive-diff", e, &zs, &us);

@@ -4,4 +4,4 @@ description: >-
 runs: 100
 scenarios:
   - name: nominal
-    description: No events; defaults of shared/DOMAIN.md.
+    description: No events; the defaults of docs/plants/pendulum.md.

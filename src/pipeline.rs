@@ -477,13 +477,16 @@ fn write_summary_recording(
                 .summary
                 .iter()
                 .find(|r| r.scenario == sc.name && r.estimator == exp.estimators[e].label);
+            let layout = exp.layout();
+            let (fo, up) = (&layout.states[layout.focus], &layout.states[layout.upright]);
+            let mut per_state = c.rmse_per_step(s, e);
             series.push(SummarySeries {
                 estimator: e,
                 anees: cons.anees,
                 anis: cons.anis,
-                rmse_omega: c.rmse_per_step(s, e).1,
-                rmse_omega_mean: row.map_or(f64::NAN, |r| r.mean("rmse_omega")),
-                rmse_theta_mean: row.map_or(f64::NAN, |r| r.mean("rmse_theta")),
+                rmse_omega: per_state.swap_remove(layout.focus),
+                rmse_omega_mean: row.map_or(f64::NAN, |r| r.mean(&format!("rmse_{}", fo.name))),
+                rmse_theta_mean: row.map_or(f64::NAN, |r| r.mean(&format!("rmse_{}", up.name))),
             });
         }
         per_scenario.push((sc.name.clone(), runs, series));
@@ -520,7 +523,7 @@ fn write_tables(
         &stage(layout.data.join("consistency.parquet"))?,
     )?;
     summary::write_csv(
-        &mut summary::summary_frame(&tables)?,
+        &mut summary::summary_frame(exp, &tables)?,
         &stage(layout.reports.join("summary.csv"))?,
     )?;
     summary::write_csv(

@@ -1,8 +1,9 @@
 //! The extended Kalman filter, with the Jacobian from the model or by differences.
 
+use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
 use crate::{
     Estimator, EstimatorError, FdScheme, Innovation, Stage, check_state, fd_jacobian,
-    innovation_cholesky, kalman_gain, symmetrise,
+    innovation_cholesky, kalman_gain, mask_measurement, symmetrise,
 };
 use estlab_model::Model;
 use nalgebra::{SMatrix, SVector};
@@ -33,8 +34,11 @@ pub enum JacobianSource {
 /// ```
 /// The Joseph form keeps `P` positive semi-definite for any gain, not only the
 /// optimal one, and is less sensitive to round-off than `(I − KH)P`.
+///
+/// When only some components of `z` arrive, the update uses those alone
+/// ([`crate::mask_measurement`]).
 #[derive(Debug, Clone)]
-pub struct Ekf<Mdl, const N: usize, const M: usize> {
+pub struct Ekf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     name: &'static str,
     model: Mdl,
     jacobian: JacobianSource,
@@ -43,9 +47,10 @@ pub struct Ekf<Mdl, const N: usize, const M: usize> {
     x: SVector<f64, N>,
     p: SMatrix<f64, N, N>,
     innovation: Option<Innovation<M>>,
+    _input: std::marker::PhantomData<[f64; U]>,
 }
 
-impl<Mdl: Model<N, M>, const N: usize, const M: usize> Ekf<Mdl, N, M> {
+impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Ekf<Mdl, N, M, U> {
     /// An EKF starting from the prior `(x0, p0)`; fails if the prior or the noise
     /// covariances are not finite or `p0`, `r` not positive definite.
     pub fn new(
@@ -77,11 +82,12 @@ impl<Mdl: Model<N, M>, const N: usize, const M: usize> Ekf<Mdl, N, M> {
             x: x0,
             p: p0,
             innovation: None,
+            _input: std::marker::PhantomData,
         })
     }
 
     /// The transition Jacobian this filter would use at `(x, u)`.
-    pub fn jacobian_at(&self, x: &SVector<f64, N>, u: f64) -> SMatrix<f64, N, N> {
+    pub fn jacobian_at(&self, x: &SVector<f64, N>, u: &SVector<f64, U>) -> SMatrix<f64, N, N> {
         match self.jacobian {
             JacobianSource::Analytic => self.model.transition_jacobian(x, u),
             JacobianSource::FiniteDifference(scheme) => fd_jacobian(&self.model, x, u, scheme),
@@ -89,12 +95,14 @@ impl<Mdl: Model<N, M>, const N: usize, const M: usize> Ekf<Mdl, N, M> {
     }
 }
 
-impl<Mdl: Model<N, M>, const N: usize, const M: usize> Estimator<N, M> for Ekf<Mdl, N, M> {
+impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estimator<N, M, U>
+    for Ekf<Mdl, N, M, U>
+{
     fn name(&self) -> &str {
         self.name
     }
 
-    fn predict(&mut self, u: f64) -> Result<(), EstimatorError> {
+    fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
         let f = self.jacobian_at(&self.x, u);
         let x_pred = self.model.transition(&self.x, u);
         let p_pred = symmetrise(&(f * self.p * f.transpose() + self.q));
@@ -105,20 +113,29 @@ impl<Mdl: Model<N, M>, const N: usize, const M: usize> Estimator<N, M> for Ekf<M
         Ok(())
     }
 
-    fn update(&mut self, z: &SVector<f64, M>) -> Result<Innovation<M>, EstimatorError> {
-        let h = self.model.measurement_jacobian(&self.x);
-        let nu = z - self.model.measure(&self.x);
+    fn update_masked(
+        &mut self,
+        z: &SVector<f64, M>,
+        present: &[bool; M],
+    ) -> Result<Innovation<M>, EstimatorError> {
+        let mut h = self.model.measurement_jacobian(&self.x);
+        let mut nu = z - self.model.measure(&self.x);
+        let mut r = self.r;
+        mask_measurement(present, &mut h, &mut nu, &mut r);
         let pht = self.p * h.transpose();
-        let s_innov = h * pht + self.r;
+        let s_innov = h * pht + r;
         let gain = kalman_gain(&pht, &s_innov)?;
         let x_post = self.x + gain * nu;
         let i_kh = SMatrix::<f64, N, N>::identity() - gain * h;
-        let p_post =
-            symmetrise(&(i_kh * self.p * i_kh.transpose() + gain * self.r * gain.transpose()));
+        let p_post = symmetrise(&(i_kh * self.p * i_kh.transpose() + gain * r * gain.transpose()));
         check_state(Stage::Update, &x_post, &p_post)?;
         self.x = x_post;
         self.p = p_post;
-        let innovation = Innovation { nu, s: s_innov };
+        let innovation = Innovation {
+            nu,
+            s: s_innov,
+            present: *present,
+        };
         self.innovation = Some(innovation);
         Ok(innovation)
     }
@@ -133,5 +150,79 @@ impl<Mdl: Model<N, M>, const N: usize, const M: usize> Estimator<N, M> for Ekf<M
 
     fn last_innovation(&self) -> Option<Innovation<M>> {
         self.innovation
+    }
+}
+
+/// `ekf-analytic`: the EKF with the model's analytical Jacobian. No parameters.
+#[derive(Debug, Clone, Copy)]
+pub struct EkfAnalytic;
+
+impl EstimatorDef for EkfAnalytic {
+    const NAME: &'static str = "ekf-analytic";
+    const SUMMARY: &'static str = "EKF, analytical Jacobian, Joseph update";
+    const PARAMS: &'static [&'static str] = &[];
+    type Params = ();
+
+    fn parse(_: &mut ParamReader<'_>, _n: usize) -> Result<(), ParamError> {
+        Ok(())
+    }
+
+    fn build<Mdl, const N: usize, const M: usize, const U: usize>(
+        _: &(),
+        ctx: &BuildContext<'_, Mdl, N, M, U>,
+    ) -> Result<Boxed<N, M, U>, EstimatorError>
+    where
+        Mdl: Model<N, M, U> + Clone + 'static,
+    {
+        Ok(Box::new(Ekf::new(
+            Self::NAME,
+            ctx.model.clone(),
+            JacobianSource::Analytic,
+            ctx.q,
+            ctx.r,
+            ctx.prior_mean,
+            ctx.prior_cov,
+        )?))
+    }
+}
+
+/// `ekf-fd`: the EKF with a finite-difference Jacobian; parameter `scheme`
+/// (`central`, the default, or `forward`).
+#[derive(Debug, Clone, Copy)]
+pub struct EkfFd;
+
+impl EstimatorDef for EkfFd {
+    const NAME: &'static str = "ekf-fd";
+    const SUMMARY: &'static str = "EKF, finite-difference Jacobian (scheme: central|forward)";
+    const PARAMS: &'static [&'static str] = &["scheme"];
+    type Params = FdScheme;
+
+    fn parse(p: &mut ParamReader<'_>, _n: usize) -> Result<FdScheme, ParamError> {
+        match p.string("scheme")?.as_deref() {
+            None | Some("central") => Ok(FdScheme::Central),
+            Some("forward") => Ok(FdScheme::Forward),
+            Some(other) => Err(ParamError::new(
+                "scheme",
+                format!("unknown scheme `{other}` (allowed: central, forward)"),
+            )),
+        }
+    }
+
+    fn build<Mdl, const N: usize, const M: usize, const U: usize>(
+        scheme: &FdScheme,
+        ctx: &BuildContext<'_, Mdl, N, M, U>,
+    ) -> Result<Boxed<N, M, U>, EstimatorError>
+    where
+        Mdl: Model<N, M, U> + Clone + 'static,
+    {
+        Ok(Box::new(Ekf::new(
+            Self::NAME,
+            ctx.model.clone(),
+            JacobianSource::FiniteDifference(*scheme),
+            ctx.q,
+            ctx.r,
+            ctx.prior_mean,
+            ctx.prior_cov,
+        )?))
     }
 }

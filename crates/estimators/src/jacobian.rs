@@ -29,10 +29,10 @@ impl FdScheme {
 }
 
 /// Finite-difference Jacobian with the scheme's default step rule.
-pub fn fd_jacobian<const N: usize, const M: usize, Mdl: Model<N, M> + ?Sized>(
+pub fn fd_jacobian<const N: usize, const M: usize, const U: usize, Mdl: Model<N, M, U> + ?Sized>(
     model: &Mdl,
     x: &SVector<f64, N>,
-    u: f64,
+    u: &SVector<f64, U>,
     scheme: FdScheme,
 ) -> SMatrix<f64, N, N> {
     fd_jacobian_with_step(model, x, u, scheme, scheme.default_relative_step())
@@ -43,10 +43,15 @@ pub fn fd_jacobian<const N: usize, const M: usize, Mdl: Model<N, M> + ?Sized>(
 /// The step actually used is the representable difference `(x_i + h) − x_i`, not
 /// `h` itself, which removes the representation error of the perturbed point from
 /// the quotient.
-pub fn fd_jacobian_with_step<const N: usize, const M: usize, Mdl: Model<N, M> + ?Sized>(
+pub fn fd_jacobian_with_step<
+    const N: usize,
+    const M: usize,
+    const U: usize,
+    Mdl: Model<N, M, U> + ?Sized,
+>(
     model: &Mdl,
     x: &SVector<f64, N>,
-    u: f64,
+    u: &SVector<f64, U>,
     scheme: FdScheme,
     relative_step: f64,
 ) -> SMatrix<f64, N, N> {

@@ -28,12 +28,16 @@ use std::fmt;
 mod ekf;
 mod jacobian;
 mod naive;
+pub mod registry;
 mod ukf;
 
-pub use ekf::{Ekf, JacobianSource};
+pub use ekf::{Ekf, EkfAnalytic, EkfFd, JacobianSource};
 pub use jacobian::{FdScheme, fd_jacobian, fd_jacobian_with_step};
-pub use naive::NaiveDiff;
-pub use ukf::{SigmaWeights, Ukf, UkfParams, unscented_transform};
+pub use naive::{NaiveDiff, NaiveDiffDef, RatePair};
+pub use registry::{
+    BuildContext, EstimatorDef, ParamError, ParamReader, ParamValue, Params, Registry, builtin,
+};
+pub use ukf::{SigmaWeights, Ukf, UkfDef, UkfParams, unscented_transform};
 
 /// Which half of a filter step failed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -72,19 +76,75 @@ pub enum EstimatorError {
 }
 
 /// The innovation of a measurement update: `ν = z − ẑ` and `S = Cov(ν)`.
+///
+/// When only some components arrived (sensors at different rates), the missing
+/// components have `ν_i = 0` and the `i`-th row and column of `S` are those of the
+/// identity, so `νᵀS⁻¹ν` is exactly the NIS of the components that arrived
+/// ([`mask_measurement`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Innovation<const M: usize> {
     /// `ν = z − ẑ`.
     pub nu: SVector<f64, M>,
     /// `S`, the innovation covariance the filter predicted.
     pub s: SMatrix<f64, M, M>,
+    /// Which components of `z` arrived.
+    pub present: [bool; M],
 }
 
 impl<const M: usize> Innovation<M> {
-    /// Normalised innovation squared `ε_ν = νᵀ S⁻¹ ν` (χ²(M) if consistent), or
-    /// `None` if `S` is not positive definite.
+    /// The innovation of a full measurement (every component present).
+    pub fn full(nu: SVector<f64, M>, s: SMatrix<f64, M, M>) -> Self {
+        Self {
+            nu,
+            s,
+            present: [true; M],
+        }
+    }
+
+    /// Normalised innovation squared `ε_ν = νᵀ S⁻¹ ν` (χ²(m) if consistent, `m`
+    /// the components present), or `None` if `S` is not positive definite.
     pub fn nis(&self) -> Option<f64> {
         mahalanobis_sq(&self.nu, &self.s)
+    }
+
+    /// Degrees of freedom of the NIS: the number of components present.
+    pub fn dof(&self) -> usize {
+        self.present.iter().filter(|p| **p).count()
+    }
+}
+
+/// Whether every component is present.
+#[inline]
+pub fn all_present<const M: usize>(present: &[bool; M]) -> bool {
+    present.iter().all(|p| *p)
+}
+
+/// Makes a linearised measurement update ignore the components that did not
+/// arrive: their rows of `H` and entries of `ν` become 0, their rows and columns
+/// of `R` those of the identity. Then `S = H·P·Hᵀ + R` is block-diagonal between
+/// present and missing components, the gain's missing columns are exactly 0, and
+/// the update equals the update with the present components alone.
+///
+/// Does nothing when every component is present (so a full update's arithmetic is
+/// unchanged).
+#[inline]
+pub fn mask_measurement<const N: usize, const M: usize>(
+    present: &[bool; M],
+    h: &mut SMatrix<f64, M, N>,
+    nu: &mut SVector<f64, M>,
+    r: &mut SMatrix<f64, M, M>,
+) {
+    if all_present(present) {
+        return;
+    }
+    for (i, &here) in present.iter().enumerate() {
+        if !here {
+            h.row_mut(i).fill(0.0);
+            nu[i] = 0.0;
+            r.row_mut(i).fill(0.0);
+            r.column_mut(i).fill(0.0);
+            r[(i, i)] = 1.0;
+        }
     }
 }
 
@@ -116,16 +176,28 @@ pub fn mahalanobis_sq<const N: usize>(e: &SVector<f64, N>, p: &SMatrix<f64, N, N
 /// ).unwrap();
 /// let innovation = ekf.update(&Vector1::new(0.12)).unwrap();
 /// assert!(innovation.nis().unwrap() >= 0.0);
-/// ekf.predict(-3.0).unwrap();
+/// ekf.predict(&Vector1::new(-3.0)).unwrap();
 /// assert!(ekf.covariance()[(1, 1)] < 0.25 + 1.0);
 /// ```
-pub trait Estimator<const N: usize, const M: usize>: Send {
+///
+/// `U` is the number of inputs (1 for every shipped plant).
+pub trait Estimator<const N: usize, const M: usize, const U: usize = 1>: Send {
     /// The registry name (`ekf-analytic`, `ukf`, …).
     fn name(&self) -> &str;
     /// Time update with the applied input `u`: `x̂_{k+1|k}`, `P_{k+1|k}`.
-    fn predict(&mut self, u: f64) -> Result<(), EstimatorError>;
-    /// Measurement update with `z`: `x̂_{k|k}`, `P_{k|k}`; returns the innovation.
-    fn update(&mut self, z: &SVector<f64, M>) -> Result<Innovation<M>, EstimatorError>;
+    fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError>;
+    /// Measurement update with the components of `z` flagged in `present` (the
+    /// others are ignored; sensors may run at different rates): `x̂_{k|k}`,
+    /// `P_{k|k}`; returns the innovation.
+    fn update_masked(
+        &mut self,
+        z: &SVector<f64, M>,
+        present: &[bool; M],
+    ) -> Result<Innovation<M>, EstimatorError>;
+    /// Measurement update with every component of `z`.
+    fn update(&mut self, z: &SVector<f64, M>) -> Result<Innovation<M>, EstimatorError> {
+        self.update_masked(z, &[true; M])
+    }
     /// The current estimate (posterior after an update, prediction otherwise).
     fn state(&self) -> SVector<f64, N>;
     /// The covariance of [`state`](Self::state).

@@ -1,8 +1,9 @@
 //! The unscented Kalman filter with Merwe scaled sigma points.
 
+use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
 use crate::{
-    Estimator, EstimatorError, Innovation, Stage, check_state, innovation_cholesky, kalman_gain,
-    symmetrise,
+    Estimator, EstimatorError, Innovation, Stage, all_present, check_state, innovation_cholesky,
+    kalman_gain, symmetrise,
 };
 use estlab_model::Model;
 use nalgebra::{Cholesky, SMatrix, SVector};
@@ -165,8 +166,14 @@ fn transform<const N: usize, const K: usize, const CROSS: bool>(
 /// K = P_xz S⁻¹,   x_post = x_pred + K ν,   P_post = P_pred − K S Kᵀ,  then symmetrised
 /// ```
 /// A covariance whose Cholesky fails is an [`EstimatorError::NotPositiveDefinite`].
+///
+/// When only some components of `z` arrive, the missing components of `h` are
+/// set to 0 at every sigma point and their rows of `R` to those of the identity:
+/// their rows of `S` and columns of `P_xz` are then exactly 0 off the diagonal,
+/// the gain's missing columns are 0, and the update uses the present components
+/// alone.
 #[derive(Debug, Clone)]
-pub struct Ukf<Mdl, const N: usize, const M: usize> {
+pub struct Ukf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     model: Mdl,
     weights: SigmaWeights,
     q: SMatrix<f64, N, N>,
@@ -174,9 +181,10 @@ pub struct Ukf<Mdl, const N: usize, const M: usize> {
     x: SVector<f64, N>,
     p: SMatrix<f64, N, N>,
     innovation: Option<Innovation<M>>,
+    _input: std::marker::PhantomData<[f64; U]>,
 }
 
-impl<Mdl: Model<N, M>, const N: usize, const M: usize> Ukf<Mdl, N, M> {
+impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Ukf<Mdl, N, M, U> {
     /// Registry name.
     pub const NAME: &'static str = "ukf";
 
@@ -209,6 +217,7 @@ impl<Mdl: Model<N, M>, const N: usize, const M: usize> Ukf<Mdl, N, M> {
             x: x0,
             p: p0,
             innovation: None,
+            _input: std::marker::PhantomData,
         })
     }
 
@@ -218,12 +227,14 @@ impl<Mdl: Model<N, M>, const N: usize, const M: usize> Ukf<Mdl, N, M> {
     }
 }
 
-impl<Mdl: Model<N, M>, const N: usize, const M: usize> Estimator<N, M> for Ukf<Mdl, N, M> {
+impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estimator<N, M, U>
+    for Ukf<Mdl, N, M, U>
+{
     fn name(&self) -> &str {
         Self::NAME
     }
 
-    fn predict(&mut self, u: f64) -> Result<(), EstimatorError> {
+    fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
         let model = &self.model;
         let ut = transform::<N, N, false>(Stage::Predict, &self.x, &self.p, &self.weights, |x| {
             model.transition(x, u)
@@ -236,20 +247,48 @@ impl<Mdl: Model<N, M>, const N: usize, const M: usize> Estimator<N, M> for Ukf<M
         Ok(())
     }
 
-    fn update(&mut self, z: &SVector<f64, M>) -> Result<Innovation<M>, EstimatorError> {
+    fn update_masked(
+        &mut self,
+        z: &SVector<f64, M>,
+        present: &[bool; M],
+    ) -> Result<Innovation<M>, EstimatorError> {
         let model = &self.model;
+        let full = all_present(present);
         let ut = transform::<N, M, true>(Stage::Update, &self.x, &self.p, &self.weights, |x| {
-            model.measure(x)
+            let mut y = model.measure(x);
+            if !full {
+                for (i, &here) in present.iter().enumerate() {
+                    if !here {
+                        y[i] = 0.0;
+                    }
+                }
+            }
+            y
         })?;
-        let s_innov = ut.cov + self.r;
+        let mut r = self.r;
+        let mut nu = z - ut.mean;
+        if !full {
+            for (i, &here) in present.iter().enumerate() {
+                if !here {
+                    nu[i] = 0.0;
+                    r.row_mut(i).fill(0.0);
+                    r.column_mut(i).fill(0.0);
+                    r[(i, i)] = 1.0;
+                }
+            }
+        }
+        let s_innov = ut.cov + r;
         let gain = kalman_gain(&ut.cross, &s_innov)?;
-        let nu = z - ut.mean;
         let x_post = self.x + gain * nu;
         let p_post = symmetrise(&(self.p - gain * s_innov * gain.transpose()));
         check_state(Stage::Update, &x_post, &p_post)?;
         self.x = x_post;
         self.p = p_post;
-        let innovation = Innovation { nu, s: s_innov };
+        let innovation = Innovation {
+            nu,
+            s: s_innov,
+            present: *present,
+        };
         self.innovation = Some(innovation);
         Ok(innovation)
     }
@@ -264,5 +303,47 @@ impl<Mdl: Model<N, M>, const N: usize, const M: usize> Estimator<N, M> for Ukf<M
 
     fn last_innovation(&self) -> Option<Innovation<M>> {
         self.innovation
+    }
+}
+
+/// `ukf`: the additive-noise UKF; parameters `alpha` (default 1), `beta`
+/// (default 2), `kappa` (default 3 − n).
+#[derive(Debug, Clone, Copy)]
+pub struct UkfDef;
+
+impl EstimatorDef for UkfDef {
+    const NAME: &'static str = "ukf";
+    const SUMMARY: &'static str = "UKF, Merwe scaled sigma points (alpha, beta, kappa)";
+    const PARAMS: &'static [&'static str] = &["alpha", "beta", "kappa"];
+    type Params = UkfParams;
+
+    fn parse(p: &mut ParamReader<'_>, n: usize) -> Result<UkfParams, ParamError> {
+        let d = UkfParams::default();
+        let kappa = p.number("kappa")?;
+        let params = UkfParams {
+            alpha: p.number("alpha")?.unwrap_or(d.alpha),
+            beta: p.number("beta")?.unwrap_or(d.beta),
+            kappa: kappa.or(d.kappa),
+        };
+        let field = if kappa.is_some() { "kappa" } else { "alpha" };
+        SigmaWeights::new(n, &params).map_err(|e| ParamError::new(field, e.to_string()))?;
+        Ok(params)
+    }
+
+    fn build<Mdl, const N: usize, const M: usize, const U: usize>(
+        params: &UkfParams,
+        ctx: &BuildContext<'_, Mdl, N, M, U>,
+    ) -> Result<Boxed<N, M, U>, EstimatorError>
+    where
+        Mdl: Model<N, M, U> + Clone + 'static,
+    {
+        Ok(Box::new(Ukf::new(
+            ctx.model.clone(),
+            *params,
+            ctx.q,
+            ctx.r,
+            ctx.prior_mean,
+            ctx.prior_cov,
+        )?))
     }
 }

@@ -51,9 +51,9 @@ fn anees_of_kalman_equivalent_filters_lies_in_the_chi2_band() {
             }
             let est = filters[0].state();
             let u = (-30.0 * est[0] - 8.0 * est[1]).clamp(-15.0, 15.0);
-            truth = model.transition(&truth, u) + q_chol * normal2();
+            truth = model.transition(&truth, &nalgebra::Vector1::new(u)) + q_chol * normal2();
             for f in filters.iter_mut() {
-                f.predict(u).unwrap();
+                f.predict(&nalgebra::Vector1::new(u)).unwrap();
             }
         }
     }
@@ -103,8 +103,8 @@ fn the_same_test_rejects_a_filter_with_the_wrong_noise() {
             *s += mahalanobis_sq(&(truth - filter.state()), &filter.covariance()).unwrap();
             let est = filter.state();
             let u = (-30.0 * est[0] - 8.0 * est[1]).clamp(-15.0, 15.0);
-            truth = model.transition(&truth, u) + q_chol * normal2();
-            filter.predict(u).unwrap();
+            truth = model.transition(&truth, &nalgebra::Vector1::new(u)) + q_chol * normal2();
+            filter.predict(&nalgebra::Vector1::new(u)).unwrap();
         }
     }
     let band = monte_carlo_band(RUNS, 2).unwrap();

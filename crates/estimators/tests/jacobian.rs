@@ -16,8 +16,8 @@ fn analytic_jacobian_equals_central_differences_at_random_states() {
     for _ in 0..1000 {
         let x = Vector2::new(rng.random_range(-3.2..3.2), rng.random_range(-20.0..20.0));
         let u = rng.random_range(-15.0..15.0);
-        let analytic = model.transition_jacobian(&x, u);
-        let fd = fd_jacobian(&model, &x, u, FdScheme::Central);
+        let analytic = model.transition_jacobian(&x, &nalgebra::Vector1::new(u));
+        let fd = fd_jacobian(&model, &x, &nalgebra::Vector1::new(u), FdScheme::Central);
         let rel = (fd - analytic).abs().max() / analytic.abs().max();
         worst = worst.max(rel);
     }
@@ -36,7 +36,13 @@ fn finite_difference_error_follows_its_closed_form() {
     let exact = c * x[0].cos();
     for rel_step in [1e-1, 3e-2, 1e-2, 3e-3, 1e-3] {
         let h = rel_step; // max(|0.7|, 1) = 1
-        let central = fd_jacobian_with_step(&model, &x, 0.0, FdScheme::Central, rel_step)[(1, 0)];
+        let central = fd_jacobian_with_step(
+            &model,
+            &x,
+            &nalgebra::Vector1::new(0.0),
+            FdScheme::Central,
+            rel_step,
+        )[(1, 0)];
         let predicted = c * x[0].cos() * (h.sin() / h) - exact;
         let ratio = (central - exact) / predicted;
         assert!(
@@ -44,7 +50,13 @@ fn finite_difference_error_follows_its_closed_form() {
             "central, h = {h}: error ratio {ratio}"
         );
 
-        let forward = fd_jacobian_with_step(&model, &x, 0.0, FdScheme::Forward, rel_step)[(1, 0)];
+        let forward = fd_jacobian_with_step(
+            &model,
+            &x,
+            &nalgebra::Vector1::new(0.0),
+            FdScheme::Forward,
+            rel_step,
+        )[(1, 0)];
         let predicted = c * ((x[0] + h).sin() - x[0].sin()) / h - exact;
         let ratio = (forward - exact) / predicted;
         assert!(
@@ -58,8 +70,11 @@ fn finite_difference_error_follows_its_closed_form() {
 fn truncation_error_shrinks_at_the_theoretical_rate_until_round_off() {
     let model = Pendulum::new(PendulumParams::default(), DT);
     let x = Vector2::new(0.7, -1.3);
-    let exact = model.transition_jacobian(&x, 2.0)[(1, 0)];
-    let err = |scheme, h| (fd_jacobian_with_step(&model, &x, 2.0, scheme, h)[(1, 0)] - exact).abs();
+    let exact = model.transition_jacobian(&x, &nalgebra::Vector1::new(2.0))[(1, 0)];
+    let err = |scheme, h| {
+        (fd_jacobian_with_step(&model, &x, &nalgebra::Vector1::new(2.0), scheme, h)[(1, 0)] - exact)
+            .abs()
+    };
     // Central: O(h²) → ×100 per decade; forward: O(h) → ×10 per decade.
     for h in [1e-1, 1e-2] {
         let r = err(FdScheme::Central, h) / err(FdScheme::Central, h / 10.0);
@@ -89,8 +104,8 @@ fn chain_jacobian_equals_central_differences() {
     let mut rng = rng(8);
     for _ in 0..200 {
         let x = nalgebra::SVector::<f64, 8>::from_fn(|_, _| rng.random_range(-2.0..2.0));
-        let analytic = chain.transition_jacobian(&x, 1.5);
-        let fd = fd_jacobian(&chain, &x, 1.5, FdScheme::Central);
+        let analytic = chain.transition_jacobian(&x, &nalgebra::Vector1::new(1.5));
+        let fd = fd_jacobian(&chain, &x, &nalgebra::Vector1::new(1.5), FdScheme::Central);
         let rel = (fd - analytic).abs().max() / analytic.abs().max();
         assert!(rel <= 1e-7, "relative difference {rel:e}");
     }

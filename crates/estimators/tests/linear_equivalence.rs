@@ -77,10 +77,10 @@ fn ekf_and_ukf_equal_the_linear_kalman_filter_over_500_steps() {
         }
         // Closed loop on the reference estimate, so the unstable model stays bounded.
         let u = (-30.0 * kf.x[0] - 8.0 * kf.x[1]).clamp(-15.0, 15.0);
-        truth = model.transition(&truth, u);
+        truth = model.transition(&truth, &nalgebra::Vector1::new(u));
         kf.predict(u);
         for f in filters.iter_mut() {
-            f.predict(u).unwrap();
+            f.predict(&nalgebra::Vector1::new(u)).unwrap();
         }
     }
 }

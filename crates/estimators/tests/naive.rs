@@ -9,14 +9,14 @@ use nalgebra::Vector1;
 fn reproduces_the_difference_quotient_exactly() {
     let r = 0.0036;
     let (x0, p0) = prior();
-    let mut est = NaiveDiff::new(DT, r, x0, p0).unwrap();
+    let mut est = NaiveDiff::pendulum(DT, r, x0, p0).unwrap();
     // Measurements every 5 steps (T_s = 0.1 s), then a dropout of 10 steps (0.3 s).
     let sequence = [(0, 0.10), (5, 0.13), (10, 0.19), (15, 0.17), (30, 0.05)];
     let mut prev: Option<(usize, f64)> = None;
     let mut step = 0;
     for &(k, z) in &sequence {
         while step < k {
-            est.predict(1.0).unwrap();
+            est.predict(&nalgebra::Vector1::new(1.0)).unwrap();
             step += 1;
         }
         let held = est.state();
@@ -40,7 +40,7 @@ fn reproduces_the_difference_quotient_exactly() {
             }
         }
         // Held between measurements.
-        est.predict(0.0).unwrap();
+        est.predict(&nalgebra::Vector1::new(0.0)).unwrap();
         step += 1;
         assert_eq!(est.state(), x);
         assert_eq!(est.covariance(), p);

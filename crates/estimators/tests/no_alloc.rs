@@ -31,14 +31,14 @@ fn predict_and_update_do_not_allocate() {
     for est in all.iter_mut() {
         // Warm up (first calls may touch lazily initialised state elsewhere).
         est.update(&Vector1::new(0.1)).unwrap();
-        est.predict(1.0).unwrap();
+        est.predict(&nalgebra::Vector1::new(1.0)).unwrap();
         let before = ALLOCATIONS.load(Ordering::SeqCst);
         for k in 0..1000 {
             if k % 5 == 0 {
                 est.update(&Vector1::new(0.1 + 1e-3 * f64::from(k % 7)))
                     .unwrap();
             }
-            est.predict(-2.0).unwrap();
+            est.predict(&nalgebra::Vector1::new(-2.0)).unwrap();
         }
         let after = ALLOCATIONS.load(Ordering::SeqCst);
         assert_eq!(

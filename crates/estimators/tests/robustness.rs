@@ -28,7 +28,7 @@ fn ten_thousand_extreme_steps_keep_covariances_valid_or_error() {
             let result = if step % 3 == 0 {
                 est.update(&Vector1::new(z)).map(|_| ())
             } else {
-                est.predict(u)
+                est.predict(&nalgebra::Vector1::new(u))
             };
             match result {
                 Ok(()) => {

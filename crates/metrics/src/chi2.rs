@@ -72,7 +72,7 @@ mod tests {
 
     #[test]
     fn bands_match_the_textbook() {
-        // Bar-Shalom, Li & Kirubarajan §5.4 and shared/DOMAIN.md.
+        // Bar-Shalom, Li & Kirubarajan §5.4 and docs/consistency.md.
         let b = monte_carlo_band(100, 2).unwrap();
         assert_eq!((round2(b.lo), round2(b.hi)), (1.63, 2.41));
         let b = monte_carlo_band(50, 2).unwrap();

@@ -13,16 +13,28 @@ pub struct ConsistencyAcc {
     nis_sum: Vec<f64>,
     nis_count: Vec<u32>,
     runs: usize,
+    nees_dof: usize,
+    nis_dof: Vec<usize>,
 }
 
 impl ConsistencyAcc {
-    /// An empty accumulator for runs of `steps` steps.
+    /// An empty accumulator for runs of `steps` steps of a 2-state, 1-reading
+    /// plant (NEES χ²(2), NIS χ²(1)).
     pub fn new(steps: usize) -> Self {
+        Self::with_dof(steps, 2, vec![1; steps])
+    }
+
+    /// An empty accumulator for runs of `steps` steps, NEES with `nees_dof`
+    /// degrees of freedom and NIS with `nis_dof[k]` at step `k` (the number of
+    /// readings that arrive there; sensors may run at different rates).
+    pub fn with_dof(steps: usize, nees_dof: usize, nis_dof: Vec<usize>) -> Self {
         Self {
             nees_sum: vec![0.0; steps],
             nis_sum: vec![0.0; steps],
             nis_count: vec![0; steps],
             runs: 0,
+            nees_dof,
+            nis_dof,
         }
     }
 
@@ -67,12 +79,25 @@ impl ConsistencyAcc {
             .zip(&self.nis_count)
             .map(|(s, &c)| (c > 0).then(|| s / f64::from(c)))
             .collect();
+        // The NIS band of the most common number of readings per update (all of
+        // them, for sensors sharing one rate), and the band of every step.
+        let mut dofs: Vec<usize> = self.nis_dof.iter().copied().filter(|d| *d > 0).collect();
+        dofs.sort_unstable();
+        let common = dofs
+            .chunk_by(|a, b| a == b)
+            .max_by_key(|c| c.len())
+            .map_or(1, |c| c[0]);
         Consistency {
             runs: self.runs,
             anees,
             anis,
-            nees_band: monte_carlo_band(self.runs, 2),
-            nis_band: monte_carlo_band(self.runs, 1),
+            nees_band: monte_carlo_band(self.runs, self.nees_dof),
+            nis_band: monte_carlo_band(self.runs, common),
+            nis_bands: self
+                .nis_dof
+                .iter()
+                .map(|&d| monte_carlo_band(self.runs, d.max(1)))
+                .collect(),
         }
     }
 }
@@ -88,8 +113,10 @@ pub struct Consistency {
     pub anis: Vec<Option<f64>>,
     /// Band of ANEES (χ²(2N)/N), `None` without runs.
     pub nees_band: Option<Band>,
-    /// Band of ANIS (χ²(N)/N).
+    /// Band of ANIS (χ²(N·m)/N) for the most common number `m` of readings.
     pub nis_band: Option<Band>,
+    /// Band of ANIS at every step (for that step's number of readings).
+    pub nis_bands: Vec<Option<Band>>,
 }
 
 impl Consistency {
@@ -111,9 +138,24 @@ impl Consistency {
             .copied()
     }
 
-    /// Share of the update steps in `range` whose ANIS lies in its band.
+    /// Share of the update steps in `range` whose ANIS lies in its band (each
+    /// step's own band).
     pub fn anis_in_band(&self, range: Range<usize>) -> f64 {
-        share_in(self.anis_of_updates(range), self.nis_band)
+        if self.nis_band.is_none() {
+            return f64::NAN;
+        }
+        let (mut inside, mut n) = (0usize, 0usize);
+        for k in range {
+            if let (Some(Some(v)), Some(Some(band))) = (self.anis.get(k), self.nis_bands.get(k)) {
+                n += 1;
+                inside += usize::from(band.contains(*v));
+            }
+        }
+        if n == 0 {
+            f64::NAN
+        } else {
+            inside as f64 / n as f64
+        }
     }
 
     /// Time average of ANEES over `range`.

@@ -17,38 +17,37 @@ pub const SETTLE_BAND_RAD: f64 = 0.1;
 
 /// The slices of one run that metrics need. All have the same length (the
 /// recorded steps); undefined values are NaN (`nis`: `None` off update steps).
-#[derive(Debug, Clone, Copy)]
+/// Columns are in the plant's layout order.
+#[derive(Debug, Clone)]
 pub struct TraceRef<'a> {
     /// Filter step (s).
     pub dt: f64,
-    /// Torque limit (N·m).
-    pub torque_limit: f64,
+    /// Actuator limits, one per input.
+    pub limits: &'a [f64],
     /// Step of the first disturbance, if the scenario has one.
     pub disturbance: Option<usize>,
     /// Steps the run was meant to have (a diverged run has fewer rows).
     pub planned_steps: usize,
-    /// True θ.
-    pub theta_true: &'a [f64],
-    /// True ω.
-    pub omega_true: &'a [f64],
-    /// θ̂.
-    pub theta_hat: &'a [f64],
-    /// ω̂.
-    pub omega_hat: &'a [f64],
-    /// P_θθ.
-    pub p_tt: &'a [f64],
-    /// P_ωω.
-    pub p_oo: &'a [f64],
+    /// True state, per state.
+    pub truth: Vec<&'a [f64]>,
+    /// Estimate, per state.
+    pub estimate: Vec<&'a [f64]>,
+    /// Variance of each state's estimate.
+    pub variance: Vec<&'a [f64]>,
     /// NEES per step.
     pub nees: &'a [f64],
     /// NIS on update steps.
     pub nis: &'a [Option<f64>],
-    /// Applied torque.
-    pub u: &'a [f64],
-    /// Commanded torque.
-    pub u_cmd: &'a [f64],
-    /// Whether the pendulum fell (|θ| > π/2) in this run.
+    /// Applied input, per input.
+    pub u: Vec<&'a [f64]>,
+    /// Commanded input, per input.
+    pub u_cmd: Vec<&'a [f64]>,
+    /// Whether the plant fell in this run.
     pub fell: bool,
+    /// The state the peak error and recovery time are about.
+    pub focus: usize,
+    /// The state whose magnitude the settling time watches.
+    pub upright: usize,
 }
 
 /// Index ranges of the metric windows.
@@ -84,51 +83,102 @@ impl Windows {
     }
 }
 
-/// One run's metrics. NaN where undefined.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// One run's metrics, NaN where undefined, in the order of [`metric_defs`].
+#[derive(Debug, Clone, PartialEq)]
 pub struct RunMetrics {
-    /// RMSE of θ over the run (rad).
-    pub rmse_theta: f64,
-    /// RMSE of ω over the run (rad/s).
-    pub rmse_omega: f64,
-    /// RMSE of θ before the disturbance.
-    pub rmse_theta_pre: f64,
-    /// RMSE of ω before the disturbance.
-    pub rmse_omega_pre: f64,
-    /// RMSE of θ in the first second after it.
-    pub rmse_theta_post: f64,
-    /// RMSE of ω in the first second after it.
-    pub rmse_omega_post: f64,
-    /// RMSE of θ in the rest.
-    pub rmse_theta_rest: f64,
-    /// RMSE of ω in the rest.
-    pub rmse_omega_rest: f64,
-    /// max |ω − ω̂| from the disturbance on (rad/s).
-    pub peak_omega_error: f64,
-    /// Time from the disturbance until |ω − ω̂| ≤ 2σ_ω holds for 0.5 s (s).
-    pub recovery_time: f64,
-    /// The same rule from t = 0 (s).
-    pub convergence_time: f64,
-    /// Time-averaged NEES.
-    pub mean_nees: f64,
-    /// Average NIS over update steps.
-    pub mean_nis: f64,
-    /// Share of steps with NEES above the single-run 95 % χ²(2) bound.
-    pub nees_above_share: f64,
-    /// Share of steps with |θ − θ̂| ≤ 2σ_θ.
-    pub coverage_theta: f64,
-    /// Share of steps with |ω − ω̂| ≤ 2σ_ω.
-    pub coverage_omega: f64,
-    /// RMS applied torque (N·m).
-    pub rms_torque: f64,
-    /// Share of steps where the commanded torque exceeded the limit.
-    pub saturated_share: f64,
-    /// max |θ| of the truth (rad).
-    pub max_abs_theta: f64,
-    /// Whether the pendulum stayed within |θ| ≤ π/2.
+    /// The values, in [`metric_defs`] order (`stayed_up` as 1 or 0).
+    pub values: Vec<f64>,
+    /// Whether the plant stayed up.
     pub stayed_up: bool,
-    /// Time from the disturbance after which |θ| stays within 0.1 rad (s).
-    pub settling_time: f64,
+}
+
+/// A per-run metric: its column name, unit and human label.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MetricDef {
+    /// Column name (`rmse_theta`).
+    pub name: String,
+    /// Unit ("" for a share or a pure number).
+    pub unit: String,
+    /// Human label (`RMSE θ`).
+    pub label: String,
+}
+
+/// `χ²` with a subscript, e.g. `χ²₂`.
+fn chi2_sub(n: usize) -> String {
+    let digits = ['₀', '₁', '₂', '₃', '₄', '₅', '₆', '₇', '₈', '₉'];
+    let sub: String = n
+        .to_string()
+        .chars()
+        .map(|c| digits[c.to_digit(10).unwrap_or(0) as usize])
+        .collect();
+    format!("χ²{sub}")
+}
+
+/// The metrics of a plant, in table order: RMSE of every state over the run and
+/// per window, the focus state's peak error, recovery and convergence times,
+/// NEES/NIS, 2σ coverage per state, RMS input, saturation, the upright state's
+/// maximum, whether the plant stayed up, and the settling time. For the pendulum
+/// these are `rmse_theta, rmse_omega, rmse_theta_pre, …, settling_time`.
+pub fn metric_defs(layout: &estlab_model::Layout) -> Vec<MetricDef> {
+    let d = |name: String, unit: &str, label: String| MetricDef {
+        name,
+        unit: unit.to_string(),
+        label,
+    };
+    let mut v = Vec::new();
+    for (suffix, words) in [
+        ("", ""),
+        ("_pre", " before"),
+        ("_post", " first 1 s after"),
+        ("_rest", " rest"),
+    ] {
+        for s in &layout.states {
+            v.push(d(
+                format!("rmse_{}{suffix}", s.name),
+                s.unit,
+                format!("RMSE {}{words}", s.symbol),
+            ));
+        }
+    }
+    let f = &layout.states[layout.focus];
+    v.push(d(
+        format!("peak_{}_error", f.name),
+        f.unit,
+        format!("peak |{} error| after", f.symbol),
+    ));
+    v.push(d("recovery_time".into(), "s", "recovery time".into()));
+    v.push(d("convergence_time".into(), "s", "convergence time".into()));
+    v.push(d("mean_nees".into(), "", "mean NEES".into()));
+    v.push(d("mean_nis".into(), "", "mean NIS".into()));
+    v.push(d(
+        "nees_above_share".into(),
+        "",
+        format!("share NEES > {}(0.95)", chi2_sub(layout.n())),
+    ));
+    for s in &layout.states {
+        v.push(d(
+            format!("coverage_{}", s.name),
+            "",
+            format!("2σ coverage {}", s.symbol),
+        ));
+    }
+    for i in &layout.inputs {
+        v.push(d(
+            format!("rms_{}", i.name),
+            i.unit,
+            format!("RMS {}", i.name),
+        ));
+    }
+    v.push(d("saturated_share".into(), "", "share saturated".into()));
+    let up = &layout.states[layout.upright];
+    v.push(d(
+        format!("max_abs_{}", up.name),
+        up.unit,
+        format!("max |{}|", up.symbol),
+    ));
+    v.push(d("stayed_up".into(), "", "stayed up".into()));
+    v.push(d("settling_time".into(), "s", "settling time".into()));
+    v
 }
 
 /// First step `k ≥ from` from which `inside[j]` holds for every `j` in
@@ -149,37 +199,40 @@ pub fn first_sustained(inside: &[bool], from: usize, hold: usize) -> Option<usiz
 }
 
 impl RunMetrics {
-    /// Computes every metric of one run.
+    /// Computes every metric of one run, in [`metric_defs`] order.
     pub fn compute(t: &TraceRef<'_>) -> Self {
-        let n = t.theta_true.len();
-        let e_theta: Vec<f64> = (0..n).map(|i| t.theta_true[i] - t.theta_hat[i]).collect();
-        let e_omega: Vec<f64> = (0..n).map(|i| t.omega_true[i] - t.omega_hat[i]).collect();
+        let n = t.nees.len();
+        let ns = t.truth.len();
+        let err: Vec<Vec<f64>> = (0..ns)
+            .map(|s| (0..n).map(|i| t.truth[s][i] - t.estimate[s][i]).collect())
+            .collect();
         let w = Windows::new(n, t.dt, t.disturbance);
         let win_rmse = |e: &[f64], r: &Option<std::ops::Range<usize>>| match r {
             Some(r) if !r.is_empty() => rmse(e[r.clone()].iter().copied()),
             _ => f64::NAN,
         };
-        let inside_omega: Vec<bool> = (0..n)
-            .map(|i| e_omega[i].abs() <= 2.0 * t.p_oo[i].sqrt())
+        let inside: Vec<Vec<bool>> = (0..ns)
+            .map(|s| {
+                (0..n)
+                    .map(|i| err[s][i].abs() <= 2.0 * t.variance[s][i].sqrt())
+                    .collect()
+            })
             .collect();
-        let inside_theta: Vec<bool> = (0..n)
-            .map(|i| e_theta[i].abs() <= 2.0 * t.p_tt[i].sqrt())
-            .collect();
+        let (e_focus, inside_focus) = (&err[t.focus], &inside[t.focus]);
+        let upright = t.truth[t.upright];
         let hold = (RECOVERY_HOLD_S / t.dt).round() as usize;
         let to_time =
             |k: Option<usize>, from: usize| k.map_or(f64::NAN, |k| (k - from) as f64 * t.dt);
         let (peak, recovery, settling) = match t.disturbance {
             Some(d) if d < n => {
-                let peak = e_omega[d..]
+                let peak = e_focus[d..]
                     .iter()
                     .filter(|v| v.is_finite())
                     .fold(0.0f64, |m, v| m.max(v.abs()));
-                let recovery = to_time(first_sustained(&inside_omega, d, hold), d);
-                // Settled: |θ| ≤ band from some step to the end of a completed run.
+                let recovery = to_time(first_sustained(inside_focus, d, hold), d);
+                // Settled: |x_upright| ≤ band from some step to the end of a completed run.
                 let settled_from = if n == t.planned_steps {
-                    let last_out = (d..n)
-                        .rev()
-                        .find(|&i| t.theta_true[i].abs() > SETTLE_BAND_RAD);
+                    let last_out = (d..n).rev().find(|&i| upright[i].abs() > SETTLE_BAND_RAD);
                     match last_out {
                         None => Some(d),
                         Some(i) if i + 1 < n => Some(i + 1),
@@ -192,7 +245,7 @@ impl RunMetrics {
             }
             _ => (f64::NAN, f64::NAN, f64::NAN),
         };
-        let upper = chi2::single_run_upper(2).unwrap_or(f64::NAN);
+        let upper = chi2::single_run_upper(ns).unwrap_or(f64::NAN);
         let finite_nees: Vec<f64> = t.nees.iter().copied().filter(|v| v.is_finite()).collect();
         let share = |v: &[bool]| {
             if n == 0 {
@@ -201,33 +254,46 @@ impl RunMetrics {
                 v.iter().filter(|b| **b).count() as f64 / n as f64
             }
         };
-        let saturated: Vec<bool> = t.u_cmd.iter().map(|u| u.abs() > t.torque_limit).collect();
+        let saturated: Vec<bool> = (0..n)
+            .map(|i| {
+                t.u_cmd
+                    .iter()
+                    .zip(t.limits)
+                    .any(|(u, lim)| u[i].abs() > *lim)
+            })
+            .collect();
+        let mut v = Vec::new();
+        for e in &err {
+            v.push(rmse(e.iter().copied()));
+        }
+        for win in [&w.pre, &w.post, &w.rest] {
+            for e in &err {
+                v.push(win_rmse(e, win));
+            }
+        }
+        v.push(peak);
+        v.push(recovery);
+        v.push(to_time(first_sustained(inside_focus, 0, hold), 0));
+        v.push(mean(finite_nees.iter().copied()));
+        v.push(mean(t.nis.iter().flatten().copied()));
+        v.push(if finite_nees.is_empty() {
+            f64::NAN
+        } else {
+            finite_nees.iter().filter(|v| **v > upper).count() as f64 / finite_nees.len() as f64
+        });
+        for ins in &inside {
+            v.push(share(ins));
+        }
+        for u in &t.u {
+            v.push(rmse(u.iter().copied()));
+        }
+        v.push(share(&saturated));
+        v.push(upright.iter().fold(0.0f64, |m, x| m.max(x.abs())));
+        v.push(if t.fell { 0.0 } else { 1.0 });
+        v.push(settling);
         Self {
-            rmse_theta: rmse(e_theta.iter().copied()),
-            rmse_omega: rmse(e_omega.iter().copied()),
-            rmse_theta_pre: win_rmse(&e_theta, &w.pre),
-            rmse_omega_pre: win_rmse(&e_omega, &w.pre),
-            rmse_theta_post: win_rmse(&e_theta, &w.post),
-            rmse_omega_post: win_rmse(&e_omega, &w.post),
-            rmse_theta_rest: win_rmse(&e_theta, &w.rest),
-            rmse_omega_rest: win_rmse(&e_omega, &w.rest),
-            peak_omega_error: peak,
-            recovery_time: recovery,
-            convergence_time: to_time(first_sustained(&inside_omega, 0, hold), 0),
-            mean_nees: mean(finite_nees.iter().copied()),
-            mean_nis: mean(t.nis.iter().flatten().copied()),
-            nees_above_share: if finite_nees.is_empty() {
-                f64::NAN
-            } else {
-                finite_nees.iter().filter(|v| **v > upper).count() as f64 / finite_nees.len() as f64
-            },
-            coverage_theta: share(&inside_theta),
-            coverage_omega: share(&inside_omega),
-            rms_torque: rmse(t.u.iter().copied()),
-            saturated_share: share(&saturated),
-            max_abs_theta: t.theta_true.iter().fold(0.0f64, |m, v| m.max(v.abs())),
+            values: v,
             stayed_up: !t.fell,
-            settling_time: settling,
         }
     }
 }
@@ -281,21 +347,56 @@ mod tests {
     fn trace(f: &Fixture) -> TraceRef<'_> {
         TraceRef {
             dt: 0.1,
-            torque_limit: 15.0,
+            limits: &[15.0],
             disturbance: Some(4),
             planned_steps: 10,
-            theta_true: &f.theta_true,
-            omega_true: &f.omega_true,
-            theta_hat: &f.theta_hat,
-            omega_hat: &f.omega_hat,
-            p_tt: &f.p_tt,
-            p_oo: &f.p_oo,
+            truth: vec![&f.theta_true, &f.omega_true],
+            estimate: vec![&f.theta_hat, &f.omega_hat],
+            variance: vec![&f.p_tt, &f.p_oo],
             nees: &f.nees,
             nis: &f.nis,
-            u: &f.u,
-            u_cmd: &f.u_cmd,
+            u: vec![&f.u],
+            u_cmd: vec![&f.u_cmd],
             fell: false,
+            focus: 1,
+            upright: 0,
         }
+    }
+
+    /// The pendulum's metric names, for looking values up by name.
+    fn get(m: &RunMetrics, name: &str) -> f64 {
+        let layout = estlab_model::Layout {
+            plant: "test",
+            states: vec![
+                estlab_model::layout::StateDef {
+                    name: "theta",
+                    symbol: "θ",
+                    unit: "rad",
+                    quantity: "angle",
+                    rate: Some(1),
+                },
+                estlab_model::layout::StateDef {
+                    name: "omega",
+                    symbol: "ω",
+                    unit: "rad/s",
+                    quantity: "velocity",
+                    rate: None,
+                },
+            ],
+            sensors: vec![],
+            inputs: vec![estlab_model::layout::InputDef {
+                name: "torque",
+                unit: "N·m",
+            }],
+            focus: 1,
+            upright: 0,
+            cov_names: None,
+            z_names: None,
+        };
+        let defs = metric_defs(&layout);
+        assert_eq!(defs.len(), m.values.len());
+        let i = defs.iter().position(|d| d.name == name).expect(name);
+        m.values[i]
     }
 
     #[test]
@@ -303,34 +404,37 @@ mod tests {
         let f = fixture();
         let m = RunMetrics::compute(&trace(&f));
         // θ error is zero everywhere.
-        assert_eq!(m.rmse_theta, 0.0);
+        assert_eq!(get(&m, "rmse_theta"), 0.0);
         // ω errors: eight of 0.1, then 3.0 and 1.0 → √((8·0.01 + 9 + 1)/10).
         let expected = ((8.0 * 0.01 + 9.0 + 1.0) / 10.0f64).sqrt();
-        assert!((m.rmse_omega - expected).abs() < 1e-12);
-        assert!((m.rmse_omega_pre - 0.1).abs() < 1e-12);
+        assert!((get(&m, "rmse_omega") - expected).abs() < 1e-12);
+        assert!((get(&m, "rmse_omega_pre") - 0.1).abs() < 1e-12);
         // post window = 1 s = 10 steps, clipped to the run: steps 4..10.
         let post = ((9.0 + 1.0 + 4.0 * 0.01) / 6.0f64).sqrt();
-        assert!((m.rmse_omega_post - post).abs() < 1e-12);
-        assert!(m.rmse_omega_rest.is_nan(), "the rest window is empty");
-        assert_eq!(m.peak_omega_error, 3.0);
+        assert!((get(&m, "rmse_omega_post") - post).abs() < 1e-12);
+        assert!(
+            get(&m, "rmse_omega_rest").is_nan(),
+            "the rest window is empty"
+        );
+        assert_eq!(get(&m, "peak_omega_error"), 3.0);
         // Back inside 2σ from step 6 and the 0.5 s hold (5 steps: 6..=10) does not fit
         // in 10 steps; with steps 6..=9 only four are left → not recovered.
-        assert!(m.recovery_time.is_nan());
+        assert!(get(&m, "recovery_time").is_nan());
         // From the start the error is inside for steps 0..=3 (four < five): the
         // first sustained stretch is 6..=10, which does not fit either.
-        assert!(m.convergence_time.is_nan());
-        assert!((m.mean_nees - 100.8).abs() < 1e-12); // (8 + 900 + 100)/10
-        assert_eq!(m.mean_nis, 1.0);
-        assert_eq!(m.nees_above_share, 0.2);
-        assert_eq!(m.coverage_theta, 1.0);
-        assert_eq!(m.coverage_omega, 0.8);
+        assert!(get(&m, "convergence_time").is_nan());
+        assert!((get(&m, "mean_nees") - 100.8).abs() < 1e-12); // (8 + 900 + 100)/10
+        assert_eq!(get(&m, "mean_nis"), 1.0);
+        assert_eq!(get(&m, "nees_above_share"), 0.2);
+        assert_eq!(get(&m, "coverage_theta"), 1.0);
+        assert_eq!(get(&m, "coverage_omega"), 0.8);
         let rms = ((9.0 + 16.0 + 225.0 + 225.0) / 10.0f64).sqrt();
-        assert!((m.rms_torque - rms).abs() < 1e-12);
-        assert_eq!(m.saturated_share, 0.2);
-        assert_eq!(m.max_abs_theta, 0.3);
+        assert!((get(&m, "rms_torque") - rms).abs() < 1e-12);
+        assert_eq!(get(&m, "saturated_share"), 0.2);
+        assert_eq!(get(&m, "max_abs_theta"), 0.3);
         assert!(m.stayed_up);
         // |θ| > 0.1 last at step 5 → settled from step 6, 0.2 s after the disturbance.
-        assert!((m.settling_time - 0.2).abs() < 1e-12);
+        assert!((get(&m, "settling_time") - 0.2).abs() < 1e-12);
     }
 
     #[test]
@@ -351,8 +455,12 @@ mod tests {
         t.planned_steps = 15;
         let m = RunMetrics::compute(&t);
         // Inside again from step 6, 0.2 s after the disturbance at step 4.
-        assert!((m.recovery_time - 0.2).abs() < 1e-12, "{}", m.recovery_time);
-        assert!((m.convergence_time - 0.6).abs() < 1e-12);
+        assert!(
+            (get(&m, "recovery_time") - 0.2).abs() < 1e-12,
+            "{}",
+            get(&m, "recovery_time")
+        );
+        assert!((get(&m, "convergence_time") - 0.6).abs() < 1e-12);
     }
 
     #[test]

@@ -107,14 +107,14 @@ impl<const N: usize, const M: usize> Model<N, M> for PendulumChain<N, M> {
         self.dynamics.dt
     }
 
-    fn transition(&self, x: &SVector<f64, N>, u: f64) -> SVector<f64, N> {
+    fn transition(&self, x: &SVector<f64, N>, u: &SVector<f64, 1>) -> SVector<f64, N> {
         let mut next = SVector::<f64, N>::zeros();
         self.dynamics
-            .transition(x.as_slice(), u, next.as_mut_slice());
+            .transition(x.as_slice(), u[0], next.as_mut_slice());
         next
     }
 
-    fn transition_jacobian(&self, x: &SVector<f64, N>, _u: f64) -> SMatrix<f64, N, N> {
+    fn transition_jacobian(&self, x: &SVector<f64, N>, _u: &SVector<f64, 1>) -> SMatrix<f64, N, N> {
         let mut f = SMatrix::<f64, N, N>::zeros();
         self.dynamics
             .jacobian(x.as_slice(), |r, c, v| f[(r, c)] = v);

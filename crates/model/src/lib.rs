@@ -9,21 +9,37 @@
 //!   change to any estimator.
 //! * [`Dynamics`] — continuous-time dynamics `ẋ = g(x, u)`, integrated by [`rk4`]
 //!   to produce the truth.
-//! * [`Pendulum`] — the inverted pendulum of `shared/DOMAIN.md`; [`LinearModel`] — a
-//!   linear-Gaussian test model; [`PendulumChain`] — `N/2` coupled pendulums, the
-//!   scaling benchmark's `N`-state plant.
+//! * [`Pendulum`] — the inverted pendulum ([docs/plants/pendulum.md]);
+//!   [`CartPole`] — the cart-pole ([docs/plants/cart-pole.md]); [`LinearModel`] —
+//!   a linear-Gaussian test model; [`PendulumChain`] — `N/2` coupled pendulums,
+//!   the scaling benchmark's `N`-state plant.
+//! * [`Discretisation`] — explicit Euler or RK4 with substeps, each with the
+//!   Jacobian of the map actually used ([docs/discretisation.md]).
+//! * [`layout`] — what a plant's states, sensors and inputs are called, so that
+//!   tables and recordings can name them without knowing the plant.
 //! * [`white_accel_q`] — the exact discretisation of white angular-acceleration
 //!   noise.
 //!
 //! Not here: the noise draws (`estlab-sim`), the filters (`estlab-estimators`).
 //!
-//! The input `u` is one scalar (a torque) for every model in estlab.
+//! Inputs are vectors of `U` entries (`U = 1`, a torque or a force, for every
+//! shipped plant).
+//!
+//! [docs/plants/pendulum.md]: ../../../docs/plants/pendulum.md
+//! [docs/plants/cart-pole.md]: ../../../docs/plants/cart-pole.md
+//! [docs/discretisation.md]: ../../../docs/discretisation.md
 
-use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
+use nalgebra::{Matrix2, SMatrix, SVector, Vector1, Vector2};
 
+mod cart_pole;
 mod chain;
+mod discretise;
+pub mod layout;
 mod linear;
+pub use cart_pole::{CartPole, CartPoleParams, dlqr};
 pub use chain::{ChainDynamics, PendulumChain};
+pub use discretise::{Discretisation, Discretised, StageJacobian};
+pub use layout::Layout;
 pub use linear::LinearModel;
 
 /// A discrete-time state-space model as a filter sees it.
@@ -34,13 +50,13 @@ pub use linear::LinearModel;
 /// x_{k+1} = f(x_k, u_k)          F = ∂f/∂x  (N × N)
 /// z_k     = h(x_k)               H = ∂h/∂x  (M × N)
 /// ```
-pub trait Model<const N: usize, const M: usize>: Send + Sync {
+pub trait Model<const N: usize, const M: usize, const U: usize = 1>: Send + Sync {
     /// The filter step `dt` in seconds.
     fn dt(&self) -> f64;
     /// Transition `f(x, u)` over one filter step.
-    fn transition(&self, x: &SVector<f64, N>, u: f64) -> SVector<f64, N>;
+    fn transition(&self, x: &SVector<f64, N>, u: &SVector<f64, U>) -> SVector<f64, N>;
     /// Analytical Jacobian `F = ∂f/∂x` evaluated at `(x, u)`.
-    fn transition_jacobian(&self, x: &SVector<f64, N>, u: f64) -> SMatrix<f64, N, N>;
+    fn transition_jacobian(&self, x: &SVector<f64, N>, u: &SVector<f64, U>) -> SMatrix<f64, N, N>;
     /// Measurement `h(x)`.
     fn measure(&self, x: &SVector<f64, N>) -> SVector<f64, M>;
     /// Measurement Jacobian `H = ∂h/∂x` evaluated at `x`.
@@ -48,9 +64,16 @@ pub trait Model<const N: usize, const M: usize>: Send + Sync {
 }
 
 /// Continuous-time dynamics `ẋ = g(x, u)`, the input to [`rk4`].
-pub trait Dynamics<const N: usize> {
+pub trait Dynamics<const N: usize, const U: usize = 1> {
     /// The state derivative at `(x, u)`.
-    fn derivative(&self, x: &SVector<f64, N>, u: f64) -> SVector<f64, N>;
+    fn derivative(&self, x: &SVector<f64, N>, u: &SVector<f64, U>) -> SVector<f64, N>;
+}
+
+/// Continuous-time dynamics with their Jacobian `A = ∂g/∂x`, which the
+/// discretisations need for the Jacobian of the map they produce.
+pub trait DynamicsJacobian<const N: usize, const U: usize = 1>: Dynamics<N, U> {
+    /// `A = ∂g/∂x` at `(x, u)`.
+    fn derivative_jacobian(&self, x: &SVector<f64, N>, u: &SVector<f64, U>) -> SMatrix<f64, N, N>;
 }
 
 /// Classic fourth-order Runge–Kutta over `dt`, split into `substeps` equal steps,
@@ -62,10 +85,10 @@ pub trait Dynamics<const N: usize> {
 /// ```
 ///
 /// `substeps = 0` is treated as 1.
-pub fn rk4<const N: usize, D: Dynamics<N> + ?Sized>(
+pub fn rk4<const N: usize, const U: usize, D: Dynamics<N, U> + ?Sized>(
     dynamics: &D,
     x: &SVector<f64, N>,
-    u: f64,
+    u: &SVector<f64, U>,
     dt: f64,
     substeps: u32,
 ) -> SVector<f64, N> {
@@ -97,7 +120,7 @@ pub fn white_accel_q(q: f64, dt: f64) -> Matrix2<f64> {
     Matrix2::new(dt2 * dt / 3.0, dt2 / 2.0, dt2 / 2.0, dt) * q
 }
 
-/// Physical parameters of the pendulum. Defaults from `shared/DOMAIN.md`.
+/// Physical parameters of the pendulum. Defaults in `docs/plants/pendulum.md`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PendulumParams {
     /// Gravity g (m/s²).
@@ -133,8 +156,16 @@ impl PendulumParams {
 impl Dynamics<2> for PendulumParams {
     /// `ẋ = [ω, (g/L)·sin θ − b·ω + u/(m·L²)]`, θ measured from upright.
     #[inline]
-    fn derivative(&self, x: &Vector2<f64>, u: f64) -> Vector2<f64> {
-        Vector2::new(x[1], self.angular_acceleration(x[0], x[1], u))
+    fn derivative(&self, x: &Vector2<f64>, u: &Vector1<f64>) -> Vector2<f64> {
+        Vector2::new(x[1], self.angular_acceleration(x[0], x[1], u[0]))
+    }
+}
+
+impl DynamicsJacobian<2> for PendulumParams {
+    /// `A = [[0, 1], [(g/L)·cos θ, −b]]`.
+    #[inline]
+    fn derivative_jacobian(&self, x: &Vector2<f64>, _u: &Vector1<f64>) -> Matrix2<f64> {
+        Matrix2::new(0.0, 1.0, (self.g / self.length) * x[0].cos(), -self.damping)
     }
 }
 
@@ -180,16 +211,16 @@ impl Model<2, 1> for Pendulum {
     }
 
     #[inline]
-    fn transition(&self, x: &Vector2<f64>, u: f64) -> Vector2<f64> {
+    fn transition(&self, x: &Vector2<f64>, u: &Vector1<f64>) -> Vector2<f64> {
         let (theta, omega) = (x[0], x[1]);
         Vector2::new(
             theta + omega * self.dt,
-            omega + self.params.angular_acceleration(theta, omega, u) * self.dt,
+            omega + self.params.angular_acceleration(theta, omega, u[0]) * self.dt,
         )
     }
 
     #[inline]
-    fn transition_jacobian(&self, x: &Vector2<f64>, _u: f64) -> Matrix2<f64> {
+    fn transition_jacobian(&self, x: &Vector2<f64>, _u: &Vector1<f64>) -> Matrix2<f64> {
         let p = &self.params;
         Matrix2::new(
             1.0,
@@ -240,7 +271,7 @@ mod tests {
         let theta0 = 1e-6;
         let mut x = Vector2::new(theta0, 0.0);
         for _ in 0..50 {
-            x = rk4(&p, &x, 0.0, 0.02, 10);
+            x = rk4(&p, &x, &Vector1::new(0.0), 0.02, 10);
         }
         let a = (p.g / p.length).sqrt();
         let exact = theta0 * (a * 1.0).cosh();
@@ -256,19 +287,27 @@ mod tests {
         // Halving the substep should cut the error by ~16.
         let p = PendulumParams::default();
         let x0 = Vector2::new(0.5, -1.0);
-        let reference = rk4(&p, &x0, 3.0, 0.5, 4096);
-        let e1 = (rk4(&p, &x0, 3.0, 0.5, 4) - reference).norm();
-        let e2 = (rk4(&p, &x0, 3.0, 0.5, 8) - reference).norm();
+        let u = Vector1::new(3.0);
+        let reference = rk4(&p, &x0, &u, 0.5, 4096);
+        let e1 = (rk4(&p, &x0, &u, 0.5, 4) - reference).norm();
+        let e2 = (rk4(&p, &x0, &u, 0.5, 8) - reference).norm();
         let ratio = e1 / e2;
         assert!((13.0..19.0).contains(&ratio), "order ratio {ratio}");
     }
 
     #[test]
     fn euler_transition_is_one_euler_step_of_the_ode() {
+        // Expected values written out from the ODE by hand (not through the code
+        // under test): g/L = 9.81, b = 0.1, m·L² = 1, so the torque enters ω with
+        // weight dt/(m·L²) = 0.02 and a positive sign.
         let m = Pendulum::new(PendulumParams::default(), 0.02);
-        let x = Vector2::new(0.3, -0.7);
-        let u = 4.0;
-        let expected = x + m.params.derivative(&x, u) * 0.02;
-        assert_eq!(m.transition(&x, u), expected);
+        let (theta, omega, u) = (0.3_f64, -0.7_f64, 4.0_f64);
+        let next = m.transition(&Vector2::new(theta, omega), &Vector1::new(u));
+        assert_eq!(next[0], theta + omega * 0.02);
+        let accel = 9.81 * theta.sin() - 0.1 * omega + u;
+        assert!((next[1] - (omega + accel * 0.02)).abs() < 1e-15);
+        // The torque's share alone: doubling u adds u·dt/(m·L²) = 0.08 to ω.
+        let twice = m.transition(&Vector2::new(theta, omega), &Vector1::new(2.0 * u));
+        assert!((twice[1] - next[1] - 0.08).abs() < 1e-15);
     }
 }

@@ -37,10 +37,14 @@ impl<const N: usize, const M: usize> Model<N, M> for LinearModel<N, M> {
     fn dt(&self) -> f64 {
         self.dt
     }
-    fn transition(&self, x: &SVector<f64, N>, u: f64) -> SVector<f64, N> {
-        self.a * x + self.b * u
+    fn transition(&self, x: &SVector<f64, N>, u: &SVector<f64, 1>) -> SVector<f64, N> {
+        self.a * x + self.b * u[0]
     }
-    fn transition_jacobian(&self, _x: &SVector<f64, N>, _u: f64) -> SMatrix<f64, N, N> {
+    fn transition_jacobian(
+        &self,
+        _x: &SVector<f64, N>,
+        _u: &SVector<f64, 1>,
+    ) -> SMatrix<f64, N, N> {
         self.a
     }
     fn measure(&self, x: &SVector<f64, N>) -> SVector<f64, M> {
@@ -54,7 +58,7 @@ impl<const N: usize, const M: usize> Model<N, M> for LinearModel<N, M> {
 /// As continuous dynamics, the linear model is read as `ẋ = (A − I)/dt·x + B/dt·u`,
 /// whose Euler step is exactly the discrete model; handy for driving a truth.
 impl<const N: usize, const M: usize> Dynamics<N> for LinearModel<N, M> {
-    fn derivative(&self, x: &SVector<f64, N>, u: f64) -> SVector<f64, N> {
-        ((self.a - SMatrix::<f64, N, N>::identity()) * x + self.b * u) / self.dt
+    fn derivative(&self, x: &SVector<f64, N>, u: &SVector<f64, 1>) -> SVector<f64, N> {
+        ((self.a - SMatrix::<f64, N, N>::identity()) * x + self.b * u[0]) / self.dt
     }
 }

@@ -100,30 +100,38 @@ fn light(c: [u8; 3]) -> rerun::Color {
     rgba(c, 110)
 }
 
-/// The layout every run recording opens on: the four time series stacked on the
-/// left, the phase-space and pendulum views on the right.
-pub fn run_blueprint() -> Blueprint {
+/// The layout every run recording opens on: the states, the input and NEES
+/// stacked on the left, the phase-space and plant views on the right.
+pub fn run_blueprint(exp: &Experiment) -> Blueprint {
+    let l = exp.layout();
+    let mut left: Vec<rerun::blueprint::ContainerLike> = l
+        .states
+        .iter()
+        .map(|s| {
+            TimeSeriesView::new(format!("{} ({}), ±2σ", s.symbol, s.unit))
+                .with_origin(format!("/{}", s.name))
+                .into()
+        })
+        .collect();
+    for i in &l.inputs {
+        left.push(
+            TimeSeriesView::new(format!("{} ({})", i.name, i.unit))
+                .with_origin(format!("/{}", i.name))
+                .into(),
+        );
+    }
+    left.push(TimeSeriesView::new("NEES").with_origin("/nees").into());
+    let (up, fo) = (&l.states[l.upright], &l.states[l.focus]);
     Blueprint::new(Horizontal::new([
+        Vertical::new(left).into(),
         Vertical::new([
-            TimeSeriesView::new("θ (rad), ±2σ")
-                .with_origin("/theta")
-                .into(),
-            TimeSeriesView::new("ω (rad/s), ±2σ")
-                .with_origin("/omega")
-                .into(),
-            TimeSeriesView::new("torque (N·m)")
-                .with_origin("/torque")
-                .into(),
-            TimeSeriesView::new("NEES").with_origin("/nees").into(),
-        ])
-        .into(),
-        Vertical::new([
-            Spatial2DView::new("phase space (θ →, ω ↓) with 2σ ellipses")
-                .with_origin("/phase")
-                .into(),
-            Spatial2DView::new("pendulum")
-                .with_origin("/pendulum")
-                .into(),
+            Spatial2DView::new(format!(
+                "phase space ({} →, {} ↓) with 2σ ellipses",
+                up.symbol, fo.symbol
+            ))
+            .with_origin("/phase")
+            .into(),
+            Spatial2DView::new(l.plant).with_origin("/plant").into(),
         ])
         .into(),
     ]))
@@ -297,7 +305,7 @@ pub fn write_run(
         path,
         &application_id(exp),
         &recording_id(exp, &sc.name, out.seed),
-        Some(run_blueprint()),
+        Some(run_blueprint(exp)),
         live,
     )?;
     let result = log_run(&rec, path, exp, out, scenario);
@@ -325,105 +333,118 @@ fn log_run(
     // Truth and measurements (the same z for every estimator; the truth differs
     // per estimator in closed loop, so the truth shown is that of the first
     // estimator's loop, and each estimator's own truth is in its phase view).
+    let layout = exp.layout();
     let n0 = first.len();
     let steps = steps_of(n0);
-    w.lines_style(
-        "theta/truth",
-        &["truth".into()],
-        vec![rgba(TRUTH, 255)],
-        vec![1.5],
-    )?;
-    w.scalars("theta/truth", &steps, dt, 1, first.theta_true.clone())?;
-    w.lines_style(
-        "omega/truth",
-        &["truth".into()],
-        vec![rgba(TRUTH, 255)],
-        vec![1.5],
-    )?;
-    w.scalars("omega/truth", &steps, dt, 1, first.omega_true.clone())?;
-    let z_steps: Vec<i64> = first
-        .z
-        .iter()
-        .enumerate()
-        .filter(|(_, z)| z.is_some())
-        .map(|(k, _)| k as i64)
-        .collect();
-    w.points_style("theta/z", "measurement z", rgba([90, 90, 90], 255), 3.0)?;
-    w.scalars(
-        "theta/z",
-        &z_steps,
-        dt,
-        1,
-        first.z.iter().flatten().copied().collect(),
-    )?;
-    let lim = exp.torque_limit;
-    w.lines_style(
-        "torque/limit",
-        &["+limit".into(), "−limit".into()],
-        vec![rgba([120, 120, 120], 255); 2],
-        vec![1.0, 1.0],
-    )?;
-    w.scalars(
-        "torque/limit",
-        &steps,
-        dt,
-        2,
-        steps.iter().flat_map(|_| [lim, -lim]).collect(),
-    )?;
-    let bound = chi2::single_run_upper(2).unwrap_or(f64::NAN);
+    for (st, col) in layout.states.iter().zip(&first.truth) {
+        let path = format!("{}/truth", st.name);
+        w.lines_style(&path, &["truth".into()], vec![rgba(TRUTH, 255)], vec![1.5])?;
+        w.scalars(&path, &steps, dt, 1, col.clone())?;
+    }
+    for (sensor, col) in layout.sensors.iter().zip(&first.z) {
+        let z_steps: Vec<i64> = col
+            .iter()
+            .enumerate()
+            .filter(|(_, z)| z.is_some())
+            .map(|(k, _)| k as i64)
+            .collect();
+        let path = format!("{}/z", layout.states[sensor.state].name);
+        w.points_style(&path, "measurement z", rgba([90, 90, 90], 255), 3.0)?;
+        w.scalars(
+            &path,
+            &z_steps,
+            dt,
+            1,
+            col.iter().flatten().copied().collect(),
+        )?;
+    }
+    for (input, lim) in layout.inputs.iter().zip(exp.plant.limits()) {
+        let path = format!("{}/limit", input.name);
+        w.lines_style(
+            &path,
+            &["+limit".into(), "−limit".into()],
+            vec![rgba([120, 120, 120], 255); 2],
+            vec![1.0, 1.0],
+        )?;
+        w.scalars(
+            &path,
+            &steps,
+            dt,
+            2,
+            steps.iter().flat_map(|_| [lim, -lim]).collect(),
+        )?;
+    }
+    let bound = chi2::single_run_upper(layout.n()).unwrap_or(f64::NAN);
     w.lines_style(
         "nees/bound",
-        &["χ²(2) 95 % bound".into()],
+        &[format!("χ²({}) 95 % bound", layout.n())],
         vec![rgba([120, 120, 120], 255)],
         vec![1.0],
     )?;
     w.scalars("nees/bound", &steps, dt, 1, vec![bound; n0])?;
-    let l = exp.plant.length;
-    // The 2D view's y axis points down: upright (θ = 0) is drawn at negative y.
-    let rod = |theta: f64| {
-        vec![
-            [0.0f32, 0.0],
-            [(l * theta.sin()) as f32, (-l * theta.cos()) as f32],
-        ]
+    // The 2D view's y axis points down: the plant's sketch (y up) is mirrored.
+    let mirror = |strips: Vec<Vec<[f32; 2]>>| -> Vec<Vec<[f32; 2]>> {
+        strips
+            .into_iter()
+            .map(|s| s.into_iter().map(|[x, y]| [x, -y]).collect())
+            .collect()
     };
-    let ground = vec![
-        [-1.3 * l as f32, 0.3 * l as f32],
-        [1.3 * l as f32, 0.3 * l as f32],
-    ];
+    let state_at = |tr: &RunTrace, cols: &[Vec<f64>], i: usize| -> Vec<f64> {
+        let _ = tr;
+        cols.iter().map(|c| c[i]).collect()
+    };
+    let ground = vec![[-1.3f32, 0.3], [1.3f32, 0.3]];
     w.style(
-        "pendulum/ground",
+        "plant/ground",
         &rerun::LineStrips2D::new([ground])
             .with_colors([rgba([120, 120, 120], 255)])
             .with_radii([0.01f32]),
     )?;
     w.style(
-        "pendulum/pivot",
-        &rerun::Points2D::new([[0.0f32, 0.0]])
-            .with_radii([0.04f32])
-            .with_colors([rgba(TRUTH, 255)]),
-    )?;
-    w.style(
-        "pendulum/truth",
+        "plant/truth",
         &rerun::LineStrips2D::update_fields()
             .with_colors([rgba(TRUTH, 255)])
             .with_radii([0.02f32]),
     )?;
-    rec.send_columns(
-        "pendulum/truth",
+    // One batch of strips per step.
+    let sketches = |tr: &RunTrace, cols: &[Vec<f64>], rows: &[usize]| -> Vec<Vec<Vec<[f32; 2]>>> {
+        rows.iter()
+            .map(|&i| mirror(exp.plant.sketch(&state_at(tr, cols, i))))
+            .collect()
+    };
+    let send_sketch = |entity: &str, times: [TimeColumn; 2], batches: Vec<Vec<Vec<[f32; 2]>>>| {
+        let lens: Vec<usize> = batches.iter().map(Vec::len).collect();
+        let flat: Vec<Vec<[f32; 2]>> = batches.into_iter().flatten().collect();
+        rec.send_columns(
+            entity,
+            times,
+            rerun::LineStrips2D::new(flat)
+                .columns(lens)
+                .map_err(|e| fail(path, e))?,
+        )
+        .map_err(|e| fail(path, e))
+    };
+    let all: Vec<usize> = (0..n0).collect();
+    send_sketch(
+        "plant/truth",
         w.times(&steps, dt),
-        rerun::LineStrips2D::new(first.theta_true.iter().map(|t| rod(*t)))
-            .columns_of_unit_batches()
-            .map_err(|e| fail(path, e))?,
-    )
-    .map_err(|e| fail(path, e))?;
+        sketches(first, &first.truth, &all),
+    )?;
+    let (up, fo) = (layout.upright, layout.focus);
+    let cov_index = |a: usize, b: usize| {
+        let (a, b) = (a.min(b), a.max(b));
+        layout
+            .cov_entries()
+            .iter()
+            .position(|&e| e == (a, b))
+            .unwrap_or(0)
+    };
     for tr in &traces {
         let e = tr.estimator;
         let label = &exp.estimators[e].label;
         let c = estimator_color(e);
         // Rows with a defined estimate (a divergence row has none).
-        let rows: Vec<usize> = (0..tr.len())
-            .filter(|&i| tr.theta_hat[i].is_finite())
-            .collect();
+        let rows: Vec<usize> = (0..tr.len()).filter(|&i| tr.has_estimate(i)).collect();
         let st: Vec<i64> = rows.iter().map(|&i| i as i64).collect();
         let band = |v: &[f64], p: &[f64]| {
             rows.iter()
@@ -437,45 +458,40 @@ fn log_run(
                 format!("{label} {q} +2σ"),
             ]
         };
-        w.lines_style(
-            &format!("theta/{label}"),
-            &names("θ"),
-            vec![rgba(c, 255), light(c), light(c)],
-            vec![2.0, 1.0, 1.0],
-        )?;
-        w.scalars(
-            &format!("theta/{label}"),
-            &st,
-            dt,
-            3,
-            band(&tr.theta_hat, &tr.p_tt),
-        )?;
-        w.lines_style(
-            &format!("omega/{label}"),
-            &names("ω"),
-            vec![rgba(c, 255), light(c), light(c)],
-            vec![2.0, 1.0, 1.0],
-        )?;
-        w.scalars(
-            &format!("omega/{label}"),
-            &st,
-            dt,
-            3,
-            band(&tr.omega_hat, &tr.p_oo),
-        )?;
-        w.lines_style(
-            &format!("torque/{label}"),
-            &[format!("{label} commanded"), format!("{label} applied")],
-            vec![light(c), rgba(c, 255)],
-            vec![1.0, 2.0],
-        )?;
-        w.scalars(
-            &format!("torque/{label}"),
-            &st,
-            dt,
-            2,
-            rows.iter().flat_map(|&i| [tr.u_cmd[i], tr.u[i]]).collect(),
-        )?;
+        for (si, sdef) in layout.states.iter().enumerate() {
+            let entity = format!("{}/{label}", sdef.name);
+            w.lines_style(
+                &entity,
+                &names(sdef.symbol),
+                vec![rgba(c, 255), light(c), light(c)],
+                vec![2.0, 1.0, 1.0],
+            )?;
+            w.scalars(
+                &entity,
+                &st,
+                dt,
+                3,
+                band(&tr.estimate[si], &tr.cov[layout.variance_entry(si)]),
+            )?;
+        }
+        for (ui, input) in layout.inputs.iter().enumerate() {
+            let entity = format!("{}/{label}", input.name);
+            w.lines_style(
+                &entity,
+                &[format!("{label} commanded"), format!("{label} applied")],
+                vec![light(c), rgba(c, 255)],
+                vec![1.0, 2.0],
+            )?;
+            w.scalars(
+                &entity,
+                &st,
+                dt,
+                2,
+                rows.iter()
+                    .flat_map(|&i| [tr.u_cmd[ui][i], tr.u[ui][i]])
+                    .collect(),
+            )?;
+        }
         w.lines_style(
             &format!("nees/{label}"),
             std::slice::from_ref(label),
@@ -499,22 +515,15 @@ fn log_run(
             nis_rows.iter().filter_map(|&i| tr.nis[i]).collect(),
         )?;
         let times = w.times(&st, dt);
-        let pendulum = format!("pendulum/{label}");
+        let plant = format!("plant/{label}");
         w.style(
-            &pendulum,
+            &plant,
             &rerun::LineStrips2D::update_fields()
                 .with_colors([rgba(c, 200)])
                 .with_radii([0.012f32])
                 .with_labels([label.as_str()]),
         )?;
-        rec.send_columns(
-            pendulum,
-            times.clone(),
-            rerun::LineStrips2D::new(rows.iter().map(|&i| rod(tr.theta_hat[i])))
-                .columns_of_unit_batches()
-                .map_err(|e| fail(path, e))?,
-        )
-        .map_err(|e| fail(path, e))?;
+        send_sketch(&plant, times.clone(), sketches(tr, &tr.estimate, &rows))?;
         let phase = format!("phase/{label}");
         w.style(
             &phase,
@@ -522,15 +531,13 @@ fn log_run(
                 .with_colors([rgba(c, 255)])
                 .with_radii([0.01f32]),
         )?;
+        let (xu, xf) = (&tr.estimate[up], &tr.estimate[fo]);
         rec.send_columns(
             phase,
             times.clone(),
-            rerun::Points2D::new(
-                rows.iter()
-                    .map(|&i| [tr.theta_hat[i] as f32, tr.omega_hat[i] as f32]),
-            )
-            .columns_of_unit_batches()
-            .map_err(|e| fail(path, e))?,
+            rerun::Points2D::new(rows.iter().map(|&i| [xu[i] as f32, xf[i] as f32]))
+                .columns_of_unit_batches()
+                .map_err(|e| fail(path, e))?,
         )
         .map_err(|e| fail(path, e))?;
         let ell = format!("phase/{label}/ellipse");
@@ -540,18 +547,18 @@ fn log_run(
                 .with_colors([light(c)])
                 .with_radii([0.004f32]),
         )?;
+        let (puu, puf, pff) = (
+            &tr.cov[cov_index(up, up)],
+            &tr.cov[cov_index(up, fo)],
+            &tr.cov[cov_index(fo, fo)],
+        );
         rec.send_columns(
             ell,
             times.clone(),
-            rerun::LineStrips2D::new(rows.iter().map(|&i| {
-                ellipse(
-                    tr.theta_hat[i],
-                    tr.omega_hat[i],
-                    tr.p_tt[i],
-                    tr.p_to[i],
-                    tr.p_oo[i],
-                )
-            }))
+            rerun::LineStrips2D::new(
+                rows.iter()
+                    .map(|&i| ellipse(xu[i], xf[i], puu[i], puf[i], pff[i])),
+            )
             .columns_of_unit_batches()
             .map_err(|e| fail(path, e))?,
         )
@@ -567,9 +574,9 @@ fn log_run(
             truth,
             w.times(&steps_of(tr.len()), dt),
             rerun::Points2D::new(
-                tr.theta_true
+                tr.truth[up]
                     .iter()
-                    .zip(&tr.omega_true)
+                    .zip(&tr.truth[fo])
                     .map(|(a, b)| [*a as f32, *b as f32]),
             )
             .columns_of_unit_batches()

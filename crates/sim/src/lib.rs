@@ -5,7 +5,7 @@
 //! * [`registry`] — estimator names → estimators ([`registry::Registry`]).
 //! * [`noise`] — common random numbers: named, independent, seeded streams.
 //! * [`output`] — staged writes: temporary names, then atomic renames under a lock.
-//! * [`runner`] — one step in the order `shared/DOMAIN.md` fixes, one run, and a
+//! * [`runner`] — one step in the order `docs/runner.md` fixes, one run, and a
 //!   parallel driver whose output does not depend on the thread count.
 //! * [`style`] — one colour per estimator, for plots and recordings.
 //!
@@ -15,6 +15,7 @@
 pub mod config;
 pub mod noise;
 pub mod output;
+pub mod plants;
 pub mod registry;
 pub mod runner;
 pub mod style;

@@ -38,48 +38,53 @@ pub fn stream(run_seed: u64, which: Stream) -> ChaCha8Rng {
     rng
 }
 
-/// All standard draws of one run.
+/// All standard draws of one run, for a plant with `n` states and `m`
+/// measurement components. Per step, the draws of a stream are taken in
+/// component order (`process[k·n + i]`, `measurement[k·m + j]`), so a 2-state,
+/// 1-sensor plant draws exactly what the pendulum always drew.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NoiseTape {
-    /// Standard normals for the initial truth.
-    pub initial: [f64; 2],
-    /// Standard normals for `w_k`, one pair per step.
-    pub process: Vec<[f64; 2]>,
-    /// Standard normals for `v_k`, one per step.
+    /// States per step.
+    pub n: usize,
+    /// Measurement components per step.
+    pub m: usize,
+    /// Standard normals for the initial truth (`n`).
+    pub initial: Vec<f64>,
+    /// Standard normals for `w_k`, `n` per step.
+    pub process: Vec<f64>,
+    /// Standard normals for `v_k`, `m` per step.
     pub measurement: Vec<f64>,
-    /// Uniform [0, 1) per step: an outlier occurs where it is below the probability.
+    /// Uniform [0, 1) per step and component: an outlier occurs where it is
+    /// below the probability.
     pub outlier_u: Vec<f64>,
-    /// Standard normal per step: an outlier's size.
+    /// Standard normal per step and component: an outlier's size.
     pub outlier_n: Vec<f64>,
 }
 
 impl NoiseTape {
-    /// Draws the tape of the run with seed `run_seed` for `steps` steps.
-    pub fn draw(run_seed: u64, steps: u64) -> Self {
-        let n = steps as usize;
+    /// Draws the tape of the run with seed `run_seed` for `steps` steps of a
+    /// plant with `n` states and `m` measurement components.
+    pub fn draw(run_seed: u64, steps: u64, n: usize, m: usize) -> Self {
+        let k = steps as usize;
         let mut init = stream(run_seed, Stream::Initial);
-        let initial = [
-            StandardNormal.sample(&mut init),
-            StandardNormal.sample(&mut init),
-        ];
+        let initial = (0..n).map(|_| StandardNormal.sample(&mut init)).collect();
         let mut proc = stream(run_seed, Stream::Process);
-        let process = (0..n)
-            .map(|_| {
-                [
-                    StandardNormal.sample(&mut proc),
-                    StandardNormal.sample(&mut proc),
-                ]
-            })
+        let process = (0..k * n)
+            .map(|_| StandardNormal.sample(&mut proc))
             .collect();
         let mut meas = stream(run_seed, Stream::Measurement);
-        let measurement = (0..n).map(|_| StandardNormal.sample(&mut meas)).collect();
+        let measurement = (0..k * m)
+            .map(|_| StandardNormal.sample(&mut meas))
+            .collect();
         let mut out = stream(run_seed, Stream::Outlier);
-        let (mut outlier_u, mut outlier_n) = (Vec::with_capacity(n), Vec::with_capacity(n));
-        for _ in 0..n {
+        let (mut outlier_u, mut outlier_n) = (Vec::with_capacity(k * m), Vec::with_capacity(k * m));
+        for _ in 0..k * m {
             outlier_u.push(StandardUniform.sample(&mut out));
             outlier_n.push(StandardNormal.sample(&mut out));
         }
         Self {
+            n,
+            m,
             initial,
             process,
             measurement,
@@ -95,17 +100,21 @@ mod tests {
 
     #[test]
     fn streams_are_reproducible_and_distinct() {
-        let a = NoiseTape::draw(7, 100);
-        assert_eq!(a, NoiseTape::draw(7, 100));
+        let a = NoiseTape::draw(7, 100, 2, 1);
+        assert_eq!(a, NoiseTape::draw(7, 100, 2, 1));
         // A longer run extends, never changes, the draws.
-        let long = NoiseTape::draw(7, 200);
+        let long = NoiseTape::draw(7, 200, 2, 1);
         assert_eq!(&long.measurement[..100], &a.measurement[..]);
-        assert_ne!(a.measurement, NoiseTape::draw(8, 100).measurement);
+        assert_ne!(a.measurement, NoiseTape::draw(8, 100, 2, 1).measurement);
         // Streams of one seed are not copies of each other.
         assert_ne!(
-            a.process.iter().map(|p| p[0]).collect::<Vec<_>>(),
+            a.process.iter().step_by(2).copied().collect::<Vec<_>>(),
             a.measurement
         );
+        // A bigger plant's first components are the smaller one's draws
+        // wherever the per-step layout coincides (the initial state).
+        let big = NoiseTape::draw(7, 100, 4, 2);
+        assert_eq!(&big.initial[..2], &a.initial[..]);
     }
 
     #[test]
@@ -113,7 +122,7 @@ mod tests {
         // 100 runs × 1000 draws: mean within 4σ/√N of 0, variance within 4·√(2/N) of 1.
         let (mut s, mut s2, mut n) = (0.0, 0.0, 0.0);
         for seed in 0..100 {
-            for v in NoiseTape::draw(seed, 1000).measurement {
+            for v in NoiseTape::draw(seed, 1000, 2, 1).measurement {
                 s += v;
                 s2 += v * v;
                 n += 1.0;

@@ -1,23 +1,27 @@
 //! The closed loop: truth, sensor, estimator and controller, one step in the
-//! order `shared/DOMAIN.md` fixes, and the parallel driver over runs.
+//! order `docs/runner.md` fixes, and the parallel driver over runs.
 //!
 //! One step `k` (`t_k = k·dt`):
 //! 1. if a reading `z_k` arrives, the estimator updates (`x̂_{k|k}`, `P_{k|k}`);
-//! 2. the controller computes `u_k = clip(−kp·θ̂ − kd·ω̂, ±limit)`;
+//! 2. the plant's controller computes `u_k` from the estimate, clipped to its limits;
 //! 3. the row for step `k` is recorded (truth, `z_k`, `u`, estimate, `P`, NEES, NIS);
 //! 4. truth: `x_{k+1} = RK4(x_k, u_k, dt) + w_k`, plus any kick at `k + 1`;
 //! 5. the estimator predicts with the applied `u_k`.
 //!
 //! A run *diverges* — and ends, with the step, time and reason recorded — when the
 //! estimator returns an error, its NEES exceeds [`NEES_DIVERGENCE`], or the
-//! pendulum falls past `|θ| = π/2`.
+//! plant's failure rule fires (the pendulum falls past `|θ| = π/2`).
+//!
+//! The runner is generic over [`Plant`]: it never names a state.
 
 use crate::config::{Experiment, Scenario};
 use crate::noise::NoiseTape;
-use crate::registry::BuildContext;
-use estlab_estimators::mahalanobis_sq;
-use estlab_model::{Pendulum, rk4, white_accel_q};
-use nalgebra::{Cholesky, Matrix2, Vector1, Vector2};
+use crate::plants::{Plant, PlantEntry};
+use crate::with_plant;
+use estlab_estimators::registry::{Boxed, BuildContext};
+use estlab_estimators::{EstimatorError, RatePair, mahalanobis_sq};
+use estlab_model::rk4;
+use nalgebra::{Cholesky, SMatrix, SVector};
 use std::collections::BTreeMap;
 use std::ops::Range;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -53,8 +57,9 @@ impl Outcome {
     }
 }
 
-/// Every step of one (scenario, estimator, run), column by column. Where a value
-/// is undefined (the estimate on a divergence row) it is NaN; NEES is NaN there too.
+/// Every step of one (scenario, estimator, run), column by column, in the
+/// plant's layout order. Where a value is undefined (the estimate on a
+/// divergence row) it is NaN; NEES is NaN there too.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct RunTrace {
     /// Index into `Experiment::scenarios`.
@@ -65,26 +70,18 @@ pub struct RunTrace {
     pub run: u64,
     /// Run seed.
     pub seed: u64,
-    /// True θ_k.
-    pub theta_true: Vec<f64>,
-    /// True ω_k.
-    pub omega_true: Vec<f64>,
-    /// z_k where a reading arrived.
-    pub z: Vec<Option<f64>>,
-    /// Commanded torque.
-    pub u_cmd: Vec<f64>,
-    /// Applied (clipped) torque.
-    pub u: Vec<f64>,
-    /// θ̂_{k|k}.
-    pub theta_hat: Vec<f64>,
-    /// ω̂_{k|k}.
-    pub omega_hat: Vec<f64>,
-    /// P_θθ.
-    pub p_tt: Vec<f64>,
-    /// P_θω.
-    pub p_to: Vec<f64>,
-    /// P_ωω.
-    pub p_oo: Vec<f64>,
+    /// The true state, one column per state.
+    pub truth: Vec<Vec<f64>>,
+    /// Readings, one column per measurement component (`None`: no reading).
+    pub z: Vec<Vec<Option<f64>>>,
+    /// Commanded input, one column per input.
+    pub u_cmd: Vec<Vec<f64>>,
+    /// Applied (clipped) input, one column per input.
+    pub u: Vec<Vec<f64>>,
+    /// `x̂_{k|k}`, one column per state.
+    pub estimate: Vec<Vec<f64>>,
+    /// `P_{k|k}` entries `(a, b)`, `a ≤ b`, in the layout's `cov_entries` order.
+    pub cov: Vec<Vec<f64>>,
     /// NEES of the posterior.
     pub nees: Vec<f64>,
     /// NIS where an update happened.
@@ -94,35 +91,40 @@ pub struct RunTrace {
 }
 
 impl RunTrace {
-    /// An empty trace with room for `steps` rows in every column (no reallocation
-    /// while a run is simulated).
-    pub fn with_capacity(steps: usize) -> Self {
-        let v = || Vec::with_capacity(steps);
+    /// An empty trace for `n` states, `m` readings and `u` inputs with room for
+    /// `steps` rows in every column (no reallocation while a run is simulated).
+    pub fn with_capacity(steps: usize, n: usize, m: usize, u: usize) -> Self {
+        let cols = |k: usize| {
+            (0..k)
+                .map(|_| Vec::with_capacity(steps))
+                .collect::<Vec<_>>()
+        };
         Self {
-            theta_true: v(),
-            omega_true: v(),
-            z: Vec::with_capacity(steps),
-            u_cmd: v(),
-            u: v(),
-            theta_hat: v(),
-            omega_hat: v(),
-            p_tt: v(),
-            p_to: v(),
-            p_oo: v(),
-            nees: v(),
+            truth: cols(n),
+            z: (0..m).map(|_| Vec::with_capacity(steps)).collect(),
+            u_cmd: cols(u),
+            u: cols(u),
+            estimate: cols(n),
+            cov: cols(n * (n + 1) / 2),
+            nees: Vec::with_capacity(steps),
             nis: Vec::with_capacity(steps),
             ..Self::default()
         }
     }
 
+    /// An empty trace shaped like `self` (same columns), for decoding.
+    pub fn empty_like(&self) -> Self {
+        Self::with_capacity(0, self.truth.len(), self.z.len(), self.u.len())
+    }
+
     /// Number of recorded steps.
     pub fn len(&self) -> usize {
-        self.theta_true.len()
+        self.nees.len()
     }
 
     /// Whether no step was recorded.
     pub fn is_empty(&self) -> bool {
-        self.theta_true.is_empty()
+        self.nees.is_empty()
     }
 
     /// Status of row `i`: `ok`, or `diverged` on the last row of a diverged run.
@@ -133,46 +135,96 @@ impl RunTrace {
         }
     }
 
-    /// A divergence row: the truth and measurement, everything the estimator
+    /// Whether the estimate at row `i` is defined (a divergence row has none).
+    pub fn has_estimate(&self, i: usize) -> bool {
+        self.estimate
+            .first()
+            .is_some_and(|c| c.get(i).is_some_and(|v| v.is_finite()))
+    }
+
+    /// A divergence row: the truth and readings, everything the estimator
     /// would have produced undefined (NaN).
-    fn push_undefined(&mut self, x: Vector2<f64>, z: Option<f64>) {
+    fn push_undefined<const N: usize, const M: usize>(
+        &mut self,
+        x: &SVector<f64, N>,
+        z: &[Option<f64>; M],
+    ) {
         let nan = f64::NAN;
-        self.push(
-            x,
-            z,
-            nan,
-            nan,
-            Vector2::repeat(nan),
-            Matrix2::repeat(nan),
-            nan,
-            None,
-        );
+        self.push_truth(x, z);
+        for c in self.u_cmd.iter_mut().chain(&mut self.u) {
+            c.push(nan);
+        }
+        for c in self.estimate.iter_mut().chain(&mut self.cov) {
+            c.push(nan);
+        }
+        self.nees.push(nan);
+        self.nis.push(None);
+    }
+
+    fn push_truth<const N: usize, const M: usize>(
+        &mut self,
+        x: &SVector<f64, N>,
+        z: &[Option<f64>; M],
+    ) {
+        for (c, v) in self.truth.iter_mut().zip(x.iter()) {
+            c.push(*v);
+        }
+        for (c, v) in self.z.iter_mut().zip(z) {
+            c.push(*v);
+        }
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn push(
+    fn push<const N: usize, const M: usize, const U: usize>(
         &mut self,
-        x: Vector2<f64>,
-        z: Option<f64>,
-        u_cmd: f64,
-        u: f64,
-        xh: Vector2<f64>,
-        p: Matrix2<f64>,
+        x: &SVector<f64, N>,
+        z: &[Option<f64>; M],
+        u_cmd: &SVector<f64, U>,
+        u: &SVector<f64, U>,
+        xh: &SVector<f64, N>,
+        p: &SMatrix<f64, N, N>,
         nees: f64,
         nis: Option<f64>,
     ) {
-        self.theta_true.push(x[0]);
-        self.omega_true.push(x[1]);
-        self.z.push(z);
-        self.u_cmd.push(u_cmd);
-        self.u.push(u);
-        self.theta_hat.push(xh[0]);
-        self.omega_hat.push(xh[1]);
-        self.p_tt.push(p[(0, 0)]);
-        self.p_to.push(p[(0, 1)]);
-        self.p_oo.push(p[(1, 1)]);
+        self.push_truth(x, z);
+        for (c, v) in self.u_cmd.iter_mut().zip(u_cmd.iter()) {
+            c.push(*v);
+        }
+        for (c, v) in self.u.iter_mut().zip(u.iter()) {
+            c.push(*v);
+        }
+        for (c, v) in self.estimate.iter_mut().zip(xh.iter()) {
+            c.push(*v);
+        }
+        let mut k = 0;
+        for a in 0..N {
+            for b in a..N {
+                self.cov[k].push(p[(a, b)]);
+                k += 1;
+            }
+        }
         self.nees.push(nees);
         self.nis.push(nis);
+    }
+
+    /// Appends the rows of `more` (the same trace, continued) to `self`.
+    pub fn extend(&mut self, more: RunTrace) {
+        let cat = |a: &mut Vec<Vec<f64>>, b: Vec<Vec<f64>>| {
+            for (x, y) in a.iter_mut().zip(b) {
+                x.extend(y);
+            }
+        };
+        cat(&mut self.truth, more.truth);
+        for (x, y) in self.z.iter_mut().zip(more.z) {
+            x.extend(y);
+        }
+        cat(&mut self.u_cmd, more.u_cmd);
+        cat(&mut self.u, more.u);
+        cat(&mut self.estimate, more.estimate);
+        cat(&mut self.cov, more.cov);
+        self.nees.extend(more.nees);
+        self.nis.extend(more.nis);
+        self.outcome = more.outcome;
     }
 }
 
@@ -209,27 +261,39 @@ pub fn simulate(
     run: u64,
     tape: &NoiseTape,
 ) -> RunTrace {
+    with_plant!(&exp.plant, p => simulate_on(exp, p, scenario, estimator, run, tape))
+}
+
+/// [`simulate`] for a concrete plant.
+pub fn simulate_on<P, const N: usize, const M: usize, const U: usize>(
+    exp: &Experiment,
+    plant: &P,
+    scenario: usize,
+    estimator: usize,
+    run: u64,
+    tape: &NoiseTape,
+) -> RunTrace
+where
+    P: Plant<N, M, U>,
+{
     let sc: &Scenario = &exp.scenarios[scenario];
     let spec = &exp.estimators[estimator];
     let dt = exp.dt;
-    let q_true = white_accel_q(exp.q, dt);
+    let q_true = plant.q_true();
     // Q_true is PD for q > 0; q = 0 means no process noise.
     let q_chol = Cholesky::new(q_true)
         .map(|c| c.unpack())
-        .unwrap_or_else(Matrix2::zeros);
-    let p0_chol = Cholesky::new(sc.prior.cov)
+        .unwrap_or_else(SMatrix::<f64, N, N>::zeros);
+    let prior_mean = SVector::<f64, N>::from_column_slice(&sc.prior.mean);
+    let prior_cov = SMatrix::<f64, N, N>::from_row_slice(&sc.prior.cov);
+    let p0_chol = Cholesky::new(prior_cov)
         .map(|c| c.unpack())
-        .unwrap_or_else(Matrix2::zeros);
-    let mut trace = RunTrace::with_capacity(exp.steps as usize);
+        .unwrap_or_else(SMatrix::<f64, N, N>::zeros);
+    let mut trace = RunTrace::with_capacity(exp.steps as usize, N, M, U);
     (trace.scenario, trace.estimator, trace.run, trace.seed) =
         (scenario, estimator, run, exp.run_seed(run));
-    let ctx = BuildContext {
-        model: Pendulum::new(exp.plant, dt),
-        q: q_true * spec.q_scale,
-        r: exp.sigma_z * exp.sigma_z,
-        prior: &sc.prior,
-        params: &spec.kind.params,
-    };
+    let truth = plant.truth(sc);
+    let layout = plant.layout();
     let diverge = |trace: &mut RunTrace, k: u64, reason: String| {
         trace.outcome = Outcome::Diverged {
             step: k,
@@ -237,40 +301,53 @@ pub fn simulate(
             reason,
         };
     };
-    let mut x = sc.prior.mean + p0_chol * Vector2::new(tape.initial[0], tape.initial[1]);
-    let mut est = match spec.kind.build(&ctx) {
+    let mut x = prior_mean + p0_chol * SVector::<f64, N>::from_column_slice(&tape.initial[..N]);
+    let none = [None; M];
+    let built = build_estimator(exp, plant, scenario, estimator, trace.seed);
+    let mut est = match built {
         Ok(e) => e,
         Err(e) => {
-            trace.push_undefined(x, None);
+            trace.push_undefined(&x, &none);
             diverge(&mut trace, 0, format!("estimator could not start: {e}"));
             return trace;
         }
     };
+    let limits = plant.limits();
     let mut pending: Option<String> = None;
     let mut kicks = sc.kicks.iter().peekable();
     for k in 0..exp.steps {
         let i = k as usize;
-        // 1. measurement and update
-        let z = sc.measures_at(k).then(|| {
-            let s = &sc.sensor;
-            let err = if tape.outlier_u[i] < s.outlier_prob {
-                s.outlier_sigma * tape.outlier_n[i]
+        // 1. readings and update
+        let mut z = [None; M];
+        let mut present = [false; M];
+        let mut zv = SVector::<f64, M>::zeros();
+        for j in 0..M {
+            if !sc.sensor_measures_at(j, k) {
+                continue;
+            }
+            let s = &sc.sensors[j];
+            let d = i * M + j;
+            let err = if tape.outlier_u[d] < s.outlier_prob {
+                s.outlier_sigma * tape.outlier_n[d]
             } else {
-                s.sigma * tape.measurement[i]
+                s.sigma * tape.measurement[d]
             };
-            x[0] + s.bias + err
-        });
+            let reading = x[layout.sensors[j].state] + s.bias + err;
+            z[j] = Some(reading);
+            zv[j] = reading;
+            present[j] = true;
+        }
         if let Some(reason) = pending.take() {
-            trace.push_undefined(x, z);
+            trace.push_undefined(&x, &z);
             diverge(&mut trace, k, reason);
             return trace;
         }
         let mut nis = None;
-        if let Some(zv) = z {
-            match est.update(&Vector1::new(zv)) {
+        if present.iter().any(|p| *p) {
+            match est.update_masked(&zv, &present) {
                 Ok(innov) => nis = innov.nis(),
                 Err(e) => {
-                    trace.push_undefined(x, z);
+                    trace.push_undefined(&x, &z);
                     diverge(&mut trace, k, format!("{}: {e}", spec.label));
                     return trace;
                 }
@@ -278,12 +355,12 @@ pub fn simulate(
         }
         let (xh, p) = (est.state(), est.covariance());
         // 2. control
-        let u_cmd = -exp.kp * xh[0] - exp.kd * xh[1];
-        let u = u_cmd.clamp(-exp.torque_limit, exp.torque_limit);
+        let u_cmd = plant.control(&xh);
+        let u = SVector::<f64, U>::from_fn(|r, _| u_cmd[r].clamp(-limits[r], limits[r]));
         // 3. record
         let nees = mahalanobis_sq(&(x - xh), &p).unwrap_or(f64::NAN);
-        trace.push(x, z, u_cmd, u, xh, p, nees, nis);
-        if !u.is_finite() || !nees.is_finite() {
+        trace.push(&x, &z, &u_cmd, &u, &xh, &p, nees, nis);
+        if !u.iter().all(|v| v.is_finite()) || !nees.is_finite() {
             diverge(
                 &mut trace,
                 k,
@@ -302,39 +379,81 @@ pub fn simulate(
             );
             return trace;
         }
-        if x[0].abs() > std::f64::consts::FRAC_PI_2 {
-            diverge(
-                &mut trace,
-                k,
-                format!("pendulum fell: |θ| = {:.3} rad > π/2", x[0].abs()),
-            );
+        if let Some(reason) = plant.failure(&x) {
+            diverge(&mut trace, k, reason);
             return trace;
         }
         if k + 1 == exp.steps {
             break;
         }
         // 4. truth
-        let w = q_chol * Vector2::new(tape.process[i][0], tape.process[i][1]);
-        x = rk4(&sc.truth, &x, u, dt, exp.substeps) + w;
-        while let Some(&&(step, d_omega)) = kicks.peek() {
-            if step > k + 1 {
+        let w = q_chol * SVector::<f64, N>::from_column_slice(&tape.process[i * N..(i + 1) * N]);
+        x = rk4(&truth, &x, &u, dt, plant.truth_substeps()) + w;
+        while let Some(kick) = kicks.peek() {
+            if kick.step > k + 1 {
                 break;
             }
-            x[1] += d_omega;
+            x[kick.state] += kick.delta;
             kicks.next();
         }
         // 5. predict
-        if let Err(e) = est.predict(u) {
+        if let Err(e) = est.predict(&u) {
             pending = Some(format!("{}: {e}", spec.label));
         }
     }
     trace
 }
 
+/// Builds estimator `estimator` of `exp` for a run of scenario `scenario` with
+/// seed `seed`, exactly as the runner does: the plant's model, `Q = q_scale ·
+/// Q_true`, the plant's `R`, the scenario's prior.
+pub fn build_estimator<P, const N: usize, const M: usize, const U: usize>(
+    exp: &Experiment,
+    plant: &P,
+    scenario: usize,
+    estimator: usize,
+    seed: u64,
+) -> Result<Boxed<N, M, U>, EstimatorError>
+where
+    P: Plant<N, M, U>,
+{
+    let sc = &exp.scenarios[scenario];
+    let spec = &exp.estimators[estimator];
+    let model = plant.model();
+    let layout = plant.layout();
+    let pairs: Vec<RatePair> = layout
+        .rate_pairs()
+        .into_iter()
+        .map(|(sensor, state, rate)| RatePair {
+            sensor,
+            state,
+            rate,
+        })
+        .collect();
+    let ctx = BuildContext {
+        model: &model,
+        q: plant.q_true() * spec.q_scale,
+        r: plant.r(),
+        prior_mean: SVector::<f64, N>::from_column_slice(&sc.prior.mean),
+        prior_cov: SMatrix::<f64, N, N>::from_row_slice(&sc.prior.cov),
+        rate_pairs: &pairs,
+        seed,
+        label: &spec.label,
+    };
+    match spec.entry.0.downcast_ref::<PlantEntry<P, N, M, U>>() {
+        Some(entry) => entry.build(&spec.params, &ctx),
+        None => Err(EstimatorError::InvalidParameter(format!(
+            "{} was not registered for the {} plant",
+            spec.name, layout.plant
+        ))),
+    }
+}
+
 /// Simulates every scenario × estimator of run `run`.
 pub fn simulate_run(exp: &Experiment, run: u64) -> RunOutput {
     let seed = exp.run_seed(run);
-    let tape = NoiseTape::draw(seed, exp.steps);
+    let layout = exp.layout();
+    let tape = NoiseTape::draw(seed, exp.steps, layout.n(), layout.m());
     let mut traces = Vec::with_capacity(exp.scenarios.len() * exp.estimators.len());
     for s in 0..exp.scenarios.len() {
         for e in 0..exp.estimators.len() {

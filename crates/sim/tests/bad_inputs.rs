@@ -66,13 +66,20 @@ fn shipped_experiments_all_validate() {
             .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(&e.name, n);
         assert_eq!(e.dt, 0.02);
-        assert_eq!(e.scenarios[0].sensor.every, 5);
+        assert_eq!(e.scenarios[0].sensors[0].every, 5);
     }
     let sweep = config::load(&dir.join("q-sweep.yaml"), &Registry::builtin()).unwrap();
     // Three model-based estimators × 7 values, plus naive-diff once.
     assert_eq!(sweep.estimators.len(), 3 * 7 + 1);
     let kick = config::load(&dir.join("kick.yaml"), &Registry::builtin()).unwrap();
-    assert_eq!(kick.scenarios[0].kicks, vec![(300, 2.2)]);
+    assert_eq!(
+        kick.scenarios[0].kicks,
+        vec![estlab_sim::config::Kick {
+            step: 300,
+            state: 1,
+            delta: 2.2
+        }]
+    );
     assert_eq!(kick.runs, 100);
     assert_eq!(kick.steps, 500);
 }

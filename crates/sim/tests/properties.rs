@@ -92,10 +92,11 @@ proptest! {
                 prop_assert_eq!(t.len() as u64, exp.steps);
             }
             for i in 0..complete_rows {
-                let p = Matrix2::new(t.p_tt[i], t.p_to[i], t.p_to[i], t.p_oo[i]);
+                let (tt, to, oo) = (t.cov[0][i], t.cov[1][i], t.cov[2][i]);
+                let p = Matrix2::new(tt, to, to, oo);
                 prop_assert!(p.iter().all(|v| v.is_finite()), "{}: non-finite P at {}", t.estimator, i);
                 prop_assert!(Cholesky::new(p).is_some(), "estimator {} step {}: P not PD: {}", t.estimator, i, p);
-                prop_assert!(t.u[i].abs() <= exp.torque_limit);
+                prop_assert!(t.u[0][i].abs() <= exp.plant.limits()[0]);
             }
         }
     }

@@ -24,16 +24,17 @@ fn every_estimator_sees_the_same_measurement_noise() {
     let exp = experiment("kick");
     for run in 0..3 {
         let out = simulate_run(&exp, run);
-        let tape = estlab_sim::noise::NoiseTape::draw(exp.run_seed(run), exp.steps);
+        let tape = estlab_sim::noise::NoiseTape::draw(exp.run_seed(run), exp.steps, 2, 1);
+        let sigma_z = exp.scenarios[0].sensors[0].sigma;
         let mut measured = 0;
         for t in &out.traces {
             assert_eq!(t.len(), 500);
             for k in 0..t.len() {
-                let Some(z) = t.z[k] else { continue };
+                let Some(z) = t.z[0][k] else { continue };
                 measured += 1;
-                let noise = z - t.theta_true[k];
-                let expected = exp.sigma_z * tape.measurement[k];
-                let ulps = 4.0 * f64::EPSILON * t.theta_true[k].abs().max(z.abs());
+                let noise = z - t.truth[0][k];
+                let expected = sigma_z * tape.measurement[k];
+                let ulps = 4.0 * f64::EPSILON * t.truth[0][k].abs().max(z.abs());
                 assert!(
                     (noise - expected).abs() <= ulps,
                     "{} run {run} step {k}: {noise} vs {expected}",
@@ -45,8 +46,8 @@ fn every_estimator_sees_the_same_measurement_noise() {
         // And the same initial truth, bit for bit.
         for t in &out.traces {
             assert_eq!(
-                (t.theta_true[0], t.omega_true[0]),
-                (out.traces[0].theta_true[0], out.traces[0].omega_true[0])
+                (t.truth[0][0], t.truth[1][0]),
+                (out.traces[0].truth[0][0], out.traces[0].truth[1][0])
             );
         }
     }
@@ -59,13 +60,13 @@ fn measurements_arrive_every_fifth_step_and_torque_is_clipped() {
     for t in &out.traces {
         assert_eq!(t.outcome, Outcome::Completed);
         assert_eq!(t.len(), 500);
-        for (k, z) in t.z.iter().enumerate() {
+        for (k, z) in t.z[0].iter().enumerate() {
             assert_eq!(z.is_some(), k % 5 == 0, "step {k}");
         }
-        assert!(t.u.iter().all(|u| u.abs() <= 15.0));
+        assert!(t.u[0].iter().all(|u| u.abs() <= 15.0));
         // The saturation scenario does saturate, and u is the clipped u_cmd.
-        assert!(t.u_cmd.iter().any(|u| u.abs() > 15.0));
-        for (u, c) in t.u.iter().zip(&t.u_cmd) {
+        assert!(t.u_cmd[0].iter().any(|u| u.abs() > 15.0));
+        for (u, c) in t.u[0].iter().zip(&t.u_cmd[0]) {
             assert_eq!(*u, c.clamp(-15.0, 15.0));
         }
     }
@@ -85,7 +86,7 @@ fn adding_an_estimator_or_scenario_changes_no_one_elses_trace() {
     let ne = bigger.estimators.len();
     for t in &a.traces {
         let u = &b.traces[(t.scenario + 1) * ne + t.estimator + 1];
-        assert_eq!(t.theta_hat, u.theta_hat);
+        assert_eq!(t.estimate, u.estimate);
         assert_eq!(t.z, u.z);
     }
 }
@@ -98,7 +99,7 @@ fn dropout_delivers_nothing_inside_its_window() {
     assert_eq!(sc.dropouts, vec![(150, 175)]);
     let out = simulate_run(&exp, 0);
     let t = &out.traces[0];
-    for (k, z) in t.z.iter().enumerate() {
+    for (k, z) in t.z[0].iter().enumerate() {
         let blind = (150..175).contains(&k);
         assert_eq!(z.is_some(), k % 5 == 0 && !blind, "step {k}");
     }

@@ -2,6 +2,7 @@
 
 use estlab_metrics::consistency::{Consistency, ConsistencyAcc};
 use estlab_metrics::run::{RunMetrics, TraceRef};
+use estlab_sim::plants::PlantSpec;
 use estlab_sim::{Experiment, Outcome, RunOutput, RunTrace};
 
 /// One row of `metrics.parquet`.
@@ -26,10 +27,8 @@ pub struct MetricsRow {
 pub struct Series {
     /// ANEES/ANIS sums.
     pub consistency: ConsistencyAcc,
-    /// Σ (θ − θ̂)² per step over completed runs.
-    pub sq_err_theta: Vec<f64>,
-    /// Σ (ω − ω̂)² per step over completed runs.
-    pub sq_err_omega: Vec<f64>,
+    /// Σ (x_s − x̂_s)² per state and step over completed runs.
+    pub sq_err: Vec<Vec<f64>>,
 }
 
 /// Everything the tables need, accumulated in run order.
@@ -43,31 +42,35 @@ pub struct Collector {
 }
 
 /// The metric view of a trace, without a divergence row's undefined values.
-pub fn trace_ref<'a>(exp: &Experiment, tr: &'a RunTrace) -> TraceRef<'a> {
+pub fn trace_ref<'a>(exp: &Experiment, limits: &'a [f64], tr: &'a RunTrace) -> TraceRef<'a> {
     let sc = &exp.scenarios[tr.scenario];
+    let layout = exp.layout();
     let n = match tr.outcome {
-        Outcome::Diverged { .. } if !tr.theta_hat.last().is_some_and(|v| v.is_finite()) => {
+        Outcome::Diverged { .. } if !tr.has_estimate(tr.len().saturating_sub(1)) => {
             tr.len().saturating_sub(1)
         }
         _ => tr.len(),
     };
-    let fell = matches!(&tr.outcome, Outcome::Diverged { reason, .. } if reason.starts_with("pendulum fell"));
+    let fell =
+        matches!(&tr.outcome, Outcome::Diverged { reason, .. } if PlantSpec::is_fall(reason));
+    let cut = |v: &'a Vec<f64>| &v[..n];
     TraceRef {
         dt: exp.dt,
-        torque_limit: exp.torque_limit,
+        limits,
         disturbance: sc.disturbance_step().map(|d| d as usize),
         planned_steps: exp.steps as usize,
-        theta_true: &tr.theta_true[..n],
-        omega_true: &tr.omega_true[..n],
-        theta_hat: &tr.theta_hat[..n],
-        omega_hat: &tr.omega_hat[..n],
-        p_tt: &tr.p_tt[..n],
-        p_oo: &tr.p_oo[..n],
+        truth: tr.truth.iter().map(cut).collect(),
+        estimate: tr.estimate.iter().map(cut).collect(),
+        variance: (0..layout.n())
+            .map(|i| &tr.cov[layout.variance_entry(i)][..n])
+            .collect(),
         nees: &tr.nees[..n],
         nis: &tr.nis[..n],
-        u: &tr.u[..n],
-        u_cmd: &tr.u_cmd[..n],
+        u: tr.u.iter().map(cut).collect(),
+        u_cmd: tr.u_cmd.iter().map(cut).collect(),
         fell,
+        focus: layout.focus,
+        upright: layout.upright,
     }
 }
 
@@ -75,12 +78,16 @@ impl Collector {
     /// An empty collector for `exp`.
     pub fn new(exp: &Experiment) -> Self {
         let steps = exp.steps as usize;
+        let ns = exp.layout().n();
         let n = exp.scenarios.len() * exp.estimators.len();
         let series = (0..n)
-            .map(|_| Series {
-                consistency: ConsistencyAcc::new(steps),
-                sq_err_theta: vec![0.0; steps],
-                sq_err_omega: vec![0.0; steps],
+            .map(|i| {
+                let sc = &exp.scenarios[i / exp.estimators.len()];
+                let dof = (0..exp.steps).map(|k| sc.readings_at(k)).collect();
+                Series {
+                    consistency: ConsistencyAcc::with_dof(steps, ns, dof),
+                    sq_err: vec![vec![0.0; steps]; ns],
+                }
             })
             .collect();
         // Reserved up front: growing by doubling would hold the old and the new
@@ -100,6 +107,7 @@ impl Collector {
     /// The metrics rows of one run: pure, so workers can compute them in parallel
     /// and hand them to [`add_prepared`](Self::add_prepared).
     pub fn prepare(exp: &Experiment, out: &RunOutput) -> Vec<MetricsRow> {
+        let limits = exp.plant.limits();
         out.traces
             .iter()
             .map(|tr| MetricsRow {
@@ -108,7 +116,7 @@ impl Collector {
                 run: tr.run,
                 seed: tr.seed,
                 outcome: tr.outcome.clone(),
-                metrics: RunMetrics::compute(&trace_ref(exp, tr)),
+                metrics: RunMetrics::compute(&trace_ref(exp, &limits, tr)),
             })
             .collect()
     }
@@ -121,9 +129,11 @@ impl Collector {
             if tr.outcome == Outcome::Completed {
                 let s = &mut self.series[tr.scenario * self.estimators + tr.estimator];
                 if s.consistency.add(&tr.nees, &tr.nis) {
-                    for i in 0..tr.len() {
-                        s.sq_err_theta[i] += (tr.theta_true[i] - tr.theta_hat[i]).powi(2);
-                        s.sq_err_omega[i] += (tr.omega_true[i] - tr.omega_hat[i]).powi(2);
+                    for (st, acc) in s.sq_err.iter_mut().enumerate() {
+                        let (x, xh) = (&tr.truth[st], &tr.estimate[st]);
+                        for i in 0..tr.len() {
+                            acc[i] += (x[i] - xh[i]).powi(2);
+                        }
                     }
                 }
             }
@@ -144,15 +154,18 @@ impl Collector {
             .finish()
     }
 
-    /// RMS θ and ω error per step across the completed runs of (scenario, estimator).
-    pub fn rmse_per_step(&self, scenario: usize, estimator: usize) -> (Vec<f64>, Vec<f64>) {
+    /// RMS error of every state per step across the completed runs of
+    /// (scenario, estimator), in layout order.
+    pub fn rmse_per_step(&self, scenario: usize, estimator: usize) -> Vec<Vec<f64>> {
         let s = &self.series[scenario * self.estimators + estimator];
         let n = s.consistency.runs() as f64;
-        let f = |v: &[f64]| {
-            v.iter()
-                .map(|x| if n > 0.0 { (x / n).sqrt() } else { f64::NAN })
-                .collect()
-        };
-        (f(&s.sq_err_theta), f(&s.sq_err_omega))
+        s.sq_err
+            .iter()
+            .map(|v| {
+                v.iter()
+                    .map(|x| if n > 0.0 { (x / n).sqrt() } else { f64::NAN })
+                    .collect()
+            })
+            .collect()
     }
 }

@@ -193,19 +193,24 @@ pub fn draw_all(
         )?;
         files.push(name);
 
-        let err_omega: Vec<(String, Vec<f64>)> = exp
+        let layout = exp.layout();
+        let fs = &layout.states[layout.focus];
+        let err_focus: Vec<(String, Vec<f64>)> = exp
             .estimators
             .iter()
             .enumerate()
-            .map(|(e, es)| (es.label.clone(), c.rmse_per_step(s, e).1))
+            .map(|(e, es)| {
+                let mut per_state = c.rmse_per_step(s, e);
+                (es.label.clone(), per_state.swap_remove(layout.focus))
+            })
             .collect();
-        let name = format!("omega_error_{}.svg", sc.name);
+        let name = format!("{}_error_{}.svg", fs.name, sc.name);
         time_series(
             &stage(&name)?,
-            &format!("{}: RMS ω error across runs", sc.name),
-            "RMS ω error (rad/s)",
+            &format!("{}: RMS {} error across runs", sc.name, fs.symbol),
+            &format!("RMS {} error ({})", fs.symbol, fs.unit),
             exp,
-            &err_omega,
+            &err_focus,
             None,
             marker,
         )?;
@@ -216,15 +221,23 @@ pub fn draw_all(
             .iter()
             .filter(|r| r.scenario == sc.name)
             .map(|r| {
-                let m = r.metrics[1];
+                let i = r
+                    .names
+                    .iter()
+                    .position(|n| *n == format!("rmse_{}", fs.name))
+                    .unwrap_or(0);
+                let m = r.metrics[i];
                 (r.estimator.clone(), m.mean, m.half_width)
             })
             .collect();
-        let name = format!("rmse_omega_{}.svg", sc.name);
+        let name = format!("rmse_{}_{}.svg", fs.name, sc.name);
         bars(
             &stage(&name)?,
-            &format!("{}: RMSE ω per estimator (mean ± 95 % CI)", sc.name),
-            "RMSE ω (rad/s)",
+            &format!(
+                "{}: RMSE {} per estimator (mean ± 95 % CI)",
+                sc.name, fs.symbol
+            ),
+            &format!("RMSE {} ({})", fs.symbol, fs.unit),
             &items,
         )?;
         files.push(name);

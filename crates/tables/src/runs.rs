@@ -1,11 +1,11 @@
 //! `runs.parquet`: one row per (run, scenario, estimator, step), in that order,
 //! in row groups of [`ROW_GROUP_ROWS`] rows.
 //!
-//! Columns: `experiment, scenario, estimator, seed, step, t, theta_true,
-//! omega_true, z, u_cmd, u, theta_hat, omega_hat, p_tt, p_to, p_oo, nees, nis,
-//! status, run, reason`. `z` and `nis` are null off measurement/update steps;
-//! the estimate, covariance, torques and NEES are null on a `diverged` row; `reason`
-//! is null except on that row.
+//! Columns ([`columns`]): `experiment, scenario, estimator, seed, step, t`, then
+//! the plant's truth, readings, inputs, estimate and covariance named from its
+//! layout (`data/README.md`), then `nees, nis, status, run, reason`. Readings and
+//! `nis` are null off measurement/update steps; the estimate, covariance, inputs
+//! and NEES are null on a `diverged` row; `reason` is null except on that row.
 
 use crate::{Context, TableError, finite};
 use estlab_sim::{Experiment, Outcome, RunOutput, RunTrace};
@@ -13,30 +13,33 @@ use polars::prelude::*;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-/// The column names, in order.
-pub const COLUMNS: [&str; 21] = [
-    "experiment",
-    "scenario",
-    "estimator",
-    "seed",
-    "step",
-    "t",
-    "theta_true",
-    "omega_true",
-    "z",
-    "u_cmd",
-    "u",
-    "theta_hat",
-    "omega_hat",
-    "p_tt",
-    "p_to",
-    "p_oo",
-    "nees",
-    "nis",
-    "status",
-    "run",
-    "reason",
-];
+/// The column names for an experiment's plant, in order: `experiment, scenario,
+/// estimator, seed, step, t`, the truth, the readings, the commanded and applied
+/// inputs, the estimate, the covariance entries, `nees, nis, status, run, reason`.
+/// For the pendulum: `…, theta_true, omega_true, z, u_cmd, u, theta_hat,
+/// omega_hat, p_tt, p_to, p_oo, nees, nis, status, run, reason`.
+pub fn columns(exp: &Experiment) -> Vec<String> {
+    let mut c: Vec<String> = ["experiment", "scenario", "estimator", "seed", "step", "t"]
+        .map(String::from)
+        .to_vec();
+    c.extend(float_columns(exp));
+    c.extend(["status", "run", "reason"].map(String::from));
+    c
+}
+
+/// The float columns, in file order.
+fn float_columns(exp: &Experiment) -> Vec<String> {
+    let l = exp.layout();
+    let (u_cmd, u) = l.input_columns();
+    let mut c = l.truth_columns();
+    c.extend(l.z_columns());
+    c.extend(u_cmd);
+    c.extend(u);
+    c.extend(l.estimate_columns());
+    c.extend(l.cov_columns());
+    c.extend(["nees", "nis"].map(String::from));
+    c
+}
 
 fn opt(v: &[f64]) -> Vec<Option<f64>> {
     v.iter().map(|x| finite(*x)).collect()
@@ -49,10 +52,11 @@ pub fn frame(exp: &Experiment, out: &RunOutput) -> Result<DataFrame, TableError>
     let (mut scenario, mut estimator, mut status, mut reason) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (mut seed, mut run, mut step, mut t) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let (mut theta_true, mut omega_true) = (Vec::with_capacity(rows), Vec::with_capacity(rows));
-    let (mut z, mut nis) = (Vec::with_capacity(rows), Vec::with_capacity(rows));
-    // Nullable floats: u_cmd, u, theta_hat, omega_hat, p_tt, p_to, p_oo, nees.
-    let mut nullable: [Vec<Option<f64>>; 8] = Default::default();
+    let names = float_columns(exp);
+    // Float columns in file order; the truth is never null, the readings and
+    // NIS are null where absent, everything else where undefined.
+    let mut floats: Vec<Vec<Option<f64>>> = vec![Vec::with_capacity(rows); names.len()];
+    let mut truth_cols: Vec<Vec<f64>> = vec![Vec::with_capacity(rows); exp.layout().n()];
     for tr in &out.traces {
         let n = tr.len();
         let sc = exp.scenarios[tr.scenario].name.as_str();
@@ -71,48 +75,45 @@ pub fn frame(exp: &Experiment, out: &RunOutput) -> Result<DataFrame, TableError>
                 _ => None,
             });
         }
-        theta_true.extend_from_slice(&tr.theta_true);
-        omega_true.extend_from_slice(&tr.omega_true);
-        z.extend_from_slice(&tr.z);
-        nis.extend_from_slice(&tr.nis);
-        let sources = [
-            &tr.u_cmd,
-            &tr.u,
-            &tr.theta_hat,
-            &tr.omega_hat,
-            &tr.p_tt,
-            &tr.p_to,
-            &tr.p_oo,
-            &tr.nees,
-        ];
-        for (dst, src) in nullable.iter_mut().zip(sources) {
-            dst.extend(opt(src));
+        for (dst, src) in truth_cols.iter_mut().zip(&tr.truth) {
+            dst.extend_from_slice(src);
         }
+        let mut k = tr.truth.len();
+        for src in &tr.z {
+            floats[k].extend_from_slice(src);
+            k += 1;
+        }
+        for src in tr
+            .u_cmd
+            .iter()
+            .chain(&tr.u)
+            .chain(&tr.estimate)
+            .chain(&tr.cov)
+        {
+            floats[k].extend(opt(src));
+            k += 1;
+        }
+        floats[k].extend(opt(&tr.nees));
+        floats[k + 1].extend_from_slice(&tr.nis);
     }
-    let [u_cmd, u, theta_hat, omega_hat, p_tt, p_to, p_oo, nees] = nullable;
-    let columns = vec![
+    let mut columns = vec![
         Column::new("experiment".into(), experiment),
         Column::new("scenario".into(), scenario),
         Column::new("estimator".into(), estimator),
         Column::new("seed".into(), seed),
         Column::new("step".into(), step),
         Column::new("t".into(), t),
-        Column::new("theta_true".into(), theta_true),
-        Column::new("omega_true".into(), omega_true),
-        Column::new("z".into(), z),
-        Column::new("u_cmd".into(), u_cmd),
-        Column::new("u".into(), u),
-        Column::new("theta_hat".into(), theta_hat),
-        Column::new("omega_hat".into(), omega_hat),
-        Column::new("p_tt".into(), p_tt),
-        Column::new("p_to".into(), p_to),
-        Column::new("p_oo".into(), p_oo),
-        Column::new("nees".into(), nees),
-        Column::new("nis".into(), nis),
-        Column::new("status".into(), status),
-        Column::new("run".into(), run),
-        Column::new("reason".into(), reason),
     ];
+    let ns = truth_cols.len();
+    for (name, col) in names.iter().zip(truth_cols) {
+        columns.push(Column::new(name.as_str().into(), col));
+    }
+    for (name, col) in names.iter().zip(floats).skip(ns) {
+        columns.push(Column::new(name.as_str().into(), col));
+    }
+    columns.push(Column::new("status".into(), status));
+    columns.push(Column::new("run".into(), run));
+    columns.push(Column::new("reason".into(), reason));
     DataFrame::new(rows, columns).ctx(|| "building the runs frame".into())
 }
 
@@ -352,11 +353,14 @@ fn decode(
         s("reason")?,
     );
     let (seed, run, step) = (u("seed")?, u("run")?, u("step")?);
-    // The float columns, in COLUMNS order: theta_true … nis (v[0] … v[11]).
+    // The float columns, in file order.
     let mut v: Vec<Vec<Option<f64>>> = Vec::new();
-    for n in &COLUMNS[6..18] {
-        v.push(f(n)?);
+    for n in float_columns(exp) {
+        v.push(f(&n)?);
     }
+    let l = exp.layout();
+    let (n_states, n_z, n_u) = (l.n(), l.m(), l.inputs.len());
+    let n_cov = n_states * (n_states + 1) / 2;
     let nan = |x: Option<f64>| x.unwrap_or(f64::NAN);
     let mut i = 0;
     let height = df.height();
@@ -399,7 +403,7 @@ fn decode(
             estimator: es,
             run: run[i],
             seed: seed[i],
-            ..RunTrace::default()
+            ..RunTrace::with_capacity(0, n_states, n_z, n_u)
         };
         let start = i;
         while i < height
@@ -408,18 +412,26 @@ fn decode(
             && estimator[i] == estimator[start]
             && (i == start || step[i] == step[i - 1] + 1)
         {
-            tr.theta_true.push(nan(v[0][i]));
-            tr.omega_true.push(nan(v[1][i]));
-            tr.z.push(v[2][i]);
-            tr.u_cmd.push(nan(v[3][i]));
-            tr.u.push(nan(v[4][i]));
-            tr.theta_hat.push(nan(v[5][i]));
-            tr.omega_hat.push(nan(v[6][i]));
-            tr.p_tt.push(nan(v[7][i]));
-            tr.p_to.push(nan(v[8][i]));
-            tr.p_oo.push(nan(v[9][i]));
-            tr.nees.push(nan(v[10][i]));
-            tr.nis.push(v[11][i]);
+            let mut c = 0;
+            for col in &mut tr.truth {
+                col.push(nan(v[c][i]));
+                c += 1;
+            }
+            for col in &mut tr.z {
+                col.push(v[c][i]);
+                c += 1;
+            }
+            for col in tr.u_cmd.iter_mut().chain(&mut tr.u).chain(&mut tr.estimate) {
+                col.push(nan(v[c][i]));
+                c += 1;
+            }
+            debug_assert_eq!(tr.cov.len(), n_cov);
+            for col in &mut tr.cov {
+                col.push(nan(v[c][i]));
+                c += 1;
+            }
+            tr.nees.push(nan(v[c][i]));
+            tr.nis.push(v[c + 1][i]);
             if status[i].as_deref() == Some("diverged") {
                 tr.outcome = Outcome::Diverged {
                     step: step[i],
@@ -432,7 +444,7 @@ fn decode(
         match pending.as_mut() {
             Some(o) if o.run == tr.run => {
                 if continues && let Some(last) = o.traces.last_mut() {
-                    extend_trace(last, tr);
+                    last.extend(tr);
                 } else {
                     o.traces.push(tr);
                 }
@@ -450,21 +462,4 @@ fn decode(
         }
     }
     Ok(())
-}
-
-/// Appends the rows of `more` (the same trace, continued) to `tr`.
-fn extend_trace(tr: &mut RunTrace, more: RunTrace) {
-    tr.theta_true.extend(more.theta_true);
-    tr.omega_true.extend(more.omega_true);
-    tr.z.extend(more.z);
-    tr.u_cmd.extend(more.u_cmd);
-    tr.u.extend(more.u);
-    tr.theta_hat.extend(more.theta_hat);
-    tr.omega_hat.extend(more.omega_hat);
-    tr.p_tt.extend(more.p_tt);
-    tr.p_to.extend(more.p_to);
-    tr.p_oo.extend(more.p_oo);
-    tr.nees.extend(more.nees);
-    tr.nis.extend(more.nis);
-    tr.outcome = more.outcome;
 }

@@ -11,75 +11,33 @@ use std::fmt::Write as _;
 use std::fs::File;
 use std::path::Path;
 
-/// A per-run metric: its column name, unit, human label and accessor.
-#[derive(Debug, Clone, Copy)]
-pub struct MetricDef {
-    /// Column name.
-    pub name: &'static str,
-    /// Unit ("" for a share or a pure number).
-    pub unit: &'static str,
-    /// Human label.
-    pub label: &'static str,
-    /// Accessor.
-    pub get: fn(&RunMetrics) -> f64,
+pub use estlab_metrics::run::MetricDef;
+
+/// Every per-run metric of the experiment's plant, in table order.
+pub fn metric_defs(exp: &Experiment) -> Vec<MetricDef> {
+    estlab_metrics::run::metric_defs(exp.layout())
 }
 
-macro_rules! metric {
-    ($name:ident, $unit:expr, $label:expr) => {
-        MetricDef {
-            name: stringify!($name),
-            unit: $unit,
-            label: $label,
-            get: |m| m.$name,
-        }
-    };
+/// Metrics compared pairwise against the baseline estimator: the RMSE of the
+/// upright and the focus state, the focus state's RMSE in the first second after
+/// the disturbance and its peak error, the recovery time and the mean NEES.
+pub fn paired_metrics(exp: &Experiment) -> Vec<String> {
+    let l = exp.layout();
+    let (up, focus) = (l.states[l.upright].name, l.states[l.focus].name);
+    vec![
+        format!("rmse_{up}"),
+        format!("rmse_{focus}"),
+        format!("rmse_{focus}_post"),
+        format!("peak_{focus}_error"),
+        "recovery_time".into(),
+        "mean_nees".into(),
+    ]
 }
 
-/// Every per-run metric, in table order.
-pub const METRICS: [MetricDef; 21] = [
-    metric!(rmse_theta, "rad", "RMSE θ"),
-    metric!(rmse_omega, "rad/s", "RMSE ω"),
-    metric!(rmse_theta_pre, "rad", "RMSE θ before"),
-    metric!(rmse_omega_pre, "rad/s", "RMSE ω before"),
-    metric!(rmse_theta_post, "rad", "RMSE θ first 1 s after"),
-    metric!(rmse_omega_post, "rad/s", "RMSE ω first 1 s after"),
-    metric!(rmse_theta_rest, "rad", "RMSE θ rest"),
-    metric!(rmse_omega_rest, "rad/s", "RMSE ω rest"),
-    metric!(peak_omega_error, "rad/s", "peak |ω error| after"),
-    metric!(recovery_time, "s", "recovery time"),
-    metric!(convergence_time, "s", "convergence time"),
-    metric!(mean_nees, "", "mean NEES"),
-    metric!(mean_nis, "", "mean NIS"),
-    metric!(nees_above_share, "", "share NEES > χ²₂(0.95)"),
-    metric!(coverage_theta, "", "2σ coverage θ"),
-    metric!(coverage_omega, "", "2σ coverage ω"),
-    metric!(rms_torque, "N·m", "RMS torque"),
-    metric!(saturated_share, "", "share saturated"),
-    metric!(max_abs_theta, "rad", "max |θ|"),
-    MetricDef {
-        name: "stayed_up",
-        unit: "",
-        label: "stayed up",
-        get: |m| if m.stayed_up { 1.0 } else { 0.0 },
-    },
-    metric!(settling_time, "s", "settling time"),
-];
-
-/// Metrics compared pairwise against the baseline estimator.
-pub const PAIRED: [&str; 6] = [
-    "rmse_theta",
-    "rmse_omega",
-    "rmse_omega_post",
-    "peak_omega_error",
-    "recovery_time",
-    "mean_nees",
-];
-
-fn metric(name: &str) -> &'static MetricDef {
-    METRICS
-        .iter()
-        .find(|m| m.name == name)
-        .unwrap_or(&METRICS[0])
+fn value(m: &RunMetrics, defs: &[MetricDef], name: &str) -> f64 {
+    defs.iter()
+        .position(|d| d.name == name)
+        .map_or(f64::NAN, |i| m.values[i])
 }
 
 /// The across-run summary of one (scenario, estimator).
@@ -95,7 +53,9 @@ pub struct SummaryRow {
     pub completed: usize,
     /// Diverged runs.
     pub diverged: usize,
-    /// Mean and CI of every metric in [`METRICS`] order.
+    /// The metric names, in [`metric_defs`] order.
+    pub names: std::sync::Arc<Vec<String>>,
+    /// Mean and CI of every metric in [`metric_defs`] order.
     pub metrics: Vec<MeanCi>,
     /// Time-averaged ANEES.
     pub anees: f64,
@@ -116,13 +76,13 @@ pub struct SummaryRow {
 impl SummaryRow {
     /// Mean of metric `name`.
     pub fn mean(&self, name: &str) -> f64 {
-        METRICS
+        self.names
             .iter()
-            .position(|m| m.name == name)
+            .position(|m| m == name)
             .map_or(f64::NAN, |i| self.metrics[i].mean)
     }
     fn ci(&self, name: &str) -> MeanCi {
-        METRICS.iter().position(|m| m.name == name).map_or(
+        self.names.iter().position(|m| m == name).map_or(
             MeanCi {
                 n: 0,
                 mean: f64::NAN,
@@ -143,7 +103,7 @@ pub struct PairedRow {
     /// Baseline label.
     pub baseline: String,
     /// Metric name.
-    pub metric: &'static str,
+    pub metric: String,
     /// Mean of the baseline over the paired seeds.
     pub baseline_mean: f64,
     /// Mean difference and its CI.
@@ -172,12 +132,9 @@ pub struct Tables {
     pub baseline: usize,
 }
 
-/// The baseline: `ekf-analytic` if present, else the first estimator.
+/// The baseline named in the experiment (default: its first estimator).
 pub fn baseline(exp: &Experiment) -> usize {
-    exp.estimators
-        .iter()
-        .position(|e| e.label == "ekf-analytic")
-        .unwrap_or(0)
+    exp.baseline
 }
 
 fn windows(exp: &Experiment, s: usize) -> Windows {
@@ -192,6 +149,8 @@ fn windows(exp: &Experiment, s: usize) -> Windows {
 pub fn tables(exp: &Experiment, c: &Collector) -> Tables {
     let ne = exp.estimators.len();
     let steps = exp.steps as usize;
+    let defs = metric_defs(exp);
+    let names = std::sync::Arc::new(defs.iter().map(|d| d.name.clone()).collect::<Vec<_>>());
     let mut summary = Vec::new();
     for (s, sc) in exp.scenarios.iter().enumerate() {
         let w = windows(exp, s);
@@ -212,13 +171,12 @@ pub fn tables(exp: &Experiment, c: &Collector) -> Tables {
                 .copied()
                 .filter(|r| r.outcome == Outcome::Completed)
                 .collect();
-            let metrics = METRICS
-                .iter()
-                .map(|m| {
+            let metrics = (0..defs.len())
+                .map(|i| {
                     mean_ci(
                         &completed
                             .iter()
-                            .map(|r| (m.get)(&r.metrics))
+                            .map(|r| r.metrics.values[i])
                             .collect::<Vec<_>>(),
                     )
                 })
@@ -238,6 +196,7 @@ pub fn tables(exp: &Experiment, c: &Collector) -> Tables {
                 runs: rows.len(),
                 completed: completed.len(),
                 diverged: rows.len() - completed.len(),
+                names: names.clone(),
                 metrics,
                 anees: cons.mean_anees(0..steps),
                 anees_band: band(cons.nees_band),
@@ -253,13 +212,13 @@ pub fn tables(exp: &Experiment, c: &Collector) -> Tables {
     let mut paired = Vec::new();
     for s in 0..exp.scenarios.len() {
         for e in (0..ne).filter(|&e| e != base) {
-            for name in PAIRED {
-                let (diff, baseline_mean) = paired_diff(c, s, e, base, name);
+            for name in paired_metrics(exp) {
+                let (diff, baseline_mean) = paired_diff(exp, c, s, e, base, &name);
                 paired.push(PairedRow {
                     scenario: exp.scenarios[s].name.clone(),
                     estimator: exp.estimators[e].label.clone(),
                     baseline: exp.estimators[base].label.clone(),
-                    metric: metric(name).name,
+                    metric: name,
                     baseline_mean,
                     diff,
                 });
@@ -275,8 +234,15 @@ pub fn tables(exp: &Experiment, c: &Collector) -> Tables {
 
 /// The per-seed difference `a − b` of metric `name` in scenario `s`, over the
 /// seeds where both runs completed with a finite value; and the mean of `b` there.
-pub fn paired_diff(c: &Collector, s: usize, a: usize, b: usize, name: &str) -> (MeanCi, f64) {
-    let m = metric(name);
+pub fn paired_diff(
+    exp: &Experiment,
+    c: &Collector,
+    s: usize,
+    a: usize,
+    b: usize,
+    name: &str,
+) -> (MeanCi, f64) {
+    let defs = metric_defs(exp);
     let pick = |e: usize| -> Vec<&MetricsRow> {
         c.rows
             .iter()
@@ -294,7 +260,10 @@ pub fn paired_diff(c: &Collector, s: usize, a: usize, b: usize, name: &str) -> (
         if r.outcome != Outcome::Completed || q.outcome != Outcome::Completed {
             continue;
         }
-        let (x, y) = ((m.get)(&r.metrics), (m.get)(&q.metrics));
+        let (x, y) = (
+            value(&r.metrics, &defs, name),
+            value(&q.metrics, &defs, name),
+        );
         if x.is_finite() && y.is_finite() {
             diffs.push(x - y);
             bases.push(y);
@@ -362,10 +331,10 @@ pub fn metrics_frame(exp: &Experiment, c: &Collector) -> Result<DataFrame, Table
                 .collect::<Vec<_>>(),
         ),
     ];
-    for m in METRICS {
+    for (i, m) in metric_defs(exp).iter().enumerate() {
         if m.name == "stayed_up" {
             cols.push(Column::new(
-                m.name.into(),
+                m.name.as_str().into(),
                 c.rows
                     .iter()
                     .map(|r| r.metrics.stayed_up)
@@ -373,10 +342,10 @@ pub fn metrics_frame(exp: &Experiment, c: &Collector) -> Result<DataFrame, Table
             ));
         } else {
             cols.push(Column::new(
-                m.name.into(),
+                m.name.as_str().into(),
                 c.rows
                     .iter()
-                    .map(|r| finite((m.get)(&r.metrics)))
+                    .map(|r| finite(r.metrics.values[i]))
                     .collect::<Vec<_>>(),
             ));
         }
@@ -391,11 +360,12 @@ pub fn consistency_frame(exp: &Experiment, c: &Collector) -> Result<DataFrame, T
     let (mut sc, mut es, mut step, mut t) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (mut anees, mut anis, mut runs) = (Vec::new(), Vec::new(), Vec::new());
     let (mut nlo, mut nhi, mut ilo, mut ihi) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let (mut rt, mut ro) = (Vec::new(), Vec::new());
+    let layout = exp.layout();
+    let mut rmse: Vec<Vec<Option<f64>>> = vec![Vec::new(); layout.n()];
     for (s, scn) in exp.scenarios.iter().enumerate() {
         for (e, est) in exp.estimators.iter().enumerate() {
             let cons = c.consistency(s, e);
-            let (et, eo) = c.rmse_per_step(s, e);
+            let per_state = c.rmse_per_step(s, e);
             for k in 0..steps {
                 sc.push(scn.name.as_str());
                 es.push(est.label.as_str());
@@ -406,37 +376,43 @@ pub fn consistency_frame(exp: &Experiment, c: &Collector) -> Result<DataFrame, T
                 runs.push(cons.runs as u64);
                 nlo.push(cons.nees_band.map(|b| b.lo));
                 nhi.push(cons.nees_band.map(|b| b.hi));
-                ilo.push(cons.nis_band.map(|b| b.lo));
-                ihi.push(cons.nis_band.map(|b| b.hi));
-                rt.push(finite(et[k]));
-                ro.push(finite(eo[k]));
+                ilo.push(cons.nis_bands[k].map(|b| b.lo));
+                ihi.push(cons.nis_bands[k].map(|b| b.hi));
+                for (dst, src) in rmse.iter_mut().zip(&per_state) {
+                    dst.push(finite(src[k]));
+                }
             }
         }
     }
     let n = sc.len();
-    DataFrame::new(
-        n,
-        vec![
-            Column::new("scenario".into(), sc),
-            Column::new("estimator".into(), es),
-            Column::new("step".into(), step),
-            Column::new("t".into(), t),
-            Column::new("runs".into(), runs),
-            Column::new("anees".into(), anees),
-            Column::new("anees_band_lo".into(), nlo),
-            Column::new("anees_band_hi".into(), nhi),
-            Column::new("anis".into(), anis),
-            Column::new("anis_band_lo".into(), ilo),
-            Column::new("anis_band_hi".into(), ihi),
-            Column::new("rmse_theta".into(), rt),
-            Column::new("rmse_omega".into(), ro),
-        ],
-    )
-    .ctx(|| "building the consistency frame".into())
+    let mut cols = vec![
+        Column::new("scenario".into(), sc),
+        Column::new("estimator".into(), es),
+        Column::new("step".into(), step),
+        Column::new("t".into(), t),
+        Column::new("runs".into(), runs),
+        Column::new("anees".into(), anees),
+        Column::new("anees_band_lo".into(), nlo),
+        Column::new("anees_band_hi".into(), nhi),
+        Column::new("anis".into(), anis),
+        Column::new("anis_band_lo".into(), ilo),
+        Column::new("anis_band_hi".into(), ihi),
+    ];
+    for (st, col) in layout.states.iter().zip(rmse) {
+        cols.push(Column::new(format!("rmse_{}", st.name).into(), col));
+    }
+    DataFrame::new(n, cols).ctx(|| "building the consistency frame".into())
 }
 
 /// `summary.csv`: the required columns first, then every metric's mean and CI.
-pub fn summary_frame(t: &Tables) -> Result<DataFrame, TableError> {
+pub fn summary_frame(exp: &Experiment, t: &Tables) -> Result<DataFrame, TableError> {
+    let layout = exp.layout();
+    let defs = metric_defs(exp);
+    let whole: Vec<String> = layout
+        .states
+        .iter()
+        .map(|s| format!("rmse_{}", s.name))
+        .collect();
     let r = &t.summary;
     let n = r.len();
     let f = |g: &dyn Fn(&SummaryRow) -> f64| r.iter().map(|x| finite(g(x))).collect::<Vec<_>>();
@@ -453,8 +429,11 @@ pub fn summary_frame(t: &Tables) -> Result<DataFrame, TableError> {
             "runs".into(),
             r.iter().map(|x| x.runs as u64).collect::<Vec<_>>(),
         ),
-        Column::new("rmse_theta".into(), f(&|x| x.mean("rmse_theta"))),
-        Column::new("rmse_omega".into(), f(&|x| x.mean("rmse_omega"))),
+    ];
+    for name in &whole {
+        cols.push(Column::new(name.as_str().into(), f(&|x| x.mean(name))));
+    }
+    cols.extend([
         Column::new("anees".into(), f(&|x| x.anees)),
         Column::new("anees_band_lo".into(), f(&|x| x.anees_band.0)),
         Column::new("anees_band_hi".into(), f(&|x| x.anees_band.1)),
@@ -471,7 +450,7 @@ pub fn summary_frame(t: &Tables) -> Result<DataFrame, TableError> {
             "completed".into(),
             r.iter().map(|x| x.completed as u64).collect::<Vec<_>>(),
         ),
-    ];
+    ]);
     for (i, w) in ["pre", "post", "rest"].iter().enumerate() {
         cols.push(Column::new(
             format!("anees_in_band_{w}").into(),
@@ -482,9 +461,12 @@ pub fn summary_frame(t: &Tables) -> Result<DataFrame, TableError> {
             f(&|x| x.anis_in_band[i + 1]),
         ));
     }
-    for (i, m) in METRICS.iter().enumerate() {
-        if !matches!(m.name, "rmse_theta" | "rmse_omega") {
-            cols.push(Column::new(m.name.into(), f(&|x| x.metrics[i].mean)));
+    for (i, m) in defs.iter().enumerate() {
+        if !whole.contains(&m.name) {
+            cols.push(Column::new(
+                m.name.as_str().into(),
+                f(&|x| x.metrics[i].mean),
+            ));
         }
         cols.push(Column::new(
             format!("{}_ci95", m.name).into(),
@@ -515,7 +497,7 @@ pub fn paired_frame(t: &Tables) -> Result<DataFrame, TableError> {
             ),
             Column::new(
                 "metric".into(),
-                p.iter().map(|x| x.metric).collect::<Vec<_>>(),
+                p.iter().map(|x| x.metric.as_str()).collect::<Vec<_>>(),
             ),
             Column::new(
                 "pairs".into(),
@@ -654,15 +636,26 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
             let _ = write!(out, " ({})", sc.description.trim_end_matches('.'));
         }
         out.push_str(". ");
+        let layout = exp.layout();
+        let defs = metric_defs(exp);
+        let (fs, us) = (&layout.states[layout.focus], &layout.states[layout.upright]);
+        let focus_metric = format!("rmse_{}", fs.name);
         for (metric, what) in [
-            ("rmse_omega", "velocity error"),
-            ("rmse_theta", "angle error"),
+            (focus_metric.clone(), format!("{} error", fs.quantity)),
+            (
+                format!("rmse_{}", us.name),
+                format!("{} error", us.quantity),
+            ),
         ] {
+            let metric = metric.as_str();
             let mut ranked: Vec<&&SummaryRow> =
                 rows.iter().filter(|r| r.mean(metric).is_finite()).collect();
             ranked.sort_by(|a, b| a.mean(metric).total_cmp(&b.mean(metric)));
             let Some(best) = ranked.first() else { continue };
-            let unit = self::metric(metric).unit;
+            let unit = defs
+                .iter()
+                .find(|d| d.name == metric)
+                .map_or("", |d| d.unit.as_str());
             let _ = write!(
                 out,
                 "Lowest {what}: `{}` (RMSE {} {unit})",
@@ -677,8 +670,14 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
             };
             let mut others = Vec::new();
             for other in ranked.iter().skip(1) {
-                let (d, base) =
-                    paired_diff(c, s, idx(&other.estimator), idx(&best.estimator), metric);
+                let (d, base) = paired_diff(
+                    exp,
+                    c,
+                    s,
+                    idx(&other.estimator),
+                    idx(&best.estimator),
+                    metric,
+                );
                 let verdict = if d.mean.abs() <= 1e-9 * base.abs() {
                     "identical up to round-off".to_string()
                 } else if !d.half_width.is_finite() {
@@ -791,20 +790,33 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
         }
         let _ = write!(out, "{}. ", parts.join("; "));
         // Naive differencing.
-        if let Some(naive) = rows.iter().find(|r| r.estimator == "naive-diff") {
+        let fm = focus_metric.as_str();
+        let reference = exp.reference.map(|i| exp.estimators[i].label.as_str());
+        if let Some(naive) = reference.and_then(|l| rows.iter().find(|r| r.estimator == l)) {
             let best = rows
                 .iter()
-                .filter(|r| r.estimator != "naive-diff" && r.mean("rmse_omega").is_finite())
-                .min_by(|a, b| a.mean("rmse_omega").total_cmp(&b.mean("rmse_omega")));
-            if let Some(best) = best.filter(|_| naive.mean("rmse_omega").is_finite()) {
-                let ratio = naive.mean("rmse_omega") / best.mean("rmse_omega");
+                .filter(|r| r.estimator != naive.estimator && r.mean(fm).is_finite())
+                .min_by(|a, b| a.mean(fm).total_cmp(&b.mean(fm)));
+            if let Some(best) = best.filter(|_| naive.mean(fm).is_finite()) {
+                let ratio = naive.mean(fm) / best.mean(fm);
+                let who = if exp
+                    .estimators
+                    .iter()
+                    .any(|e| e.label == naive.estimator && e.name == "naive-diff")
+                {
+                    "Naive differencing".to_string()
+                } else {
+                    format!("`{}`", naive.estimator)
+                };
                 let _ = write!(
                     out,
-                    "Naive differencing costs {}× the velocity error of `{}` ({} vs {} rad/s). ",
+                    "{who} costs {}× the {} error of `{}` ({} vs {} {}). ",
                     num(ratio),
+                    fs.quantity,
                     best.estimator,
-                    num(naive.mean("rmse_omega")),
-                    num(best.mean("rmse_omega"))
+                    num(naive.mean(fm)),
+                    num(best.mean(fm)),
+                    fs.unit
                 );
             }
         }
@@ -838,42 +850,59 @@ pub fn markdown_tables(exp: &Experiment, t: &Tables) -> String {
             "### {} — error and control (mean ± 95 % CI over completed runs)\n",
             sc.name
         );
-        out.push_str("| estimator | runs | diverged | RMSE θ (rad) | RMSE ω (rad/s) |");
-        if has_dist {
-            out.push_str(" RMSE ω 1 s after (rad/s) | peak ω err (rad/s) | recovery (s) |");
+        let layout = exp.layout();
+        let fs = &layout.states[layout.focus];
+        out.push_str("| estimator | runs | diverged |");
+        for st in &layout.states {
+            let _ = write!(out, " RMSE {} ({}) |", st.symbol, st.unit);
         }
-        out.push_str(
-            " 2σ cov. θ | 2σ cov. ω | RMS u (N·m) | saturated |\n|---|---:|---:|---:|---:|",
+        if has_dist {
+            let _ = write!(
+                out,
+                " RMSE {0} 1 s after ({1}) | peak {0} err ({1}) | recovery (s) |",
+                fs.symbol, fs.unit
+            );
+        }
+        for st in &layout.states {
+            let _ = write!(out, " 2σ cov. {} |", st.symbol);
+        }
+        let input = &layout.inputs[0];
+        let _ = write!(
+            out,
+            " RMS u ({}) | saturated |\n|---|---:|---:|",
+            input.unit
         );
+        for _ in &layout.states {
+            out.push_str("---:|");
+        }
         if has_dist {
             out.push_str("---:|---:|---:|");
         }
-        out.push_str("---:|---:|---:|---:|\n");
+        for _ in &layout.states {
+            out.push_str("---:|");
+        }
+        out.push_str("---:|---:|\n");
         for r in &rows {
-            let _ = write!(
-                out,
-                "| `{}` | {} | {} | {} | {} |",
-                r.estimator,
-                r.runs,
-                r.diverged,
-                ci(&r.ci("rmse_theta")),
-                ci(&r.ci("rmse_omega"))
-            );
+            let _ = write!(out, "| `{}` | {} | {} |", r.estimator, r.runs, r.diverged);
+            for st in &layout.states {
+                let _ = write!(out, " {} |", ci(&r.ci(&format!("rmse_{}", st.name))));
+            }
             if has_dist {
                 let _ = write!(
                     out,
                     " {} | {} | {} |",
-                    ci(&r.ci("rmse_omega_post")),
-                    ci(&r.ci("peak_omega_error")),
+                    ci(&r.ci(&format!("rmse_{}_post", fs.name))),
+                    ci(&r.ci(&format!("peak_{}_error", fs.name))),
                     ci(&r.ci("recovery_time"))
                 );
             }
+            for st in &layout.states {
+                let _ = write!(out, " {} |", pct(r.mean(&format!("coverage_{}", st.name))));
+            }
             let _ = writeln!(
                 out,
-                " {} | {} | {} | {} |",
-                pct(r.mean("coverage_theta")),
-                pct(r.mean("coverage_omega")),
-                num(r.mean("rms_torque")),
+                " {} | {} |",
+                num(r.mean(&format!("rms_{}", input.name))),
                 pct(r.mean("saturated_share"))
             );
         }
@@ -926,7 +955,8 @@ pub fn markdown_tables(exp: &Experiment, t: &Tables) -> String {
     out
 }
 
-fn paired_markdown(t: &Tables) -> String {
+fn paired_markdown(exp: &Experiment, t: &Tables) -> String {
+    let defs = metric_defs(exp);
     let mut out = String::new();
     let Some(first) = t.paired.first() else {
         return out;
@@ -938,7 +968,9 @@ fn paired_markdown(t: &Tables) -> String {
     );
     out.push_str("| scenario | estimator | metric | baseline mean | Δ mean [95 % CI] | relative | beyond noise |\n|---|---|---|---:|---|---:|---|\n");
     for p in &t.paired {
-        let m = metric(p.metric);
+        let Some(m) = defs.iter().find(|d| d.name == p.metric) else {
+            continue;
+        };
         let unit = if m.unit.is_empty() {
             String::new()
         } else {
@@ -984,15 +1016,32 @@ pub fn summary_markdown(
         exp.estimators.len(),
         num(exp.steps as f64 * exp.dt),
         num(1.0 / exp.dt),
-        exp.scenarios.first().map_or(0, |s| s.sensor.every),
+        exp.scenarios
+            .first()
+            .and_then(|s| s.sensors.first())
+            .map_or(0, |s| s.every),
         exp.seed
     );
     out.push_str("## Verdict\n\n");
     out.push_str(&verdict(exp, c, t));
-    out.push_str("## Tables\n\nUnits: rad, rad/s, s, N·m. Coverage: share of steps with the error inside the filter's own ±2σ (≈ 95 % for an honest filter). Windows: before the disturbance, its first second, the rest.\n\n");
+    let _ = writeln!(out, "Plant: {}.\n", exp.plant.describe());
+    let units: Vec<&str> = {
+        let l = exp.layout();
+        let mut u: Vec<&str> = l
+            .states
+            .iter()
+            .map(|s| s.unit)
+            .chain(["s"])
+            .chain(l.inputs.iter().map(|i| i.unit))
+            .collect();
+        u.dedup();
+        u
+    };
+    let _ = write!(out, "## Tables\n\nUnits: {}.", units.join(", "));
+    out.push_str(" Coverage: share of steps with the error inside the filter's own ±2σ (≈ 95 % for an honest filter). Windows: before the disturbance, its first second, the rest.\n\n");
     out.push_str(&markdown_tables(exp, t));
     out.push_str("### Paired comparisons\n\n");
-    out.push_str(&paired_markdown(t));
+    out.push_str(&paired_markdown(exp, t));
     if !plots.is_empty() {
         out.push_str("\n## Plots\n\n");
         for p in plots {

@@ -2,24 +2,29 @@
 //! test ends its runs as `diverged` with time and reason, and the tables count the
 //! divergences and compute the other metrics over the completed runs only.
 
-use estlab_estimators::{Estimator, EstimatorError, Innovation, Stage};
-use estlab_sim::registry::{Boxed, BuildContext, Entry, Registry};
+use estlab_estimators::registry::Boxed;
+use estlab_estimators::{
+    BuildContext, Estimator, EstimatorDef, EstimatorError, Innovation, ParamError, ParamReader,
+    Stage,
+};
+use estlab_model::Model;
+use estlab_sim::registry::Registry;
 use estlab_sim::{Outcome, config, simulate_run};
 use estlab_tables::collect::Collector;
 use estlab_tables::summary;
-use nalgebra::{Matrix2, SVector, Vector1, Vector2};
+use nalgebra::{SMatrix, SVector};
 
 /// Fails its predict at step 100 (t = 2 s).
-struct FailsAtStep100 {
+struct FailsAtStep100<const N: usize> {
     steps: u32,
-    x: Vector2<f64>,
+    x: SVector<f64, N>,
 }
 
-impl Estimator<2, 1> for FailsAtStep100 {
+impl<const N: usize, const M: usize, const U: usize> Estimator<N, M, U> for FailsAtStep100<N> {
     fn name(&self) -> &str {
         "fails"
     }
-    fn predict(&mut self, _u: f64) -> Result<(), EstimatorError> {
+    fn predict(&mut self, _u: &SVector<f64, U>) -> Result<(), EstimatorError> {
         self.steps += 1;
         if self.steps == 100 {
             Err(EstimatorError::NotPositiveDefinite {
@@ -30,60 +35,109 @@ impl Estimator<2, 1> for FailsAtStep100 {
             Ok(())
         }
     }
-    fn update(&mut self, z: &SVector<f64, 1>) -> Result<Innovation<1>, EstimatorError> {
-        self.x[0] = z[0];
+    fn update_masked(
+        &mut self,
+        z: &SVector<f64, M>,
+        present: &[bool; M],
+    ) -> Result<Innovation<M>, EstimatorError> {
+        // Follows the first reading, so that the loop it closes stays up.
+        if present[0] {
+            self.x[0] = z[0];
+        }
         Ok(Innovation {
-            nu: Vector1::new(0.0),
-            s: nalgebra::Matrix1::new(1.0),
+            nu: SVector::zeros(),
+            s: SMatrix::identity(),
+            present: *present,
         })
     }
-    fn state(&self) -> Vector2<f64> {
+    fn state(&self) -> SVector<f64, N> {
         self.x
     }
-    fn covariance(&self) -> Matrix2<f64> {
-        Matrix2::identity()
+    fn covariance(&self) -> SMatrix<f64, N, N> {
+        SMatrix::identity()
     }
-    fn last_innovation(&self) -> Option<Innovation<1>> {
+    fn last_innovation(&self) -> Option<Innovation<M>> {
         None
     }
 }
 
 /// Reports an indefinite covariance without saying so (a buggy user estimator).
-struct Indefinite(FailsAtStep100);
+struct Indefinite<const N: usize>(FailsAtStep100<N>);
 
-impl Estimator<2, 1> for Indefinite {
+impl<const N: usize, const M: usize, const U: usize> Estimator<N, M, U> for Indefinite<N> {
     fn name(&self) -> &str {
         "indefinite"
     }
-    fn predict(&mut self, _u: f64) -> Result<(), EstimatorError> {
+    fn predict(&mut self, _u: &SVector<f64, U>) -> Result<(), EstimatorError> {
         Ok(())
     }
-    fn update(&mut self, z: &SVector<f64, 1>) -> Result<Innovation<1>, EstimatorError> {
-        self.0.update(z)
+    fn update_masked(
+        &mut self,
+        z: &SVector<f64, M>,
+        present: &[bool; M],
+    ) -> Result<Innovation<M>, EstimatorError> {
+        <FailsAtStep100<N> as Estimator<N, M, U>>::update_masked(&mut self.0, z, present)
     }
-    fn state(&self) -> Vector2<f64> {
+    fn state(&self) -> SVector<f64, N> {
         self.0.x
     }
-    fn covariance(&self) -> Matrix2<f64> {
-        Matrix2::new(1.0, 2.0, 2.0, 1.0)
+    fn covariance(&self) -> SMatrix<f64, N, N> {
+        // Off-diagonal entries larger than the diagonal: not positive definite.
+        SMatrix::from_fn(|i, j| if i == j { 1.0 } else { 2.0 })
     }
-    fn last_innovation(&self) -> Option<Innovation<1>> {
+    fn last_innovation(&self) -> Option<Innovation<M>> {
         None
     }
 }
 
-fn build_fails(ctx: &BuildContext<'_>) -> Result<Boxed, EstimatorError> {
-    Ok(Box::new(FailsAtStep100 {
-        steps: 0,
-        x: ctx.prior.mean,
-    }))
+/// The registry entries of the two broken estimators: the whole of what a new
+/// estimator needs besides its `Estimator` impl.
+struct FailsDef;
+impl EstimatorDef for FailsDef {
+    const NAME: &'static str = "fails";
+    const SUMMARY: &'static str = "test: fails at step 100";
+    const PARAMS: &'static [&'static str] = &[];
+    const MODEL_BASED: bool = false;
+    type Params = ();
+    fn parse(_: &mut ParamReader<'_>, _: usize) -> Result<(), ParamError> {
+        Ok(())
+    }
+    fn build<Mdl, const N: usize, const M: usize, const U: usize>(
+        _: &(),
+        ctx: &BuildContext<'_, Mdl, N, M, U>,
+    ) -> Result<Boxed<N, M, U>, EstimatorError>
+    where
+        Mdl: Model<N, M, U> + Clone + 'static,
+    {
+        Ok(Box::new(FailsAtStep100 {
+            steps: 0,
+            x: ctx.prior_mean,
+        }))
+    }
 }
 
-fn build_indefinite(ctx: &BuildContext<'_>) -> Result<Boxed, EstimatorError> {
-    Ok(Box::new(Indefinite(FailsAtStep100 {
-        steps: 0,
-        x: ctx.prior.mean,
-    })))
+struct IndefiniteDef;
+impl EstimatorDef for IndefiniteDef {
+    const NAME: &'static str = "indefinite";
+    const SUMMARY: &'static str = "test: indefinite covariance";
+    const PARAMS: &'static [&'static str] = &[];
+    const MODEL_BASED: bool = false;
+    type Params = ();
+    fn parse(_: &mut ParamReader<'_>, _: usize) -> Result<(), ParamError> {
+        Ok(())
+    }
+    fn build<Mdl, const N: usize, const M: usize, const U: usize>(
+        _: &(),
+        ctx: &BuildContext<'_, Mdl, N, M, U>,
+    ) -> Result<Boxed<N, M, U>, EstimatorError>
+    where
+        Mdl: Model<N, M, U> + Clone + 'static,
+    {
+        Ok(Box::new(Indefinite(FailsAtStep100 {
+            steps: 0,
+            x: ctx.prior_mean,
+        })))
+    }
 }
 
 const FILE: &str = r#"
@@ -100,20 +154,8 @@ scenarios:
 #[test]
 fn divergences_are_recorded_counted_and_left_out_of_the_means() {
     let registry = Registry::builtin()
-        .with(Entry {
-            name: "fails",
-            summary: "test",
-            accepts: &[],
-            model_based: false,
-            build: build_fails,
-        })
-        .with(Entry {
-            name: "indefinite",
-            summary: "test",
-            accepts: &[],
-            model_based: false,
-            build: build_indefinite,
-        });
+        .with::<FailsDef>()
+        .with::<IndefiniteDef>();
     let exp = config::parse("faults", FILE, &registry).unwrap();
     let mut c = Collector::new(&exp);
     for run in 0..exp.runs {
@@ -137,7 +179,7 @@ fn divergences_are_recorded_counted_and_left_out_of_the_means() {
                     );
                     assert_eq!(t.len(), 101, "rows 0..=100, the last one marked diverged");
                     assert_eq!(t.row_status(100), "diverged");
-                    assert!(t.theta_hat[100].is_nan());
+                    assert!(t.estimate[0][100].is_nan());
                 }
                 "indefinite" => {
                     let Outcome::Diverged { step, reason, .. } = &t.outcome else {

@@ -60,7 +60,7 @@ pub fn model_based<Mdl: Model<2, 1> + Clone + 'static>(
 
 pub fn naive(r: f64) -> Box<dyn Estimator<2, 1>> {
     let (x0, p0) = prior();
-    Box::new(NaiveDiff::new(DT, r, x0, p0).unwrap())
+    Box::new(NaiveDiff::pendulum(DT, r, x0, p0).unwrap())
 }
 
 /// `|a − b| ≤ tol · max(1, |b|)` elementwise.

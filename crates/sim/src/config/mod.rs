@@ -1,0 +1,594 @@
+//! Experiment files: the YAML schema ([`ExperimentFile`]), its validation, and the
+//! typed, checked [`Experiment`] that the runner consumes.
+//!
+//! *Parse, don't validate*: [`load`] either returns an [`Experiment`] whose
+//! invariants hold (positive finite rates, sensor periods that are whole numbers
+//! of filter steps, positive-definite covariances, known estimators, events inside
+//! the run, …) or a [`ConfigError`] listing **every** problem it found, each with
+//! the file, line and column, the field path, what was found and what is allowed.
+//! Nothing downstream re-checks.
+//!
+//! The plant is chosen with `plant: { kind: … }` (default `pendulum`); its
+//! `plant`, `noise` and `controller` sections are read by the plant's own module
+//! ([`crate::plants`]). Defaults are documented in `docs/`; a file states only
+//! what it changes.
+
+mod locate;
+mod validate;
+
+pub use locate::locate;
+pub(crate) use validate::Validator;
+pub use validate::is_safe_name;
+
+use crate::plants::{PlantSpec, Truth};
+use crate::registry::Registry;
+use estlab_estimators::Params;
+use serde::Deserialize;
+use std::any::Any;
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// The most rows (`runs × scenarios × estimators × steps`) one experiment may
+/// write to `runs.parquet`: about 2.5 GB of Parquet, 15 GB in memory if read back
+/// whole. Larger studies should be split with `--shard`.
+pub const MAX_ROWS: u64 = 100_000_000;
+
+// ---------------------------------------------------------------------------
+// The file as written
+// ---------------------------------------------------------------------------
+
+/// One experiment file, as written. Every field but `description` and `scenarios`
+/// has a default.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentFile {
+    /// One or two sentences shown by `estlab list`.
+    pub description: String,
+    /// Monte-Carlo runs per scenario (default 100).
+    #[serde(default = "defaults::runs")]
+    pub runs: u64,
+    /// Base seed; run `i` uses seed `seed + i` (default 2026).
+    #[serde(default = "defaults::seed")]
+    pub seed: u64,
+    /// Simulated time per run in seconds (default 10).
+    #[serde(default = "defaults::duration")]
+    pub duration_s: f64,
+    /// Filter/controller and sensor rates.
+    #[serde(default)]
+    pub rates: RatesCfg,
+    /// The plant: `kind` (default `pendulum`) and its parameters.
+    #[serde(default)]
+    pub plant: Option<serde_yaml::Value>,
+    /// Process and measurement noise of the truth (fields depend on the plant).
+    #[serde(default)]
+    pub noise: Option<serde_yaml::Value>,
+    /// The filters' prior, from which the initial truth is drawn.
+    #[serde(default)]
+    pub prior: PriorCfg,
+    /// The controller (fields depend on the plant).
+    #[serde(default)]
+    pub controller: Option<serde_yaml::Value>,
+    /// Settings shared by every filter.
+    #[serde(default)]
+    pub filter: FilterCfg,
+    /// The estimators to compare (default: all four).
+    #[serde(default = "defaults::estimators")]
+    pub estimators: Vec<EstimatorCfg>,
+    /// The label the paired comparisons are made against (default: the first
+    /// estimator).
+    #[serde(default)]
+    pub baseline: Option<String>,
+    /// The model-free reference whose cost the verdict states (default: the
+    /// first `naive-diff`, if any).
+    #[serde(default)]
+    pub reference: Option<String>,
+    /// Optional parameter sweep, expanded into one estimator per value.
+    #[serde(default)]
+    pub sweep: Option<SweepCfg>,
+    /// The scenarios; each runs every estimator on the same random numbers.
+    pub scenarios: Vec<ScenarioCfg>,
+}
+
+/// Rates in Hz.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RatesCfg {
+    /// Filter and controller rate (default 50 Hz).
+    pub filter_hz: f64,
+    /// Rate of every sensor (default 10 Hz); must divide `filter_hz`.
+    pub sensor_hz: f64,
+    /// Per-sensor rates by sensor name, overriding `sensor_hz`.
+    pub sensors: Option<serde_yaml::Mapping>,
+}
+
+impl Default for RatesCfg {
+    fn default() -> Self {
+        Self {
+            filter_hz: 50.0,
+            sensor_hz: 10.0,
+            sensors: None,
+        }
+    }
+}
+
+/// A Gaussian prior: its mean and either standard deviations (a diagonal
+/// covariance) or a full covariance, in the plant's state order.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PriorCfg {
+    /// The mean (default: the plant's).
+    #[serde(default)]
+    pub mean: Option<Vec<f64>>,
+    /// Standard deviations; exclusive with `cov`.
+    #[serde(default)]
+    pub std: Option<Vec<f64>>,
+    /// Full covariance (rows); exclusive with `std`.
+    #[serde(default)]
+    pub cov: Option<Vec<Vec<f64>>>,
+}
+
+/// Shared filter settings.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FilterCfg {
+    /// Filter `Q = q_scale · Q_true` (default 4).
+    pub q_scale: f64,
+}
+
+impl Default for FilterCfg {
+    fn default() -> Self {
+        Self { q_scale: 4.0 }
+    }
+}
+
+/// One estimator entry: a registry name and the parameters it takes. Written
+/// either as the bare name (`- ukf`) or as a map (`- { name: ukf, alpha: 0.5 }`);
+/// every key besides `name`, `label` and `q_scale` is a parameter that the
+/// estimator reads itself.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(remote = "Self")]
+pub struct EstimatorCfg {
+    /// Registry name: `ekf-analytic`, `ekf-fd`, `ukf`, `naive-diff`, ….
+    pub name: String,
+    /// Name in the outputs (default: `name`); needed to run one estimator twice.
+    #[serde(default)]
+    pub label: Option<String>,
+    /// Overrides `filter.q_scale` for this estimator.
+    #[serde(default)]
+    pub q_scale: Option<f64>,
+    /// The estimator's own parameters, in file order.
+    #[serde(flatten)]
+    pub params: serde_yaml::Mapping,
+}
+
+impl<'de> Deserialize<'de> for EstimatorCfg {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = EstimatorCfg;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("an estimator name or a map with `name` and its parameters")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<EstimatorCfg, E> {
+                Ok(EstimatorCfg::named(v))
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                map: A,
+            ) -> Result<EstimatorCfg, A::Error> {
+                EstimatorCfg::deserialize(serde::de::value::MapAccessDeserializer::new(map))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+impl EstimatorCfg {
+    fn named(name: &str) -> Self {
+        Self {
+            name: name.into(),
+            label: None,
+            q_scale: None,
+            params: serde_yaml::Mapping::new(),
+        }
+    }
+}
+
+/// A sweep over a filter parameter: every model-based estimator is run once per
+/// value, labelled `<name>@q<value>`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepCfg {
+    /// The `q_scale` values.
+    pub q_scale: Vec<f64>,
+}
+
+/// A named scenario: the events that make it differ from the nominal run.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioCfg {
+    /// Lower-case letters, digits, `-` and `_`; used in file names.
+    pub name: String,
+    /// What the scenario tests.
+    #[serde(default)]
+    pub description: Option<String>,
+    /// The events (none: the nominal run). Written as one-key maps
+    /// (`- kick: {…}`), which serde_yaml reads through `singleton_map_recursive`.
+    #[serde(default, with = "serde_yaml::with::singleton_map_recursive")]
+    pub events: Vec<EventCfg>,
+}
+
+/// A scenario event. Written as a one-key map, e.g. `- kick: { t: 6.0, delta_omega: 2.2 }`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EventCfg {
+    /// Add `delta_<state>` to the truth's state when time reaches `t` (s). The
+    /// filters are not told.
+    Kick(serde_yaml::Mapping),
+    /// No measurement arrives for `start ≤ t < end` (s).
+    Dropout(DropoutCfg),
+    /// The truth's parameters differ from the filters' (fields depend on the plant).
+    ModelMismatch(serde_yaml::Value),
+    /// The prior (and so the initial truth) differs from `prior`.
+    Initial(PriorCfg),
+    /// A real sensor differs from the nominal one the filters assume.
+    Sensor(SensorCfg),
+}
+
+/// See [`EventCfg::Dropout`].
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DropoutCfg {
+    /// Start (s), inclusive.
+    pub start: f64,
+    /// End (s), exclusive.
+    pub end: f64,
+}
+
+/// See [`EventCfg::Sensor`].
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorCfg {
+    /// Which sensor (required when the plant has more than one).
+    #[serde(default)]
+    pub name: Option<String>,
+    /// Real sensor rate (Hz); must divide the filter rate.
+    #[serde(default)]
+    pub rate_hz: Option<f64>,
+    /// Real noise standard deviation.
+    #[serde(default)]
+    pub sigma: Option<f64>,
+    /// Constant bias added to every reading.
+    #[serde(default)]
+    pub bias: Option<f64>,
+    /// Probability that a reading is an outlier.
+    #[serde(default)]
+    pub outlier_prob: Option<f64>,
+    /// Standard deviation of an outlier's error.
+    #[serde(default)]
+    pub outlier_sigma: Option<f64>,
+}
+
+mod defaults {
+    use super::EstimatorCfg;
+    pub fn runs() -> u64 {
+        100
+    }
+    pub fn seed() -> u64 {
+        2026
+    }
+    pub fn duration() -> f64 {
+        10.0
+    }
+    pub fn estimators() -> Vec<EstimatorCfg> {
+        ["ekf-analytic", "ekf-fd", "ukf", "naive-diff"]
+            .into_iter()
+            .map(EstimatorCfg::named)
+            .collect()
+    }
+}
+
+// ---------------------------------------------------------------------------
+// The checked experiment
+// ---------------------------------------------------------------------------
+
+/// A Gaussian prior with a positive-definite covariance.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prior {
+    /// `x̂₀` (`n` entries).
+    pub mean: Vec<f64>,
+    /// `P₀`, row-major (`n × n` entries).
+    pub cov: Vec<f64>,
+}
+
+/// A real sensor of a scenario (one measurement component).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sensor {
+    /// A reading arrives on steps `k` with `k % every == 0` (outside dropouts).
+    pub every: u64,
+    /// Noise standard deviation.
+    pub sigma: f64,
+    /// Bias.
+    pub bias: f64,
+    /// Outlier probability.
+    pub outlier_prob: f64,
+    /// Outlier standard deviation.
+    pub outlier_sigma: f64,
+}
+
+/// A kick: `delta` is added to state `state` of the truth at step `step`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Kick {
+    /// The step whose state receives it (time `step·dt` reached).
+    pub step: u64,
+    /// The state kicked.
+    pub state: usize,
+    /// The amount added.
+    pub delta: f64,
+}
+
+/// A checked scenario, in steps.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// Name (safe for file names).
+    pub name: String,
+    /// Description.
+    pub description: String,
+    /// The truth's parameters.
+    pub truth: Truth,
+    /// The filters' prior and the distribution of the initial truth.
+    pub prior: Prior,
+    /// The real sensors, one per measurement component.
+    pub sensors: Vec<Sensor>,
+    /// The kicks, sorted by step.
+    pub kicks: Vec<Kick>,
+    /// `[start, end)` step ranges without measurements, sorted, disjoint.
+    pub dropouts: Vec<(u64, u64)>,
+}
+
+impl Scenario {
+    /// Whether sensor `j` delivers a reading at step `k`.
+    pub fn sensor_measures_at(&self, j: usize, k: u64) -> bool {
+        k.is_multiple_of(self.sensors[j].every) && !self.in_dropout(k)
+    }
+
+    fn in_dropout(&self, k: u64) -> bool {
+        self.dropouts.iter().any(|&(a, b)| (a..b).contains(&k))
+    }
+
+    /// Whether any reading arrives at step `k`.
+    pub fn measures_at(&self, k: u64) -> bool {
+        (0..self.sensors.len()).any(|j| self.sensor_measures_at(j, k))
+    }
+
+    /// The number of measurement components that arrive at step `k` (the NIS's
+    /// degrees of freedom there).
+    pub fn readings_at(&self, k: u64) -> usize {
+        (0..self.sensors.len())
+            .filter(|&j| self.sensor_measures_at(j, k))
+            .count()
+    }
+
+    /// The step of the first disturbance (kick or dropout start), if any: the
+    /// boundary of the metric windows.
+    pub fn disturbance_step(&self) -> Option<u64> {
+        self.kicks
+            .iter()
+            .map(|k| k.step)
+            .chain(self.dropouts.iter().map(|d| d.0))
+            .min()
+    }
+}
+
+/// The registry entry a checked estimator builds from, typed for the
+/// experiment's plant (downcast by the runner).
+#[derive(Clone)]
+pub struct EntryHandle(pub Arc<dyn Any + Send + Sync>);
+
+impl fmt::Debug for EntryHandle {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("EntryHandle")
+    }
+}
+
+/// A checked estimator entry.
+#[derive(Debug, Clone)]
+pub struct EstimatorSpec {
+    /// Name in the outputs.
+    pub label: String,
+    /// Registry name.
+    pub name: &'static str,
+    /// Its parsed parameters.
+    pub params: Params,
+    /// Whether it uses the model (and so `Q`).
+    pub model_based: bool,
+    /// `Q = q_scale · Q_true`.
+    pub q_scale: f64,
+    /// What builds it.
+    pub entry: EntryHandle,
+}
+
+/// Two specs are equal when they name the same entry with the same parameters
+/// (builders are not comparable).
+impl PartialEq for EstimatorSpec {
+    fn eq(&self, o: &Self) -> bool {
+        self.label == o.label
+            && self.name == o.name
+            && self.params == o.params
+            && self.model_based == o.model_based
+            && self.q_scale == o.q_scale
+    }
+}
+
+/// A checked experiment: every invariant holds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Experiment {
+    /// From the file name.
+    pub name: String,
+    /// Description.
+    pub description: String,
+    /// Monte-Carlo runs.
+    pub runs: u64,
+    /// Base seed.
+    pub seed: u64,
+    /// Steps per run.
+    pub steps: u64,
+    /// Filter step (s).
+    pub dt: f64,
+    /// The plant (what the filters believe, the controller, the noise).
+    pub plant: PlantSpec,
+    /// The estimators.
+    pub estimators: Vec<EstimatorSpec>,
+    /// The scenarios.
+    pub scenarios: Vec<Scenario>,
+    /// Index of the estimator the paired comparisons are made against.
+    pub baseline: usize,
+    /// Index of the model-free reference whose cost the verdict states.
+    pub reference: Option<usize>,
+}
+
+impl Experiment {
+    /// Rows this experiment writes to `runs.parquet`.
+    pub fn rows(&self) -> u64 {
+        self.runs
+            .saturating_mul(self.scenarios.len() as u64)
+            .saturating_mul(self.estimators.len() as u64)
+            .saturating_mul(self.steps)
+    }
+
+    /// Seed of run `i`.
+    pub fn run_seed(&self, run: u64) -> u64 {
+        self.seed.wrapping_add(run)
+    }
+
+    /// Time of step `k` (s).
+    pub fn time(&self, k: u64) -> f64 {
+        k as f64 * self.dt
+    }
+
+    /// The plant's layout.
+    pub fn layout(&self) -> &'static estlab_model::Layout {
+        self.plant.layout()
+    }
+}
+
+// Errors
+// ---------------------------------------------------------------------------
+
+/// One problem in an experiment file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Problem {
+    /// 1-based line, where known.
+    pub line: Option<usize>,
+    /// 1-based column, where known.
+    pub column: Option<usize>,
+    /// Field path, e.g. `rates.sensor_hz` or `scenarios[0].events[1]`.
+    pub path: String,
+    /// What was found and what is allowed.
+    pub message: String,
+}
+
+/// Everything wrong with one experiment file.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub struct ConfigError {
+    /// The file.
+    pub file: PathBuf,
+    /// The problems, in file order where known.
+    pub problems: Vec<Problem>,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, p) in self.problems.iter().enumerate() {
+            if i > 0 {
+                writeln!(f)?;
+            }
+            write!(f, "{}", self.file.display())?;
+            if let Some(line) = p.line {
+                write!(f, ":{line}")?;
+                if let Some(col) = p.column {
+                    write!(f, ":{col}")?;
+                }
+            }
+            if p.path.is_empty() {
+                write!(f, ": {}", p.message)?;
+            } else {
+                write!(f, ": {}: {}", p.path, p.message)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Loading
+// ---------------------------------------------------------------------------
+
+/// Reads, parses and validates an experiment file. The experiment is named after
+/// the file stem.
+pub fn load(path: &Path, registry: &Registry) -> Result<Experiment, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+        file: path.to_path_buf(),
+        problems: vec![Problem {
+            line: None,
+            column: None,
+            path: String::new(),
+            message: format!("cannot read the file: {e}"),
+        }],
+    })?;
+    let name = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    parse(&name, &text, registry).map_err(|problems| ConfigError {
+        file: path.to_path_buf(),
+        problems,
+    })
+}
+
+/// Parses and validates experiment text; `name` names the experiment.
+pub fn parse(name: &str, text: &str, registry: &Registry) -> Result<Experiment, Vec<Problem>> {
+    let file: ExperimentFile = serde_yaml::from_str(text).map_err(|e| vec![yaml_problem(&e)])?;
+    let mut v = Validator::new(text);
+    let experiment = v.experiment(name, file, registry);
+    if v.problems.is_empty() {
+        Ok(experiment)
+    } else {
+        v.problems.sort_by_key(|p| p.line.unwrap_or(usize::MAX));
+        Err(v.problems)
+    }
+}
+
+fn yaml_problem(e: &serde_yaml::Error) -> Problem {
+    let loc = e.location();
+    // serde_yaml's message reads "path: message at line L column C"; the location is
+    // reported separately, so strip the suffix.
+    let msg = strip_location(&e.to_string());
+    let (path, message) = match msg.split_once(": ") {
+        Some((p, m)) if !p.contains(' ') && !p.is_empty() => (p.to_string(), m.to_string()),
+        _ => (String::new(), msg),
+    };
+    let message = message.replace("expected one of", "allowed:");
+    Problem {
+        line: loc.as_ref().map(|l| l.line()),
+        column: loc.as_ref().map(|l| l.column()),
+        path,
+        message,
+    }
+}
+
+/// Removes serde_yaml's ` at line L column C` (reported separately) from a message.
+fn strip_location(msg: &str) -> String {
+    let Some(i) = msg.find(" at line ") else {
+        return msg.to_string();
+    };
+    let rest = &msg[i + " at line ".len()..];
+    let digits = |s: &str| s.len() - s.trim_start_matches(|c: char| c.is_ascii_digit()).len();
+    let n = digits(rest);
+    let Some(after) = rest[n..].strip_prefix(" column ") else {
+        return msg.to_string();
+    };
+    let m = digits(after);
+    format!("{}{}", &msg[..i], &after[m..])
+}

@@ -1,0 +1,809 @@
+//! Validation: the file as written becomes a checked [`Experiment`], or every
+//! problem is reported with its line.
+
+use super::{
+    DropoutCfg, EntryHandle, EstimatorSpec, EventCfg, Experiment, ExperimentFile, Kick, MAX_ROWS,
+    Prior, PriorCfg, Problem, Scenario, Sensor, SensorCfg, locate,
+};
+use crate::plants::{CartPolePlant, PendulumPlant, PlantSpec, Truth, cart_pole, pendulum};
+use crate::registry::Registry;
+use estlab_estimators::ParamValue;
+use estlab_estimators::registry::Registry as EstimatorRegistry;
+use estlab_model::{Layout, Model};
+use nalgebra::DMatrix;
+use serde::de::DeserializeOwned;
+use std::sync::Arc;
+
+/// Collects the problems of one file.
+pub(crate) struct Validator<'a> {
+    text: &'a str,
+    pub(crate) problems: Vec<Problem>,
+}
+
+/// Whether a name is safe to use as a file name component.
+pub fn is_safe_name(s: &str) -> bool {
+    !s.is_empty()
+        && s.len() <= 64
+        && s.bytes().all(|b| {
+            b.is_ascii_lowercase()
+                || b.is_ascii_digit()
+                || b == b'-'
+                || b == b'_'
+                || b == b'.'
+                || b == b'@'
+        })
+        && !s.starts_with('.')
+        && !s.contains("..")
+}
+
+impl<'a> Validator<'a> {
+    pub(crate) fn new(text: &'a str) -> Self {
+        Self {
+            text,
+            problems: Vec::new(),
+        }
+    }
+
+    pub(crate) fn problem(&mut self, path: &str, message: impl Into<String>) {
+        let (line, column) =
+            locate(self.text, path).map_or((None, None), |(l, c)| (Some(l), Some(c)));
+        self.problems.push(Problem {
+            line,
+            column,
+            path: path.to_string(),
+            message: message.into(),
+        });
+    }
+
+    /// A positive finite number, or a problem.
+    pub(crate) fn positive(&mut self, path: &str, v: f64, unit: &str) -> bool {
+        if v.is_finite() && v > 0.0 {
+            true
+        } else {
+            self.problem(
+                path,
+                format!("{v}{unit} is not allowed: a positive finite number is required"),
+            );
+            false
+        }
+    }
+
+    pub(crate) fn non_negative(&mut self, path: &str, v: f64, unit: &str) -> bool {
+        if v.is_finite() && v >= 0.0 {
+            true
+        } else {
+            self.problem(
+                path,
+                format!("{v}{unit} is not allowed: a finite number ≥ 0 is required"),
+            );
+            false
+        }
+    }
+
+    pub(crate) fn finite(&mut self, path: &str, v: f64) -> bool {
+        if v.is_finite() {
+            true
+        } else {
+            self.problem(
+                path,
+                format!("{v} is not allowed: a finite number is required"),
+            );
+            false
+        }
+    }
+
+    /// A section read with the plant's own schema: its default when absent.
+    fn section<T: DeserializeOwned + Default>(
+        &mut self,
+        path: &str,
+        value: Option<&serde_yaml::Value>,
+    ) -> T {
+        let Some(value) = value else {
+            return T::default();
+        };
+        match serde_yaml::from_value::<T>(value.clone()) {
+            Ok(t) => t,
+            Err(e) => {
+                let msg = e.to_string().replace("expected one of", "allowed:");
+                // Point at the offending field where the message names it.
+                let field = msg
+                    .strip_prefix("unknown field `")
+                    .and_then(|r| r.split('`').next())
+                    .map(|f| format!("{path}.{f}"));
+                match field {
+                    Some(f) => {
+                        let at = if locate(self.text, &f).is_some() {
+                            f
+                        } else {
+                            path.to_string()
+                        };
+                        self.problem(&at, msg);
+                    }
+                    None => self.problem(path, msg),
+                }
+                T::default()
+            }
+        }
+    }
+
+    /// Steps per sensor reading for a sensor rate, or a problem.
+    fn sensor_every(&mut self, path: &str, filter_hz: f64, sensor_hz: f64) -> u64 {
+        if !(self.positive(path, sensor_hz, " Hz") && filter_hz.is_finite() && filter_hz > 0.0) {
+            return 1;
+        }
+        let ratio = filter_hz / sensor_hz;
+        let every = ratio.round();
+        if every < 1.0 || (ratio - every).abs() > 1e-9 * ratio.max(1.0) {
+            self.problem(
+                path,
+                format!(
+                    "{sensor_hz} Hz does not divide the filter rate of {filter_hz} Hz (allowed: {filter_hz}/k Hz for a whole k ≥ 1, e.g. {})",
+                    divisors_hint(filter_hz)
+                ),
+            );
+            return 1;
+        }
+        every as u64
+    }
+
+    /// A prior for `n` states; `base` supplies what `cfg` leaves out.
+    fn prior(&mut self, path: &str, n: usize, cfg: &PriorCfg, base: &Prior) -> Prior {
+        let mean = match &cfg.mean {
+            Some(m) if m.len() != n => {
+                self.problem(
+                    &format!("{path}.mean"),
+                    format!("has {} entries: the plant has {n} states", m.len()),
+                );
+                base.mean.clone()
+            }
+            Some(m) => {
+                for (i, x) in m.iter().enumerate() {
+                    self.finite(&format!("{path}.mean[{i}]"), *x);
+                }
+                m.clone()
+            }
+            None => base.mean.clone(),
+        };
+        let cov = match (&cfg.std, &cfg.cov) {
+            (Some(_), Some(_)) => {
+                self.problem(path, "give either `std` or `cov`, not both");
+                base.cov.clone()
+            }
+            (Some(s), None) => {
+                if s.len() != n {
+                    self.problem(
+                        &format!("{path}.std"),
+                        format!("has {} entries: the plant has {n} states", s.len()),
+                    );
+                    base.cov.clone()
+                } else {
+                    for (i, v) in s.iter().enumerate() {
+                        self.positive(&format!("{path}.std[{i}]"), *v, "");
+                    }
+                    diagonal(s)
+                }
+            }
+            (None, Some(c)) => {
+                if c.len() != n || c.iter().any(|r| r.len() != n) {
+                    self.problem(
+                        &format!("{path}.cov"),
+                        format!("is not a {n} × {n} matrix (one row per state)"),
+                    );
+                    base.cov.clone()
+                } else {
+                    let m = DMatrix::from_fn(n, n, |i, j| c[i][j]);
+                    if !m.iter().all(|v| v.is_finite())
+                        || m != m.transpose()
+                        || m.clone().cholesky().is_none()
+                    {
+                        self.problem(
+                            &format!("{path}.cov"),
+                            format!(
+                                "{c:?} is not a symmetric positive-definite covariance (need a symmetric matrix whose leading minors are positive)"
+                            ),
+                        );
+                    }
+                    c.iter().flatten().copied().collect()
+                }
+            }
+            (None, None) => base.cov.clone(),
+        };
+        Prior { mean, cov }
+    }
+
+    /// The plant, from `plant.kind` and the plant's own sections.
+    fn plant(&mut self, f: &ExperimentFile, dt: f64) -> PlantSpec {
+        let kind = f
+            .plant
+            .as_ref()
+            .and_then(|p| p.get("kind"))
+            .map(|k| k.as_str().unwrap_or("?").to_string())
+            .unwrap_or_else(|| "pendulum".into());
+        match kind.as_str() {
+            "pendulum" => {
+                let p: pendulum::PlantCfg = self.section("plant", f.plant.as_ref());
+                let n: pendulum::NoiseCfg = self.section("noise", f.noise.as_ref());
+                let c: pendulum::ControllerCfg = self.section("controller", f.controller.as_ref());
+                PlantSpec::Pendulum(PendulumPlant::check(self, &p, &n, &c, dt))
+            }
+            "cart-pole" => {
+                let p: cart_pole::PlantCfg = self.section("plant", f.plant.as_ref());
+                let n: cart_pole::NoiseCfg = self.section("noise", f.noise.as_ref());
+                let c: cart_pole::ControllerCfg = self.section("controller", f.controller.as_ref());
+                PlantSpec::CartPole(CartPolePlant::check(self, &p, &n, &c, dt))
+            }
+            other => {
+                self.problem(
+                    "plant.kind",
+                    format!("unknown plant `{other}` (known: pendulum, cart-pole)"),
+                );
+                let d = |v: &mut Self| {
+                    PendulumPlant::check(
+                        v,
+                        &Default::default(),
+                        &Default::default(),
+                        &Default::default(),
+                        dt,
+                    )
+                };
+                PlantSpec::Pendulum(d(self))
+            }
+        }
+    }
+
+    pub(crate) fn experiment(
+        &mut self,
+        name: &str,
+        f: ExperimentFile,
+        registry: &Registry,
+    ) -> Experiment {
+        if !is_safe_name(name) {
+            self.problem("", format!("the file name `{name}` is not a safe experiment name (lower-case letters, digits, `-`, `_`)"));
+        }
+        if f.description.trim().is_empty() {
+            self.problem(
+                "description",
+                "is empty: say in a sentence what the experiment shows",
+            );
+        }
+        if f.runs == 0 {
+            self.problem("runs", "0 is not allowed: at least 1 run is required");
+        }
+        self.positive("duration_s", f.duration_s, " s");
+        self.positive("rates.filter_hz", f.rates.filter_hz, " Hz");
+        let every = self.sensor_every("rates.sensor_hz", f.rates.filter_hz, f.rates.sensor_hz);
+        let dt = if f.rates.filter_hz > 0.0 {
+            1.0 / f.rates.filter_hz
+        } else {
+            1.0
+        };
+        let steps = if f.duration_s.is_finite() && f.duration_s > 0.0 && f.rates.filter_hz > 0.0 {
+            (f.duration_s * f.rates.filter_hz).round().max(1.0) as u64
+        } else {
+            1
+        };
+        let plant = self.plant(&f, dt);
+        let layout = plant.layout();
+        self.positive("filter.q_scale", f.filter.q_scale, "");
+        let (mean0, std0) = default_prior(&plant);
+        let base_prior = Prior {
+            mean: mean0,
+            cov: diagonal(&std0),
+        };
+        let prior = self.prior("prior", layout.n(), &f.prior, &base_prior);
+        let estimators = match &plant {
+            PlantSpec::Pendulum(_) => self.estimators(&f, &registry.pendulum, layout),
+            PlantSpec::CartPole(_) => self.estimators(&f, &registry.cart_pole, layout),
+        };
+        if f.scenarios.is_empty() {
+            self.problem(
+                "scenarios",
+                "is empty: at least one scenario is required (a nominal one has no events)",
+            );
+        }
+        let nominal = self.nominal_sensors(&f, &plant, every);
+        let truth = match &plant {
+            PlantSpec::Pendulum(p) => Truth::Pendulum(p.params),
+            PlantSpec::CartPole(p) => Truth::CartPole(p.params),
+        };
+        let mut scenarios = Vec::new();
+        let mut seen = Vec::<String>::new();
+        for (i, s) in f.scenarios.iter().enumerate() {
+            let path = format!("scenarios[{i}]");
+            if !is_safe_name(&s.name) {
+                self.problem(&format!("{path}.name"), format!("`{}` is not allowed: use lower-case letters, digits, `-` and `_` (it names files)", s.name));
+            }
+            if seen.contains(&s.name) {
+                self.problem(
+                    &format!("{path}.name"),
+                    format!(
+                        "`{}` is used by two scenarios: names must be unique",
+                        s.name
+                    ),
+                );
+            }
+            seen.push(s.name.clone());
+            let mut sc = Scenario {
+                name: s.name.clone(),
+                description: s.description.clone().unwrap_or_default(),
+                truth,
+                prior: prior.clone(),
+                sensors: nominal.clone(),
+                kicks: Vec::new(),
+                dropouts: Vec::new(),
+            };
+            self.events(&path, &s.events, &f, &plant, dt, steps, &mut sc);
+            scenarios.push(sc);
+        }
+        let find = |label: &str| {
+            estimators
+                .iter()
+                .position(|e: &EstimatorSpec| e.label == label)
+        };
+        let baseline = match &f.baseline {
+            None => 0,
+            Some(b) => find(b).unwrap_or_else(|| {
+                self.problem(
+                    "baseline",
+                    format!(
+                        "`{b}` is not an estimator label of this experiment (labels: {})",
+                        labels(&estimators)
+                    ),
+                );
+                0
+            }),
+        };
+        let reference = match &f.reference {
+            None => estimators.iter().position(|e| e.name == "naive-diff"),
+            Some(r) => {
+                let i = find(r);
+                if i.is_none() {
+                    self.problem(
+                        "reference",
+                        format!(
+                            "`{r}` is not an estimator label of this experiment (labels: {})",
+                            labels(&estimators)
+                        ),
+                    );
+                }
+                i
+            }
+        };
+        let experiment = Experiment {
+            name: name.to_string(),
+            description: f.description.trim().to_string(),
+            runs: f.runs,
+            seed: f.seed,
+            steps,
+            dt,
+            plant,
+            estimators,
+            scenarios,
+            baseline,
+            reference,
+        };
+        let rows = experiment.rows();
+        if rows > MAX_ROWS {
+            self.problem(
+                "runs",
+                format!(
+                    "{} runs × {} scenarios × {} estimators × {} steps = {rows} rows exceeds the limit of {MAX_ROWS} rows (≈ {:.0} GB of runs.parquet): reduce runs or duration_s, or split the study with --shard",
+                    experiment.runs,
+                    experiment.scenarios.len(),
+                    experiment.estimators.len(),
+                    experiment.steps,
+                    rows as f64 * 25.0 / 1e9
+                ),
+            );
+        }
+        experiment
+    }
+
+    /// The nominal sensors: σ from the plant, rates from `rates`.
+    fn nominal_sensors(
+        &mut self,
+        f: &ExperimentFile,
+        plant: &PlantSpec,
+        every: u64,
+    ) -> Vec<Sensor> {
+        let layout = plant.layout();
+        let sigmas = sensor_sigmas(plant);
+        let mut sensors: Vec<Sensor> = sigmas
+            .iter()
+            .map(|&sigma| Sensor {
+                every,
+                sigma,
+                bias: 0.0,
+                outlier_prob: 0.0,
+                outlier_sigma: 0.0,
+            })
+            .collect();
+        if let Some(map) = &f.rates.sensors {
+            for (k, v) in map {
+                let key = k.as_str().unwrap_or("?").to_string();
+                let path = format!("rates.sensors.{key}");
+                let Some(j) = layout.sensors.iter().position(|s| s.name == key) else {
+                    self.problem(
+                        &path,
+                        format!("unknown sensor `{key}` (sensors: {})", sensor_names(layout)),
+                    );
+                    continue;
+                };
+                match v.as_f64() {
+                    Some(hz) => sensors[j].every = self.sensor_every(&path, f.rates.filter_hz, hz),
+                    None => self.problem(&path, "is not a number (Hz)"),
+                }
+            }
+        }
+        sensors
+    }
+
+    fn estimators<Mdl, const N: usize, const M: usize, const U: usize>(
+        &mut self,
+        f: &ExperimentFile,
+        registry: &EstimatorRegistry<Mdl, N, M, U>,
+        layout: &Layout,
+    ) -> Vec<EstimatorSpec>
+    where
+        Mdl: Model<N, M, U> + Clone + 'static,
+    {
+        if f.estimators.is_empty() {
+            self.problem(
+                "estimators",
+                format!(
+                    "is empty: list at least one of {}",
+                    registry.names().join(", ")
+                ),
+            );
+        }
+        let mut out = Vec::new();
+        for (i, e) in f.estimators.iter().enumerate() {
+            let path = format!("estimators[{i}]");
+            let Some(entry) = registry.get(&e.name) else {
+                self.problem(
+                    &format!("{path}.name"),
+                    format!(
+                        "unknown estimator `{}` (known: {})",
+                        e.name,
+                        registry.names().join(", ")
+                    ),
+                );
+                continue;
+            };
+            let q_scale = e.q_scale.unwrap_or(f.filter.q_scale);
+            if e.q_scale.is_some() {
+                self.positive(&format!("{path}.q_scale"), q_scale, "");
+            }
+            let given = param_values(&e.params);
+            match entry.parse(&given, layout.n()) {
+                Ok(params) => {
+                    let label = e.label.clone().unwrap_or_else(|| e.name.clone());
+                    let spec = |label: String, q_scale: f64| EstimatorSpec {
+                        label,
+                        name: entry.name,
+                        params: params.clone(),
+                        model_based: entry.model_based,
+                        q_scale,
+                        entry: EntryHandle(Arc::new(*entry)),
+                    };
+                    match &f.sweep {
+                        Some(sweep) if entry.model_based => {
+                            for &qs in &sweep.q_scale {
+                                out.push(spec(format!("{label}@q{qs}"), qs));
+                            }
+                        }
+                        _ => out.push(spec(label, q_scale)),
+                    }
+                }
+                Err(err) => self.problem(&format!("{path}.{}", err.field), err.message),
+            }
+        }
+        if let Some(sweep) = &f.sweep {
+            if sweep.q_scale.is_empty() {
+                self.problem(
+                    "sweep.q_scale",
+                    "is empty: list the q_scale values to sweep",
+                );
+            }
+            for (i, v) in sweep.q_scale.iter().enumerate() {
+                self.positive(&format!("sweep.q_scale[{i}]"), *v, "");
+            }
+        }
+        let mut labels: Vec<&str> = Vec::new();
+        for (i, e) in out.iter().enumerate() {
+            if !is_safe_name(&e.label) {
+                self.problem(
+                    &format!("estimators[{i}].label"),
+                    format!(
+                        "`{}` is not allowed: use lower-case letters, digits, `-`, `_`, `.`, `@`",
+                        e.label
+                    ),
+                );
+            }
+            if labels.contains(&e.label.as_str()) {
+                self.problem(
+                    &format!("estimators[{i}]"),
+                    format!(
+                        "`{}` appears twice: give one of them a distinct `label`",
+                        e.label
+                    ),
+                );
+            }
+            labels.push(&e.label);
+        }
+        out
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn events(
+        &mut self,
+        path: &str,
+        events: &[EventCfg],
+        f: &ExperimentFile,
+        plant: &PlantSpec,
+        dt: f64,
+        steps: u64,
+        sc: &mut Scenario,
+    ) {
+        let layout = plant.layout();
+        let duration = steps as f64 * dt;
+        let to_step = |t: f64| (t / dt - 1e-9).ceil().max(0.0) as u64;
+        let mut dropout_times: Vec<(f64, f64, String)> = Vec::new();
+        for (j, ev) in events.iter().enumerate() {
+            let ep = format!("{path}.events[{j}]");
+            match ev {
+                EventCfg::Kick(map) => {
+                    let p = format!("{ep}.kick");
+                    let mut t = None;
+                    let mut deltas = Vec::new();
+                    for (k, v) in map {
+                        let key = k.as_str().unwrap_or("?");
+                        let Some(x) = v.as_f64() else {
+                            self.problem(&format!("{p}.{key}"), "is not a number");
+                            continue;
+                        };
+                        if key == "t" {
+                            t = Some(x);
+                        } else if let Some(state) = key
+                            .strip_prefix("delta_")
+                            .and_then(|s| layout.state_index(s))
+                        {
+                            self.finite(&format!("{p}.{key}"), x);
+                            deltas.push((state, x));
+                        } else {
+                            self.problem(
+                                &format!("{p}.{key}"),
+                                format!(
+                                    "unknown field `{key}`: a kick has `t` and `delta_<state>` for states {}",
+                                    layout.state_names()
+                                ),
+                            );
+                        }
+                    }
+                    let Some(t) = t else {
+                        self.problem(&p, "missing field `t` (s)");
+                        continue;
+                    };
+                    if deltas.is_empty() {
+                        self.problem(
+                            &p,
+                            format!(
+                                "names no state: add `delta_<state>` for one of {}",
+                                layout.state_names()
+                            ),
+                        );
+                    }
+                    if !(t.is_finite() && t > 0.0 && t < duration) {
+                        self.problem(&format!("{p}.t"), format!("{t} s is outside the run: allowed 0 < t < duration_s = {duration} s"));
+                    } else {
+                        for (state, delta) in deltas {
+                            sc.kicks.push(Kick {
+                                step: to_step(t),
+                                state,
+                                delta,
+                            });
+                        }
+                    }
+                }
+                EventCfg::Dropout(d) => {
+                    self.dropout(&ep, d, duration, &mut dropout_times, sc, &to_step)
+                }
+                EventCfg::ModelMismatch(value) => {
+                    let p = format!("{ep}.model_mismatch");
+                    match plant {
+                        PlantSpec::Pendulum(pl) => {
+                            let m: pendulum::MismatchCfg = self.section(&p, Some(value));
+                            pl.mismatch(self, &p, &m, &mut sc.truth);
+                        }
+                        PlantSpec::CartPole(pl) => {
+                            let m: cart_pole::MismatchCfg = self.section(&p, Some(value));
+                            pl.mismatch(self, &p, &m, &mut sc.truth);
+                        }
+                    }
+                }
+                EventCfg::Initial(i) => {
+                    let p = format!("{ep}.initial");
+                    let base = sc.prior.clone();
+                    sc.prior = self.prior(&p, layout.n(), i, &base);
+                }
+                EventCfg::Sensor(c) => self.sensor(&format!("{ep}.sensor"), c, f, layout, sc),
+            }
+        }
+        sc.kicks.sort_by_key(|k| k.step);
+        sc.dropouts.sort();
+    }
+
+    fn dropout(
+        &mut self,
+        ep: &str,
+        d: &DropoutCfg,
+        duration: f64,
+        dropout_times: &mut Vec<(f64, f64, String)>,
+        sc: &mut Scenario,
+        to_step: &dyn Fn(f64) -> u64,
+    ) {
+        let p = format!("{ep}.dropout");
+        if !(d.start.is_finite()
+            && d.end.is_finite()
+            && 0.0 <= d.start
+            && d.start < d.end
+            && d.end <= duration)
+        {
+            self.problem(&p, format!("[{}, {}) s is not a window inside the run: allowed 0 ≤ start < end ≤ duration_s = {duration} s", d.start, d.end));
+        } else {
+            for (a, b, other) in dropout_times.iter() {
+                if d.start < *b && *a < d.end {
+                    self.problem(&p, format!("[{}, {}) s overlaps the dropout [{a}, {b}) s of {other}: merge them into one window", d.start, d.end));
+                }
+            }
+            dropout_times.push((d.start, d.end, ep.to_string()));
+            sc.dropouts.push((to_step(d.start), to_step(d.end)));
+        }
+    }
+
+    fn sensor(
+        &mut self,
+        p: &str,
+        c: &SensorCfg,
+        f: &ExperimentFile,
+        layout: &Layout,
+        sc: &mut Scenario,
+    ) {
+        let j = match &c.name {
+            None if layout.m() == 1 => 0,
+            None => {
+                self.problem(
+                    p,
+                    format!(
+                        "this plant has {} sensors: say which with `name` (one of {})",
+                        layout.m(),
+                        sensor_names(layout)
+                    ),
+                );
+                return;
+            }
+            Some(n) => match layout.sensors.iter().position(|s| s.name == n) {
+                Some(j) => j,
+                None => {
+                    self.problem(
+                        &format!("{p}.name"),
+                        format!("unknown sensor `{n}` (sensors: {})", sensor_names(layout)),
+                    );
+                    return;
+                }
+            },
+        };
+        let unit = format!(" {}", layout.sensors[j].unit);
+        let s = &mut sc.sensors[j];
+        if let Some(r) = c.rate_hz {
+            s.every = self.sensor_every(&format!("{p}.rate_hz"), f.rates.filter_hz, r);
+        }
+        let s = &mut sc.sensors[j];
+        let mut s2 = *s;
+        if let Some(v) = c.sigma {
+            self.positive(&format!("{p}.sigma"), v, &unit);
+            s2.sigma = v;
+        }
+        if let Some(v) = c.bias {
+            self.finite(&format!("{p}.bias"), v);
+            s2.bias = v;
+        }
+        if let Some(v) = c.outlier_prob {
+            if !(0.0..=1.0).contains(&v) {
+                self.problem(
+                    &format!("{p}.outlier_prob"),
+                    format!("{v} is not a probability: allowed 0 ≤ p ≤ 1"),
+                );
+            }
+            s2.outlier_prob = v;
+        }
+        if let Some(v) = c.outlier_sigma {
+            self.non_negative(&format!("{p}.outlier_sigma"), v, &unit);
+            s2.outlier_sigma = v;
+        }
+        if s2.outlier_prob > 0.0 && s2.outlier_sigma == 0.0 {
+            self.problem(
+                &format!("{p}.outlier_sigma"),
+                "is required (> 0) when outlier_prob > 0",
+            );
+        }
+        sc.sensors[j] = Sensor {
+            every: sc.sensors[j].every,
+            ..s2
+        };
+    }
+}
+
+fn labels(estimators: &[EstimatorSpec]) -> String {
+    estimators
+        .iter()
+        .map(|e| e.label.as_str())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn sensor_names(layout: &Layout) -> String {
+    layout
+        .sensors
+        .iter()
+        .map(|s| s.name)
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// `diag(s²)`, row-major.
+fn diagonal(s: &[f64]) -> Vec<f64> {
+    let n = s.len();
+    let mut m = vec![0.0; n * n];
+    for (i, v) in s.iter().enumerate() {
+        m[i * n + i] = v * v;
+    }
+    m
+}
+
+/// The plant's default prior: mean and standard deviations.
+fn default_prior(plant: &PlantSpec) -> (Vec<f64>, Vec<f64>) {
+    match plant {
+        PlantSpec::Pendulum(_) => (vec![0.1, 0.0], vec![0.1, 0.5]),
+        PlantSpec::CartPole(_) => (vec![0.0, 0.0, 0.05, 0.0], vec![0.01, 0.1, 0.05, 0.2]),
+    }
+}
+
+/// The nominal σ of each sensor, which the filters assume.
+pub(crate) fn sensor_sigmas(plant: &PlantSpec) -> Vec<f64> {
+    match plant {
+        PlantSpec::Pendulum(p) => vec![p.sigma_z],
+        PlantSpec::CartPole(p) => vec![p.sigma.0, p.sigma.1],
+    }
+}
+
+fn param_values(map: &serde_yaml::Mapping) -> Vec<(String, ParamValue)> {
+    map.iter()
+        .map(|(k, v)| {
+            let key = k.as_str().map_or_else(|| format!("{k:?}"), str::to_string);
+            let value = match v {
+                serde_yaml::Value::Number(n) => n
+                    .as_f64()
+                    .map_or_else(|| ParamValue::Other(format!("{n}")), ParamValue::Number),
+                serde_yaml::Value::String(s) => ParamValue::Text(s.clone()),
+                serde_yaml::Value::Bool(b) => ParamValue::Bool(*b),
+                other => ParamValue::Other(format!("{other:?}")),
+            };
+            (key, value)
+        })
+        .collect()
+}
+
+fn divisors_hint(filter_hz: f64) -> String {
+    let mut v = Vec::new();
+    for k in 1..=10u32 {
+        let r = filter_hz / f64::from(k);
+        if (r - r.round()).abs() < 1e-9 {
+            v.push(format!("{}", r));
+        }
+        if v.len() == 4 {
+            break;
+        }
+    }
+    v.join(", ")
+}

@@ -1,0 +1,141 @@
+//! The plants an experiment can name with `plant: { kind: … }`.
+//!
+//! A plant is one type that brings everything the runner needs and nothing the
+//! runner has to know about: the truth dynamics and integrator, the filters'
+//! model with its discretisation, the process and measurement noise, the
+//! sensors, the controller, the disturbances it supports, the failure rule and
+//! its state [`Layout`]. The runner is generic over [`Plant`]; tables and
+//! recordings read the layout.
+//!
+//! Adding a plant: a module here (its YAML section, checked values, and the
+//! [`Plant`] impl), one variant in [`PlantSpec`] and [`Truth`], one field in
+//! [`crate::Registry`], and its maths in `docs/plants/`.
+
+pub mod cart_pole;
+pub mod pendulum;
+
+use crate::config::Scenario;
+use crate::registry::Registry;
+use estlab_estimators::registry::{Entry, Registry as EstimatorRegistry};
+use estlab_model::{Dynamics, Layout, Model};
+use nalgebra::{SMatrix, SVector};
+
+pub use cart_pole::CartPolePlant;
+pub use pendulum::PendulumPlant;
+
+/// A plant as the runner drives it, with `N` states, `M` measurement components
+/// and `U` inputs.
+pub trait Plant<const N: usize, const M: usize, const U: usize>: Sync {
+    /// The filters' model.
+    type Model: Model<N, M, U> + Clone + 'static;
+    /// The truth's continuous dynamics.
+    type Truth: Dynamics<N, U>;
+    /// The layout.
+    fn layout(&self) -> &'static Layout;
+    /// The filters' model (their belief about the plant).
+    fn model(&self) -> Self::Model;
+    /// The truth of a scenario (its model mismatch applied).
+    fn truth(&self, scenario: &Scenario) -> Self::Truth;
+    /// RK4 substeps of the truth per filter step.
+    fn truth_substeps(&self) -> u32;
+    /// Process noise of the truth over one filter step, `Q_true`.
+    fn q_true(&self) -> SMatrix<f64, N, N>;
+    /// The measurement noise the filters assume, `R`.
+    fn r(&self) -> SMatrix<f64, M, M>;
+    /// The commanded input for an estimate.
+    fn control(&self, x_hat: &SVector<f64, N>) -> SVector<f64, U>;
+    /// The actuator limits `|u_i| ≤ limit_i`.
+    fn limits(&self) -> SVector<f64, U>;
+    /// Why the truth `x` ends the run, if it does (the plant fell).
+    fn failure(&self, x: &SVector<f64, N>) -> Option<String>;
+    /// This plant's estimators.
+    fn estimators(registry: &Registry) -> &EstimatorRegistry<Self::Model, N, M, U>;
+}
+
+/// The entry type a plant's estimators are stored as in a checked experiment.
+pub type PlantEntry<P, const N: usize, const M: usize, const U: usize> =
+    Entry<<P as Plant<N, M, U>>::Model, N, M, U>;
+
+/// The plant of an experiment.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlantSpec {
+    /// The inverted pendulum.
+    Pendulum(PendulumPlant),
+    /// The cart-pole.
+    CartPole(CartPolePlant),
+}
+
+/// The truth's parameters in one scenario (the filters keep the plant's).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Truth {
+    /// Pendulum parameters.
+    Pendulum(estlab_model::PendulumParams),
+    /// Cart-pole parameters.
+    CartPole(estlab_model::CartPoleParams),
+}
+
+/// Calls `$body` with `$p` bound to the concrete plant and `N`, `M`, `U` as
+/// consts, for code generic over [`Plant`].
+#[macro_export]
+macro_rules! with_plant {
+    ($spec:expr, $p:ident => $body:expr) => {
+        match $spec {
+            $crate::plants::PlantSpec::Pendulum($p) => $body,
+            $crate::plants::PlantSpec::CartPole($p) => $body,
+        }
+    };
+}
+
+impl PlantSpec {
+    /// The layout.
+    pub fn layout(&self) -> &'static Layout {
+        match self {
+            PlantSpec::Pendulum(p) => Plant::<2, 1, 1>::layout(p),
+            PlantSpec::CartPole(p) => Plant::<4, 2, 1>::layout(p),
+        }
+    }
+
+    /// The actuator limits.
+    pub fn limits(&self) -> Vec<f64> {
+        match self {
+            PlantSpec::Pendulum(p) => Plant::<2, 1, 1>::limits(p).as_slice().to_vec(),
+            PlantSpec::CartPole(p) => Plant::<4, 2, 1>::limits(p).as_slice().to_vec(),
+        }
+    }
+
+    /// Line strips (in metres, y up) that draw the plant at state `x`, for the
+    /// recordings.
+    pub fn sketch(&self, x: &[f64]) -> Vec<Vec<[f32; 2]>> {
+        match self {
+            PlantSpec::Pendulum(p) => p.sketch(x),
+            PlantSpec::CartPole(p) => p.sketch(x),
+        }
+    }
+
+    /// Whether a divergence reason says that the plant fell.
+    pub fn is_fall(reason: &str) -> bool {
+        reason.contains(" fell: ")
+    }
+
+    /// One line describing the plant and the filters' discretisation.
+    pub fn describe(&self) -> String {
+        match self {
+            PlantSpec::Pendulum(p) => p.describe(),
+            PlantSpec::CartPole(p) => p.describe(),
+        }
+    }
+}
+
+/// `Q` of white acceleration noise on independent (position, rate) pairs: a
+/// `white_accel_q(q_i, dt)` block on each pair, zero elsewhere.
+pub fn pairwise_q<const N: usize>(pairs: &[(usize, usize, f64)], dt: f64) -> SMatrix<f64, N, N> {
+    let mut q = SMatrix::<f64, N, N>::zeros();
+    for &(a, b, qi) in pairs {
+        let blk = estlab_model::white_accel_q(qi, dt);
+        q[(a, a)] = blk[(0, 0)];
+        q[(a, b)] = blk[(0, 1)];
+        q[(b, a)] = blk[(1, 0)];
+        q[(b, b)] = blk[(1, 1)];
+    }
+    q
+}
