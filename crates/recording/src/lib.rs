@@ -389,14 +389,11 @@ fn log_run(
             .map(|s| s.into_iter().map(|[x, y]| [x, -y]).collect())
             .collect()
     };
-    let state_at = |tr: &RunTrace, cols: &[Vec<f64>], i: usize| -> Vec<f64> {
-        let _ = tr;
-        cols.iter().map(|c| c[i]).collect()
-    };
-    let ground = vec![[-1.3f32, 0.3], [1.3f32, 0.3]];
+    let state_at =
+        |cols: &[Vec<f64>], i: usize| -> Vec<f64> { cols.iter().map(|c| c[i]).collect() };
     w.style(
         "plant/ground",
-        &rerun::LineStrips2D::new([ground])
+        &rerun::LineStrips2D::new(mirror(exp.plant.scenery()))
             .with_colors([rgba([120, 120, 120], 255)])
             .with_radii([0.01f32]),
     )?;
@@ -407,9 +404,9 @@ fn log_run(
             .with_radii([0.02f32]),
     )?;
     // One batch of strips per step.
-    let sketches = |tr: &RunTrace, cols: &[Vec<f64>], rows: &[usize]| -> Vec<Vec<Vec<[f32; 2]>>> {
+    let sketches = |cols: &[Vec<f64>], rows: &[usize]| -> Vec<Vec<Vec<[f32; 2]>>> {
         rows.iter()
-            .map(|&i| mirror(exp.plant.sketch(&state_at(tr, cols, i))))
+            .map(|&i| mirror(exp.plant.sketch(&state_at(cols, i))))
             .collect()
     };
     let send_sketch = |entity: &str, times: [TimeColumn; 2], batches: Vec<Vec<Vec<[f32; 2]>>>| {
@@ -428,7 +425,7 @@ fn log_run(
     send_sketch(
         "plant/truth",
         w.times(&steps, dt),
-        sketches(first, &first.truth, &all),
+        sketches(&first.truth, &all),
     )?;
     let (up, fo) = (layout.upright, layout.focus);
     let cov_index = |a: usize, b: usize| {
@@ -523,7 +520,7 @@ fn log_run(
                 .with_radii([0.012f32])
                 .with_labels([label.as_str()]),
         )?;
-        send_sketch(&plant, times.clone(), sketches(tr, &tr.estimate, &rows))?;
+        send_sketch(&plant, times.clone(), sketches(&tr.estimate, &rows))?;
         let phase = format!("phase/{label}");
         w.style(
             &phase,

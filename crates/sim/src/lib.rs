@@ -16,6 +16,7 @@ pub mod config;
 pub mod noise;
 pub mod output;
 pub mod plants;
+pub mod problems;
 pub mod registry;
 pub mod runner;
 pub mod style;

@@ -292,7 +292,7 @@ where
     let mut trace = RunTrace::with_capacity(exp.steps as usize, N, M, U);
     (trace.scenario, trace.estimator, trace.run, trace.seed) =
         (scenario, estimator, run, exp.run_seed(run));
-    let truth = plant.truth(sc);
+    let truth = plant.truth(&sc.truth);
     let layout = plant.layout();
     let diverge = |trace: &mut RunTrace, k: u64, reason: String| {
         trace.outcome = Outcome::Diverged {

@@ -13,11 +13,9 @@
 //! ([`crate::plants`]). Defaults are documented in `docs/`; a file states only
 //! what it changes.
 
-mod locate;
 mod validate;
 
-pub use locate::locate;
-pub(crate) use validate::Validator;
+pub use crate::problems::{Problem, locate};
 pub use validate::is_safe_name;
 
 use crate::plants::{PlantSpec, Truth};
@@ -476,19 +474,6 @@ impl Experiment {
 // Errors
 // ---------------------------------------------------------------------------
 
-/// One problem in an experiment file.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Problem {
-    /// 1-based line, where known.
-    pub line: Option<usize>,
-    /// 1-based column, where known.
-    pub column: Option<usize>,
-    /// Field path, e.g. `rates.sensor_hz` or `scenarios[0].events[1]`.
-    pub path: String,
-    /// What was found and what is allowed.
-    pub message: String,
-}
-
 /// Everything wrong with one experiment file.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub struct ConfigError {
@@ -550,7 +535,7 @@ pub fn load(path: &Path, registry: &Registry) -> Result<Experiment, ConfigError>
 /// Parses and validates experiment text; `name` names the experiment.
 pub fn parse(name: &str, text: &str, registry: &Registry) -> Result<Experiment, Vec<Problem>> {
     let file: ExperimentFile = serde_yaml::from_str(text).map_err(|e| vec![yaml_problem(&e)])?;
-    let mut v = Validator::new(text);
+    let mut v = crate::problems::Validator::new(text);
     let experiment = v.experiment(name, file, registry);
     if v.problems.is_empty() {
         Ok(experiment)

@@ -3,22 +3,16 @@
 
 use super::{
     DropoutCfg, EntryHandle, EstimatorSpec, EventCfg, Experiment, ExperimentFile, Kick, MAX_ROWS,
-    Prior, PriorCfg, Problem, Scenario, Sensor, SensorCfg, locate,
+    Prior, PriorCfg, Scenario, Sensor, SensorCfg,
 };
 use crate::plants::{CartPolePlant, PendulumPlant, PlantSpec, Truth, cart_pole, pendulum};
+use crate::problems::Validator;
 use crate::registry::Registry;
 use estlab_estimators::ParamValue;
 use estlab_estimators::registry::Registry as EstimatorRegistry;
 use estlab_model::{Layout, Model};
 use nalgebra::DMatrix;
-use serde::de::DeserializeOwned;
 use std::sync::Arc;
-
-/// Collects the problems of one file.
-pub(crate) struct Validator<'a> {
-    text: &'a str,
-    pub(crate) problems: Vec<Problem>,
-}
 
 /// Whether a name is safe to use as a file name component.
 pub fn is_safe_name(s: &str) -> bool {
@@ -36,96 +30,7 @@ pub fn is_safe_name(s: &str) -> bool {
         && !s.contains("..")
 }
 
-impl<'a> Validator<'a> {
-    pub(crate) fn new(text: &'a str) -> Self {
-        Self {
-            text,
-            problems: Vec::new(),
-        }
-    }
-
-    pub(crate) fn problem(&mut self, path: &str, message: impl Into<String>) {
-        let (line, column) =
-            locate(self.text, path).map_or((None, None), |(l, c)| (Some(l), Some(c)));
-        self.problems.push(Problem {
-            line,
-            column,
-            path: path.to_string(),
-            message: message.into(),
-        });
-    }
-
-    /// A positive finite number, or a problem.
-    pub(crate) fn positive(&mut self, path: &str, v: f64, unit: &str) -> bool {
-        if v.is_finite() && v > 0.0 {
-            true
-        } else {
-            self.problem(
-                path,
-                format!("{v}{unit} is not allowed: a positive finite number is required"),
-            );
-            false
-        }
-    }
-
-    pub(crate) fn non_negative(&mut self, path: &str, v: f64, unit: &str) -> bool {
-        if v.is_finite() && v >= 0.0 {
-            true
-        } else {
-            self.problem(
-                path,
-                format!("{v}{unit} is not allowed: a finite number ≥ 0 is required"),
-            );
-            false
-        }
-    }
-
-    pub(crate) fn finite(&mut self, path: &str, v: f64) -> bool {
-        if v.is_finite() {
-            true
-        } else {
-            self.problem(
-                path,
-                format!("{v} is not allowed: a finite number is required"),
-            );
-            false
-        }
-    }
-
-    /// A section read with the plant's own schema: its default when absent.
-    fn section<T: DeserializeOwned + Default>(
-        &mut self,
-        path: &str,
-        value: Option<&serde_yaml::Value>,
-    ) -> T {
-        let Some(value) = value else {
-            return T::default();
-        };
-        match serde_yaml::from_value::<T>(value.clone()) {
-            Ok(t) => t,
-            Err(e) => {
-                let msg = e.to_string().replace("expected one of", "allowed:");
-                // Point at the offending field where the message names it.
-                let field = msg
-                    .strip_prefix("unknown field `")
-                    .and_then(|r| r.split('`').next())
-                    .map(|f| format!("{path}.{f}"));
-                match field {
-                    Some(f) => {
-                        let at = if locate(self.text, &f).is_some() {
-                            f
-                        } else {
-                            path.to_string()
-                        };
-                        self.problem(&at, msg);
-                    }
-                    None => self.problem(path, msg),
-                }
-                T::default()
-            }
-        }
-    }
-
+impl Validator<'_> {
     /// Steps per sensor reading for a sensor rate, or a problem.
     fn sensor_every(&mut self, path: &str, filter_hz: f64, sensor_hz: f64) -> u64 {
         if !(self.positive(path, sensor_hz, " Hz") && filter_hz.is_finite() && filter_hz > 0.0) {

@@ -16,9 +16,7 @@
 //! iteration of [`estlab_model::dlqr`] at load time.
 
 use super::{Plant, Truth, pairwise_q};
-use crate::config::{Scenario, Validator};
-use crate::registry::Registry;
-use estlab_estimators::registry::Registry as EstimatorRegistry;
+use crate::problems::Validator;
 use estlab_model::layout::{InputDef, SensorDef, StateDef};
 use estlab_model::{CartPole, CartPoleParams, Discretisation, Discretised, Layout, Model, dlqr};
 use nalgebra::{SMatrix, SVector, Vector1};
@@ -364,8 +362,8 @@ impl Plant<4, 2, 1> for CartPolePlant {
         self.model_of()
     }
 
-    fn truth(&self, scenario: &Scenario) -> CartPole {
-        match scenario.truth {
+    fn truth(&self, truth: &Truth) -> CartPole {
+        match *truth {
             Truth::CartPole(p) => CartPole { params: p },
             Truth::Pendulum(_) => CartPole {
                 params: self.params,
@@ -402,9 +400,5 @@ impl Plant<4, 2, 1> for CartPolePlant {
     fn failure(&self, x: &SVector<f64, 4>) -> Option<String> {
         (x[2].abs() > std::f64::consts::FRAC_PI_2)
             .then(|| format!("pole fell: |θ| = {:.3} rad > π/2", x[2].abs()))
-    }
-
-    fn estimators(registry: &Registry) -> &EstimatorRegistry<CartPoleModel, 4, 2, 1> {
-        &registry.cart_pole
     }
 }

@@ -10,13 +10,14 @@
 //! Adding a plant: a module here (its YAML section, checked values, and the
 //! [`Plant`] impl), one variant in [`PlantSpec`] and [`Truth`], one field in
 //! [`crate::Registry`], and its maths in `docs/plants/`.
+//!
+//! Modules depend one way: `config` → `plants` → `problems`; `registry` →
+//! `plants`. A plant checks its own YAML sections with [`crate::problems`].
 
 pub mod cart_pole;
 pub mod pendulum;
 
-use crate::config::Scenario;
-use crate::registry::Registry;
-use estlab_estimators::registry::{Entry, Registry as EstimatorRegistry};
+use estlab_estimators::registry::Entry;
 use estlab_model::{Dynamics, Layout, Model};
 use nalgebra::{SMatrix, SVector};
 
@@ -35,7 +36,7 @@ pub trait Plant<const N: usize, const M: usize, const U: usize>: Sync {
     /// The filters' model (their belief about the plant).
     fn model(&self) -> Self::Model;
     /// The truth of a scenario (its model mismatch applied).
-    fn truth(&self, scenario: &Scenario) -> Self::Truth;
+    fn truth(&self, truth: &Truth) -> Self::Truth;
     /// RK4 substeps of the truth per filter step.
     fn truth_substeps(&self) -> u32;
     /// Process noise of the truth over one filter step, `Q_true`.
@@ -48,8 +49,6 @@ pub trait Plant<const N: usize, const M: usize, const U: usize>: Sync {
     fn limits(&self) -> SVector<f64, U>;
     /// Why the truth `x` ends the run, if it does (the plant fell).
     fn failure(&self, x: &SVector<f64, N>) -> Option<String>;
-    /// This plant's estimators.
-    fn estimators(registry: &Registry) -> &EstimatorRegistry<Self::Model, N, M, U>;
 }
 
 /// The entry type a plant's estimators are stored as in a checked experiment.
@@ -109,6 +108,19 @@ impl PlantSpec {
         match self {
             PlantSpec::Pendulum(p) => p.sketch(x),
             PlantSpec::CartPole(p) => p.sketch(x),
+        }
+    }
+
+    /// Static line strips (in metres, y up) drawn under the plant: the ground.
+    pub fn scenery(&self) -> Vec<Vec<[f32; 2]>> {
+        match self {
+            PlantSpec::Pendulum(p) => {
+                // Below the pivot by 0.3·L, wide enough for the rod to swing.
+                let l = p.params.length as f32;
+                vec![vec![[-1.3 * l, -0.3 * l], [1.3 * l, -0.3 * l]]]
+            }
+            // The track the cart's wheels run on (y = 0), ±1.5 m.
+            PlantSpec::CartPole(_) => vec![vec![[-1.5, 0.0], [1.5, 0.0]]],
         }
     }
 

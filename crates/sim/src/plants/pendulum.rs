@@ -12,9 +12,7 @@
 //! ```
 
 use super::{Plant, Truth};
-use crate::config::{Scenario, Validator};
-use crate::registry::Registry;
-use estlab_estimators::registry::Registry as EstimatorRegistry;
+use crate::problems::Validator;
 use estlab_model::layout::{InputDef, SensorDef, StateDef};
 use estlab_model::{Discretisation, Discretised, Layout, PendulumParams, white_accel_q};
 use nalgebra::{Matrix1, Matrix2, SVector, Vector1, Vector2};
@@ -298,8 +296,8 @@ impl Plant<2, 1, 1> for PendulumPlant {
         Discretised::new(self.params, self.dt, self.scheme, [0])
     }
 
-    fn truth(&self, scenario: &Scenario) -> PendulumParams {
-        match scenario.truth {
+    fn truth(&self, truth: &Truth) -> PendulumParams {
+        match *truth {
             Truth::Pendulum(p) => p,
             Truth::CartPole(_) => self.params,
         }
@@ -329,9 +327,5 @@ impl Plant<2, 1, 1> for PendulumPlant {
     fn failure(&self, x: &SVector<f64, 2>) -> Option<String> {
         (x[0].abs() > std::f64::consts::FRAC_PI_2)
             .then(|| format!("pendulum fell: |θ| = {:.3} rad > π/2", x[0].abs()))
-    }
-
-    fn estimators(registry: &Registry) -> &EstimatorRegistry<PendulumModel, 2, 1, 1> {
-        &registry.pendulum
     }
 }
