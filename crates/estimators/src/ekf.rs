@@ -153,6 +153,26 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     }
 }
 
+/// The EKF of a run: the context's model, noise and prior, the given Jacobian.
+fn boxed<Mdl, const N: usize, const M: usize, const U: usize>(
+    name: &'static str,
+    jacobian: JacobianSource,
+    ctx: &BuildContext<'_, Mdl, N, M, U>,
+) -> Result<Boxed<N, M, U>, EstimatorError>
+where
+    Mdl: Model<N, M, U> + Clone + 'static,
+{
+    Ok(Box::new(Ekf::new(
+        name,
+        ctx.model.clone(),
+        jacobian,
+        ctx.q,
+        ctx.r,
+        ctx.prior_mean,
+        ctx.prior_cov,
+    )?))
+}
+
 /// `ekf-analytic`: the EKF with the model's analytical Jacobian. No parameters.
 #[derive(Debug, Clone, Copy)]
 pub struct EkfAnalytic;
@@ -174,15 +194,7 @@ impl EstimatorDef for EkfAnalytic {
     where
         Mdl: Model<N, M, U> + Clone + 'static,
     {
-        Ok(Box::new(Ekf::new(
-            Self::NAME,
-            ctx.model.clone(),
-            JacobianSource::Analytic,
-            ctx.q,
-            ctx.r,
-            ctx.prior_mean,
-            ctx.prior_cov,
-        )?))
+        boxed(Self::NAME, JacobianSource::Analytic, ctx)
     }
 }
 
@@ -215,14 +227,6 @@ impl EstimatorDef for EkfFd {
     where
         Mdl: Model<N, M, U> + Clone + 'static,
     {
-        Ok(Box::new(Ekf::new(
-            Self::NAME,
-            ctx.model.clone(),
-            JacobianSource::FiniteDifference(*scheme),
-            ctx.q,
-            ctx.r,
-            ctx.prior_mean,
-            ctx.prior_cov,
-        )?))
+        boxed(Self::NAME, JacobianSource::FiniteDifference(*scheme), ctx)
     }
 }
