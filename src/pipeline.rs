@@ -3,16 +3,17 @@
 
 use crate::Failure;
 use anyhow::{Context as _, anyhow};
-use estlab_recording::{RecordPolicy, SummarySeries};
+use estlab_recording::{RecordPolicy, RecordingSink, SummarySeries};
 use estlab_sim::output::Staging;
-use estlab_sim::{Experiment, Registry, RunOutput, config, drive};
-use estlab_tables::collect::Collector;
-use estlab_tables::runs::RunsWriter;
+use estlab_sim::sink::{Accept, NoPrepare, Prepared, Sink, SinkError, drive_sinks};
+use estlab_sim::{Experiment, Registry, RunOutput, config};
+use estlab_tables::collect::{Collector, MetricsSink};
+use estlab_tables::runs::{RunsSink, RunsWriter};
 use estlab_tables::{plots, runs, summary};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 /// `estlab experiment`.
@@ -251,6 +252,22 @@ fn progress(total: u64, quiet: bool) -> ProgressBar {
     pb
 }
 
+/// The progress bar as a sink: one tick per run, in run order.
+struct ProgressSink(ProgressBar);
+
+impl Accept for ProgressSink {
+    fn accept(&mut self, _out: &RunOutput, _p: Prepared) -> Result<(), SinkError> {
+        self.0.inc(1);
+        Ok(())
+    }
+}
+
+impl Sink for ProgressSink {
+    fn parts(&mut self) -> (&dyn estlab_sim::sink::Prepare, &mut dyn Accept) {
+        (&NoPrepare, self)
+    }
+}
+
 /// Time spent per phase, for the closing report.
 #[derive(Debug, Default)]
 struct Timing {
@@ -296,58 +313,32 @@ pub fn experiment(args: &ExperimentArgs) -> Result<(), Failure> {
     let tmp = staging
         .stage(&runs_path)
         .map_err(|e| Failure::Run(anyhow!("{}: {e}", runs_path.display())))?;
-    let mut writer = RunsWriter::create(&tmp).map_err(|e| Failure::Run(e.into()))?;
-    let mut collector = Collector::new(&exp);
-    let pb = progress(range.end - range.start, args.quiet);
+    let writer = RunsWriter::create(&tmp).map_err(|e| Failure::Run(e.into()))?;
     let mut timing = Timing::default();
     let t0 = Instant::now();
-    let mut parquet = Duration::ZERO;
     let policy = RecordPolicy::from(args.record);
     if args.live {
         eprintln!("{}", estlab_recording::spawn_viewer());
     }
-    let record_nanos = AtomicU64::new(0);
-    let record_bytes = AtomicU64::new(0);
     let recordings = layout.reports.join("recordings");
-    let result = drive(
+    let live_run = args.live.then_some(range.start);
+    let mut recorder = RecordingSink::new(&exp, policy, recordings.clone(), &staging, live_run);
+    let mut parquet_sink = RunsSink::new(&exp, writer);
+    let mut metrics = MetricsSink::new(&exp);
+    let mut bar = ProgressSink(progress(range.end - range.start, args.quiet));
+    // Workers: the recording, the run's Parquet rows and its metrics; then, in
+    // run order: append, accumulate, count.
+    let result = drive_sinks(
         &exp,
         range.clone(),
         args.threads,
         &cancel,
-        |out: &RunOutput| {
-            // On the workers: the recording, the run's Parquet rows and its metrics.
-            if policy.records(out.run) {
-                let t = Instant::now();
-                for (s, sc) in exp.scenarios.iter().enumerate() {
-                    let path = recordings.join(estlab_recording::run_file_name(&sc.name, out.seed));
-                    let tmp = staging.stage(&path)?;
-                    estlab_recording::write_run(
-                        &exp,
-                        out,
-                        s,
-                        &tmp,
-                        args.live && out.run == range.start,
-                    )?;
-                    record_bytes.fetch_add(
-                        std::fs::metadata(&tmp).map(|m| m.len()).unwrap_or(0),
-                        Ordering::Relaxed,
-                    );
-                }
-                record_nanos.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
-            }
-            Ok((runs::frame(&exp, out)?, Collector::prepare(&exp, out)))
-        },
-        |out, (frame, rows)| {
-            // On the calling thread, in run order: append and accumulate.
-            let t = Instant::now();
-            writer.write_frame(frame)?;
-            parquet += t.elapsed();
-            collector.add_prepared(&out, rows);
-            pb.inc(1);
-            Ok(())
-        },
+        &mut [&mut recorder, &mut parquet_sink, &mut metrics, &mut bar],
     );
-    pb.finish_and_clear();
+    bar.0.finish_and_clear();
+    let (record_cpu, record_bytes) = recorder.cost();
+    let (writer, parquet) = parquet_sink.into_writer();
+    let collector = metrics.collector;
     match result {
         Ok(()) => {}
         Err(estlab_sim::runner::RunError::Cancelled) => {
@@ -398,7 +389,6 @@ pub fn experiment(args: &ExperimentArgs) -> Result<(), Failure> {
         .commit(&layout.data, &stale)
         .map_err(|e| Failure::Run(anyhow!("committing outputs: {e}")))?;
     if !args.quiet {
-        let record_cpu = Duration::from_nanos(record_nanos.load(Ordering::Relaxed));
         println!("{text}");
         println!(
             "{}: {} runs, {rows} rows in {:.2} s wall: simulation and recording {:.2} s (of which {:.2} s CPU writing {} recordings, {:.1} MB), Parquet {:.2} s, tables and plots {:.2} s, summary.rrd {:.2} s\n→ {}/summary.md, {}/runs.parquet, {}/",
@@ -417,7 +407,7 @@ pub fn experiment(args: &ExperimentArgs) -> Result<(), Failure> {
                         1
                     }
             },
-            record_bytes.load(Ordering::Relaxed) as f64 / 1e6,
+            record_bytes as f64 / 1e6,
             timing.parquet.as_secs_f64(),
             timing.tables.as_secs_f64(),
             summary_rrd.as_secs_f64(),

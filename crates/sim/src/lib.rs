@@ -19,6 +19,7 @@ pub mod plants;
 pub mod problems;
 pub mod registry;
 pub mod runner;
+pub mod sink;
 pub mod style;
 
 pub use config::{ConfigError, Experiment, Problem, Scenario, load, parse};

@@ -169,3 +169,55 @@ impl Collector {
             .collect()
     }
 }
+
+/// The metrics as a sink: each run's metrics on the workers
+/// ([`Collector::prepare`]), added in run order.
+pub struct MetricsSink<'a> {
+    rows: RowsOf<'a>,
+    /// What has been collected.
+    pub collector: Collector,
+}
+
+struct RowsOf<'a>(&'a Experiment);
+
+impl estlab_sim::sink::Prepare for RowsOf<'_> {
+    fn prepare(
+        &self,
+        out: &RunOutput,
+    ) -> Result<estlab_sim::sink::Prepared, estlab_sim::sink::SinkError> {
+        Ok(Box::new(Collector::prepare(self.0, out)))
+    }
+}
+
+impl estlab_sim::sink::Accept for Collector {
+    fn accept(
+        &mut self,
+        out: &RunOutput,
+        prepared: estlab_sim::sink::Prepared,
+    ) -> Result<(), estlab_sim::sink::SinkError> {
+        let rows = estlab_sim::sink::prepared::<Vec<MetricsRow>>(prepared, "metrics")?;
+        self.add_prepared(out, rows);
+        Ok(())
+    }
+}
+
+impl<'a> MetricsSink<'a> {
+    /// An empty collector for `exp`.
+    pub fn new(exp: &'a Experiment) -> Self {
+        Self {
+            rows: RowsOf(exp),
+            collector: Collector::new(exp),
+        }
+    }
+}
+
+impl estlab_sim::sink::Sink for MetricsSink<'_> {
+    fn parts(
+        &mut self,
+    ) -> (
+        &dyn estlab_sim::sink::Prepare,
+        &mut dyn estlab_sim::sink::Accept,
+    ) {
+        (&self.rows, &mut self.collector)
+    }
+}

@@ -463,3 +463,69 @@ fn decode(
     }
     Ok(())
 }
+
+/// `runs.parquet` as a sink: each run's frame built on the workers ([`frame`]),
+/// appended in run order.
+pub struct RunsSink<'a> {
+    frames: FramesOf<'a>,
+    writer: TimedWriter,
+}
+
+struct FramesOf<'a>(&'a Experiment);
+
+struct TimedWriter {
+    writer: RunsWriter,
+    elapsed: std::time::Duration,
+}
+
+impl estlab_sim::sink::Prepare for FramesOf<'_> {
+    fn prepare(
+        &self,
+        out: &RunOutput,
+    ) -> Result<estlab_sim::sink::Prepared, estlab_sim::sink::SinkError> {
+        Ok(Box::new(frame(self.0, out)?))
+    }
+}
+
+impl estlab_sim::sink::Accept for TimedWriter {
+    fn accept(
+        &mut self,
+        _out: &RunOutput,
+        prepared: estlab_sim::sink::Prepared,
+    ) -> Result<(), estlab_sim::sink::SinkError> {
+        let df = estlab_sim::sink::prepared::<DataFrame>(prepared, "runs.parquet")?;
+        let t = std::time::Instant::now();
+        self.writer.write_frame(df)?;
+        self.elapsed += t.elapsed();
+        Ok(())
+    }
+}
+
+impl<'a> RunsSink<'a> {
+    /// Streams the runs of `exp` into `writer`.
+    pub fn new(exp: &'a Experiment, writer: RunsWriter) -> Self {
+        Self {
+            frames: FramesOf(exp),
+            writer: TimedWriter {
+                writer,
+                elapsed: std::time::Duration::ZERO,
+            },
+        }
+    }
+
+    /// The writer, to finish the file, and the time spent appending.
+    pub fn into_writer(self) -> (RunsWriter, std::time::Duration) {
+        (self.writer.writer, self.writer.elapsed)
+    }
+}
+
+impl estlab_sim::sink::Sink for RunsSink<'_> {
+    fn parts(
+        &mut self,
+    ) -> (
+        &dyn estlab_sim::sink::Prepare,
+        &mut dyn estlab_sim::sink::Accept,
+    ) {
+        (&self.frames, &mut self.writer)
+    }
+}
