@@ -1,0 +1,254 @@
+//! The generated verdict: plain statements of the numbers.
+
+use super::markdown::{Num, num, pct};
+use super::{SummaryRow, Tables, metric_defs, paired_diff, windows};
+use crate::collect::Collector;
+use estlab_sim::Experiment;
+use std::fmt::Write as _;
+
+/// A per-window value (`[all, pre, post, rest]`) outside the disturbance: the
+/// pre and rest windows weighted by their lengths, or the whole run when the
+/// scenario has no disturbance.
+fn quiet(exp: &Experiment, s: usize, per_window: &[f64; 4]) -> f64 {
+    let w = windows(exp, s);
+    match (w.pre, w.rest) {
+        (Some(pre), Some(rest)) => {
+            let (a, b) = (pre.len() as f64, rest.len() as f64);
+            let (x, y) = (per_window[1], per_window[3]);
+            match (x.is_finite(), y.is_finite()) {
+                (true, true) => (x * a + y * b) / (a + b),
+                (true, false) => x,
+                (false, true) => y,
+                _ => f64::NAN,
+            }
+        }
+        _ => per_window[0],
+    }
+}
+
+/// Share of steps with ANEES in band outside the disturbance.
+fn quiet_share(exp: &Experiment, s: usize, r: &SummaryRow) -> f64 {
+    quiet(exp, s, &r.anees_in_band)
+}
+
+/// Time-averaged ANEES outside the disturbance.
+fn quiet_anees(exp: &Experiment, s: usize, r: &SummaryRow) -> f64 {
+    quiet(exp, s, &r.anees_windows)
+}
+
+/// The share of quiet steps in band above which a filter is called consistent.
+pub const CONSISTENT_SHARE: f64 = 0.9;
+
+/// The generated verdict: best estimator per metric, consistency, the cost of
+/// naive differencing, divergences. Plain statements of the numbers.
+pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
+    let mut out = String::new();
+    for (s, sc) in exp.scenarios.iter().enumerate() {
+        let rows: Vec<&SummaryRow> = t.summary.iter().filter(|r| r.scenario == sc.name).collect();
+        let _ = write!(out, "**{}**", sc.name);
+        if !sc.description.is_empty() {
+            let _ = write!(out, " ({})", sc.description.trim_end_matches('.'));
+        }
+        out.push_str(". ");
+        let layout = exp.layout();
+        let defs = metric_defs(exp);
+        let (fs, us) = (&layout.states[layout.focus], &layout.states[layout.upright]);
+        let focus_metric = format!("rmse_{}", fs.name);
+        for (metric, what) in [
+            (focus_metric.clone(), format!("{} error", fs.quantity)),
+            (
+                format!("rmse_{}", us.name),
+                format!("{} error", us.quantity),
+            ),
+        ] {
+            let metric = metric.as_str();
+            let mut ranked: Vec<&&SummaryRow> =
+                rows.iter().filter(|r| r.mean(metric).is_finite()).collect();
+            ranked.sort_by(|a, b| a.mean(metric).total_cmp(&b.mean(metric)));
+            let Some(best) = ranked.first() else { continue };
+            let unit = defs
+                .iter()
+                .find(|d| d.name == metric)
+                .map_or("", |d| d.unit.as_str());
+            let _ = write!(
+                out,
+                "Lowest {what}: `{}` (RMSE {} {unit})",
+                best.estimator,
+                num(best.mean(metric))
+            );
+            let idx = |label: &str| {
+                exp.estimators
+                    .iter()
+                    .position(|e| e.label == label)
+                    .unwrap_or(0)
+            };
+            let mut others = Vec::new();
+            for other in ranked.iter().skip(1) {
+                let (d, base) = paired_diff(
+                    exp,
+                    c,
+                    s,
+                    idx(&other.estimator),
+                    idx(&best.estimator),
+                    metric,
+                );
+                let verdict = if d.mean.abs() <= 1e-9 * base.abs() {
+                    "identical up to round-off".to_string()
+                } else if !d.half_width.is_finite() {
+                    String::new()
+                } else if d.lo() > 0.0 {
+                    format!("[{}, {}], beyond noise", num(d.lo()), num(d.hi()))
+                } else {
+                    format!("[{}, {}], within noise", num(d.lo()), num(d.hi()))
+                };
+                let rel = if base == 0.0 || d.mean.abs() <= 1e-9 * base.abs() {
+                    String::new()
+                } else {
+                    let r = 100.0 * d.mean / base;
+                    if r.abs() >= 1.0 {
+                        format!(" ({r:+.1} %)")
+                    } else {
+                        format!(" ({r:+.3} %)")
+                    }
+                };
+                others.push(format!(
+                    "`{}` {:+}{rel} {verdict}",
+                    other.estimator,
+                    Num(d.mean)
+                ));
+            }
+            if !others.is_empty() {
+                let _ = write!(out, "; paired differences: {}", others.join("; "));
+            }
+            let missing: Vec<String> = rows
+                .iter()
+                .filter(|r| !r.mean(metric).is_finite())
+                .map(|r| format!("`{}`", r.estimator))
+                .collect();
+            if !missing.is_empty() {
+                let _ = write!(out, " ({} completed no run)", missing.join(", "));
+            }
+            out.push_str(". ");
+        }
+        // Consistency.
+        // Consistency, judged outside the disturbance window, against each
+        // estimator's own band (its number of completed runs sets the band).
+        let same_n = rows.windows(2).all(|w| w[0].completed == w[1].completed);
+        let (mut ok, mut low, mut high, mut mixed, mut none) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for r in &rows {
+            if r.completed == 0 {
+                none.push(format!("`{}`", r.estimator));
+                continue;
+            }
+            let share = quiet_share(exp, s, r);
+            let quiet = quiet_anees(exp, s, r);
+            let band = if same_n {
+                String::new()
+            } else {
+                format!(
+                    ", band [{}, {}] for its {} completed runs",
+                    num(r.anees_band.0),
+                    num(r.anees_band.1),
+                    r.completed
+                )
+            };
+            let label = format!(
+                "`{}` (ANEES {}, {} of steps in band{band})",
+                r.estimator,
+                num(quiet),
+                pct(share)
+            );
+            if share >= CONSISTENT_SHARE {
+                ok.push(label);
+            } else if quiet < r.anees_band.0 {
+                low.push(label);
+            } else if quiet > r.anees_band.1 {
+                high.push(label);
+            } else {
+                mixed.push(label);
+            }
+        }
+        let window = if sc.disturbance_step().is_some() {
+            "outside the first second after the disturbance"
+        } else {
+            "over the run"
+        };
+        let band = match rows.iter().find(|r| r.completed > 0) {
+            Some(r) if same_n => format!(" [{}, {}]", num(r.anees_band.0), num(r.anees_band.1)),
+            _ => String::new(),
+        };
+        let _ = write!(
+            out,
+            "Consistency (ANEES in its 95 % band{band} on ≥ {:.0} % of steps {window}): ",
+            100.0 * CONSISTENT_SHARE
+        );
+        let mut parts = Vec::new();
+        for (name, v) in [
+            ("consistent", &ok),
+            ("conservative (ANEES below the band)", &low),
+            ("overconfident or biased (above it)", &high),
+            ("in the band on average but not step by step", &mixed),
+            ("no completed run to judge", &none),
+        ] {
+            if !v.is_empty() || name == "consistent" {
+                parts.push(format!(
+                    "{name}: {}",
+                    if v.is_empty() {
+                        "none".to_string()
+                    } else {
+                        v.join(", ")
+                    }
+                ));
+            }
+        }
+        let _ = write!(out, "{}. ", parts.join("; "));
+        // Naive differencing.
+        let fm = focus_metric.as_str();
+        let reference = exp.reference.map(|i| exp.estimators[i].label.as_str());
+        if let Some(naive) = reference.and_then(|l| rows.iter().find(|r| r.estimator == l)) {
+            let best = rows
+                .iter()
+                .filter(|r| r.estimator != naive.estimator && r.mean(fm).is_finite())
+                .min_by(|a, b| a.mean(fm).total_cmp(&b.mean(fm)));
+            if let Some(best) = best.filter(|_| naive.mean(fm).is_finite()) {
+                let ratio = naive.mean(fm) / best.mean(fm);
+                let who = if exp
+                    .estimators
+                    .iter()
+                    .any(|e| e.label == naive.estimator && e.name == "naive-diff")
+                {
+                    "Naive differencing".to_string()
+                } else {
+                    format!("`{}`", naive.estimator)
+                };
+                let _ = write!(
+                    out,
+                    "{who} costs {}× the {} error of `{}` ({} vs {} {}). ",
+                    num(ratio),
+                    fs.quantity,
+                    best.estimator,
+                    num(naive.mean(fm)),
+                    num(best.mean(fm)),
+                    fs.unit
+                );
+            }
+        }
+        let diverged: Vec<String> = rows
+            .iter()
+            .filter(|r| r.diverged > 0)
+            .map(|r| format!("`{}` {} of {}", r.estimator, r.diverged, r.runs))
+            .collect();
+        if diverged.is_empty() {
+            out.push_str("No run diverged.");
+        } else {
+            let _ = write!(
+                out,
+                "Diverged runs: {} (their metrics are left out of the means).",
+                diverged.join(", ")
+            );
+        }
+        out.push_str("\n\n");
+    }
+    out
+}
