@@ -1,0 +1,41 @@
+//! The layout a run recording opens on in the viewer.
+
+use estlab_sim::Experiment;
+use rerun::blueprint::{Blueprint, Horizontal, Spatial2DView, TimeSeriesView, Vertical};
+
+/// The layout every run recording opens on: the states, the input and NEES
+/// stacked on the left, the phase-space and plant views on the right.
+pub fn run_blueprint(exp: &Experiment) -> Blueprint {
+    let l = exp.layout();
+    let mut left: Vec<rerun::blueprint::ContainerLike> = l
+        .states
+        .iter()
+        .map(|s| {
+            TimeSeriesView::new(format!("{} ({}), ±2σ", s.symbol, s.unit))
+                .with_origin(format!("/{}", s.name))
+                .into()
+        })
+        .collect();
+    for i in &l.inputs {
+        left.push(
+            TimeSeriesView::new(format!("{} ({})", i.name, i.unit))
+                .with_origin(format!("/{}", i.name))
+                .into(),
+        );
+    }
+    left.push(TimeSeriesView::new("NEES").with_origin("/nees").into());
+    let (up, fo) = (&l.states[l.upright], &l.states[l.focus]);
+    Blueprint::new(Horizontal::new([
+        Vertical::new(left).into(),
+        Vertical::new([
+            Spatial2DView::new(format!(
+                "phase space ({} →, {} ↓) with 2σ ellipses",
+                up.symbol, fo.symbol
+            ))
+            .with_origin("/phase")
+            .into(),
+            Spatial2DView::new(l.plant).with_origin("/plant").into(),
+        ])
+        .into(),
+    ]))
+}

@@ -1,0 +1,318 @@
+//! The recording of one (scenario, seed) with all its estimators.
+
+use crate::stream::{Writer, close, open, steps_of};
+use crate::{
+    RecordingError, application_id, ellipse, fail, light, recording_id, rgba, run_blueprint,
+};
+use estlab_metrics::chi2;
+use estlab_sim::style::{TRUTH, estimator_color};
+use estlab_sim::{Experiment, Outcome, RunOutput, RunTrace};
+use rerun::{RecordingStream, TimeColumn};
+use std::path::Path;
+
+/// Writes the recording of one (scenario, seed) with all its estimators to `path`,
+/// and streams it to a viewer as well when `live`.
+pub fn write_run(
+    exp: &Experiment,
+    out: &RunOutput,
+    scenario: usize,
+    path: &Path,
+    live: bool,
+) -> Result<(), RecordingError> {
+    let sc = &exp.scenarios[scenario];
+    let rec = open(
+        path,
+        &application_id(exp),
+        &recording_id(exp, &sc.name, out.seed),
+        Some(run_blueprint(exp)),
+        live,
+    )?;
+    let result = log_run(&rec, path, exp, out, scenario);
+    let closed = close(rec, path, live);
+    result.and(closed)
+}
+
+fn log_run(
+    rec: &RecordingStream,
+    path: &Path,
+    exp: &Experiment,
+    out: &RunOutput,
+    scenario: usize,
+) -> Result<(), RecordingError> {
+    let w = Writer { rec, path };
+    let dt = exp.dt;
+    let traces: Vec<&RunTrace> = out
+        .traces
+        .iter()
+        .filter(|t| t.scenario == scenario)
+        .collect();
+    let Some(first) = traces.first() else {
+        return Ok(());
+    };
+    // Truth and measurements (the same z for every estimator; the truth differs
+    // per estimator in closed loop, so the truth shown is that of the first
+    // estimator's loop, and each estimator's own truth is in its phase view).
+    let layout = exp.layout();
+    let n0 = first.len();
+    let steps = steps_of(n0);
+    for (st, col) in layout.states.iter().zip(&first.truth) {
+        let path = format!("{}/truth", st.name);
+        w.lines_style(&path, &["truth".into()], vec![rgba(TRUTH, 255)], vec![1.5])?;
+        w.scalars(&path, &steps, dt, 1, col.clone())?;
+    }
+    for (sensor, col) in layout.sensors.iter().zip(&first.z) {
+        let z_steps: Vec<i64> = col
+            .iter()
+            .enumerate()
+            .filter(|(_, z)| z.is_some())
+            .map(|(k, _)| k as i64)
+            .collect();
+        let path = format!("{}/z", layout.states[sensor.state].name);
+        w.points_style(&path, "measurement z", rgba([90, 90, 90], 255), 3.0)?;
+        w.scalars(
+            &path,
+            &z_steps,
+            dt,
+            1,
+            col.iter().flatten().copied().collect(),
+        )?;
+    }
+    for (input, lim) in layout.inputs.iter().zip(exp.plant.limits()) {
+        let path = format!("{}/limit", input.name);
+        w.lines_style(
+            &path,
+            &["+limit".into(), "−limit".into()],
+            vec![rgba([120, 120, 120], 255); 2],
+            vec![1.0, 1.0],
+        )?;
+        w.scalars(
+            &path,
+            &steps,
+            dt,
+            2,
+            steps.iter().flat_map(|_| [lim, -lim]).collect(),
+        )?;
+    }
+    let bound = chi2::single_run_upper(layout.n()).unwrap_or(f64::NAN);
+    w.lines_style(
+        "nees/bound",
+        &[format!("χ²({}) 95 % bound", layout.n())],
+        vec![rgba([120, 120, 120], 255)],
+        vec![1.0],
+    )?;
+    w.scalars("nees/bound", &steps, dt, 1, vec![bound; n0])?;
+    // The 2D view's y axis points down: the plant's sketch (y up) is mirrored.
+    let mirror = |strips: Vec<Vec<[f32; 2]>>| -> Vec<Vec<[f32; 2]>> {
+        strips
+            .into_iter()
+            .map(|s| s.into_iter().map(|[x, y]| [x, -y]).collect())
+            .collect()
+    };
+    let state_at =
+        |cols: &[Vec<f64>], i: usize| -> Vec<f64> { cols.iter().map(|c| c[i]).collect() };
+    w.style(
+        "plant/ground",
+        &rerun::LineStrips2D::new(mirror(exp.plant.scenery()))
+            .with_colors([rgba([120, 120, 120], 255)])
+            .with_radii([0.01f32]),
+    )?;
+    w.style(
+        "plant/truth",
+        &rerun::LineStrips2D::update_fields()
+            .with_colors([rgba(TRUTH, 255)])
+            .with_radii([0.02f32]),
+    )?;
+    // One batch of strips per step.
+    let sketches = |cols: &[Vec<f64>], rows: &[usize]| -> Vec<Vec<Vec<[f32; 2]>>> {
+        rows.iter()
+            .map(|&i| mirror(exp.plant.sketch(&state_at(cols, i))))
+            .collect()
+    };
+    let send_sketch = |entity: &str, times: [TimeColumn; 2], batches: Vec<Vec<Vec<[f32; 2]>>>| {
+        let lens: Vec<usize> = batches.iter().map(Vec::len).collect();
+        let flat: Vec<Vec<[f32; 2]>> = batches.into_iter().flatten().collect();
+        rec.send_columns(
+            entity,
+            times,
+            rerun::LineStrips2D::new(flat)
+                .columns(lens)
+                .map_err(|e| fail(path, e))?,
+        )
+        .map_err(|e| fail(path, e))
+    };
+    let all: Vec<usize> = (0..n0).collect();
+    send_sketch(
+        "plant/truth",
+        w.times(&steps, dt),
+        sketches(&first.truth, &all),
+    )?;
+    let (up, fo) = (layout.upright, layout.focus);
+    let cov_index = |a: usize, b: usize| {
+        let (a, b) = (a.min(b), a.max(b));
+        layout
+            .cov_entries()
+            .iter()
+            .position(|&e| e == (a, b))
+            .unwrap_or(0)
+    };
+    for tr in &traces {
+        let e = tr.estimator;
+        let label = &exp.estimators[e].label;
+        let c = estimator_color(e);
+        // Rows with a defined estimate (a divergence row has none).
+        let rows: Vec<usize> = (0..tr.len()).filter(|&i| tr.has_estimate(i)).collect();
+        let st: Vec<i64> = rows.iter().map(|&i| i as i64).collect();
+        let band = |v: &[f64], p: &[f64]| {
+            rows.iter()
+                .flat_map(|&i| [v[i], v[i] - 2.0 * p[i].sqrt(), v[i] + 2.0 * p[i].sqrt()])
+                .collect::<Vec<f64>>()
+        };
+        let names = |q: &str| {
+            vec![
+                label.clone(),
+                format!("{label} {q} −2σ"),
+                format!("{label} {q} +2σ"),
+            ]
+        };
+        for (si, sdef) in layout.states.iter().enumerate() {
+            let entity = format!("{}/{label}", sdef.name);
+            w.lines_style(
+                &entity,
+                &names(sdef.symbol),
+                vec![rgba(c, 255), light(c), light(c)],
+                vec![2.0, 1.0, 1.0],
+            )?;
+            w.scalars(
+                &entity,
+                &st,
+                dt,
+                3,
+                band(&tr.estimate[si], &tr.cov[layout.variance_entry(si)]),
+            )?;
+        }
+        for (ui, input) in layout.inputs.iter().enumerate() {
+            let entity = format!("{}/{label}", input.name);
+            w.lines_style(
+                &entity,
+                &[format!("{label} commanded"), format!("{label} applied")],
+                vec![light(c), rgba(c, 255)],
+                vec![1.0, 2.0],
+            )?;
+            w.scalars(
+                &entity,
+                &st,
+                dt,
+                2,
+                rows.iter()
+                    .flat_map(|&i| [tr.u_cmd[ui][i], tr.u[ui][i]])
+                    .collect(),
+            )?;
+        }
+        w.lines_style(
+            &format!("nees/{label}"),
+            std::slice::from_ref(label),
+            vec![rgba(c, 255)],
+            vec![1.5],
+        )?;
+        w.scalars(
+            &format!("nees/{label}"),
+            &st,
+            dt,
+            1,
+            rows.iter().map(|&i| tr.nees[i]).collect(),
+        )?;
+        let nis_rows: Vec<usize> = (0..tr.len()).filter(|&i| tr.nis[i].is_some()).collect();
+        w.points_style(&format!("nis/{label}"), label, rgba(c, 255), 3.0)?;
+        w.scalars(
+            &format!("nis/{label}"),
+            &nis_rows.iter().map(|&i| i as i64).collect::<Vec<_>>(),
+            dt,
+            1,
+            nis_rows.iter().filter_map(|&i| tr.nis[i]).collect(),
+        )?;
+        let times = w.times(&st, dt);
+        let plant = format!("plant/{label}");
+        w.style(
+            &plant,
+            &rerun::LineStrips2D::update_fields()
+                .with_colors([rgba(c, 200)])
+                .with_radii([0.012f32])
+                .with_labels([label.as_str()]),
+        )?;
+        send_sketch(&plant, times.clone(), sketches(&tr.estimate, &rows))?;
+        let phase = format!("phase/{label}");
+        w.style(
+            &phase,
+            &rerun::Points2D::update_fields()
+                .with_colors([rgba(c, 255)])
+                .with_radii([0.01f32]),
+        )?;
+        let (xu, xf) = (&tr.estimate[up], &tr.estimate[fo]);
+        rec.send_columns(
+            phase,
+            times.clone(),
+            rerun::Points2D::new(rows.iter().map(|&i| [xu[i] as f32, xf[i] as f32]))
+                .columns_of_unit_batches()
+                .map_err(|e| fail(path, e))?,
+        )
+        .map_err(|e| fail(path, e))?;
+        let ell = format!("phase/{label}/ellipse");
+        w.style(
+            &ell,
+            &rerun::LineStrips2D::update_fields()
+                .with_colors([light(c)])
+                .with_radii([0.004f32]),
+        )?;
+        let (puu, puf, pff) = (
+            &tr.cov[cov_index(up, up)],
+            &tr.cov[cov_index(up, fo)],
+            &tr.cov[cov_index(fo, fo)],
+        );
+        rec.send_columns(
+            ell,
+            times.clone(),
+            rerun::LineStrips2D::new(
+                rows.iter()
+                    .map(|&i| ellipse(xu[i], xf[i], puu[i], puf[i], pff[i])),
+            )
+            .columns_of_unit_batches()
+            .map_err(|e| fail(path, e))?,
+        )
+        .map_err(|e| fail(path, e))?;
+        let truth = format!("phase/truth/{label}");
+        w.style(
+            &truth,
+            &rerun::Points2D::update_fields()
+                .with_colors([rgba(TRUTH, 255)])
+                .with_radii([0.012f32]),
+        )?;
+        rec.send_columns(
+            truth,
+            w.times(&steps_of(tr.len()), dt),
+            rerun::Points2D::new(
+                tr.truth[up]
+                    .iter()
+                    .zip(&tr.truth[fo])
+                    .map(|(a, b)| [*a as f32, *b as f32]),
+            )
+            .columns_of_unit_batches()
+            .map_err(|e| fail(path, e))?,
+        )
+        .map_err(|e| fail(path, e))?;
+        if let Outcome::Diverged { step, reason, .. } = &tr.outcome {
+            rec.set_time_sequence("step", *step as i64);
+            rec.set_duration_secs("sim_time", *step as f64 * dt);
+            rec.log(
+                "events",
+                &rerun::TextLog::new(format!(
+                    "{label} diverged at t = {:.2} s: {reason}",
+                    *step as f64 * dt
+                ))
+                .with_level(rerun::TextLogLevel::ERROR),
+            )
+            .map_err(|e| fail(path, e))?;
+            rec.reset_time();
+        }
+    }
+    Ok(())
+}

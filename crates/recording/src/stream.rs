@@ -1,0 +1,141 @@
+//! Opening and closing recording streams, and the column writers they use.
+
+use crate::{RecordingError, fail};
+use rerun::blueprint::Blueprint;
+use rerun::{RecordingStream, RecordingStreamBuilder, TimeColumn};
+use std::path::Path;
+
+pub(crate) fn open(
+    path: &Path,
+    app: &str,
+    id: &str,
+    blueprint: Option<Blueprint>,
+    live: bool,
+) -> Result<RecordingStream, RecordingError> {
+    let app = rerun::ApplicationId::try_new(app).map_err(|e| fail(path, e))?;
+    let mut b = RecordingStreamBuilder::new(app).recording_id(id.to_string());
+    if let Some(bp) = blueprint {
+        b = b.with_blueprint(bp);
+    }
+    let rec = if live {
+        let file = rerun::sink::FileSink::new(path).map_err(|e| fail(path, e))?;
+        let sinks: Vec<Box<dyn rerun::sink::LogSink>> =
+            vec![Box::new(file), Box::new(rerun::sink::GrpcSink::default())];
+        b.set_sinks(sinks).map_err(|e| fail(path, e))?
+    } else {
+        b.save(path).map_err(|e| fail(path, e))?
+    };
+    rec.set_log_time_enabled(false);
+    rec.set_log_tick_enabled(false);
+    Ok(rec)
+}
+
+/// Closes a stream: flush, then drop the last handle (which writes the footer).
+/// A live stream waits at most 10 s for the viewer, so a missing viewer never
+/// hangs the experiment; the file is complete either way.
+pub(crate) fn close(rec: RecordingStream, path: &Path, live: bool) -> Result<(), RecordingError> {
+    let r = if live {
+        let _ = rec.flush_with_timeout(std::time::Duration::from_secs(10));
+        Ok(())
+    } else {
+        rec.flush_blocking().map_err(|e| fail(path, e))
+    };
+    drop(rec);
+    r
+}
+
+/// Starts a Rerun viewer for `--live` if the `rerun` binary is on PATH (one that
+/// is already listening is reused). Returns what happened, for the user.
+pub fn spawn_viewer() -> String {
+    match rerun::spawn(&rerun::SpawnOptions::default()) {
+        Ok(_) => format!(
+            "streaming to the Rerun viewer at {}",
+            rerun::DEFAULT_CONNECT_URL
+        ),
+        Err(e) => format!(
+            "could not start a Rerun viewer ({e}); streaming to {} in case one is running (install one with `pip install rerun-sdk==0.36.3`)",
+            rerun::DEFAULT_CONNECT_URL
+        ),
+    }
+}
+
+pub(crate) struct Writer<'a> {
+    pub(crate) rec: &'a RecordingStream,
+    pub(crate) path: &'a Path,
+}
+
+impl Writer<'_> {
+    pub(crate) fn times(&self, steps: &[i64], dt: f64) -> [TimeColumn; 2] {
+        [
+            TimeColumn::new_sequence("step", steps.iter().copied()),
+            TimeColumn::new_duration_secs("sim_time", steps.iter().map(|k| *k as f64 * dt)),
+        ]
+    }
+
+    /// `values[row]` has the same width on every row; logged as multi-value scalars.
+    pub(crate) fn scalars(
+        &self,
+        entity: &str,
+        steps: &[i64],
+        dt: f64,
+        width: usize,
+        values: Vec<f64>,
+    ) -> Result<(), RecordingError> {
+        let cols = rerun::Scalars::new(values)
+            .columns(std::iter::repeat_n(width, steps.len()))
+            .map_err(|e| fail(self.path, e))?;
+        self.rec
+            .send_columns(entity, self.times(steps, dt), cols)
+            .map_err(|e| fail(self.path, e))
+    }
+
+    pub(crate) fn lines_style(
+        &self,
+        entity: &str,
+        names: &[String],
+        colors: Vec<rerun::Color>,
+        widths: Vec<f32>,
+    ) -> Result<(), RecordingError> {
+        self.rec
+            .log_static(
+                entity,
+                &rerun::SeriesLines::new()
+                    .with_names(names.iter().map(String::as_str))
+                    .with_colors(colors)
+                    .with_widths(widths),
+            )
+            .map_err(|e| fail(self.path, e))
+    }
+
+    pub(crate) fn style(
+        &self,
+        entity: &str,
+        archetype: &dyn rerun::AsComponents,
+    ) -> Result<(), RecordingError> {
+        self.rec
+            .log_static(entity, archetype)
+            .map_err(|e| fail(self.path, e))
+    }
+
+    pub(crate) fn points_style(
+        &self,
+        entity: &str,
+        name: &str,
+        color: rerun::Color,
+        size: f32,
+    ) -> Result<(), RecordingError> {
+        self.rec
+            .log_static(
+                entity,
+                &rerun::SeriesPoints::new()
+                    .with_names([name])
+                    .with_colors([color])
+                    .with_marker_sizes([size]),
+            )
+            .map_err(|e| fail(self.path, e))
+    }
+}
+
+pub(crate) fn steps_of(n: usize) -> Vec<i64> {
+    (0..n as i64).collect()
+}
