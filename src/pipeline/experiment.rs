@@ -1,0 +1,266 @@
+//! `estlab experiment`.
+
+use super::*;
+
+/// `estlab experiment`.
+#[derive(Debug, clap::Args)]
+pub struct ExperimentArgs {
+    /// Experiment name (experiments/<name>.yaml) or path to a YAML file.
+    pub experiment: String,
+    /// Override the number of Monte-Carlo runs.
+    #[arg(long)]
+    pub runs: Option<u64>,
+    /// Override the base seed (run i uses seed + i).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Run only shard I of N (e.g. 2/4); merge with `estlab aggregate`.
+    #[arg(long, value_parser = parse_shard)]
+    pub shard: Option<(u64, u64)>,
+    /// Worker threads (0: all cores). Results do not depend on it.
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Output root: data/<exp>/ and reports/<exp>/ go below it.
+    #[arg(long, default_value = ".")]
+    pub out: PathBuf,
+    /// Per-step Rerun recordings: every run, the first run of each scenario, or none.
+    #[arg(long, value_enum, default_value_t = Record::All)]
+    pub record: Record,
+    /// Also stream the first run of each scenario and the summary to a Rerun
+    /// viewer (started if `rerun` is on PATH).
+    #[arg(long)]
+    pub live: bool,
+    /// No progress bar, no tables on the terminal.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// `--record`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Record {
+    /// Every timestep of every run.
+    All,
+    /// One seed (the first run) per scenario.
+    First,
+    /// No per-run recordings (summary.rrd is still written).
+    None,
+}
+
+impl From<Record> for RecordPolicy {
+    fn from(r: Record) -> Self {
+        match r {
+            Record::All => RecordPolicy::All,
+            Record::First => RecordPolicy::First,
+            Record::None => RecordPolicy::None,
+        }
+    }
+}
+
+fn parse_shard(s: &str) -> Result<(u64, u64), String> {
+    let (i, n) = s
+        .split_once('/')
+        .ok_or_else(|| format!("`{s}` is not I/N (e.g. 1/4)"))?;
+    let i: u64 = i
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{i}` is not a whole number"))?;
+    let n: u64 = n
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{n}` is not a whole number"))?;
+    if n == 0 || i == 0 || i > n {
+        return Err(format!("shard {i}/{n}: need 1 ≤ I ≤ N"));
+    }
+    Ok((i, n))
+}
+
+fn progress(total: u64, quiet: bool) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new(total);
+    pb.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} runs, {elapsed} (eta {eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    pb.set_prefix("running");
+    pb
+}
+
+/// The progress bar as a sink: one tick per run, in run order.
+struct ProgressSink(ProgressBar);
+
+impl Accept for ProgressSink {
+    fn accept(&mut self, _out: &RunOutput, _p: Prepared) -> Result<(), SinkError> {
+        self.0.inc(1);
+        Ok(())
+    }
+}
+
+impl Sink for ProgressSink {
+    fn parts(&mut self) -> (&dyn estlab_sim::sink::Prepare, &mut dyn Accept) {
+        (&NoPrepare, self)
+    }
+}
+
+/// Time spent per phase, for the closing report.
+#[derive(Debug, Default)]
+struct Timing {
+    simulate_and_record: Duration,
+    parquet: Duration,
+    tables: Duration,
+}
+
+/// `estlab experiment`.
+pub fn experiment(args: &ExperimentArgs) -> Result<(), Failure> {
+    let started = Instant::now();
+    let mut exp = load(&args.experiment)?;
+    if let Some(r) = args.runs {
+        if r == 0 {
+            return Err(Failure::BadInput(anyhow!(
+                "--runs 0: at least one run is required"
+            )));
+        }
+        exp.runs = r;
+    }
+    if let Some(s) = args.seed {
+        exp.seed = s;
+    }
+    if exp.rows() > config::MAX_ROWS {
+        return Err(Failure::BadInput(anyhow!(
+            "--runs {}: {} rows exceeds the limit of {} rows; use fewer runs or --shard",
+            exp.runs,
+            exp.rows(),
+            config::MAX_ROWS
+        )));
+    }
+    let layout = Layout::new(&args.out, &exp);
+    let cancel = install_interrupt();
+    let (range, shard) = match args.shard {
+        None => (0..exp.runs, None),
+        Some((i, n)) => ((i - 1) * exp.runs / n..i * exp.runs / n, Some((i, n))),
+    };
+    let staging = Staging::new();
+    let runs_path = match shard {
+        None => layout.data.join("runs.parquet"),
+        Some((i, n)) => layout.shard_dir(i, n).join("runs.parquet"),
+    };
+    let tmp = staging
+        .stage(&runs_path)
+        .map_err(|e| Failure::Run(anyhow!("{}: {e}", runs_path.display())))?;
+    let writer = RunsWriter::create(&tmp).map_err(|e| Failure::Run(e.into()))?;
+    let mut timing = Timing::default();
+    let t0 = Instant::now();
+    let policy = RecordPolicy::from(args.record);
+    if args.live {
+        eprintln!("{}", estlab_recording::spawn_viewer());
+    }
+    let recordings = layout.reports.join("recordings");
+    let live_run = args.live.then_some(range.start);
+    let mut recorder = RecordingSink::new(&exp, policy, recordings.clone(), &staging, live_run);
+    let mut parquet_sink = RunsSink::new(&exp, writer);
+    let mut metrics = MetricsSink::new(&exp);
+    let mut bar = ProgressSink(progress(range.end - range.start, args.quiet));
+    // Workers: the recording, the run's Parquet rows and its metrics; then, in
+    // run order: append, accumulate, count.
+    let result = drive_sinks(
+        &exp,
+        range.clone(),
+        args.threads,
+        &cancel,
+        &mut [&mut recorder, &mut parquet_sink, &mut metrics, &mut bar],
+    );
+    bar.0.finish_and_clear();
+    let (record_cpu, record_bytes) = recorder.cost();
+    let (writer, parquet) = parquet_sink.into_writer();
+    let collector = metrics.collector;
+    match result {
+        Ok(()) => {}
+        Err(estlab_sim::runner::RunError::Cancelled) => {
+            return Err(Failure::Interrupted(format!(
+                "nothing was written; the previous outputs in {} and {} are untouched",
+                layout.data.display(),
+                layout.reports.display()
+            )));
+        }
+        Err(e) => return Err(Failure::Run(anyhow!("{e}"))),
+    }
+    timing.simulate_and_record = t0.elapsed().saturating_sub(parquet);
+    let t = Instant::now();
+    let rows = writer.finish(&exp).map_err(|e| Failure::Run(e.into()))?;
+    timing.parquet = parquet + t.elapsed();
+    if let Some((i, n)) = shard {
+        staging
+            .commit(&layout.data, &[])
+            .map_err(|e| Failure::Run(anyhow!("committing outputs: {e}")))?;
+        if !args.quiet {
+            println!(
+                "shard {i}/{n}: runs {}..{} → {} ({rows} rows); merge with `estlab aggregate {}`",
+                range.start,
+                range.end,
+                runs_path.display(),
+                args.experiment
+            );
+        }
+        return Ok(());
+    }
+    let t = Instant::now();
+    let command = reproduce_command(args, &exp);
+    let (text, tables) =
+        write_tables(&exp, &collector, &layout, &staging, &command).map_err(Failure::Run)?;
+    timing.tables = t.elapsed();
+    let t = Instant::now();
+    write_summary_recording(&exp, &collector, &layout, &staging, &tables, args.live)
+        .map_err(Failure::Run)?;
+    let summary_rrd = t.elapsed();
+    if cancel.load(Ordering::SeqCst) {
+        return Err(Failure::Interrupted(format!(
+            "nothing was written; the previous outputs in {} are untouched",
+            layout.data.display()
+        )));
+    }
+    let stale = stale_outputs(&layout);
+    staging
+        .commit(&layout.data, &stale)
+        .map_err(|e| Failure::Run(anyhow!("committing outputs: {e}")))?;
+    if !args.quiet {
+        println!("{text}");
+        println!(
+            "{}: {} runs, {rows} rows in {:.2} s wall: simulation and recording {:.2} s (of which {:.2} s CPU writing {} recordings, {:.1} MB), Parquet {:.2} s, tables and plots {:.2} s, summary.rrd {:.2} s\n→ {}/summary.md, {}/runs.parquet, {}/",
+            exp.name,
+            exp.runs,
+            started.elapsed().as_secs_f64(),
+            timing.simulate_and_record.as_secs_f64(),
+            record_cpu.as_secs_f64(),
+            if policy == RecordPolicy::None {
+                0
+            } else {
+                exp.scenarios.len() as u64
+                    * if policy == RecordPolicy::All {
+                        exp.runs
+                    } else {
+                        1
+                    }
+            },
+            record_bytes as f64 / 1e6,
+            timing.parquet.as_secs_f64(),
+            timing.tables.as_secs_f64(),
+            summary_rrd.as_secs_f64(),
+            layout.reports.display(),
+            layout.data.display(),
+            recordings.display()
+        );
+    }
+    Ok(())
+}
+
+fn reproduce_command(args: &ExperimentArgs, exp: &Experiment) -> String {
+    let mut c = format!("cargo run --release -- experiment {}", args.experiment);
+    if args.runs.is_some() {
+        c += &format!(" --runs {}", exp.runs);
+    }
+    if args.seed.is_some() {
+        c += &format!(" --seed {}", exp.seed);
+    }
+    c
+}

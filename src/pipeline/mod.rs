@@ -1,0 +1,216 @@
+//! The commands: `experiment` (load → drive the sinks → tables and reports →
+//! commit all files at once), `aggregate` (merge shards), `list` and `validate`,
+//! and what they share (where files go, loading, the tables and the summary
+//! recording).
+
+mod aggregate;
+mod catalog;
+mod experiment;
+
+pub use aggregate::{AggregateArgs, aggregate};
+pub use catalog::{list, validate};
+pub use experiment::{ExperimentArgs, experiment};
+
+use crate::Failure;
+use anyhow::{Context as _, anyhow};
+use estlab_recording::{RecordPolicy, RecordingSink, SummarySeries};
+use estlab_sim::output::Staging;
+use estlab_sim::sink::{Accept, NoPrepare, Prepared, Sink, SinkError, drive_sinks};
+use estlab_sim::{Experiment, Registry, RunOutput, config};
+use estlab_tables::collect::{Collector, MetricsSink};
+use estlab_tables::runs::{RunsSink, RunsWriter};
+use estlab_tables::{plots, runs, summary};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Where an experiment's files go.
+pub struct Layout {
+    /// data/<exp>
+    pub data: PathBuf,
+    /// reports/<exp>
+    pub reports: PathBuf,
+}
+
+impl Layout {
+    fn new(out: &Path, exp: &Experiment) -> Self {
+        Self {
+            data: out.join("data").join(&exp.name),
+            reports: out.join("reports").join(&exp.name),
+        }
+    }
+    fn shard_dir(&self, i: u64, n: u64) -> PathBuf {
+        self.data.join("shards").join(format!("{i}-of-{n}"))
+    }
+}
+
+/// Finds `experiments/<name>.yaml`, or takes `name` as a path.
+fn resolve(name: &str) -> Result<PathBuf, Failure> {
+    let as_path = PathBuf::from(name);
+    if as_path
+        .extension()
+        .is_some_and(|e| e == "yaml" || e == "yml")
+        || name.contains('/')
+    {
+        if as_path.is_file() {
+            return Ok(as_path);
+        }
+        return Err(Failure::BadInput(anyhow!(
+            "{name}: no such experiment file"
+        )));
+    }
+    let candidate = Path::new("experiments").join(format!("{name}.yaml"));
+    if candidate.is_file() {
+        return Ok(candidate);
+    }
+    let known = experiment_files(Path::new("experiments"))
+        .iter()
+        .filter_map(|p| p.file_stem().map(|s| s.to_string_lossy().into_owned()))
+        .collect::<Vec<_>>();
+    Err(Failure::BadInput(anyhow!(
+        "no experiment `{name}`: {} does not exist (known: {}); pass a path to run a file elsewhere",
+        candidate.display(),
+        if known.is_empty() {
+            "none — run from the repository root".to_string()
+        } else {
+            known.join(", ")
+        }
+    )))
+}
+
+fn experiment_files(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|e| e == "yaml"))
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+fn load(name: &str) -> Result<Experiment, Failure> {
+    let path = resolve(name)?;
+    config::load(&path, &Registry::builtin()).map_err(|e| Failure::BadInput(anyhow!("{e}")))
+}
+
+fn install_interrupt() -> Arc<AtomicBool> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let f = flag.clone();
+    // A handler may already be installed (a second pipeline in one process); the
+    // first one's flag then serves.
+    let _ = ctrlc::set_handler(move || f.store(true, Ordering::SeqCst));
+    flag
+}
+
+/// Files of an earlier full run that this one replaces (plots and recordings of
+/// scenarios or seeds that no longer exist); named outputs are replaced by rename.
+fn stale_outputs(layout: &Layout) -> Vec<PathBuf> {
+    let list = |dir: &Path, ext: &str| -> Vec<PathBuf> {
+        std::fs::read_dir(dir)
+            .map(|rd| {
+                rd.filter_map(|e| e.ok().map(|e| e.path()))
+                    .filter(|p| p.extension().is_some_and(|e| e == ext))
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    let mut v = list(&layout.reports, "svg");
+    v.extend(list(&layout.reports.join("recordings"), "rrd"));
+    v
+}
+
+/// `reports/<exp>/summary.rrd`.
+fn write_summary_recording(
+    exp: &Experiment,
+    c: &Collector,
+    layout: &Layout,
+    staging: &Staging,
+    tables: &summary::Tables,
+    live: bool,
+) -> anyhow::Result<()> {
+    let mut per_scenario = Vec::new();
+    for (s, sc) in exp.scenarios.iter().enumerate() {
+        let mut series = Vec::new();
+        let mut runs = 0;
+        for e in 0..exp.estimators.len() {
+            let cons = c.consistency(s, e);
+            runs = runs.max(cons.runs);
+            let row = tables
+                .summary
+                .iter()
+                .find(|r| r.scenario == sc.name && r.estimator == exp.estimators[e].label);
+            let layout = exp.layout();
+            let (fo, up) = (&layout.states[layout.focus], &layout.states[layout.upright]);
+            let mut per_state = c.rmse_per_step(s, e);
+            series.push(SummarySeries {
+                estimator: e,
+                anees: cons.anees,
+                anis: cons.anis,
+                rmse_omega: per_state.swap_remove(layout.focus),
+                rmse_omega_mean: row.map_or(f64::NAN, |r| r.mean(&format!("rmse_{}", fo.name))),
+                rmse_theta_mean: row.map_or(f64::NAN, |r| r.mean(&format!("rmse_{}", up.name))),
+            });
+        }
+        per_scenario.push((sc.name.clone(), runs, series));
+    }
+    let path = layout.reports.join("summary.rrd");
+    let tmp = staging
+        .stage(&path)
+        .with_context(|| format!("staging {}", path.display()))?;
+    estlab_recording::write_summary(exp, &per_scenario, &tmp, live)?;
+    Ok(())
+}
+
+/// Writes metrics, consistency, summary, paired tables and plots into staging;
+/// returns the text to print and the tables (for the summary recording).
+fn write_tables(
+    exp: &Experiment,
+    c: &Collector,
+    layout: &Layout,
+    staging: &Staging,
+    command: &str,
+) -> anyhow::Result<(String, summary::Tables)> {
+    let stage = |p: PathBuf| {
+        staging
+            .stage(&p)
+            .with_context(|| format!("staging {}", p.display()))
+    };
+    let tables = summary::tables(exp, c);
+    summary::write_parquet(
+        &mut summary::metrics_frame(exp, c)?,
+        &stage(layout.data.join("metrics.parquet"))?,
+    )?;
+    summary::write_parquet(
+        &mut summary::consistency_frame(exp, c)?,
+        &stage(layout.data.join("consistency.parquet"))?,
+    )?;
+    summary::write_csv(
+        &mut summary::summary_frame(exp, &tables)?,
+        &stage(layout.reports.join("summary.csv"))?,
+    )?;
+    summary::write_csv(
+        &mut summary::paired_frame(&tables)?,
+        &stage(layout.reports.join("paired.csv"))?,
+    )?;
+    let plots = plots::draw_all(exp, c, &tables, |name| {
+        let p = layout.reports.join(name);
+        staging
+            .stage(&p)
+            .map_err(|source| estlab_tables::TableError::Io {
+                context: format!("staging {}", p.display()),
+                source,
+            })
+    })?;
+    let md = summary::summary_markdown(exp, c, &tables, command, &plots);
+    std::fs::write(stage(layout.reports.join("summary.md"))?, &md).context("writing summary.md")?;
+    let text = format!(
+        "## Verdict\n\n{}{}",
+        summary::verdict(exp, c, &tables),
+        summary::markdown_tables(exp, &tables)
+    );
+    Ok((text, tables))
+}
