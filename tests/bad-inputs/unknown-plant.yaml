@@ -1,0 +1,5 @@
+# expect: unknown-plant.yaml:3:10: plant.kind: unknown plant `segway` (known: pendulum, cart-pole)
+description: a plant estlab does not have
+plant: { kind: segway }
+scenarios:
+  - name: a
