@@ -93,10 +93,11 @@ impl ConsistencyAcc {
             anis,
             nees_band: monte_carlo_band(self.runs, self.nees_dof),
             nis_band: monte_carlo_band(self.runs, common),
+            // Steps without readings carry the common band (they have no ANIS).
             nis_bands: self
                 .nis_dof
                 .iter()
-                .map(|&d| monte_carlo_band(self.runs, d.max(1)))
+                .map(|&d| monte_carlo_band(self.runs, if d == 0 { common } else { d }))
                 .collect(),
         }
     }
@@ -215,5 +216,29 @@ mod tests {
         // NIS band χ²(2)/2 = [0.0253, 3.689]: both update steps inside.
         assert_eq!(c.anis_in_band(0..4), 1.0);
         assert!(c.anis_in_band(1..2).is_nan(), "no update step in range");
+    }
+
+    #[test]
+    fn nis_bands_follow_the_readings_of_each_step() {
+        // Two sensors: both read at step 0, one at step 2, none at steps 1 and 3.
+        let mut acc = ConsistencyAcc::with_dof(4, 4, vec![2, 0, 1, 0]);
+        for _ in 0..100 {
+            assert!(acc.add(&[4.0; 4], &[Some(2.0), None, Some(1.0), None]));
+        }
+        let c = acc.finish();
+        let (two, one) = (
+            monte_carlo_band(100, 2).unwrap(),
+            monte_carlo_band(100, 1).unwrap(),
+        );
+        assert_eq!(c.nees_band, monte_carlo_band(100, 4));
+        assert_eq!(c.nis_bands[0], Some(two));
+        assert_eq!(c.nis_bands[2], Some(one));
+        // Ties between 2 and 1 readings: the common band is one of them, and the
+        // steps without readings carry it.
+        assert_eq!(c.nis_bands[1], c.nis_band);
+        // ANIS 2 is inside the χ²(200)/100 band, ANIS 1 inside χ²(100)/100: both
+        // update steps in band, each judged against its own band.
+        assert_eq!(c.anis_in_band(0..4), 1.0);
+        assert!(!one.contains(2.0), "the test must tell the bands apart");
     }
 }
