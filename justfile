@@ -38,14 +38,15 @@ view NAME:
     fi
     rerun "${files[@]}"
 
-# Render a screenshot of the first kick recording into reports/screenshots/
-screenshot:
+# Render a screenshot of an experiment's first recording into reports/screenshots/NAME.png
+screenshot NAME="kick" SCENARIO="kick":
     #!/usr/bin/env bash
     set -euo pipefail
     command -v rerun >/dev/null || { echo "needs the viewer: pip install rerun-sdk==0.36.3"; exit 1; }
-    test -f reports/kick/recordings/kick_seed2026.rrd || cargo run --release -- experiment kick --quiet
+    rrd=reports/{{NAME}}/recordings/{{SCENARIO}}_seed2026.rrd
+    test -f "$rrd" || cargo run --release -- experiment {{NAME}} --quiet --record first
     mkdir -p reports/screenshots
-    rerun --headless --window-size 1400x900 --screenshot-to reports/screenshots/kick.png reports/kick/recordings/kick_seed2026.rrd
+    rerun --headless --window-size 1400x900 --screenshot-to reports/screenshots/{{NAME}}.png "$rrd"
 
 # Check that `cargo run` and `cargo test` (release) share every artifact
 check-features:
