@@ -142,16 +142,10 @@ impl Validator<'_> {
                     "plant.kind",
                     format!("unknown plant `{other}` (known: pendulum, cart-pole)"),
                 );
-                let d = |v: &mut Self| {
-                    PendulumPlant::check(
-                        v,
-                        &Default::default(),
-                        &Default::default(),
-                        &Default::default(),
-                        dt,
-                    )
-                };
-                PlantSpec::Pendulum(d(self))
+                // Go on with the default pendulum so that the rest of the file
+                // is still checked and every problem reported at once.
+                let (p, n, c) = Default::default();
+                PlantSpec::Pendulum(PendulumPlant::check(self, &p, &n, &c, dt))
             }
         }
     }
@@ -599,12 +593,10 @@ impl Validator<'_> {
             },
         };
         let unit = format!(" {}", layout.sensors[j].unit);
-        let s = &mut sc.sensors[j];
+        let mut s2 = sc.sensors[j];
         if let Some(r) = c.rate_hz {
-            s.every = self.sensor_every(&format!("{p}.rate_hz"), f.rates.filter_hz, r);
+            s2.every = self.sensor_every(&format!("{p}.rate_hz"), f.rates.filter_hz, r);
         }
-        let s = &mut sc.sensors[j];
-        let mut s2 = *s;
         if let Some(v) = c.sigma {
             self.positive(&format!("{p}.sigma"), v, &unit);
             s2.sigma = v;
@@ -632,10 +624,7 @@ impl Validator<'_> {
                 "is required (> 0) when outlier_prob > 0",
             );
         }
-        sc.sensors[j] = Sensor {
-            every: sc.sensors[j].every,
-            ..s2
-        };
+        sc.sensors[j] = s2;
     }
 }
 
