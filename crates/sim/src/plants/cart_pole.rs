@@ -215,14 +215,12 @@ impl CartPolePlant {
             v.positive("plant.pole_mass", plant.pole_mass, " kg"),
             v.positive("plant.half_length", plant.half_length, " m"),
         ];
-        if plant.substeps == 0 {
-            v.problem(
-                "plant.substeps",
-                "0 is not allowed: at least 1 RK4 substep is required",
-            );
-        }
-        let scheme =
-            super::pendulum::scheme(v, "plant", &plant.filter_model, plant.filter_substeps);
+        let scheme = super::integration(
+            v,
+            plant.substeps,
+            &plant.filter_model,
+            plant.filter_substeps,
+        );
         v.non_negative("noise.q_pos", noise.q_pos, " m²/s³");
         v.non_negative("noise.q_theta", noise.q_theta, " rad²/s³");
         v.positive("noise.sigma_pos", noise.sigma_pos, " m");

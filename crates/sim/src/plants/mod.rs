@@ -18,7 +18,7 @@ pub mod cart_pole;
 pub mod pendulum;
 
 use estlab_estimators::registry::Entry;
-use estlab_model::{Dynamics, Layout, Model};
+use estlab_model::{Discretisation, Dynamics, Layout, Model};
 use nalgebra::{SMatrix, SVector};
 
 pub use cart_pole::CartPolePlant;
@@ -134,6 +134,42 @@ impl PlantSpec {
         match self {
             PlantSpec::Pendulum(p) => p.describe(),
             PlantSpec::CartPole(p) => p.describe(),
+        }
+    }
+}
+
+/// Checks the integration fields every plant's `plant:` section has — `substeps`
+/// (the truth's RK4), `filter_model` and `filter_substeps` — and returns the
+/// filters' discretisation (explicit Euler where the name is unknown, after
+/// reporting it).
+pub(crate) fn integration(
+    v: &mut crate::problems::Validator<'_>,
+    truth_substeps: u32,
+    filter_model: &str,
+    filter_substeps: u32,
+) -> Discretisation {
+    for (field, n) in [
+        ("substeps", truth_substeps),
+        ("filter_substeps", filter_substeps),
+    ] {
+        if n == 0 {
+            v.problem(
+                &format!("plant.{field}"),
+                "0 is not allowed: at least 1 RK4 substep is required",
+            );
+        }
+    }
+    match filter_model {
+        "euler" => Discretisation::Euler,
+        "rk4" => Discretisation::Rk4 {
+            substeps: filter_substeps.max(1),
+        },
+        other => {
+            v.problem(
+                "plant.filter_model",
+                format!("unknown discretisation `{other}` (allowed: euler, rk4)"),
+            );
+            Discretisation::Euler
         }
     }
 }

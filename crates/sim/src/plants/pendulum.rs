@@ -171,34 +171,6 @@ pub struct PendulumPlant {
     pub torque_limit: f64,
 }
 
-/// The filters' discretisation named in a file, or a problem.
-pub(crate) fn scheme(
-    v: &mut Validator<'_>,
-    path: &str,
-    name: &str,
-    substeps: u32,
-) -> Discretisation {
-    if substeps == 0 {
-        v.problem(
-            &format!("{path}.filter_substeps"),
-            "0 is not allowed: at least 1 RK4 substep is required",
-        );
-    }
-    match name {
-        "euler" => Discretisation::Euler,
-        "rk4" => Discretisation::Rk4 {
-            substeps: substeps.max(1),
-        },
-        other => {
-            v.problem(
-                &format!("{path}.filter_model"),
-                format!("unknown discretisation `{other}` (allowed: euler, rk4)"),
-            );
-            Discretisation::Euler
-        }
-    }
-}
-
 impl PendulumPlant {
     /// Checks the pendulum's sections; returns the plant and the nominal sensor σ.
     pub(crate) fn check(
@@ -212,13 +184,12 @@ impl PendulumPlant {
         v.positive("plant.length", plant.length, " m");
         v.positive("plant.mass", plant.mass, " kg");
         v.non_negative("plant.damping", plant.damping, " 1/s");
-        if plant.substeps == 0 {
-            v.problem(
-                "plant.substeps",
-                "0 is not allowed: at least 1 RK4 substep is required",
-            );
-        }
-        let scheme = scheme(v, "plant", &plant.filter_model, plant.filter_substeps);
+        let scheme = super::integration(
+            v,
+            plant.substeps,
+            &plant.filter_model,
+            plant.filter_substeps,
+        );
         v.non_negative("noise.q", noise.q, " rad²/s³");
         v.positive("noise.sigma_z", noise.sigma_z, " rad");
         v.finite("controller.kp", ctl.kp);

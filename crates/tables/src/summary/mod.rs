@@ -45,12 +45,6 @@ pub fn paired_metrics(exp: &Experiment) -> Vec<String> {
     ]
 }
 
-fn value(m: &RunMetrics, defs: &[MetricDef], name: &str) -> f64 {
-    defs.iter()
-        .position(|d| d.name == name)
-        .map_or(f64::NAN, |i| m.values[i])
-}
-
 /// The across-run summary of one (scenario, estimator).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SummaryRow {
@@ -253,7 +247,8 @@ pub fn paired_diff(
     b: usize,
     name: &str,
 ) -> (MeanCi, f64) {
-    let defs = metric_defs(exp);
+    let column = metric_defs(exp).iter().position(|d| d.name == name);
+    let value = |m: &RunMetrics| column.map_or(f64::NAN, |i| m.values[i]);
     let pick = |e: usize| -> Vec<&MetricsRow> {
         c.rows
             .iter()
@@ -271,10 +266,7 @@ pub fn paired_diff(
         if r.outcome != Outcome::Completed || q.outcome != Outcome::Completed {
             continue;
         }
-        let (x, y) = (
-            value(&r.metrics, &defs, name),
-            value(&q.metrics, &defs, name),
-        );
+        let (x, y) = (value(&r.metrics), value(&q.metrics));
         if x.is_finite() && y.is_finite() {
             diffs.push(x - y);
             bases.push(y);
