@@ -113,8 +113,9 @@ def main():
         ns_all = sorted({n for pts in sc.values() for n, _ in pts})
         lines += ["## Cost against the number of states (`benches/scaling.rs`)", "",
                   "One predict + update per step on a chain of n/2 coupled pendulums, every angle measured "
-                  "(so m = n/2). nalgebra: sizes fixed at compile time; faer: dynamic. Exponent: least-squares "
-                  "slope of log t against log n for n ≥ 8.", "",
+                  "(so m = n/2). nalgebra: `ekf-analytic` and `ukf`, sizes fixed at compile time; faer: `ekf-faer` "
+                  "and `ukf-faer`, the same equations on faer's kernels with buffers allocated once. Exponent: "
+                  "least-squares slope of log t against log n for n ≥ 8.", "",
                   "| filter/backend | " + " | ".join(f"n = {n}" for n in ns_all) + " | exponent |",
                   "|---|" + "---:|" * (len(ns_all) + 1)]
         for name in sorted(sc):
@@ -122,6 +123,13 @@ def main():
             big = [(n, t) for n, t in pts.items() if n >= 8]
             expo = f"{fit_exponent(big):.2f}" if len(big) >= 2 else ""
             lines.append(f"| {name} | " + " | ".join(ns(pts[n]) if n in pts else "" for n in ns_all) + f" | {expo} |")
+        lines.append("")
+        for f in ["ekf", "ukf"]:
+            fa, na = dict(sc.get(f"{f}-faer", [])), dict(sc.get(f"{f}-nalgebra", []))
+            common = [n for n in ns_all if n in fa and n in na]
+            if common:
+                ratios = ", ".join(f"n = {n}: {fa[n] / na[n]:.2f}×" for n in common)
+                lines.append(f"faer ÷ nalgebra, {f.upper()}: {ratios}.")
         lines.append("")
 
     mc = {f: t for (g, f, v), t in e.items() if g == "monte_carlo"}

@@ -9,8 +9,11 @@
 //! | `ekf-fd` | [`Ekf`] with [`JacobianSource::FiniteDifference`] | the same EKF, `F` by central (default) or forward differences of `f` |
 //! | `ukf` | [`Ukf`] | additive-noise UKF, Merwe scaled sigma points |
 //! | `naive-diff` | [`NaiveDiff`] | no model: last angle and the difference quotient of the last two |
+//! | `ekf-faer` | [`FaerEkf`] | the `ekf-analytic` equations on faer's dense kernels, for large state vectors |
+//! | `ukf-faer` | [`FaerUkf`] | the `ukf` equations on faer's dense kernels |
 //!
-//! All of them use nalgebra's fixed-size types, so no step allocates. Numerical
+//! The first four use nalgebra's fixed-size types; the faer ones allocate their
+//! buffers once, at construction. No step of any of them allocates. Numerical
 //! failure (non-finite values, a covariance that is not positive definite, a failed
 //! Cholesky) is an [`EstimatorError`]; nothing here panics on numbers. What a
 //! failure *means* (a divergence that ends a run) is the caller's decision.
@@ -25,19 +28,24 @@
 use nalgebra::{Cholesky, SMatrix, SVector};
 use std::fmt;
 
+mod dense;
 mod ekf;
+mod ekf_faer;
 mod jacobian;
 mod naive;
 pub mod registry;
 mod ukf;
+mod ukf_faer;
 
 pub use ekf::{Ekf, EkfAnalytic, EkfFd, JacobianSource};
+pub use ekf_faer::{EkfFaerDef, FaerEkf};
 pub use jacobian::{FdScheme, fd_jacobian, fd_jacobian_with_step};
 pub use naive::{NaiveDiff, NaiveDiffDef, RatePair};
 pub use registry::{
     BuildContext, EstimatorDef, ParamError, ParamReader, ParamValue, Params, Registry, builtin,
 };
 pub use ukf::{SigmaWeights, Ukf, UkfDef, UkfParams, unscented_transform};
+pub use ukf_faer::{FaerUkf, UkfFaerDef};
 
 /// Which half of a filter step failed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

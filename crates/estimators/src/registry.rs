@@ -51,7 +51,10 @@
 //! assert!(registry.get("stubborn").is_some());
 //! ```
 
-use crate::{EkfAnalytic, EkfFd, Estimator, EstimatorError, NaiveDiffDef, RatePair, UkfDef};
+use crate::{
+    EkfAnalytic, EkfFaerDef, EkfFd, Estimator, EstimatorError, NaiveDiffDef, RatePair, UkfDef,
+    UkfFaerDef,
+};
 use estlab_model::Model;
 use nalgebra::{SMatrix, SVector};
 use std::any::Any;
@@ -68,6 +71,8 @@ where
         .with::<EkfFd>()
         .with::<UkfDef>()
         .with::<NaiveDiffDef>()
+        .with::<EkfFaerDef>()
+        .with::<UkfFaerDef>()
 }
 
 /// A built estimator.

@@ -1,9 +1,13 @@
-//! A 2-state predict or update allocates nothing: counted by a global allocator.
+//! A predict or update allocates nothing: counted by a global allocator, for every
+//! estimator on the 2-state pendulum and for the faer filters on the 20- and
+//! 64-state chains too (where faer's products are blocked). One test function,
+//! so no other test thread allocates while it counts.
 
 mod common;
 use common::{DT, model_based, naive};
-use estlab_model::{Pendulum, PendulumParams, white_accel_q};
-use nalgebra::Vector1;
+use estlab_estimators::{Estimator, FaerEkf, FaerUkf, UkfParams};
+use estlab_model::{Pendulum, PendulumChain, PendulumParams, white_accel_q};
+use nalgebra::{SMatrix, SVector, Vector1};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -23,8 +27,64 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// Allocations during 200 steps of `est` after a warm-up step.
+fn chain_allocations<const N: usize, const M: usize>(est: &mut dyn Estimator<N, M>) -> usize {
+    let z = SVector::<f64, M>::from_element(0.01);
+    let mut partial = [true; M];
+    partial[0] = false;
+    est.update(&z).unwrap();
+    est.update_masked(&z, &partial).unwrap();
+    est.predict(&Vector1::new(0.1)).unwrap();
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    for k in 0..200 {
+        match k % 3 {
+            0 => est.update(&z).map(|_| ()).unwrap(),
+            1 => est.update_masked(&z, &partial).map(|_| ()).unwrap(),
+            _ => {}
+        }
+        est.predict(&Vector1::new(0.1)).unwrap();
+    }
+    ALLOCATIONS.load(Ordering::SeqCst) - before
+}
+
+fn faer_filters<const N: usize, const M: usize>() -> Vec<Box<dyn Estimator<N, M>>> {
+    let chain = PendulumChain::<N, M>::new(PendulumParams::default(), 2.0, DT).unwrap();
+    let q = SMatrix::<f64, N, N>::identity() * 1e-4;
+    let r = SMatrix::<f64, M, M>::identity() * 0.0036;
+    let (x0, p0) = (
+        SVector::<f64, N>::zeros(),
+        SMatrix::<f64, N, N>::identity() * 0.01,
+    );
+    let ukf = UkfParams {
+        kappa: Some(0.0),
+        ..UkfParams::default()
+    };
+    vec![
+        Box::new(FaerEkf::new(chain, q, r, x0, p0).unwrap()),
+        Box::new(FaerUkf::new(chain, ukf, q, r, x0, p0).unwrap()),
+    ]
+}
+
 #[test]
 fn predict_and_update_do_not_allocate() {
+    for est in faer_filters::<20, 10>().iter_mut() {
+        let n = chain_allocations(est.as_mut());
+        assert_eq!(
+            n,
+            0,
+            "{} (20 states) allocated {n} times in 200 steps",
+            est.name()
+        );
+    }
+    for est in faer_filters::<64, 32>().iter_mut() {
+        let n = chain_allocations(est.as_mut());
+        assert_eq!(
+            n,
+            0,
+            "{} (64 states) allocated {n} times in 200 steps",
+            est.name()
+        );
+    }
     let model = Pendulum::new(PendulumParams::default(), DT);
     let mut all = model_based(model, white_accel_q(0.2, DT), 0.0036);
     all.push(naive(0.0036));

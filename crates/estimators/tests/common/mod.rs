@@ -1,7 +1,9 @@
 //! Shared helpers for the estimator tests.
 #![allow(dead_code)]
 
-use estlab_estimators::{Ekf, Estimator, FdScheme, JacobianSource, NaiveDiff, Ukf, UkfParams};
+use estlab_estimators::{
+    Ekf, Estimator, FaerEkf, FaerUkf, FdScheme, JacobianSource, NaiveDiff, Ukf, UkfParams,
+};
 use estlab_model::Model;
 use nalgebra::{Matrix1, Matrix2, Vector2};
 use rand::SeedableRng;
@@ -21,7 +23,7 @@ pub fn prior() -> (Vector2<f64>, Matrix2<f64>) {
     )
 }
 
-/// The three model-based estimators on `model`, with noise `(q, r)` and the prior.
+/// The five model-based estimators (three nalgebra, two faer) on `model`, with noise `(q, r)` and the prior.
 pub fn model_based<Mdl: Model<2, 1> + Clone + 'static>(
     model: Mdl,
     q: Matrix2<f64>,
@@ -54,7 +56,9 @@ pub fn model_based<Mdl: Model<2, 1> + Clone + 'static>(
             )
             .unwrap(),
         ),
-        Box::new(Ukf::new(model, UkfParams::default(), q, r, x0, p0).unwrap()),
+        Box::new(Ukf::new(model.clone(), UkfParams::default(), q, r, x0, p0).unwrap()),
+        Box::new(FaerEkf::new(model.clone(), q, r, x0, p0).unwrap()),
+        Box::new(FaerUkf::new(model, UkfParams::default(), q, r, x0, p0).unwrap()),
     ]
 }
 

@@ -1,0 +1,180 @@
+//! Shared pieces of the faer (dynamic-size, dense) filters: a workspace for
+//! Cholesky factorisations and in-place helpers, so that no step allocates.
+//!
+//! Every faer call here runs with [`Par::Seq`]: the filters run inside the
+//! driver's own parallel loop over runs, and a sequential kernel keeps each
+//! result independent of the thread count (`docs/estimators.md`, "faer backend").
+
+use crate::{EstimatorError, Stage};
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::cholesky::llt;
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, MatMut, MatRef, Par};
+use nalgebra::{SMatrix, SVector};
+
+/// `dst = lhs · rhs · alpha` (or `dst += …` with [`Accum::Add`]), sequential.
+#[inline]
+pub(crate) fn mul(
+    dst: MatMut<'_, f64>,
+    accum: Accum,
+    lhs: MatRef<'_, f64>,
+    rhs: MatRef<'_, f64>,
+    alpha: f64,
+) {
+    matmul(dst, accum, lhs, rhs, alpha, Par::Seq);
+}
+
+/// Copies a nalgebra matrix into a faer one of the same shape.
+#[inline]
+pub(crate) fn load<const R: usize, const C: usize>(
+    mut dst: MatMut<'_, f64>,
+    src: &SMatrix<f64, R, C>,
+) {
+    for j in 0..C {
+        for i in 0..R {
+            dst[(i, j)] = src[(i, j)];
+        }
+    }
+}
+
+/// A faer matrix as a nalgebra one (`R × C` must be its shape).
+#[inline]
+pub(crate) fn store<const R: usize, const C: usize>(src: MatRef<'_, f64>) -> SMatrix<f64, R, C> {
+    SMatrix::<f64, R, C>::from_fn(|i, j| src[(i, j)])
+}
+
+/// `P ← (P + Pᵀ)/2`, entry by entry as the nalgebra filters compute it.
+#[inline]
+pub(crate) fn symmetrise(mut p: MatMut<'_, f64>) {
+    let n = p.nrows();
+    for j in 0..n {
+        for i in j + 1..n {
+            let v = (p[(i, j)] + p[(j, i)]) * 0.5;
+            p[(i, j)] = v;
+            p[(j, i)] = v;
+        }
+    }
+}
+
+/// Whether every entry is finite.
+#[inline]
+pub(crate) fn all_finite(m: MatRef<'_, f64>) -> bool {
+    (0..m.ncols()).all(|j| (0..m.nrows()).all(|i| m[(i, j)].is_finite()))
+}
+
+/// A preallocated lower Cholesky factor and the scratch its factorisation and
+/// solves need.
+pub(crate) struct Cholesky {
+    /// The factor `L` (lower triangle; the strict upper triangle is zeroed).
+    pub(crate) l: Mat<f64>,
+    buffer: MemBuffer,
+}
+
+impl std::fmt::Debug for Cholesky {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Cholesky")
+            .field("l", &self.l)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Cholesky {
+    /// Workspace for `n × n` factorisations.
+    pub(crate) fn new(n: usize) -> Self {
+        let req = StackReq::any_of(&[
+            llt::factor::cholesky_in_place_scratch::<f64>(n, Par::Seq, Default::default()),
+            llt::solve::solve_in_place_scratch::<f64>(n, n.max(1), Par::Seq),
+        ]);
+        Self {
+            l: Mat::zeros(n, n),
+            buffer: MemBuffer::new(req),
+        }
+    }
+
+    /// Factors `a · scale` into [`l`](Self::l); `false` if it is not positive
+    /// definite (or not finite).
+    pub(crate) fn factor(&mut self, a: MatRef<'_, f64>, scale: f64) -> bool {
+        let n = a.nrows();
+        for j in 0..n {
+            for i in 0..n {
+                self.l[(i, j)] = if i >= j { a[(i, j)] * scale } else { 0.0 };
+            }
+        }
+        if !all_finite(self.l.as_ref()) {
+            return false;
+        }
+        let stack = MemStack::new(&mut self.buffer);
+        let ok = llt::factor::cholesky_in_place(
+            self.l.as_mut(),
+            Default::default(),
+            Par::Seq,
+            stack,
+            Default::default(),
+        )
+        .is_ok();
+        // The factorisation may leave intermediate values above the diagonal;
+        // the sigma points read whole columns of `L`.
+        for j in 1..n {
+            for i in 0..j {
+                self.l[(i, j)] = 0.0;
+            }
+        }
+        ok
+    }
+
+    /// `rhs ← (L·Lᵀ)⁻¹ · rhs` with the last factor.
+    pub(crate) fn solve(&mut self, rhs: MatMut<'_, f64>) {
+        let stack = MemStack::new(&mut self.buffer);
+        llt::solve::solve_in_place(self.l.as_ref(), rhs, Par::Seq, stack);
+    }
+}
+
+/// Checks that `x` and `P` are finite and `P` positive definite (factorising a
+/// copy of `P` in `chol`).
+pub(crate) fn check_state<const N: usize>(
+    stage: Stage,
+    x: &SVector<f64, N>,
+    p: MatRef<'_, f64>,
+    chol: &mut Cholesky,
+) -> Result<(), EstimatorError> {
+    if !x.iter().all(|v| v.is_finite()) {
+        return Err(EstimatorError::NonFinite {
+            stage,
+            what: "state",
+        });
+    }
+    if !all_finite(p) {
+        return Err(EstimatorError::NonFinite {
+            stage,
+            what: "covariance",
+        });
+    }
+    if !chol.factor(p, 1.0) {
+        return Err(EstimatorError::NotPositiveDefinite {
+            stage,
+            what: "covariance",
+        });
+    }
+    Ok(())
+}
+
+/// Factors the innovation covariance `S`, or the typed error that says it is
+/// unusable.
+pub(crate) fn factor_innovation(
+    chol: &mut Cholesky,
+    s: MatRef<'_, f64>,
+) -> Result<(), EstimatorError> {
+    if !all_finite(s) {
+        return Err(EstimatorError::NonFinite {
+            stage: Stage::Update,
+            what: "innovation covariance S",
+        });
+    }
+    if !chol.factor(s, 1.0) {
+        return Err(EstimatorError::NotPositiveDefinite {
+            stage: Stage::Update,
+            what: "innovation covariance S",
+        });
+    }
+    Ok(())
+}

@@ -1,0 +1,295 @@
+//! `ekf-faer`: the EKF of [`crate::Ekf`] on faer's dense kernels.
+
+use crate::dense::{Cholesky, check_state, factor_innovation, load, mul, store, symmetrise};
+use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
+use crate::{Estimator, EstimatorError, Innovation, Stage, all_present};
+use estlab_model::Model;
+use faer::{Accum, Mat};
+use nalgebra::{SMatrix, SVector};
+
+/// The extended Kalman filter with the model's analytical Jacobian, computed
+/// with faer's dense matrix products and Cholesky factorisations instead of
+/// nalgebra's fixed-size arithmetic: the equations of [`crate::Ekf`] (Joseph
+/// update, symmetrised), term for term.
+///
+/// It pays off for large state vectors (the 20- and 64-state chains,
+/// `reports/bench/`): faer's kernels are blocked and vectorised, nalgebra's
+/// fixed-size products are unrolled loops. Every buffer a step needs is
+/// allocated once in [`FaerEkf::new`], so no step allocates
+/// (`crates/estimators/tests/no_alloc.rs`). The model is still called through
+/// [`Model`], so every plant has this filter; its results agree with
+/// [`crate::Ekf`] to round-off (`crates/estimators/tests/faer_backend.rs`).
+pub struct FaerEkf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
+    model: Mdl,
+    q: Mat<f64>,
+    r: Mat<f64>,
+    x: SVector<f64, N>,
+    p: Mat<f64>,
+    // Workspace, each named after what it holds during a step.
+    f: Mat<f64>,
+    fp: Mat<f64>,
+    next: Mat<f64>,
+    h: Mat<f64>,
+    r_masked: Mat<f64>,
+    pht: Mat<f64>,
+    s: Mat<f64>,
+    gain_t: Mat<f64>,
+    kr: Mat<f64>,
+    nu: Mat<f64>,
+    dx: Mat<f64>,
+    chol_n: Cholesky,
+    chol_m: Cholesky,
+    innovation: Option<Innovation<M>>,
+    _input: std::marker::PhantomData<[f64; U]>,
+}
+
+impl<Mdl, const N: usize, const M: usize, const U: usize> std::fmt::Debug
+    for FaerEkf<Mdl, N, M, U>
+{
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FaerEkf")
+            .field("x", &self.x)
+            .field("p", &self.p)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> FaerEkf<Mdl, N, M, U> {
+    /// Registry name.
+    pub const NAME: &'static str = "ekf-faer";
+
+    /// An EKF from the prior `(x0, p0)`; the same checks as [`crate::Ekf::new`].
+    pub fn new(
+        model: Mdl,
+        q: SMatrix<f64, N, N>,
+        r: SMatrix<f64, M, M>,
+        x0: SVector<f64, N>,
+        p0: SMatrix<f64, N, N>,
+    ) -> Result<Self, EstimatorError> {
+        let mut me = Self {
+            model,
+            q: Mat::zeros(N, N),
+            r: Mat::zeros(M, M),
+            x: x0,
+            p: Mat::zeros(N, N),
+            f: Mat::zeros(N, N),
+            fp: Mat::zeros(N, N),
+            next: Mat::zeros(N, N),
+            h: Mat::zeros(M, N),
+            r_masked: Mat::zeros(M, M),
+            pht: Mat::zeros(N, M),
+            s: Mat::zeros(M, M),
+            gain_t: Mat::zeros(M, N),
+            kr: Mat::zeros(N, M),
+            nu: Mat::zeros(M, 1),
+            dx: Mat::zeros(N, 1),
+            chol_n: Cholesky::new(N),
+            chol_m: Cholesky::new(M),
+            innovation: None,
+            _input: std::marker::PhantomData,
+        };
+        load(me.q.as_mut(), &q);
+        load(me.r.as_mut(), &r);
+        load(me.p.as_mut(), &p0);
+        check_state(Stage::Init, &x0, me.p.as_ref(), &mut me.chol_n)?;
+        if !q.iter().all(|v| v.is_finite()) {
+            return Err(EstimatorError::NonFinite {
+                stage: Stage::Init,
+                what: "process noise Q",
+            });
+        }
+        factor_innovation(&mut me.chol_m, me.r.as_ref()).map_err(|_| {
+            EstimatorError::NotPositiveDefinite {
+                stage: Stage::Init,
+                what: "measurement noise R",
+            }
+        })?;
+        Ok(me)
+    }
+}
+
+impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estimator<N, M, U>
+    for FaerEkf<Mdl, N, M, U>
+{
+    fn name(&self) -> &str {
+        Self::NAME
+    }
+
+    fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
+        load(self.f.as_mut(), &self.model.transition_jacobian(&self.x, u));
+        let x_pred = self.model.transition(&self.x, u);
+        // P⁻ = F·P·Fᵀ + Q
+        mul(
+            self.fp.as_mut(),
+            Accum::Replace,
+            self.f.as_ref(),
+            self.p.as_ref(),
+            1.0,
+        );
+        mul(
+            self.next.as_mut(),
+            Accum::Replace,
+            self.fp.as_ref(),
+            self.f.transpose(),
+            1.0,
+        );
+        self.next += &self.q;
+        symmetrise(self.next.as_mut());
+        check_state(
+            Stage::Predict,
+            &x_pred,
+            self.next.as_ref(),
+            &mut self.chol_n,
+        )?;
+        self.x = x_pred;
+        std::mem::swap(&mut self.p, &mut self.next);
+        self.innovation = None;
+        Ok(())
+    }
+
+    fn update_masked(
+        &mut self,
+        z: &SVector<f64, M>,
+        present: &[bool; M],
+    ) -> Result<Innovation<M>, EstimatorError> {
+        load(self.h.as_mut(), &self.model.measurement_jacobian(&self.x));
+        let mut nu = z - self.model.measure(&self.x);
+        self.r_masked.copy_from(&self.r);
+        if !all_present(present) {
+            for (i, &here) in present.iter().enumerate() {
+                if !here {
+                    self.h.row_mut(i).fill(0.0);
+                    nu[i] = 0.0;
+                    self.r_masked.row_mut(i).fill(0.0);
+                    self.r_masked.col_mut(i).fill(0.0);
+                    self.r_masked[(i, i)] = 1.0;
+                }
+            }
+        }
+        // S = H·P·Hᵀ + R,  Kᵀ = S⁻¹·(P·Hᵀ)ᵀ
+        mul(
+            self.pht.as_mut(),
+            Accum::Replace,
+            self.p.as_ref(),
+            self.h.transpose(),
+            1.0,
+        );
+        mul(
+            self.s.as_mut(),
+            Accum::Replace,
+            self.h.as_ref(),
+            self.pht.as_ref(),
+            1.0,
+        );
+        self.s += &self.r_masked;
+        factor_innovation(&mut self.chol_m, self.s.as_ref())?;
+        self.gain_t.copy_from(self.pht.transpose());
+        self.chol_m.solve(self.gain_t.as_mut());
+        // x⁺ = x⁻ + K·ν
+        for i in 0..M {
+            self.nu[(i, 0)] = nu[i];
+        }
+        mul(
+            self.dx.as_mut(),
+            Accum::Replace,
+            self.gain_t.transpose(),
+            self.nu.as_ref(),
+            1.0,
+        );
+        let x_post = SVector::<f64, N>::from_fn(|i, _| self.x[i] + self.dx[(i, 0)]);
+        // P⁺ = (I − K·H)·P⁻·(I − K·H)ᵀ + K·R·Kᵀ; `f` holds I − K·H.
+        mul(
+            self.f.as_mut(),
+            Accum::Replace,
+            self.gain_t.transpose(),
+            self.h.as_ref(),
+            -1.0,
+        );
+        for i in 0..N {
+            self.f[(i, i)] += 1.0;
+        }
+        mul(
+            self.fp.as_mut(),
+            Accum::Replace,
+            self.f.as_ref(),
+            self.p.as_ref(),
+            1.0,
+        );
+        mul(
+            self.next.as_mut(),
+            Accum::Replace,
+            self.fp.as_ref(),
+            self.f.transpose(),
+            1.0,
+        );
+        mul(
+            self.kr.as_mut(),
+            Accum::Replace,
+            self.gain_t.transpose(),
+            self.r_masked.as_ref(),
+            1.0,
+        );
+        mul(
+            self.next.as_mut(),
+            Accum::Add,
+            self.kr.as_ref(),
+            self.gain_t.as_ref(),
+            1.0,
+        );
+        symmetrise(self.next.as_mut());
+        check_state(Stage::Update, &x_post, self.next.as_ref(), &mut self.chol_n)?;
+        self.x = x_post;
+        std::mem::swap(&mut self.p, &mut self.next);
+        let innovation = Innovation {
+            nu,
+            s: store(self.s.as_ref()),
+            present: *present,
+        };
+        self.innovation = Some(innovation);
+        Ok(innovation)
+    }
+
+    fn state(&self) -> SVector<f64, N> {
+        self.x
+    }
+
+    fn covariance(&self) -> SMatrix<f64, N, N> {
+        store(self.p.as_ref())
+    }
+
+    fn last_innovation(&self) -> Option<Innovation<M>> {
+        self.innovation
+    }
+}
+
+/// `ekf-faer`: [`FaerEkf`]. No parameters.
+#[derive(Debug, Clone, Copy)]
+pub struct EkfFaerDef;
+
+impl EstimatorDef for EkfFaerDef {
+    const NAME: &'static str = "ekf-faer";
+    const SUMMARY: &'static str =
+        "EKF, analytical Jacobian, Joseph update, on faer's dense kernels";
+    const PARAMS: &'static [&'static str] = &[];
+    type Params = ();
+
+    fn parse(_: &mut ParamReader<'_>, _n: usize) -> Result<(), ParamError> {
+        Ok(())
+    }
+
+    fn build<Mdl, const N: usize, const M: usize, const U: usize>(
+        _: &(),
+        ctx: &BuildContext<'_, Mdl, N, M, U>,
+    ) -> Result<Boxed<N, M, U>, EstimatorError>
+    where
+        Mdl: Model<N, M, U> + Clone + 'static,
+    {
+        Ok(Box::new(FaerEkf::new(
+            ctx.model.clone(),
+            ctx.q,
+            ctx.r,
+            ctx.prior_mean,
+            ctx.prior_cov,
+        )?))
+    }
+}
