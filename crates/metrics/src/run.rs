@@ -392,6 +392,8 @@ mod tests {
             upright: 0,
             cov_names: None,
             z_names: None,
+            cov_block: None,
+            shown: None,
         };
         let defs = metric_defs(&layout);
         assert_eq!(defs.len(), m.values.len());

@@ -62,6 +62,13 @@ pub struct Layout {
     pub cov_names: Option<Vec<&'static str>>,
     /// Column names of the readings, overriding `z_<sensor>` (the pendulum: `z`).
     pub z_names: Option<Vec<&'static str>>,
+    /// Keep only the covariance entries inside consecutive blocks of this many
+    /// states (the chain: 2, each pendulum's `θ, ω` block), instead of the whole
+    /// upper triangle, which grows as n²/2.
+    pub cov_block: Option<usize>,
+    /// The states the Markdown tables and the recordings' time series show, in
+    /// order; `None`: all of them. Parquet files always have every state.
+    pub shown: Option<Vec<usize>>,
 }
 
 impl Layout {
@@ -92,10 +99,31 @@ impl Layout {
     }
 
     /// The covariance entries kept, `(a, b)` with `a ≤ b` in layout order
-    /// (row-major upper triangle).
+    /// (row-major upper triangle, or of each block with [`cov_block`](Self::cov_block)).
     pub fn cov_entries(&self) -> Vec<(usize, usize)> {
         let n = self.n();
-        (0..n).flat_map(|a| (a..n).map(move |b| (a, b))).collect()
+        let block = self.cov_block.unwrap_or(n).max(1);
+        (0..n)
+            .flat_map(|a| (a..n).map(move |b| (a, b)))
+            .filter(|(a, b)| a / block == b / block)
+            .collect()
+    }
+
+    /// The inputs the recordings show: all of them, or with
+    /// [`shown`](Self::shown) set, the first and the last.
+    pub fn shown_inputs(&self) -> Vec<usize> {
+        let k = self.inputs.len();
+        match (&self.shown, k) {
+            (None, _) | (Some(_), 0..=2) => (0..k).collect(),
+            (Some(_), _) => vec![0, k - 1],
+        }
+    }
+
+    /// The states tables and recordings show ([`shown`](Self::shown)).
+    pub fn shown_states(&self) -> Vec<usize> {
+        self.shown
+            .clone()
+            .unwrap_or_else(|| (0..self.n()).collect())
     }
 
     /// `cov_<a>_<b>` per entry of [`cov_entries`](Self::cov_entries).
@@ -112,9 +140,13 @@ impl Layout {
 
     /// Index into [`cov_entries`](Self::cov_entries) of the variance of state `i`.
     pub fn variance_entry(&self, i: usize) -> usize {
-        let n = self.n();
-        // Rows 0..i contribute n, n−1, …, n−i+1 entries; the diagonal is first in its row.
-        (0..i).map(|a| n - a).sum()
+        self.cov_entry(i, i).unwrap_or(0)
+    }
+
+    /// Index into [`cov_entries`](Self::cov_entries) of `P[a, b]`, if it is kept.
+    pub fn cov_entry(&self, a: usize, b: usize) -> Option<usize> {
+        let key = (a.min(b), a.max(b));
+        self.cov_entries().iter().position(|&e| e == key)
     }
 
     /// `z_<sensor>` per measurement component.
@@ -206,6 +238,8 @@ mod tests {
             upright: 2,
             cov_names: None,
             z_names: None,
+            cov_block: None,
+            shown: None,
         }
     }
 
@@ -225,5 +259,29 @@ mod tests {
         }
         assert_eq!(l.rate_pairs(), [(0, 0, 1), (1, 2, 3)]);
         assert_eq!(l.input_columns().0, ["u_cmd"]);
+        assert_eq!(l.shown_states(), [0, 1, 2, 3]);
+    }
+
+    #[test]
+    fn cov_blocks_keep_each_blocks_upper_triangle() {
+        let l = Layout {
+            cov_block: Some(2),
+            ..four()
+        };
+        assert_eq!(
+            l.cov_entries(),
+            [(0, 0), (0, 1), (1, 1), (2, 2), (2, 3), (3, 3)]
+        );
+        assert_eq!(
+            l.cov_columns(),
+            [
+                "cov_a_a", "cov_a_b", "cov_b_b", "cov_c_c", "cov_c_d", "cov_d_d"
+            ]
+        );
+        for i in 0..4 {
+            assert_eq!(l.cov_entries()[l.variance_entry(i)], (i, i));
+        }
+        assert_eq!(l.cov_entry(3, 2), Some(4));
+        assert_eq!(l.cov_entry(1, 2), None);
     }
 }

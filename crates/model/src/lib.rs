@@ -37,7 +37,7 @@ mod discretise;
 pub mod layout;
 mod linear;
 pub use cart_pole::{CartPole, CartPoleParams, dlqr};
-pub use chain::{ChainDynamics, PendulumChain};
+pub use chain::{ChainDynamics, ChainOde, PendulumChain};
 pub use discretise::{Discretisation, Discretised, StageJacobian};
 pub use layout::Layout;
 pub use linear::LinearModel;

@@ -8,15 +8,16 @@ use rerun::blueprint::{Blueprint, Horizontal, Spatial2DView, TimeSeriesView, Ver
 pub fn run_blueprint(exp: &Experiment) -> Blueprint {
     let l = exp.layout();
     let mut left: Vec<rerun::blueprint::ContainerLike> = l
-        .states
-        .iter()
-        .map(|s| {
+        .shown_states()
+        .into_iter()
+        .map(|k| {
+            let s = &l.states[k];
             TimeSeriesView::new(format!("{} ({}), ±2σ", s.symbol, s.unit))
                 .with_origin(format!("/{}", s.name))
                 .into()
         })
         .collect();
-    for i in &l.inputs {
+    for i in l.shown_inputs().into_iter().map(|k| &l.inputs[k]) {
         left.push(
             TimeSeriesView::new(format!("{} ({})", i.name, i.unit))
                 .with_origin(format!("/{}", i.name))

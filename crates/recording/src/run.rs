@@ -55,12 +55,17 @@ fn log_run(
     let layout = exp.layout();
     let n0 = first.len();
     let steps = steps_of(n0);
-    for (st, col) in layout.states.iter().zip(&first.truth) {
+    let (shown, shown_inputs) = (layout.shown_states(), layout.shown_inputs());
+    for &si in &shown {
+        let (st, col) = (&layout.states[si], &first.truth[si]);
         let path = format!("{}/truth", st.name);
         w.lines_style(&path, &["truth".into()], vec![rgba(TRUTH, 255)], vec![1.5])?;
         w.scalars(&path, &steps, dt, 1, col.clone())?;
     }
     for (sensor, col) in layout.sensors.iter().zip(&first.z) {
+        if !shown.contains(&sensor.state) {
+            continue;
+        }
         let z_steps: Vec<i64> = col
             .iter()
             .enumerate()
@@ -77,7 +82,9 @@ fn log_run(
             col.iter().flatten().copied().collect(),
         )?;
     }
-    for (input, lim) in layout.inputs.iter().zip(exp.plant.limits()) {
+    let limits = exp.plant.limits();
+    for &ui in &shown_inputs {
+        let (input, lim) = (&layout.inputs[ui], limits[ui]);
         let path = format!("{}/limit", input.name);
         w.lines_style(
             &path,
@@ -147,14 +154,9 @@ fn log_run(
         sketches(&first.truth, &all),
     )?;
     let (up, fo) = (layout.upright, layout.focus);
-    let cov_index = |a: usize, b: usize| {
-        let (a, b) = (a.min(b), a.max(b));
-        layout
-            .cov_entries()
-            .iter()
-            .position(|&e| e == (a, b))
-            .unwrap_or(0)
-    };
+    // The phase view's ellipse needs P[up, fo]; a layout that does not keep it
+    // (`cov_block`) draws the axis-aligned ellipse of the two variances.
+    let cov_index = |a: usize, b: usize| layout.cov_entry(a, b);
     for tr in &traces {
         let e = tr.estimator;
         let label = &exp.estimators[e].label;
@@ -174,7 +176,8 @@ fn log_run(
                 format!("{label} {q} +2σ"),
             ]
         };
-        for (si, sdef) in layout.states.iter().enumerate() {
+        for &si in &shown {
+            let sdef = &layout.states[si];
             let entity = format!("{}/{label}", sdef.name);
             w.lines_style(
                 &entity,
@@ -190,7 +193,8 @@ fn log_run(
                 band(&tr.estimate[si], &tr.cov[layout.variance_entry(si)]),
             )?;
         }
-        for (ui, input) in layout.inputs.iter().enumerate() {
+        for &ui in &shown_inputs {
+            let input = &layout.inputs[ui];
             let entity = format!("{}/{label}", input.name);
             w.lines_style(
                 &entity,
@@ -263,17 +267,17 @@ fn log_run(
                 .with_colors([light(c)])
                 .with_radii([0.004f32]),
         )?;
-        let (puu, puf, pff) = (
-            &tr.cov[cov_index(up, up)],
-            &tr.cov[cov_index(up, fo)],
-            &tr.cov[cov_index(fo, fo)],
+        let (puu, pff) = (
+            &tr.cov[layout.variance_entry(up)],
+            &tr.cov[layout.variance_entry(fo)],
         );
+        let puf = cov_index(up, fo).map(|k| &tr.cov[k]);
         rec.send_columns(
             ell,
             times.clone(),
             rerun::LineStrips2D::new(
                 rows.iter()
-                    .map(|&i| ellipse(xu[i], xf[i], puu[i], puf[i], pff[i])),
+                    .map(|&i| ellipse(xu[i], xf[i], puu[i], puf.map_or(0.0, |c| c[i]), pff[i])),
             )
             .columns_of_unit_batches()
             .map_err(|e| fail(path, e))?,

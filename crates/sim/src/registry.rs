@@ -6,6 +6,7 @@
 //! a throwaway one with [`Registry::with`].
 
 use crate::plants::cart_pole::CartPoleModel;
+use crate::plants::chain::ChainModel;
 use crate::plants::pendulum::PendulumModel;
 use estlab_estimators::registry::Registry as EstimatorRegistry;
 use estlab_estimators::{EstimatorDef, builtin};
@@ -17,6 +18,10 @@ pub struct Registry {
     pub pendulum: EstimatorRegistry<PendulumModel, 2, 1, 1>,
     /// For the cart-pole.
     pub cart_pole: EstimatorRegistry<CartPoleModel, 4, 2, 1>,
+    /// For the chain of 10 pendulums.
+    pub chain10: EstimatorRegistry<ChainModel<10>, 20, 10, 10>,
+    /// For the chain of 32 pendulums.
+    pub chain32: EstimatorRegistry<ChainModel<32>, 64, 32, 32>,
 }
 
 impl Default for Registry {
@@ -31,6 +36,8 @@ impl Registry {
         Self {
             pendulum: builtin(),
             cart_pole: builtin(),
+            chain10: builtin(),
+            chain32: builtin(),
         }
     }
 
@@ -39,6 +46,8 @@ impl Registry {
         Self {
             pendulum: self.pendulum.with::<E>(),
             cart_pole: self.cart_pole.with::<E>(),
+            chain10: self.chain10.with::<E>(),
+            chain32: self.chain32.with::<E>(),
         }
     }
 

@@ -93,7 +93,8 @@ pub struct RunTrace {
 impl RunTrace {
     /// An empty trace for `n` states, `m` readings and `u` inputs with room for
     /// `steps` rows in every column (no reallocation while a run is simulated).
-    pub fn with_capacity(steps: usize, n: usize, m: usize, u: usize) -> Self {
+    /// `cov` covariance entries are kept (the layout's `cov_entries`).
+    pub fn with_capacity(steps: usize, n: usize, m: usize, u: usize, cov: usize) -> Self {
         let cols = |k: usize| {
             (0..k)
                 .map(|_| Vec::with_capacity(steps))
@@ -105,7 +106,7 @@ impl RunTrace {
             u_cmd: cols(u),
             u: cols(u),
             estimate: cols(n),
-            cov: cols(n * (n + 1) / 2),
+            cov: cols(cov),
             nees: Vec::with_capacity(steps),
             nis: Vec::with_capacity(steps),
             ..Self::default()
@@ -114,7 +115,13 @@ impl RunTrace {
 
     /// An empty trace shaped like `self` (same columns), for decoding.
     pub fn empty_like(&self) -> Self {
-        Self::with_capacity(0, self.truth.len(), self.z.len(), self.u.len())
+        Self::with_capacity(
+            0,
+            self.truth.len(),
+            self.z.len(),
+            self.u.len(),
+            self.cov.len(),
+        )
     }
 
     /// Number of recorded steps.
@@ -183,6 +190,7 @@ impl RunTrace {
         u: &SVector<f64, U>,
         xh: &SVector<f64, N>,
         p: &SMatrix<f64, N, N>,
+        cov_entries: &[(usize, usize)],
         nees: f64,
         nis: Option<f64>,
     ) {
@@ -196,12 +204,8 @@ impl RunTrace {
         for (c, v) in self.estimate.iter_mut().zip(xh.iter()) {
             c.push(*v);
         }
-        let mut k = 0;
-        for a in 0..N {
-            for b in a..N {
-                self.cov[k].push(p[(a, b)]);
-                k += 1;
-            }
+        for (c, &(a, b)) in self.cov.iter_mut().zip(cov_entries) {
+            c.push(p[(a, b)]);
         }
         self.nees.push(nees);
         self.nis.push(nis);
@@ -289,11 +293,12 @@ where
     let p0_chol = Cholesky::new(prior_cov)
         .map(|c| c.unpack())
         .unwrap_or_else(SMatrix::<f64, N, N>::zeros);
-    let mut trace = RunTrace::with_capacity(exp.steps as usize, N, M, U);
+    let layout = plant.layout();
+    let cov_entries = layout.cov_entries();
+    let mut trace = RunTrace::with_capacity(exp.steps as usize, N, M, U, cov_entries.len());
     (trace.scenario, trace.estimator, trace.run, trace.seed) =
         (scenario, estimator, run, exp.run_seed(run));
     let truth = plant.truth(&sc.truth);
-    let layout = plant.layout();
     let diverge = |trace: &mut RunTrace, k: u64, reason: String| {
         trace.outcome = Outcome::Diverged {
             step: k,
@@ -359,7 +364,7 @@ where
         let u = SVector::<f64, U>::from_fn(|r, _| u_cmd[r].clamp(-limits[r], limits[r]));
         // 3. record
         let nees = mahalanobis_sq(&(x - xh), &p).unwrap_or(f64::NAN);
-        trace.push(&x, &z, &u_cmd, &u, &xh, &p, nees, nis);
+        trace.push(&x, &z, &u_cmd, &u, &xh, &p, &cov_entries, nees, nis);
         if !u.iter().all(|v| v.is_finite()) || !nees.is_finite() {
             diverge(
                 &mut trace,

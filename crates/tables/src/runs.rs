@@ -403,7 +403,7 @@ fn decode(
             estimator: es,
             run: run[i],
             seed: seed[i],
-            ..RunTrace::with_capacity(0, n_states, n_z, n_u)
+            ..RunTrace::with_capacity(0, n_states, n_z, n_u, l.cov_entries().len())
         };
         let start = i;
         while i < height

@@ -5,7 +5,7 @@ use super::{
     DropoutCfg, EntryHandle, EstimatorSpec, EventCfg, Experiment, ExperimentFile, Kick, MAX_ROWS,
     Prior, PriorCfg, Scenario, Sensor, SensorCfg,
 };
-use crate::plants::{CartPolePlant, PendulumPlant, PlantSpec, Truth, cart_pole, pendulum};
+use crate::plants::{CartPolePlant, PendulumPlant, PlantSpec, Truth, cart_pole, chain, pendulum};
 use crate::problems::Validator;
 use crate::registry::Registry;
 use estlab_estimators::ParamValue;
@@ -137,10 +137,21 @@ impl Validator<'_> {
                 let c: cart_pole::ControllerCfg = self.section("controller", f.controller.as_ref());
                 PlantSpec::CartPole(CartPolePlant::check(self, &p, &n, &c, dt))
             }
+            "chain" => {
+                let p: chain::PlantCfg = self.section("plant", f.plant.as_ref());
+                let n: pendulum::NoiseCfg = self.section("noise", f.noise.as_ref());
+                let c: pendulum::ControllerCfg = self.section("controller", f.controller.as_ref());
+                let spec = chain::ChainSpec::check(self, &p, &n, &c, dt);
+                // An unknown size is reported by `check`; go on with 10.
+                match spec.pendulums {
+                    32 => PlantSpec::Chain32(spec.sized()),
+                    _ => PlantSpec::Chain10(spec.sized()),
+                }
+            }
             other => {
                 self.problem(
                     "plant.kind",
-                    format!("unknown plant `{other}` (known: pendulum, cart-pole)"),
+                    format!("unknown plant `{other}` (known: pendulum, cart-pole, chain)"),
                 );
                 // Go on with the default pendulum so that the rest of the file
                 // is still checked and every problem reported at once.
@@ -193,6 +204,8 @@ impl Validator<'_> {
         let estimators = match &plant {
             PlantSpec::Pendulum(_) => self.estimators(&f, &registry.pendulum, layout),
             PlantSpec::CartPole(_) => self.estimators(&f, &registry.cart_pole, layout),
+            PlantSpec::Chain10(_) => self.estimators(&f, &registry.chain10, layout),
+            PlantSpec::Chain32(_) => self.estimators(&f, &registry.chain32, layout),
         };
         if f.scenarios.is_empty() {
             self.problem(
@@ -204,6 +217,8 @@ impl Validator<'_> {
         let truth = match &plant {
             PlantSpec::Pendulum(p) => Truth::Pendulum(p.params),
             PlantSpec::CartPole(p) => Truth::CartPole(p.params),
+            PlantSpec::Chain10(p) => Truth::Chain(p.ode),
+            PlantSpec::Chain32(p) => Truth::Chain(p.ode),
         };
         let mut scenarios = Vec::new();
         let mut seen = Vec::<String>::new();
@@ -518,6 +533,14 @@ impl Validator<'_> {
                             let m: cart_pole::MismatchCfg = self.section(&p, Some(value));
                             pl.mismatch(self, &p, &m, &mut sc.truth);
                         }
+                        PlantSpec::Chain10(pl) => {
+                            let m: chain::MismatchCfg = self.section(&p, Some(value));
+                            pl.mismatch(self, &p, &m, &mut sc.truth);
+                        }
+                        PlantSpec::Chain32(pl) => {
+                            let m: chain::MismatchCfg = self.section(&p, Some(value));
+                            pl.mismatch(self, &p, &m, &mut sc.truth);
+                        }
                     }
                 }
                 EventCfg::Initial(i) => {
@@ -660,6 +683,13 @@ fn default_prior(plant: &PlantSpec) -> (Vec<f64>, Vec<f64>) {
     match plant {
         PlantSpec::Pendulum(_) => (vec![0.1, 0.0], vec![0.1, 0.5]),
         PlantSpec::CartPole(_) => (vec![0.0, 0.0, 0.05, 0.0], vec![0.01, 0.1, 0.05, 0.2]),
+        // Every pendulum as the single pendulum: θ = 0.1 ± 0.1 rad, ω = 0 ± 0.5 rad/s.
+        PlantSpec::Chain10(_) | PlantSpec::Chain32(_) => {
+            let n = plant.layout().n();
+            let mean = (0..n).map(|i| if i % 2 == 0 { 0.1 } else { 0.0 }).collect();
+            let std = (0..n).map(|i| if i % 2 == 0 { 0.1 } else { 0.5 }).collect();
+            (mean, std)
+        }
     }
 }
 
@@ -668,6 +698,8 @@ pub(crate) fn sensor_sigmas(plant: &PlantSpec) -> Vec<f64> {
     match plant {
         PlantSpec::Pendulum(p) => vec![p.sigma_z],
         PlantSpec::CartPole(p) => vec![p.sigma.0, p.sigma.1],
+        PlantSpec::Chain10(p) => vec![p.sigma_z; 10],
+        PlantSpec::Chain32(p) => vec![p.sigma_z; 32],
     }
 }
 

@@ -80,6 +80,8 @@ pub static LAYOUT: LazyLock<Layout> = LazyLock::new(|| Layout {
     upright: 2,
     cov_names: None,
     z_names: None,
+    cov_block: None,
+    shown: None,
 });
 
 /// `plant:` for the cart-pole.
@@ -363,7 +365,7 @@ impl Plant<4, 2, 1> for CartPolePlant {
     fn truth(&self, truth: &Truth) -> CartPole {
         match *truth {
             Truth::CartPole(p) => CartPole { params: p },
-            Truth::Pendulum(_) => CartPole {
+            _ => CartPole {
                 params: self.params,
             },
         }

@@ -8,13 +8,16 @@
 //! recordings read the layout.
 //!
 //! Adding a plant: a module here (its YAML section, checked values, and the
-//! [`Plant`] impl), one variant in [`PlantSpec`] and [`Truth`], one field in
-//! [`crate::Registry`], and its maths in `docs/plants/`.
+//! [`Plant`] impl), one variant in [`PlantSpec`] (and its arm in each of its
+//! methods and in [`with_plant!`]) and in [`Truth`], one field in
+//! [`crate::Registry`], its arms in `config/validate.rs` (sections, default
+//! prior, sensor σ), and its maths in `docs/plants/`.
 //!
 //! Modules depend one way: `config` → `plants` → `problems`; `registry` →
 //! `plants`. A plant checks its own YAML sections with [`crate::problems`].
 
 pub mod cart_pole;
+pub mod chain;
 pub mod pendulum;
 
 use estlab_estimators::registry::Entry;
@@ -22,6 +25,7 @@ use estlab_model::{Discretisation, Dynamics, Layout, Model};
 use nalgebra::{SMatrix, SVector};
 
 pub use cart_pole::CartPolePlant;
+pub use chain::ChainPlant;
 pub use pendulum::PendulumPlant;
 
 /// A plant as the runner drives it, with `N` states, `M` measurement components
@@ -62,6 +66,10 @@ pub enum PlantSpec {
     Pendulum(PendulumPlant),
     /// The cart-pole.
     CartPole(CartPolePlant),
+    /// The chain of 10 pendulums (20 states).
+    Chain10(ChainPlant<10>),
+    /// The chain of 32 pendulums (64 states).
+    Chain32(ChainPlant<32>),
 }
 
 /// The truth's parameters in one scenario (the filters keep the plant's).
@@ -71,6 +79,8 @@ pub enum Truth {
     Pendulum(estlab_model::PendulumParams),
     /// Cart-pole parameters.
     CartPole(estlab_model::CartPoleParams),
+    /// The chain's dynamics.
+    Chain(estlab_model::ChainOde),
 }
 
 /// Calls `$body` with `$p` bound to the concrete plant and `N`, `M`, `U` as
@@ -81,6 +91,8 @@ macro_rules! with_plant {
         match $spec {
             $crate::plants::PlantSpec::Pendulum($p) => $body,
             $crate::plants::PlantSpec::CartPole($p) => $body,
+            $crate::plants::PlantSpec::Chain10($p) => $body,
+            $crate::plants::PlantSpec::Chain32($p) => $body,
         }
     };
 }
@@ -91,6 +103,8 @@ impl PlantSpec {
         match self {
             PlantSpec::Pendulum(p) => Plant::<2, 1, 1>::layout(p),
             PlantSpec::CartPole(p) => Plant::<4, 2, 1>::layout(p),
+            PlantSpec::Chain10(p) => Plant::<20, 10, 10>::layout(p),
+            PlantSpec::Chain32(p) => Plant::<64, 32, 32>::layout(p),
         }
     }
 
@@ -99,6 +113,8 @@ impl PlantSpec {
         match self {
             PlantSpec::Pendulum(p) => Plant::<2, 1, 1>::limits(p).as_slice().to_vec(),
             PlantSpec::CartPole(p) => Plant::<4, 2, 1>::limits(p).as_slice().to_vec(),
+            PlantSpec::Chain10(p) => Plant::<20, 10, 10>::limits(p).as_slice().to_vec(),
+            PlantSpec::Chain32(p) => Plant::<64, 32, 32>::limits(p).as_slice().to_vec(),
         }
     }
 
@@ -108,6 +124,8 @@ impl PlantSpec {
         match self {
             PlantSpec::Pendulum(p) => p.sketch(x),
             PlantSpec::CartPole(p) => p.sketch(x),
+            PlantSpec::Chain10(p) => p.sketch(x),
+            PlantSpec::Chain32(p) => p.sketch(x),
         }
     }
 
@@ -121,6 +139,8 @@ impl PlantSpec {
             }
             // The track the cart's wheels run on (y = 0), ±1.5 m.
             PlantSpec::CartPole(_) => vec![vec![[-1.5, 0.0], [1.5, 0.0]]],
+            PlantSpec::Chain10(p) => p.scenery(),
+            PlantSpec::Chain32(p) => p.scenery(),
         }
     }
 
@@ -134,6 +154,8 @@ impl PlantSpec {
         match self {
             PlantSpec::Pendulum(p) => p.describe(),
             PlantSpec::CartPole(p) => p.describe(),
+            PlantSpec::Chain10(p) => p.describe(),
+            PlantSpec::Chain32(p) => p.describe(),
         }
     }
 }

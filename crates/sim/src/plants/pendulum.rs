@@ -55,6 +55,8 @@ pub static LAYOUT: LazyLock<Layout> = LazyLock::new(|| Layout {
     upright: 0,
     cov_names: Some(vec!["p_tt", "p_to", "p_oo"]),
     z_names: Some(vec!["z"]),
+    cov_block: None,
+    shown: None,
 });
 
 /// `plant:` for the pendulum.
@@ -270,7 +272,7 @@ impl Plant<2, 1, 1> for PendulumPlant {
     fn truth(&self, truth: &Truth) -> PendulumParams {
         match *truth {
             Truth::Pendulum(p) => p,
-            Truth::CartPole(_) => self.params,
+            _ => self.params,
         }
     }
 

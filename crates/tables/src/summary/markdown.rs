@@ -71,8 +71,13 @@ pub fn markdown_tables(exp: &Experiment, t: &Tables) -> String {
         );
         let layout = exp.layout();
         let fs = &layout.states[layout.focus];
+        let shown: Vec<_> = layout
+            .shown_states()
+            .into_iter()
+            .map(|k| &layout.states[k])
+            .collect();
         out.push_str("| estimator | runs | diverged |");
-        for st in &layout.states {
+        for st in &shown {
             let _ = write!(out, " RMSE {} ({}) |", st.symbol, st.unit);
         }
         if has_dist {
@@ -82,7 +87,7 @@ pub fn markdown_tables(exp: &Experiment, t: &Tables) -> String {
                 fs.symbol, fs.unit
             );
         }
-        for st in &layout.states {
+        for st in &shown {
             let _ = write!(out, " 2σ cov. {} |", st.symbol);
         }
         let input = &layout.inputs[0];
@@ -91,19 +96,19 @@ pub fn markdown_tables(exp: &Experiment, t: &Tables) -> String {
             " RMS u ({}) | saturated |\n|---|---:|---:|",
             input.unit
         );
-        for _ in &layout.states {
+        for _ in &shown {
             out.push_str("---:|");
         }
         if has_dist {
             out.push_str("---:|---:|---:|");
         }
-        for _ in &layout.states {
+        for _ in &shown {
             out.push_str("---:|");
         }
         out.push_str("---:|---:|\n");
         for r in &rows {
             let _ = write!(out, "| `{}` | {} | {} |", r.estimator, r.runs, r.diverged);
-            for st in &layout.states {
+            for st in &shown {
                 let _ = write!(out, " {} |", ci(&r.ci(&format!("rmse_{}", st.name))));
             }
             if has_dist {
@@ -115,7 +120,7 @@ pub fn markdown_tables(exp: &Experiment, t: &Tables) -> String {
                     ci(&r.ci("recovery_time"))
                 );
             }
-            for st in &layout.states {
+            for st in &shown {
                 let _ = write!(out, " {} |", pct(r.mean(&format!("coverage_{}", st.name))));
             }
             let _ = writeln!(
@@ -123,6 +128,16 @@ pub fn markdown_tables(exp: &Experiment, t: &Tables) -> String {
                 " {} | {} |",
                 num(r.mean(&format!("rms_{}", input.name))),
                 pct(r.mean("saturated_share"))
+            );
+        }
+        if shown.len() < layout.n() {
+            let names: Vec<&str> = shown.iter().map(|s| s.symbol).collect();
+            let _ = writeln!(
+                out,
+                "\nShown: {} of the {} states, and the input `{}`; `summary.csv` has every state and input.",
+                names.join(", "),
+                layout.n(),
+                input.name
             );
         }
         let n = rows.first().map_or(0, |r| r.completed);
