@@ -149,7 +149,7 @@ pub(crate) fn check_state<const N: usize>(
             what: "covariance",
         });
     }
-    if !chol.factor(p, 1.0) {
+    if !positive_definite(p, chol) {
         return Err(EstimatorError::NotPositiveDefinite {
             stage,
             what: "covariance",
@@ -158,8 +158,34 @@ pub(crate) fn check_state<const N: usize>(
     Ok(())
 }
 
-/// Factors the innovation covariance `S`, or the typed error that says it is
-/// unusable.
+/// Whether the symmetric `p` is positive definite: for n ≤ 2 by Sylvester's
+/// criterion, as [`crate::is_positive_definite`] decides it (a factorisation
+/// call would cost more than the rest of a 2-state step), otherwise by
+/// factorising it into `chol`.
+fn positive_definite(p: MatRef<'_, f64>, chol: &mut Cholesky) -> bool {
+    match p.nrows() {
+        1 => p[(0, 0)] > 0.0,
+        2 => p[(0, 0)] > 0.0 && p[(0, 0)] * p[(1, 1)] - p[(0, 1)] * p[(1, 0)] > 0.0,
+        _ => chol.factor(p, 1.0),
+    }
+}
+
+/// `Kᵀ ← S⁻¹·Kᵀ`, the gain from the cross covariance: a scalar `S` divides (as
+/// the nalgebra filters do), a larger one is factorised and solved with. `S`
+/// must have passed [`factor_innovation`].
+pub(crate) fn gain_solve(chol: &mut Cholesky, s: MatRef<'_, f64>, mut gain_t: MatMut<'_, f64>) {
+    if s.nrows() == 1 {
+        let s = s[(0, 0)];
+        for j in 0..gain_t.ncols() {
+            gain_t[(0, j)] /= s;
+        }
+    } else {
+        chol.solve(gain_t);
+    }
+}
+
+/// Factors the innovation covariance `S` (a scalar is only checked), or the
+/// typed error that says it is unusable.
 pub(crate) fn factor_innovation(
     chol: &mut Cholesky,
     s: MatRef<'_, f64>,
@@ -170,7 +196,12 @@ pub(crate) fn factor_innovation(
             what: "innovation covariance S",
         });
     }
-    if !chol.factor(s, 1.0) {
+    let ok = if s.nrows() == 1 {
+        s[(0, 0)] > 0.0
+    } else {
+        chol.factor(s, 1.0)
+    };
+    if !ok {
         return Err(EstimatorError::NotPositiveDefinite {
             stage: Stage::Update,
             what: "innovation covariance S",

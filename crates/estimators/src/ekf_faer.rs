@@ -1,6 +1,8 @@
 //! `ekf-faer`: the EKF of [`crate::Ekf`] on faer's dense kernels.
 
-use crate::dense::{Cholesky, check_state, factor_innovation, load, mul, store, symmetrise};
+use crate::dense::{
+    Cholesky, check_state, factor_innovation, gain_solve, load, mul, store, symmetrise,
+};
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
 use crate::{Estimator, EstimatorError, Innovation, Stage, all_present};
 use estlab_model::Model;
@@ -35,8 +37,6 @@ pub struct FaerEkf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     s: Mat<f64>,
     gain_t: Mat<f64>,
     kr: Mat<f64>,
-    nu: Mat<f64>,
-    dx: Mat<f64>,
     chol_n: Cholesky,
     chol_m: Cholesky,
     innovation: Option<Innovation<M>>,
@@ -81,8 +81,6 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> FaerEk
             s: Mat::zeros(M, M),
             gain_t: Mat::zeros(M, N),
             kr: Mat::zeros(N, M),
-            nu: Mat::zeros(M, 1),
-            dx: Mat::zeros(N, 1),
             chol_n: Cholesky::new(N),
             chol_m: Cholesky::new(M),
             innovation: None,
@@ -184,19 +182,11 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         self.s += &self.r_masked;
         factor_innovation(&mut self.chol_m, self.s.as_ref())?;
         self.gain_t.copy_from(self.pht.transpose());
-        self.chol_m.solve(self.gain_t.as_mut());
-        // x⁺ = x⁻ + K·ν
-        for i in 0..M {
-            self.nu[(i, 0)] = nu[i];
-        }
-        mul(
-            self.dx.as_mut(),
-            Accum::Replace,
-            self.gain_t.transpose(),
-            self.nu.as_ref(),
-            1.0,
-        );
-        let x_post = SVector::<f64, N>::from_fn(|i, _| self.x[i] + self.dx[(i, 0)]);
+        gain_solve(&mut self.chol_m, self.s.as_ref(), self.gain_t.as_mut());
+        // x⁺ = x⁻ + K·ν (a matrix-vector product: a loop costs less than a call)
+        let x_post = SVector::<f64, N>::from_fn(|i, _| {
+            self.x[i] + (0..M).map(|j| self.gain_t[(j, i)] * nu[j]).sum::<f64>()
+        });
         // P⁺ = (I − K·H)·P⁻·(I − K·H)ᵀ + K·R·Kᵀ; `f` holds I − K·H.
         mul(
             self.f.as_mut(),

@@ -1,6 +1,8 @@
 //! `ukf-faer`: the UKF of [`crate::Ukf`] on faer's dense kernels.
 
-use crate::dense::{Cholesky, check_state, factor_innovation, load, mul, store, symmetrise};
+use crate::dense::{
+    Cholesky, check_state, factor_innovation, gain_solve, load, mul, store, symmetrise,
+};
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
 use crate::{
     Estimator, EstimatorError, Innovation, SigmaWeights, Stage, UkfDef, UkfParams, all_present,
@@ -268,7 +270,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         );
         factor_innovation(&mut self.chol_m, self.s.as_ref())?;
         self.gain_t.copy_from(self.cross.transpose());
-        self.chol_m.solve(self.gain_t.as_mut());
+        gain_solve(&mut self.chol_m, self.s.as_ref(), self.gain_t.as_mut());
         let x_post = SVector::<f64, N>::from_fn(|i, _| {
             self.x[i] + (0..M).map(|j| self.gain_t[(j, i)] * nu[j]).sum::<f64>()
         });
