@@ -5,6 +5,7 @@ use crate::{
     RecordingError, application_id, ellipse, fail, light, recording_id, rgba, run_blueprint,
 };
 use estlab_metrics::chi2;
+use estlab_sim::Layout;
 use estlab_sim::style::{TRUTH, estimator_color};
 use estlab_sim::{Experiment, Outcome, RunOutput, RunTrace};
 use rerun::{RecordingStream, TimeColumn};
@@ -32,6 +33,9 @@ pub fn write_run(
     result.and(closed)
 }
 
+/// Strips of a 2D sketch, one batch per step.
+type Sketches = Vec<Vec<Vec<[f32; 2]>>>;
+
 fn log_run(
     rec: &RecordingStream,
     path: &Path,
@@ -39,8 +43,6 @@ fn log_run(
     out: &RunOutput,
     scenario: usize,
 ) -> Result<(), RecordingError> {
-    let w = Writer { rec, path };
-    let dt = exp.dt;
     let traces: Vec<&RunTrace> = out
         .traces
         .iter()
@@ -49,151 +51,185 @@ fn log_run(
     let Some(first) = traces.first() else {
         return Ok(());
     };
+    let layout = exp.layout();
+    let log = RunLog {
+        w: Writer { rec, path },
+        exp,
+        layout,
+        dt: exp.dt,
+        shown: layout.shown_states(),
+        shown_inputs: layout.shown_inputs(),
+    };
     // Truth and measurements (the same z for every estimator; the truth differs
     // per estimator in closed loop, so the truth shown is that of the first
     // estimator's loop, and each estimator's own truth is in its phase view).
-    let layout = exp.layout();
-    let n0 = first.len();
-    let steps = steps_of(n0);
-    let (shown, shown_inputs) = (layout.shown_states(), layout.shown_inputs());
-    for &si in &shown {
-        let (st, col) = (&layout.states[si], &first.truth[si]);
-        let path = format!("{}/truth", st.name);
-        w.lines_style(&path, &["truth".into()], vec![rgba(TRUTH, 255)], vec![1.5])?;
-        w.scalars(&path, &steps, dt, 1, col.clone())?;
+    log.truth_and_readings(first)?;
+    log.scenery(first)?;
+    for tr in &traces {
+        log.estimator_series(tr)?;
+        log.estimator_views(tr)?;
+        log.divergence(tr)?;
     }
-    for (sensor, col) in layout.sensors.iter().zip(&first.z) {
-        if !shown.contains(&sensor.state) {
-            continue;
+    Ok(())
+}
+
+/// What every part of one run's recording needs.
+struct RunLog<'a> {
+    w: Writer<'a>,
+    exp: &'a Experiment,
+    layout: &'a Layout,
+    dt: f64,
+    shown: Vec<usize>,
+    shown_inputs: Vec<usize>,
+}
+
+impl RunLog<'_> {
+    /// The first loop's truth of every shown state, the readings of the shown
+    /// states, the input limits and NEES's single-run χ² bound.
+    fn truth_and_readings(&self, first: &RunTrace) -> Result<(), RecordingError> {
+        let (w, layout, dt) = (&self.w, self.layout, self.dt);
+        let n0 = first.len();
+        let steps = steps_of(n0);
+        for &si in &self.shown {
+            let (st, col) = (&layout.states[si], &first.truth[si]);
+            let path = format!("{}/truth", st.name);
+            w.lines_style(&path, &["truth".into()], vec![rgba(TRUTH, 255)], vec![1.5])?;
+            w.scalars(&path, &steps, dt, 1, col.clone())?;
         }
-        let z_steps: Vec<i64> = col
-            .iter()
-            .enumerate()
-            .filter(|(_, z)| z.is_some())
-            .map(|(k, _)| k as i64)
-            .collect();
-        let path = format!("{}/z", layout.states[sensor.state].name);
-        w.points_style(&path, "measurement z", rgba([90, 90, 90], 255), 3.0)?;
-        w.scalars(
-            &path,
-            &z_steps,
-            dt,
-            1,
-            col.iter().flatten().copied().collect(),
-        )?;
-    }
-    let limits = exp.plant.limits();
-    for &ui in &shown_inputs {
-        let (input, lim) = (&layout.inputs[ui], limits[ui]);
-        let path = format!("{}/limit", input.name);
+        for (sensor, col) in layout.sensors.iter().zip(&first.z) {
+            if !self.shown.contains(&sensor.state) {
+                continue;
+            }
+            let z_steps: Vec<i64> = col
+                .iter()
+                .enumerate()
+                .filter(|(_, z)| z.is_some())
+                .map(|(k, _)| k as i64)
+                .collect();
+            let path = format!("{}/z", layout.states[sensor.state].name);
+            w.points_style(&path, "measurement z", rgba([90, 90, 90], 255), 3.0)?;
+            w.scalars(
+                &path,
+                &z_steps,
+                dt,
+                1,
+                col.iter().flatten().copied().collect(),
+            )?;
+        }
+        let limits = self.exp.plant.limits();
+        for &ui in &self.shown_inputs {
+            let (input, lim) = (&layout.inputs[ui], limits[ui]);
+            let path = format!("{}/limit", input.name);
+            w.lines_style(
+                &path,
+                &["+limit".into(), "−limit".into()],
+                vec![rgba([120, 120, 120], 255); 2],
+                vec![1.0, 1.0],
+            )?;
+            w.scalars(
+                &path,
+                &steps,
+                dt,
+                2,
+                steps.iter().flat_map(|_| [lim, -lim]).collect(),
+            )?;
+        }
+        let bound = chi2::single_run_upper(layout.n()).unwrap_or(f64::NAN);
         w.lines_style(
-            &path,
-            &["+limit".into(), "−limit".into()],
-            vec![rgba([120, 120, 120], 255); 2],
-            vec![1.0, 1.0],
+            "nees/bound",
+            &[format!("χ²({}) 95 % bound", layout.n())],
+            vec![rgba([120, 120, 120], 255)],
+            vec![1.0],
         )?;
-        w.scalars(
-            &path,
-            &steps,
-            dt,
-            2,
-            steps.iter().flat_map(|_| [lim, -lim]).collect(),
-        )?;
+        w.scalars("nees/bound", &steps, dt, 1, vec![bound; n0])
     }
-    let bound = chi2::single_run_upper(layout.n()).unwrap_or(f64::NAN);
-    w.lines_style(
-        "nees/bound",
-        &[format!("χ²({}) 95 % bound", layout.n())],
-        vec![rgba([120, 120, 120], 255)],
-        vec![1.0],
-    )?;
-    w.scalars("nees/bound", &steps, dt, 1, vec![bound; n0])?;
-    // The 2D view's y axis points down: the plant's sketch (y up) is mirrored.
-    let mirror = |strips: Vec<Vec<[f32; 2]>>| -> Vec<Vec<[f32; 2]>> {
-        strips
-            .into_iter()
-            .map(|s| s.into_iter().map(|[x, y]| [x, -y]).collect())
-            .collect()
-    };
-    let state_at =
-        |cols: &[Vec<f64>], i: usize| -> Vec<f64> { cols.iter().map(|c| c[i]).collect() };
-    w.style(
-        "plant/ground",
-        &rerun::LineStrips2D::new(mirror(exp.plant.scenery()))
-            .with_colors([rgba([120, 120, 120], 255)])
-            .with_radii([0.01f32]),
-    )?;
-    w.style(
-        "plant/truth",
-        &rerun::LineStrips2D::update_fields()
-            .with_colors([rgba(TRUTH, 255)])
-            .with_radii([0.02f32]),
-    )?;
-    // One batch of strips per step.
-    let sketches = |cols: &[Vec<f64>], rows: &[usize]| -> Vec<Vec<Vec<[f32; 2]>>> {
+
+    /// The plant's sketch at the rows of a trace's state columns, mirrored:
+    /// the 2D view's y axis points down, the sketch's up.
+    fn sketches(&self, cols: &[Vec<f64>], rows: &[usize]) -> Sketches {
         rows.iter()
-            .map(|&i| mirror(exp.plant.sketch(&state_at(cols, i))))
+            .map(|&i| {
+                let x: Vec<f64> = cols.iter().map(|c| c[i]).collect();
+                mirror(self.exp.plant.sketch(&x))
+            })
             .collect()
-    };
-    let send_sketch = |entity: &str, times: [TimeColumn; 2], batches: Vec<Vec<Vec<[f32; 2]>>>| {
+    }
+
+    fn send_sketch(
+        &self,
+        entity: &str,
+        times: [TimeColumn; 2],
+        batches: Sketches,
+    ) -> Result<(), RecordingError> {
         let lens: Vec<usize> = batches.iter().map(Vec::len).collect();
         let flat: Vec<Vec<[f32; 2]>> = batches.into_iter().flatten().collect();
-        rec.send_columns(
-            entity,
-            times,
-            rerun::LineStrips2D::new(flat)
-                .columns(lens)
-                .map_err(|e| fail(path, e))?,
+        let path = self.w.path;
+        self.w
+            .rec
+            .send_columns(
+                entity,
+                times,
+                rerun::LineStrips2D::new(flat)
+                    .columns(lens)
+                    .map_err(|e| fail(path, e))?,
+            )
+            .map_err(|e| fail(path, e))
+    }
+
+    /// The ground and the first loop's true plant, every step.
+    fn scenery(&self, first: &RunTrace) -> Result<(), RecordingError> {
+        let w = &self.w;
+        w.style(
+            "plant/ground",
+            &rerun::LineStrips2D::new(mirror(self.exp.plant.scenery()))
+                .with_colors([rgba([120, 120, 120], 255)])
+                .with_radii([0.01f32]),
+        )?;
+        w.style(
+            "plant/truth",
+            &rerun::LineStrips2D::update_fields()
+                .with_colors([rgba(TRUTH, 255)])
+                .with_radii([0.02f32]),
+        )?;
+        let all: Vec<usize> = (0..first.len()).collect();
+        self.send_sketch(
+            "plant/truth",
+            w.times(&steps_of(first.len()), self.dt),
+            self.sketches(&first.truth, &all),
         )
-        .map_err(|e| fail(path, e))
-    };
-    let all: Vec<usize> = (0..n0).collect();
-    send_sketch(
-        "plant/truth",
-        w.times(&steps, dt),
-        sketches(&first.truth, &all),
-    )?;
-    let (up, fo) = (layout.upright, layout.focus);
-    // The phase view's ellipse needs P[up, fo]; a layout that does not keep it
-    // (`cov_block`) draws the axis-aligned ellipse of the two variances.
-    let cov_index = |a: usize, b: usize| layout.cov_entry(a, b);
-    for tr in &traces {
+    }
+
+    /// One estimator's time series: each shown state with ±2σ, the shown inputs
+    /// (commanded and applied), NEES and NIS.
+    fn estimator_series(&self, tr: &RunTrace) -> Result<(), RecordingError> {
+        let (w, layout, dt) = (&self.w, self.layout, self.dt);
         let e = tr.estimator;
-        let label = &exp.estimators[e].label;
+        let label = &self.exp.estimators[e].label;
         let c = estimator_color(e);
         // Rows with a defined estimate (a divergence row has none).
         let rows: Vec<usize> = (0..tr.len()).filter(|&i| tr.has_estimate(i)).collect();
         let st: Vec<i64> = rows.iter().map(|&i| i as i64).collect();
-        let band = |v: &[f64], p: &[f64]| {
-            rows.iter()
-                .flat_map(|&i| [v[i], v[i] - 2.0 * p[i].sqrt(), v[i] + 2.0 * p[i].sqrt()])
-                .collect::<Vec<f64>>()
-        };
-        let names = |q: &str| {
-            vec![
-                label.clone(),
-                format!("{label} {q} −2σ"),
-                format!("{label} {q} +2σ"),
-            ]
-        };
-        for &si in &shown {
+        for &si in &self.shown {
             let sdef = &layout.states[si];
             let entity = format!("{}/{label}", sdef.name);
             w.lines_style(
                 &entity,
-                &names(sdef.symbol),
+                &[
+                    label.clone(),
+                    format!("{label} {} −2σ", sdef.symbol),
+                    format!("{label} {} +2σ", sdef.symbol),
+                ],
                 vec![rgba(c, 255), light(c), light(c)],
                 vec![2.0, 1.0, 1.0],
             )?;
-            w.scalars(
-                &entity,
-                &st,
-                dt,
-                3,
-                band(&tr.estimate[si], &tr.cov[layout.variance_entry(si)]),
-            )?;
+            let (v, p) = (&tr.estimate[si], &tr.cov[layout.variance_entry(si)]);
+            let band = rows
+                .iter()
+                .flat_map(|&i| [v[i], v[i] - 2.0 * p[i].sqrt(), v[i] + 2.0 * p[i].sqrt()])
+                .collect();
+            w.scalars(&entity, &st, dt, 3, band)?;
         }
-        for &ui in &shown_inputs {
+        for &ui in &self.shown_inputs {
             let input = &layout.inputs[ui];
             let entity = format!("{}/{label}", input.name);
             w.lines_style(
@@ -233,7 +269,19 @@ fn log_run(
             dt,
             1,
             nis_rows.iter().filter_map(|&i| tr.nis[i]).collect(),
-        )?;
+        )
+    }
+
+    /// One estimator's 2D views: the plant drawn from its estimate, and in
+    /// phase space (upright state →, focus state ↓) its estimate with the 2σ
+    /// ellipse and its own loop's truth.
+    fn estimator_views(&self, tr: &RunTrace) -> Result<(), RecordingError> {
+        let (w, layout, dt, path) = (&self.w, self.layout, self.dt, self.w.path);
+        let e = tr.estimator;
+        let label = &self.exp.estimators[e].label;
+        let c = estimator_color(e);
+        let rows: Vec<usize> = (0..tr.len()).filter(|&i| tr.has_estimate(i)).collect();
+        let st: Vec<i64> = rows.iter().map(|&i| i as i64).collect();
         let times = w.times(&st, dt);
         let plant = format!("plant/{label}");
         w.style(
@@ -243,7 +291,8 @@ fn log_run(
                 .with_radii([0.012f32])
                 .with_labels([label.as_str()]),
         )?;
-        send_sketch(&plant, times.clone(), sketches(&tr.estimate, &rows))?;
+        self.send_sketch(&plant, times.clone(), self.sketches(&tr.estimate, &rows))?;
+        let (up, fo) = (layout.upright, layout.focus);
         let phase = format!("phase/{label}");
         w.style(
             &phase,
@@ -252,14 +301,15 @@ fn log_run(
                 .with_radii([0.01f32]),
         )?;
         let (xu, xf) = (&tr.estimate[up], &tr.estimate[fo]);
-        rec.send_columns(
-            phase,
-            times.clone(),
-            rerun::Points2D::new(rows.iter().map(|&i| [xu[i] as f32, xf[i] as f32]))
-                .columns_of_unit_batches()
-                .map_err(|e| fail(path, e))?,
-        )
-        .map_err(|e| fail(path, e))?;
+        w.rec
+            .send_columns(
+                phase,
+                times.clone(),
+                rerun::Points2D::new(rows.iter().map(|&i| [xu[i] as f32, xf[i] as f32]))
+                    .columns_of_unit_batches()
+                    .map_err(|e| fail(path, e))?,
+            )
+            .map_err(|e| fail(path, e))?;
         let ell = format!("phase/{label}/ellipse");
         w.style(
             &ell,
@@ -271,18 +321,21 @@ fn log_run(
             &tr.cov[layout.variance_entry(up)],
             &tr.cov[layout.variance_entry(fo)],
         );
-        let puf = cov_index(up, fo).map(|k| &tr.cov[k]);
-        rec.send_columns(
-            ell,
-            times.clone(),
-            rerun::LineStrips2D::new(
-                rows.iter()
-                    .map(|&i| ellipse(xu[i], xf[i], puu[i], puf.map_or(0.0, |c| c[i]), pff[i])),
+        // A layout that does not keep P[up, fo] (`cov_block`) gets the
+        // axis-aligned ellipse of the two variances.
+        let puf = layout.cov_entry(up, fo).map(|k| &tr.cov[k]);
+        w.rec
+            .send_columns(
+                ell,
+                times,
+                rerun::LineStrips2D::new(
+                    rows.iter()
+                        .map(|&i| ellipse(xu[i], xf[i], puu[i], puf.map_or(0.0, |c| c[i]), pff[i])),
+                )
+                .columns_of_unit_batches()
+                .map_err(|e| fail(path, e))?,
             )
-            .columns_of_unit_batches()
-            .map_err(|e| fail(path, e))?,
-        )
-        .map_err(|e| fail(path, e))?;
+            .map_err(|e| fail(path, e))?;
         let truth = format!("phase/truth/{label}");
         w.style(
             &truth,
@@ -290,33 +343,49 @@ fn log_run(
                 .with_colors([rgba(TRUTH, 255)])
                 .with_radii([0.012f32]),
         )?;
-        rec.send_columns(
-            truth,
-            w.times(&steps_of(tr.len()), dt),
-            rerun::Points2D::new(
-                tr.truth[up]
-                    .iter()
-                    .zip(&tr.truth[fo])
-                    .map(|(a, b)| [*a as f32, *b as f32]),
+        w.rec
+            .send_columns(
+                truth,
+                w.times(&steps_of(tr.len()), dt),
+                rerun::Points2D::new(
+                    tr.truth[up]
+                        .iter()
+                        .zip(&tr.truth[fo])
+                        .map(|(a, b)| [*a as f32, *b as f32]),
+                )
+                .columns_of_unit_batches()
+                .map_err(|e| fail(path, e))?,
             )
-            .columns_of_unit_batches()
-            .map_err(|e| fail(path, e))?,
-        )
-        .map_err(|e| fail(path, e))?;
-        if let Outcome::Diverged { step, reason, .. } = &tr.outcome {
-            rec.set_time_sequence("step", *step as i64);
-            rec.set_duration_secs("sim_time", *step as f64 * dt);
-            rec.log(
-                "events",
-                &rerun::TextLog::new(format!(
-                    "{label} diverged at t = {:.2} s: {reason}",
-                    *step as f64 * dt
-                ))
-                .with_level(rerun::TextLogLevel::ERROR),
-            )
-            .map_err(|e| fail(path, e))?;
-            rec.reset_time();
-        }
+            .map_err(|e| fail(path, e))
     }
-    Ok(())
+
+    /// A text event at the step where the estimator diverged, if it did.
+    fn divergence(&self, tr: &RunTrace) -> Result<(), RecordingError> {
+        let Outcome::Diverged { step, reason, .. } = &tr.outcome else {
+            return Ok(());
+        };
+        let (rec, dt) = (self.w.rec, self.dt);
+        let label = &self.exp.estimators[tr.estimator].label;
+        rec.set_time_sequence("step", *step as i64);
+        rec.set_duration_secs("sim_time", *step as f64 * dt);
+        rec.log(
+            "events",
+            &rerun::TextLog::new(format!(
+                "{label} diverged at t = {:.2} s: {reason}",
+                *step as f64 * dt
+            ))
+            .with_level(rerun::TextLogLevel::ERROR),
+        )
+        .map_err(|e| fail(self.w.path, e))?;
+        rec.reset_time();
+        Ok(())
+    }
+}
+
+/// Mirrors strips in y.
+fn mirror(strips: Vec<Vec<[f32; 2]>>) -> Vec<Vec<[f32; 2]>> {
+    strips
+        .into_iter()
+        .map(|s| s.into_iter().map(|[x, y]| [x, -y]).collect())
+        .collect()
 }
