@@ -60,3 +60,11 @@ compare OLD NEW EXP="kick":
 lint:
     cargo fmt --all -- --check
     cargo clippy --workspace --all-targets -- -D warnings
+
+# Write the Slurm scripts for NAME in N shards under OUT (then: bash OUT/slurm/NAME/submit.sh)
+plan NAME N OUT=".":
+    cargo run --release -- plan {{NAME}} --shards {{N}} --slurm --out {{OUT}}
+
+# Install and start a single-node Slurm on this (Debian) machine, as CI does (root)
+slurm-start:
+    bash tools/slurm/start.sh

@@ -37,6 +37,9 @@ enum Command {
     /// Merge the shards of an experiment (or re-aggregate its runs.parquet) into
     /// the full tables and reports.
     Aggregate(pipeline::AggregateArgs),
+    /// Write the scripts that run an experiment as a Slurm job array (or a
+    /// Kubernetes Indexed Job) of shards and merge them.
+    Plan(pipeline::PlanArgs),
 }
 
 /// How a command failed.
@@ -57,6 +60,7 @@ fn main() -> ExitCode {
         Command::List { dir } => pipeline::list(&dir),
         Command::Validate { experiment } => pipeline::validate(&experiment),
         Command::Aggregate(args) => pipeline::aggregate(&args),
+        Command::Plan(args) => pipeline::plan(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,5 +1,7 @@
 //! `estlab aggregate`: merge the shards (or re-aggregate runs.parquet).
 
+use super::manifest::{self, Manifest};
+use super::plan;
 use super::*;
 
 /// `estlab aggregate`.
@@ -17,26 +19,11 @@ pub struct AggregateArgs {
 
 /// `estlab aggregate`.
 pub fn aggregate(args: &AggregateArgs) -> Result<(), Failure> {
-    let exp = load(&args.experiment)?;
+    let mut exp = load(&args.experiment)?;
     let layout = Layout::new(&args.out, &exp);
     let shards_root = layout.data.join("shards");
-    let mut shard_files: Vec<(u64, u64, PathBuf)> = std::fs::read_dir(&shards_root)
-        .map(|rd| {
-            rd.filter_map(|e| e.ok())
-                .filter_map(|e| {
-                    let name = e.file_name().to_string_lossy().into_owned();
-                    let (i, n) = name.split_once("-of-")?;
-                    Some((
-                        i.parse().ok()?,
-                        n.parse().ok()?,
-                        e.path().join("runs.parquet"),
-                    ))
-                })
-                .collect()
-        })
-        .unwrap_or_default();
-    shard_files.sort();
-    let sources: Vec<PathBuf> = if shard_files.is_empty() {
+    let found = shard_dirs(&shards_root);
+    let sources: Vec<PathBuf> = if found.is_empty() {
         let whole = layout.data.join("runs.parquet");
         if !whole.is_file() {
             return Err(Failure::BadInput(anyhow!(
@@ -48,30 +35,10 @@ pub fn aggregate(args: &AggregateArgs) -> Result<(), Failure> {
         }
         vec![whole]
     } else {
-        let n = shard_files[0].1;
-        let have: Vec<u64> = shard_files
-            .iter()
-            .filter(|s| s.1 == n)
-            .map(|s| s.0)
-            .collect();
-        let missing: Vec<String> = (1..=n)
-            .filter(|i| !have.contains(i))
-            .map(|i| format!("{i}/{n}"))
-            .collect();
-        if shard_files.iter().any(|s| s.1 != n) {
-            return Err(Failure::BadInput(anyhow!(
-                "{}: shards of different splits (N) are mixed; remove the old ones",
-                shards_root.display()
-            )));
-        }
-        if !missing.is_empty() {
-            return Err(Failure::BadInput(anyhow!(
-                "{}: shard(s) {} missing; run them with --shard",
-                shards_root.display(),
-                missing.join(", ")
-            )));
-        }
-        shard_files.into_iter().map(|s| s.2).collect()
+        let (sources, total) = check_shards(&exp, &found, &shards_root, args)?;
+        exp.runs = total.0;
+        exp.seed = total.1;
+        sources
     };
     let mut collector = Collector::new(&exp);
     let staging = Staging::new();
@@ -106,7 +73,6 @@ pub fn aggregate(args: &AggregateArgs) -> Result<(), Failure> {
             }
         })?;
     }
-    let mut exp = exp;
     exp.runs = total_runs;
     if let Some(w) = writer {
         w.finish(&exp).map_err(|e| Failure::Run(e.into()))?;
@@ -136,4 +102,147 @@ pub fn aggregate(args: &AggregateArgs) -> Result<(), Failure> {
         );
     }
     Ok(())
+}
+
+/// `(I, N, dir)` of every `I-of-N` directory under `root`, sorted.
+fn shard_dirs(root: &Path) -> Vec<(u64, u64, PathBuf)> {
+    let mut v: Vec<(u64, u64, PathBuf)> = std::fs::read_dir(root)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .filter_map(|e| {
+                    let name = e.file_name().to_string_lossy().into_owned();
+                    let (i, n) = name.split_once("-of-")?;
+                    Some((i.parse().ok()?, n.parse().ok()?, e.path()))
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// The `runs.parquet` of every shard in order, and the runs and base seed they
+/// were made with; or why they cannot be merged (with the command that fixes it).
+fn check_shards(
+    exp: &Experiment,
+    found: &[(u64, u64, PathBuf)],
+    root: &Path,
+    args: &AggregateArgs,
+) -> Result<(Vec<PathBuf>, (u64, u64)), Failure> {
+    let n = found[0].1;
+    if found.iter().any(|s| s.1 != n) {
+        let splits: Vec<String> = found
+            .iter()
+            .map(|s| format!("{}-of-{}", s.0, s.1))
+            .collect();
+        return Err(Failure::BadInput(anyhow!(
+            "{}: shards of different splits are mixed ({}); remove the directories of the old split",
+            root.display(),
+            splits.join(", ")
+        )));
+    }
+    // Each shard: finished (manifest present, files as recorded) or not.
+    let mut done: Vec<(u64, PathBuf, Manifest)> = Vec::new();
+    let mut broken: Vec<(u64, String)> = Vec::new();
+    for i in 1..=n {
+        let Some((_, _, dir)) = found.iter().find(|s| s.0 == i) else {
+            broken.push((i, "missing".into()));
+            continue;
+        };
+        match Manifest::read(dir).and_then(|m| m.verify(dir).map(|()| m)) {
+            Ok(m) if m.shard == i && m.shards == n => done.push((i, dir.clone(), m)),
+            Ok(m) => broken.push((
+                i,
+                format!(
+                    "its manifest says shard {}/{}, not {i}/{n}",
+                    m.shard, m.shards
+                ),
+            )),
+            Err(e) => broken.push((i, format!("incomplete: {e}"))),
+        }
+    }
+    // Shards from different configs or binaries never mix, finished or not.
+    if let Some((_, d0, m0)) = done.first() {
+        let others: Vec<String> = done
+            .iter()
+            .filter(|(_, _, m)| {
+                (&m.config_sha256, &m.estlab_version, &m.commit)
+                    != (&m0.config_sha256, &m0.estlab_version, &m0.commit)
+            })
+            .map(|(_, d, m)| format!("{} ({})", d.join(manifest::FILE).display(), m.origin()))
+            .collect();
+        if !others.is_empty() {
+            return Err(Failure::BadInput(anyhow!(
+                "shards of different configs or estlab builds cannot be merged: {} ({}) differs from {}; run every shard again from one experiment file and one binary",
+                d0.join(manifest::FILE).display(),
+                m0.origin(),
+                others.join(", ")
+            )));
+        }
+        // The file named now must be the one the shards ran (with their runs and seed).
+        let mut now = exp.clone();
+        (now.runs, now.seed) = (m0.runs_total, m0.base_seed);
+        if manifest::config_hash(&now) != m0.config_sha256 {
+            return Err(Failure::BadInput(anyhow!(
+                "{}: the shards were run from another version of this experiment ({}), not from `{}` as it is now; run the shards again or restore the file",
+                root.display(),
+                m0.origin(),
+                args.experiment
+            )));
+        }
+    }
+    if !broken.is_empty() {
+        let ids: Vec<String> = broken.iter().map(|(i, _)| i.to_string()).collect();
+        let why: Vec<String> = broken
+            .iter()
+            .map(|(i, w)| format!("  shard {i}/{n}: {w}"))
+            .collect();
+        let (runs, seed) = done.first().map_or((None, None), |(_, _, m)| {
+            (Some(m.runs_total), Some(m.base_seed))
+        });
+        let mut flags = String::new();
+        if let Some(r) = runs.filter(|r| *r != exp.runs) {
+            flags += &format!(" --runs {r}");
+        }
+        if let Some(s) = seed.filter(|s| *s != exp.seed) {
+            flags += &format!(" --seed {s}");
+        }
+        let out = args.out.display();
+        let plain: Vec<String> = broken
+            .iter()
+            .map(|(i, _)| {
+                format!(
+                    "  estlab experiment {} --shard {i}/{n}{flags} --out {out}",
+                    args.experiment
+                )
+            })
+            .collect();
+        let submit = args.out.join("slurm").join(&exp.name).join(plan::SUBMIT);
+        let slurm = if submit.is_file() {
+            let abs = submit.canonicalize().unwrap_or(submit);
+            format!(
+                "\nre-run only those on Slurm (the aggregate follows by itself):\n  bash {} {}",
+                abs.display(),
+                ids.join(",")
+            )
+        } else {
+            String::new()
+        };
+        return Err(Failure::BadInput(anyhow!(
+            "{}: {} of {n} shard(s) not finished:\n{}\nre-run them:\n{}\nthen `estlab aggregate {} --out {out}`{slurm}",
+            root.display(),
+            broken.len(),
+            why.join("\n"),
+            plain.join("\n"),
+            args.experiment
+        )));
+    }
+    let m0 = &done[0].2;
+    let total = (m0.runs_total, m0.base_seed);
+    Ok((
+        done.into_iter()
+            .map(|(_, d, _)| d.join("runs.parquet"))
+            .collect(),
+        total,
+    ))
 }

@@ -13,9 +13,10 @@ pub struct ExperimentArgs {
     /// Override the base seed (run i uses seed + i).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Run only shard I of N (e.g. 2/4); merge with `estlab aggregate`.
-    #[arg(long, value_parser = parse_shard)]
-    pub shard: Option<(u64, u64)>,
+    /// Run only shard I of N (e.g. 2/4), or `auto`: the shard from a Slurm job
+    /// array or a Kubernetes Indexed Job; merge with `estlab aggregate`.
+    #[arg(long, value_parser = shard::parse_shard)]
+    pub shard: Option<shard::ShardArg>,
     /// Worker threads (0: all cores). Results do not depend on it.
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
@@ -53,24 +54,6 @@ impl From<Record> for RecordPolicy {
             Record::None => RecordPolicy::None,
         }
     }
-}
-
-fn parse_shard(s: &str) -> Result<(u64, u64), String> {
-    let (i, n) = s
-        .split_once('/')
-        .ok_or_else(|| format!("`{s}` is not I/N (e.g. 1/4)"))?;
-    let i: u64 = i
-        .trim()
-        .parse()
-        .map_err(|_| format!("`{i}` is not a whole number"))?;
-    let n: u64 = n
-        .trim()
-        .parse()
-        .map_err(|_| format!("`{n}` is not a whole number"))?;
-    if n == 0 || i == 0 || i > n {
-        return Err(format!("shard {i}/{n}: need 1 ≤ I ≤ N"));
-    }
-    Ok((i, n))
 }
 
 fn progress(total: u64, quiet: bool) -> ProgressBar {
@@ -136,9 +119,14 @@ pub fn experiment(args: &ExperimentArgs) -> Result<(), Failure> {
     }
     let layout = Layout::new(&args.out, &exp);
     let cancel = install_interrupt();
-    let (range, shard) = match args.shard {
-        None => (0..exp.runs, None),
-        Some((i, n)) => ((i - 1) * exp.runs / n..i * exp.runs / n, Some((i, n))),
+    let shard = args
+        .shard
+        .map(shard::resolve)
+        .transpose()
+        .map_err(|e| Failure::BadInput(anyhow!("--shard auto: {e}")))?;
+    let range = match shard {
+        None => 0..exp.runs,
+        Some((i, n)) => shard::range(exp.runs, i, n),
     };
     let staging = Staging::new();
     let runs_path = match shard {
@@ -190,6 +178,13 @@ pub fn experiment(args: &ExperimentArgs) -> Result<(), Failure> {
     let rows = writer.finish(&exp).map_err(|e| Failure::Run(e.into()))?;
     timing.parquet = parquet + t.elapsed();
     if let Some((i, n)) = shard {
+        let manifest_path = layout.shard_dir(i, n).join(manifest::FILE);
+        let staged = staging
+            .stage(&manifest_path)
+            .map_err(|e| Failure::Run(anyhow!("{}: {e}", manifest_path.display())))?;
+        manifest::Manifest::new(&exp, (i, n), range.clone(), rows, &[(&tmp, "runs.parquet")])
+            .and_then(|m| m.write(&staged))
+            .map_err(|e| Failure::Run(anyhow!("writing {}: {e}", manifest_path.display())))?;
         staging
             .commit(&layout.data, &[])
             .map_err(|e| Failure::Run(anyhow!("committing outputs: {e}")))?;

@@ -6,10 +6,14 @@
 mod aggregate;
 mod catalog;
 mod experiment;
+mod manifest;
+mod plan;
+mod shard;
 
 pub use aggregate::{AggregateArgs, aggregate};
 pub use catalog::{list, validate};
 pub use experiment::{ExperimentArgs, experiment};
+pub use plan::{PlanArgs, plan};
 
 use crate::Failure;
 use anyhow::{Context as _, anyhow};
