@@ -18,3 +18,4 @@ pub mod chi2;
 pub mod consistency;
 pub mod run;
 pub mod stats;
+pub mod whiteness;
