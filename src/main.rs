@@ -40,6 +40,9 @@ enum Command {
     /// Write the scripts that run an experiment as a Slurm job array (or a
     /// Kubernetes Indexed Job) of shards and merge them.
     Plan(pipeline::PlanArgs),
+    /// Replay a log of real hardware (CSV) through every estimator, open loop,
+    /// with no experiment file.
+    Replay(pipeline::ReplayArgs),
 }
 
 /// How a command failed.
@@ -61,6 +64,7 @@ fn main() -> ExitCode {
         Command::Validate { experiment } => pipeline::validate(&experiment),
         Command::Aggregate(args) => pipeline::aggregate(&args),
         Command::Plan(args) => pipeline::plan(&args),
+        Command::Replay(args) => pipeline::replay(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -20,6 +20,13 @@ pub struct AggregateArgs {
 /// `estlab aggregate`.
 pub fn aggregate(args: &AggregateArgs) -> Result<(), Failure> {
     let mut exp = load(&args.experiment)?;
+    if exp.is_replay() {
+        return Err(Failure::BadInput(anyhow!(
+            "{}: aggregating a replayed log is not supported yet (its runs.parquet does not carry every statistic back); run `estlab experiment {}` without --shard",
+            args.experiment,
+            args.experiment
+        )));
+    }
     let layout = Layout::new(&args.out, &exp);
     let shards_root = layout.data.join("shards");
     let found = shard_dirs(&shards_root);

@@ -92,12 +92,23 @@ struct Timing {
     simulate_and_record: Duration,
     parquet: Duration,
     tables: Duration,
+    summary_rrd: Duration,
 }
 
 /// `estlab experiment`.
 pub fn experiment(args: &ExperimentArgs) -> Result<(), Failure> {
+    let exp = load(&args.experiment)?;
+    let command = reproduce_command(args);
+    run(exp, args, &command)
+}
+
+/// Runs a loaded experiment as `args` say; `command` reproduces it.
+pub(super) fn run(
+    mut exp: Experiment,
+    args: &ExperimentArgs,
+    command: &str,
+) -> Result<(), Failure> {
     let started = Instant::now();
-    let mut exp = load(&args.experiment)?;
     if let Some(r) = args.runs {
         if r == 0 {
             return Err(Failure::BadInput(anyhow!(
@@ -148,6 +159,7 @@ pub fn experiment(args: &ExperimentArgs) -> Result<(), Failure> {
     let mut recorder = RecordingSink::new(&exp, policy, recordings.clone(), &staging, live_run);
     let mut parquet_sink = RunsSink::new(&exp, writer);
     let mut metrics = MetricsSink::new(&exp);
+    let mut replay = ReplaySink::new(&exp);
     let mut bar = ProgressSink(progress(range.end - range.start, args.quiet));
     // Workers: the recording, the run's Parquet rows and its metrics; then, in
     // run order: append, accumulate, count.
@@ -156,7 +168,16 @@ pub fn experiment(args: &ExperimentArgs) -> Result<(), Failure> {
         range.clone(),
         args.threads,
         &cancel,
-        &mut [&mut recorder, &mut parquet_sink, &mut metrics, &mut bar],
+        &mut [
+            &mut recorder,
+            &mut parquet_sink,
+            if exp.is_replay() {
+                &mut replay as &mut dyn Sink
+            } else {
+                &mut metrics
+            },
+            &mut bar,
+        ],
     );
     bar.0.finish_and_clear();
     let (record_cpu, record_bytes) = recorder.cost();
@@ -200,14 +221,23 @@ pub fn experiment(args: &ExperimentArgs) -> Result<(), Failure> {
         return Ok(());
     }
     let t = Instant::now();
-    let command = reproduce_command(args, &exp);
-    let (text, tables) =
-        write_tables(&exp, &collector, &layout, &staging, &command).map_err(Failure::Run)?;
-    timing.tables = t.elapsed();
-    let t = Instant::now();
-    write_summary_recording(&exp, &collector, &layout, &staging, &tables, args.live)
-        .map_err(Failure::Run)?;
-    let summary_rrd = t.elapsed();
+    let text = if exp.is_replay() {
+        write_replay_tables(&exp, &replay.collector, &layout, &staging, command)
+            .map_err(Failure::Run)?
+    } else {
+        let (text, tables) =
+            write_tables(&exp, &collector, &layout, &staging, command).map_err(Failure::Run)?;
+        timing.tables = t.elapsed();
+        let t = Instant::now();
+        write_summary_recording(&exp, &collector, &layout, &staging, &tables, args.live)
+            .map_err(Failure::Run)?;
+        timing.summary_rrd = t.elapsed();
+        text
+    };
+    if exp.is_replay() {
+        timing.tables = t.elapsed();
+    }
+    let summary_rrd = timing.summary_rrd;
     if cancel.load(Ordering::SeqCst) {
         return Err(Failure::Interrupted(format!(
             "nothing was written; the previous outputs in {} are untouched",
@@ -249,13 +279,13 @@ pub fn experiment(args: &ExperimentArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-fn reproduce_command(args: &ExperimentArgs, exp: &Experiment) -> String {
+fn reproduce_command(args: &ExperimentArgs) -> String {
     let mut c = format!("cargo run --release -- experiment {}", args.experiment);
-    if args.runs.is_some() {
-        c += &format!(" --runs {}", exp.runs);
+    if let Some(r) = args.runs {
+        c += &format!(" --runs {r}");
     }
-    if args.seed.is_some() {
-        c += &format!(" --seed {}", exp.seed);
+    if let Some(s) = args.seed {
+        c += &format!(" --seed {s}");
     }
     c
 }

@@ -8,12 +8,14 @@ mod catalog;
 mod experiment;
 mod manifest;
 mod plan;
+mod replay;
 mod shard;
 
 pub use aggregate::{AggregateArgs, aggregate};
 pub use catalog::{list, validate};
 pub use experiment::{ExperimentArgs, experiment};
 pub use plan::{PlanArgs, plan};
+pub use replay::{ReplayArgs, replay};
 
 use crate::Failure;
 use anyhow::{Context as _, anyhow};
@@ -22,6 +24,7 @@ use estlab_sim::output::Staging;
 use estlab_sim::sink::{Accept, NoPrepare, Prepared, Sink, SinkError, drive_sinks};
 use estlab_sim::{Experiment, Registry, RunOutput, config};
 use estlab_tables::collect::{Collector, MetricsSink};
+use estlab_tables::replay::ReplaySink;
 use estlab_tables::runs::{RunsSink, RunsWriter};
 use estlab_tables::{plots, runs, summary};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -217,4 +220,44 @@ fn write_tables(
         summary::markdown_tables(exp, &tables)
     );
     Ok((text, tables))
+}
+
+/// Writes a replay's metrics, consistency and summary tables and `summary.md`
+/// into staging; returns the text to print.
+fn write_replay_tables(
+    exp: &Experiment,
+    c: &estlab_tables::replay::ReplayCollector,
+    layout: &Layout,
+    staging: &Staging,
+    command: &str,
+) -> anyhow::Result<String> {
+    let stage = |p: PathBuf| {
+        staging
+            .stage(&p)
+            .with_context(|| format!("staging {}", p.display()))
+    };
+    use estlab_tables::replay;
+    let rows = replay::rows(exp, c);
+    let facts = replay::log_facts(exp);
+    summary::write_parquet(
+        &mut replay::metrics_frame(exp, c)?,
+        &stage(layout.data.join("metrics.parquet"))?,
+    )?;
+    summary::write_parquet(
+        &mut replay::consistency_frame(exp, c)?,
+        &stage(layout.data.join("consistency.parquet"))?,
+    )?;
+    summary::write_csv(
+        &mut replay::summary_frame(exp, &rows, &facts)?,
+        &stage(layout.reports.join("summary.csv"))?,
+    )?;
+    let text = replay::markdown(exp, &rows, &facts);
+    let md = format!(
+        "# {}\n\n{}\n\nPlant: {}.\n\n{text}\n## Reproduce\n\n```sh\n{command}\n```\n",
+        exp.name,
+        exp.description,
+        exp.plant.describe()
+    );
+    std::fs::write(stage(layout.reports.join("summary.md"))?, &md).context("writing summary.md")?;
+    Ok(text)
 }

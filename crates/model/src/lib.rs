@@ -33,11 +33,13 @@ use nalgebra::{Matrix2, SMatrix, SVector, Vector1, Vector2};
 
 mod cart_pole;
 mod chain;
+mod dfki;
 mod discretise;
 pub mod layout;
 mod linear;
 pub use cart_pole::{CartPole, CartPoleParams, dlqr};
 pub use chain::{ChainDynamics, ChainOde, PendulumChain};
+pub use dfki::DfkiParams;
 pub use discretise::{Discretisation, Discretised, StageJacobian};
 pub use layout::Layout;
 pub use linear::LinearModel;

@@ -134,6 +134,20 @@ impl RunLog<'_> {
                 steps.iter().flat_map(|_| [lim, -lim]).collect(),
             )?;
         }
+        // A replay's held-out references (the logged velocity, …).
+        for (col, &si) in first.reference.iter().zip(&self.exp.reference_states()) {
+            if !self.shown.contains(&si) {
+                continue;
+            }
+            let path = format!("{}/reference", layout.states[si].name);
+            w.lines_style(
+                &path,
+                &["reference (logged, held out)".into()],
+                vec![rgba([90, 90, 90], 255)],
+                vec![1.0],
+            )?;
+            w.scalars(&path, &steps, dt, 1, col.clone())?;
+        }
         let bound = chi2::single_run_upper(layout.n()).unwrap_or(f64::NAN);
         w.lines_style(
             "nees/bound",

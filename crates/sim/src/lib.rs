@@ -13,11 +13,13 @@
 //! recordings: `estlab-recording`).
 
 pub mod config;
+pub mod log;
 pub mod noise;
 pub mod output;
 pub mod plants;
 pub mod problems;
 pub mod registry;
+pub mod replay;
 pub mod runner;
 pub mod sink;
 pub mod style;

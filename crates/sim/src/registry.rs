@@ -7,6 +7,7 @@
 
 use crate::plants::cart_pole::CartPoleModel;
 use crate::plants::chain::ChainModel;
+use crate::plants::dfki::DfkiModel;
 use crate::plants::pendulum::PendulumModel;
 use estlab_estimators::registry::Registry as EstimatorRegistry;
 use estlab_estimators::{EstimatorDef, builtin};
@@ -22,6 +23,8 @@ pub struct Registry {
     pub chain10: EstimatorRegistry<ChainModel<10>, 20, 10, 10>,
     /// For the chain of 32 pendulums.
     pub chain32: EstimatorRegistry<ChainModel<32>, 64, 32, 32>,
+    /// For the DFKI rig.
+    pub dfki: EstimatorRegistry<DfkiModel, 2, 1, 1>,
 }
 
 impl Default for Registry {
@@ -38,6 +41,7 @@ impl Registry {
             cart_pole: builtin(),
             chain10: builtin(),
             chain32: builtin(),
+            dfki: builtin(),
         }
     }
 
@@ -48,6 +52,7 @@ impl Registry {
             cart_pole: self.cart_pole.with::<E>(),
             chain10: self.chain10.with::<E>(),
             chain32: self.chain32.with::<E>(),
+            dfki: self.dfki.with::<E>(),
         }
     }
 

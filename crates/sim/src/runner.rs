@@ -86,6 +86,12 @@ pub struct RunTrace {
     pub nees: Vec<f64>,
     /// NIS where an update happened.
     pub nis: Vec<Option<f64>>,
+    /// A replay's held-out references, one column per state of
+    /// `Experiment::reference_states` (empty for a simulation).
+    pub reference: Vec<Vec<f64>>,
+    /// A replay's normalised innovation of the first sensor, `ν₀/√S₀₀`, where it
+    /// updated (empty for a simulation): what the whiteness tests read.
+    pub innovation: Vec<Option<f64>>,
     /// How the run ended.
     pub outcome: Outcome,
 }
@@ -151,7 +157,7 @@ impl RunTrace {
 
     /// A divergence row: the truth and readings, everything the estimator
     /// would have produced undefined (NaN).
-    fn push_undefined<const N: usize, const M: usize>(
+    pub(crate) fn push_undefined<const N: usize, const M: usize>(
         &mut self,
         x: &SVector<f64, N>,
         z: &[Option<f64>; M],
@@ -182,7 +188,7 @@ impl RunTrace {
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn push<const N: usize, const M: usize, const U: usize>(
+    pub(crate) fn push<const N: usize, const M: usize, const U: usize>(
         &mut self,
         x: &SVector<f64, N>,
         z: &[Option<f64>; M],
@@ -228,6 +234,8 @@ impl RunTrace {
         cat(&mut self.cov, more.cov);
         self.nees.extend(more.nees);
         self.nis.extend(more.nis);
+        cat(&mut self.reference, more.reference);
+        self.innovation.extend(more.innovation);
         self.outcome = more.outcome;
     }
 }
@@ -265,6 +273,9 @@ pub fn simulate(
     run: u64,
     tape: &NoiseTape,
 ) -> RunTrace {
+    if exp.scenarios[scenario].log.is_some() {
+        return with_plant!(&exp.plant, p => crate::replay::replay_on(exp, p, scenario, estimator, run, tape));
+    }
     with_plant!(&exp.plant, p => simulate_on(exp, p, scenario, estimator, run, tape))
 }
 

@@ -18,6 +18,7 @@
 
 pub mod collect;
 pub mod plots;
+pub mod replay;
 pub mod runs;
 pub mod summary;
 

@@ -38,6 +38,13 @@ fn float_columns(exp: &Experiment) -> Vec<String> {
     c.extend(l.estimate_columns());
     c.extend(l.cov_columns());
     c.extend(["nees", "nis"].map(String::from));
+    // A replay's held-out references and normalised innovations.
+    if exp.is_replay() {
+        for s in exp.reference_states() {
+            c.push(format!("{}_ref", l.states[s].name));
+        }
+        c.push("innovation_norm".into());
+    }
     c
 }
 
@@ -95,6 +102,14 @@ pub fn frame(exp: &Experiment, out: &RunOutput) -> Result<DataFrame, TableError>
         }
         floats[k].extend(opt(&tr.nees));
         floats[k + 1].extend_from_slice(&tr.nis);
+        if exp.is_replay() {
+            let mut k = k + 2;
+            for src in &tr.reference {
+                floats[k].extend(opt(src));
+                k += 1;
+            }
+            floats[k].extend_from_slice(&tr.innovation);
+        }
     }
     let mut columns = vec![
         Column::new("experiment".into(), experiment),

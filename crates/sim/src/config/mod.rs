@@ -215,6 +215,9 @@ pub struct ScenarioCfg {
     /// (`- kick: {…}`), which serde_yaml reads through `singleton_map_recursive`.
     #[serde(default, with = "serde_yaml::with::singleton_map_recursive")]
     pub events: Vec<EventCfg>,
+    /// A recorded run to replay instead of simulating (`docs/replay.md`).
+    #[serde(default)]
+    pub log: Option<crate::log::LogCfg>,
 }
 
 /// A scenario event. Written as a one-key map, e.g. `- kick: { t: 6.0, delta_omega: 2.2 }`.
@@ -343,6 +346,10 @@ pub struct Scenario {
     pub kicks: Vec<Kick>,
     /// `[start, end)` step ranges without measurements, sorted, disjoint.
     pub dropouts: Vec<(u64, u64)>,
+    /// Steps of this scenario (`Experiment::steps` unless it replays a log).
+    pub steps: u64,
+    /// The log it replays, open loop, instead of simulating.
+    pub log: Option<std::sync::Arc<crate::log::Log>>,
 }
 
 impl Scenario {
@@ -447,6 +454,25 @@ pub struct Experiment {
 }
 
 impl Experiment {
+    /// Whether its scenarios replay logs (then every one does).
+    pub fn is_replay(&self) -> bool {
+        self.scenarios.iter().any(|s| s.log.is_some())
+    }
+
+    /// The states with a held-out reference in the logs, in order (empty for
+    /// a simulation): the `<state>_ref` columns of `runs.parquet`.
+    pub fn reference_states(&self) -> Vec<usize> {
+        let mut v: Vec<usize> = self
+            .scenarios
+            .iter()
+            .filter_map(|s| s.log.as_ref())
+            .flat_map(|l| l.reference.iter().map(|r| r.0))
+            .collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    }
+
     /// Rows this experiment writes to `runs.parquet`.
     pub fn rows(&self) -> u64 {
         self.runs
@@ -526,7 +552,8 @@ pub fn load(path: &Path, registry: &Registry) -> Result<Experiment, ConfigError>
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
-    parse(&name, &text, registry).map_err(|problems| ConfigError {
+    let base = path.parent().unwrap_or(Path::new("."));
+    parse_in(&name, &text, registry, base).map_err(|problems| ConfigError {
         file: path.to_path_buf(),
         problems,
     })
@@ -534,9 +561,20 @@ pub fn load(path: &Path, registry: &Registry) -> Result<Experiment, ConfigError>
 
 /// Parses and validates experiment text; `name` names the experiment.
 pub fn parse(name: &str, text: &str, registry: &Registry) -> Result<Experiment, Vec<Problem>> {
+    parse_in(name, text, registry, Path::new("."))
+}
+
+/// [`parse`] with relative log files resolved against `base` (the experiment
+/// file's folder).
+pub fn parse_in(
+    name: &str,
+    text: &str,
+    registry: &Registry,
+    base: &Path,
+) -> Result<Experiment, Vec<Problem>> {
     let file: ExperimentFile = serde_yaml::from_str(text).map_err(|e| vec![yaml_problem(&e)])?;
     let mut v = crate::problems::Validator::new(text);
-    let experiment = v.experiment(name, file, registry);
+    let experiment = v.experiment(name, file, registry, base);
     if v.problems.is_empty() {
         Ok(experiment)
     } else {

@@ -5,7 +5,9 @@ use super::{
     DropoutCfg, EntryHandle, EstimatorSpec, EventCfg, Experiment, ExperimentFile, Kick, MAX_ROWS,
     Prior, PriorCfg, Scenario, Sensor, SensorCfg,
 };
-use crate::plants::{CartPolePlant, PendulumPlant, PlantSpec, Truth, cart_pole, chain, pendulum};
+use crate::plants::{
+    CartPolePlant, DfkiPlant, PendulumPlant, PlantSpec, Truth, cart_pole, chain, dfki, pendulum,
+};
 use crate::problems::Validator;
 use crate::registry::Registry;
 use estlab_estimators::ParamValue;
@@ -148,10 +150,18 @@ impl Validator<'_> {
                     _ => PlantSpec::Chain10(spec.sized()),
                 }
             }
+            "dfki-pendulum" => {
+                let p: dfki::PlantCfg = self.section("plant", f.plant.as_ref());
+                let n: dfki::NoiseCfg = self.section("noise", f.noise.as_ref());
+                let c: dfki::ControllerCfg = self.section("controller", f.controller.as_ref());
+                PlantSpec::Dfki(DfkiPlant::check(self, &p, &n, &c, dt))
+            }
             other => {
                 self.problem(
                     "plant.kind",
-                    format!("unknown plant `{other}` (known: pendulum, cart-pole, chain)"),
+                    format!(
+                        "unknown plant `{other}` (known: pendulum, cart-pole, chain, dfki-pendulum)"
+                    ),
                 );
                 // Go on with the default pendulum so that the rest of the file
                 // is still checked and every problem reported at once.
@@ -166,6 +176,7 @@ impl Validator<'_> {
         name: &str,
         f: ExperimentFile,
         registry: &Registry,
+        base: &std::path::Path,
     ) -> Experiment {
         if !is_safe_name(name) {
             self.problem("", format!("the file name `{name}` is not a safe experiment name (lower-case letters, digits, `-`, `_`)"));
@@ -206,6 +217,7 @@ impl Validator<'_> {
             PlantSpec::CartPole(_) => self.estimators(&f, &registry.cart_pole, layout),
             PlantSpec::Chain10(_) => self.estimators(&f, &registry.chain10, layout),
             PlantSpec::Chain32(_) => self.estimators(&f, &registry.chain32, layout),
+            PlantSpec::Dfki(_) => self.estimators(&f, &registry.dfki, layout),
         };
         if f.scenarios.is_empty() {
             self.problem(
@@ -219,6 +231,7 @@ impl Validator<'_> {
             PlantSpec::CartPole(p) => Truth::CartPole(p.params),
             PlantSpec::Chain10(p) => Truth::Chain(p.ode),
             PlantSpec::Chain32(p) => Truth::Chain(p.ode),
+            PlantSpec::Dfki(p) => Truth::Dfki(p.params),
         };
         let mut scenarios = Vec::new();
         let mut seen = Vec::<String>::new();
@@ -245,10 +258,24 @@ impl Validator<'_> {
                 sensors: nominal.clone(),
                 kicks: Vec::new(),
                 dropouts: Vec::new(),
+                steps,
+                log: None,
             };
-            self.events(&path, &s.events, &f, &plant, dt, steps, &mut sc);
+            if let Some(lc) = &s.log {
+                self.log(&format!("{path}.log"), lc, base, layout, dt, &mut sc);
+            }
+            let sc_steps = sc.steps;
+            self.events(&path, &s.events, &f, &plant, dt, sc_steps, &mut sc);
             scenarios.push(sc);
         }
+        let logs = scenarios.iter().filter(|s| s.log.is_some()).count();
+        if logs > 0 && logs < scenarios.len() {
+            self.problem(
+                "scenarios",
+                "mixes replayed logs and simulated scenarios: put them in two experiments",
+            );
+        }
+        let steps = scenarios.iter().map(|s| s.steps).max().unwrap_or(steps);
         let find = |label: &str| {
             estimators
                 .iter()
@@ -448,6 +475,47 @@ impl Validator<'_> {
         out
     }
 
+    /// Reads and checks a scenario's log; sets its steps and, unless
+    /// `start: prior`, the prior's mean of the measured states to the first
+    /// reading.
+    fn log(
+        &mut self,
+        path: &str,
+        cfg: &crate::log::LogCfg,
+        base: &std::path::Path,
+        layout: &estlab_model::Layout,
+        dt: f64,
+        sc: &mut Scenario,
+    ) {
+        if sc.sensors.iter().any(|s| s.every == 0) || dt.is_nan() || dt <= 0.0 {
+            return;
+        }
+        let names: Vec<&str> = layout.states.iter().map(|s| s.name).collect();
+        let period = sc.sensors.iter().map(|s| s.every).max().unwrap_or(1) as f64 * dt;
+        let needs = crate::log::Needs {
+            sensors: layout.m(),
+            inputs: layout.inputs.len(),
+            states: &names,
+            sensor_period: period,
+        };
+        match crate::log::load(cfg, base, &needs) {
+            Ok(log) => {
+                sc.steps = log.steps(dt);
+                if log.start_at_first_reading {
+                    for (j, sensor) in layout.sensors.iter().enumerate() {
+                        sc.prior.mean[sensor.state] = log.measured[j][0];
+                    }
+                }
+                sc.log = Some(std::sync::Arc::new(log));
+            }
+            Err(problems) => {
+                for (field, message) in problems {
+                    self.problem(&format!("{path}.{field}"), message);
+                }
+            }
+        }
+    }
+
     #[allow(clippy::too_many_arguments)]
     fn events(
         &mut self,
@@ -541,6 +609,10 @@ impl Validator<'_> {
                             let m: chain::MismatchCfg = self.section(&p, Some(value));
                             pl.mismatch(self, &p, &m, &mut sc.truth);
                         }
+                        PlantSpec::Dfki(_) => self.problem(
+                            &p,
+                            "the DFKI rig has no model_mismatch: replay one of its logs instead",
+                        ),
                     }
                 }
                 EventCfg::Initial(i) => {
@@ -690,6 +762,8 @@ fn default_prior(plant: &PlantSpec) -> (Vec<f64>, Vec<f64>) {
             let std = (0..n).map(|i| if i % 2 == 0 { 0.1 } else { 0.5 }).collect();
             (mean, std)
         }
+        // A replay starts at its first reading; ω unknown: 0 ± 1 rad/s.
+        PlantSpec::Dfki(_) => (vec![0.0, 0.0], vec![0.06, 1.0]),
     }
 }
 
@@ -700,6 +774,7 @@ pub(crate) fn sensor_sigmas(plant: &PlantSpec) -> Vec<f64> {
         PlantSpec::CartPole(p) => vec![p.sigma.0, p.sigma.1],
         PlantSpec::Chain10(p) => vec![p.sigma_z; 10],
         PlantSpec::Chain32(p) => vec![p.sigma_z; 32],
+        PlantSpec::Dfki(p) => vec![p.sigma_z],
     }
 }
 

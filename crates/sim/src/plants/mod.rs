@@ -18,6 +18,7 @@
 
 pub mod cart_pole;
 pub mod chain;
+pub mod dfki;
 pub mod pendulum;
 
 use estlab_estimators::registry::Entry;
@@ -26,6 +27,7 @@ use nalgebra::{SMatrix, SVector};
 
 pub use cart_pole::CartPolePlant;
 pub use chain::ChainPlant;
+pub use dfki::DfkiPlant;
 pub use pendulum::PendulumPlant;
 
 /// A plant as the runner drives it, with `N` states, `M` measurement components
@@ -70,6 +72,8 @@ pub enum PlantSpec {
     Chain10(ChainPlant<10>),
     /// The chain of 32 pendulums (64 states).
     Chain32(ChainPlant<32>),
+    /// The DFKI rig's identified pendulum.
+    Dfki(DfkiPlant),
 }
 
 /// The truth's parameters in one scenario (the filters keep the plant's).
@@ -81,6 +85,8 @@ pub enum Truth {
     CartPole(estlab_model::CartPoleParams),
     /// The chain's dynamics.
     Chain(estlab_model::ChainOde),
+    /// The DFKI rig's model.
+    Dfki(estlab_model::DfkiParams),
 }
 
 /// Calls `$body` with `$p` bound to the concrete plant and `N`, `M`, `U` as
@@ -93,6 +99,7 @@ macro_rules! with_plant {
             $crate::plants::PlantSpec::CartPole($p) => $body,
             $crate::plants::PlantSpec::Chain10($p) => $body,
             $crate::plants::PlantSpec::Chain32($p) => $body,
+            $crate::plants::PlantSpec::Dfki($p) => $body,
         }
     };
 }
@@ -105,6 +112,7 @@ impl PlantSpec {
             PlantSpec::CartPole(p) => Plant::<4, 2, 1>::layout(p),
             PlantSpec::Chain10(p) => Plant::<20, 10, 10>::layout(p),
             PlantSpec::Chain32(p) => Plant::<64, 32, 32>::layout(p),
+            PlantSpec::Dfki(p) => Plant::<2, 1, 1>::layout(p),
         }
     }
 
@@ -115,6 +123,7 @@ impl PlantSpec {
             PlantSpec::CartPole(p) => Plant::<4, 2, 1>::limits(p).as_slice().to_vec(),
             PlantSpec::Chain10(p) => Plant::<20, 10, 10>::limits(p).as_slice().to_vec(),
             PlantSpec::Chain32(p) => Plant::<64, 32, 32>::limits(p).as_slice().to_vec(),
+            PlantSpec::Dfki(p) => Plant::<2, 1, 1>::limits(p).as_slice().to_vec(),
         }
     }
 
@@ -126,6 +135,7 @@ impl PlantSpec {
             PlantSpec::CartPole(p) => p.sketch(x),
             PlantSpec::Chain10(p) => p.sketch(x),
             PlantSpec::Chain32(p) => p.sketch(x),
+            PlantSpec::Dfki(p) => p.sketch(x),
         }
     }
 
@@ -141,6 +151,8 @@ impl PlantSpec {
             PlantSpec::CartPole(_) => vec![vec![[-1.5, 0.0], [1.5, 0.0]]],
             PlantSpec::Chain10(p) => p.scenery(),
             PlantSpec::Chain32(p) => p.scenery(),
+            // The mount the rod hangs from.
+            PlantSpec::Dfki(_) => vec![vec![[-0.1, 0.0], [0.1, 0.0]]],
         }
     }
 
@@ -156,6 +168,7 @@ impl PlantSpec {
             PlantSpec::CartPole(p) => p.describe(),
             PlantSpec::Chain10(p) => p.describe(),
             PlantSpec::Chain32(p) => p.describe(),
+            PlantSpec::Dfki(p) => p.describe(),
         }
     }
 }

@@ -1,0 +1,200 @@
+//! Open-loop replay of a log (`docs/replay.md`): the log's input drives the
+//! filters' predict, its measured channel (decimated, with seeded noise added,
+//! quantised, with dropouts) is what they update with, and its references are
+//! kept beside the estimates for the tables. There is no truth: the measured
+//! states' "truth" columns hold the logged channel the readings come from, the
+//! others NaN, and NEES is undefined.
+//!
+//! The order of a step is the simulation's (`docs/runner.md`): readings and
+//! update, record, predict with the input held from the latest log row at or
+//! before `t_k`. The noise comes from the same per-run streams, so estimators
+//! share common random numbers and a run does not depend on the thread count.
+
+use crate::config::{Experiment, Scenario};
+use crate::noise::NoiseTape;
+use crate::plants::Plant;
+use crate::runner::{Outcome, RunTrace, build_estimator};
+use nalgebra::SVector;
+
+/// Replays scenario `scenario`'s log through estimator `estimator` for run `run`.
+pub fn replay_on<P, const N: usize, const M: usize, const U: usize>(
+    exp: &Experiment,
+    plant: &P,
+    scenario: usize,
+    estimator: usize,
+    run: u64,
+    tape: &NoiseTape,
+) -> RunTrace
+where
+    P: Plant<N, M, U>,
+{
+    let sc: &Scenario = &exp.scenarios[scenario];
+    let log = sc.log.as_ref().expect("replay_on needs a log scenario");
+    let spec = &exp.estimators[estimator];
+    let dt = exp.dt;
+    let layout = plant.layout();
+    let cov_entries = layout.cov_entries();
+    let refs = exp.reference_states();
+    let steps = sc.steps;
+    let mut trace = RunTrace::with_capacity(steps as usize, N, M, U, cov_entries.len());
+    trace.reference = refs
+        .iter()
+        .map(|_| Vec::with_capacity(steps as usize))
+        .collect();
+    (trace.scenario, trace.estimator, trace.run, trace.seed) =
+        (scenario, estimator, run, exp.run_seed(run));
+    let diverge = |trace: &mut RunTrace, k: u64, reason: String| {
+        trace.outcome = Outcome::Diverged {
+            step: k,
+            t: exp.time(k),
+            reason,
+        };
+    };
+    // The logged channel of each measured state, NaN for the others.
+    let logged = |t: f64| {
+        let mut x = SVector::<f64, N>::from_element(f64::NAN);
+        for (j, s) in layout.sensors.iter().enumerate() {
+            x[s.state] = log.interpolate(&log.measured[j], t);
+        }
+        x
+    };
+    let push_refs = |trace: &mut RunTrace, t: f64| {
+        for (c, state) in trace.reference.iter_mut().zip(&refs) {
+            let v = log
+                .reference
+                .iter()
+                .find(|r| r.0 == *state)
+                .map_or(f64::NAN, |r| log.interpolate(&r.2, t));
+            c.push(v);
+        }
+    };
+    let none = [None; M];
+    let mut est = match build_estimator(exp, plant, scenario, estimator, trace.seed) {
+        Ok(e) => e,
+        Err(e) => {
+            trace.push_undefined(&logged(log.time(0, dt)), &none);
+            push_refs(&mut trace, log.time(0, dt));
+            trace.innovation.push(None);
+            diverge(&mut trace, 0, format!("estimator could not start: {e}"));
+            return trace;
+        }
+    };
+    for k in 0..steps {
+        let i = k as usize;
+        let t = log.time(k, dt);
+        let x = logged(t);
+        // 1. readings and update
+        let mut z = [None; M];
+        let mut present = [false; M];
+        let mut zv = SVector::<f64, M>::zeros();
+        for j in 0..M {
+            if !sc.sensor_measures_at(j, k) {
+                continue;
+            }
+            let s = &sc.sensors[j];
+            let mut reading = x[layout.sensors[j].state] + s.bias;
+            if log.emulate_noise {
+                reading += s.sigma * tape.measurement[i * M + j];
+            }
+            if log.quantum > 0.0 {
+                reading = (reading / log.quantum).round() * log.quantum;
+            }
+            z[j] = Some(reading);
+            zv[j] = reading;
+            present[j] = true;
+        }
+        let mut nis = None;
+        let mut innovation = None;
+        if present.iter().any(|p| *p) {
+            match est.update_masked(&zv, &present) {
+                Ok(innov) => {
+                    nis = innov.nis();
+                    if present[0] && innov.s[(0, 0)] > 0.0 {
+                        innovation = Some(innov.nu[0] / innov.s[(0, 0)].sqrt());
+                    }
+                }
+                Err(e) => {
+                    trace.push_undefined(&x, &z);
+                    push_refs(&mut trace, t);
+                    trace.innovation.push(None);
+                    diverge(&mut trace, k, format!("{}: {e}", spec.label));
+                    return trace;
+                }
+            }
+        }
+        let (xh, p) = (est.state(), est.covariance());
+        // 2. the logged input, held from the latest row at or before t
+        let row = log.row_at(t);
+        let u = SVector::<f64, U>::from_fn(|r, _| log.input[r][row]);
+        // 3. record
+        trace.push(&x, &z, &u, &u, &xh, &p, &cov_entries, f64::NAN, nis);
+        push_refs(&mut trace, t);
+        trace.innovation.push(innovation);
+        if !xh.iter().all(|v| v.is_finite()) {
+            diverge(
+                &mut trace,
+                k,
+                format!("{}: non-finite estimate", spec.label),
+            );
+            return trace;
+        }
+        if k + 1 == steps {
+            break;
+        }
+        // 5. predict
+        if let Err(e) = est.predict(&u) {
+            diverge(&mut trace, k + 1, format!("{}: {e}", spec.label));
+            return trace;
+        }
+    }
+    trace
+}
+
+/// How well the plant's model predicts the log open loop: from each reading
+/// step `k` (every sensor period), the filters' model is run from the logged
+/// state `[θ(t_k), ω_ref(t_k)]` with the logged input for one sensor period and
+/// compared with the logged θ there. Returns the RMS of that one-period
+/// prediction error for the first sensor's state, and the number of windows.
+/// `None` without a reference for every state.
+pub fn model_fit<P, const N: usize, const M: usize, const U: usize>(
+    exp: &Experiment,
+    plant: &P,
+    scenario: usize,
+) -> Option<(f64, usize)>
+where
+    P: Plant<N, M, U>,
+{
+    use estlab_model::Model;
+    let sc = &exp.scenarios[scenario];
+    let log = sc.log.as_ref()?;
+    let layout = plant.layout();
+    let model = plant.model();
+    let dt = exp.dt;
+    let every = sc.sensors.first()?.every;
+    let state_at = |t: f64| -> Option<SVector<f64, N>> {
+        let mut x = SVector::<f64, N>::from_element(f64::NAN);
+        for (j, s) in layout.sensors.iter().enumerate() {
+            x[s.state] = log.interpolate(&log.measured[j], t);
+        }
+        for r in &log.reference {
+            x[r.0] = log.interpolate(&r.2, t);
+        }
+        x.iter().all(|v| v.is_finite()).then_some(x)
+    };
+    let watched = layout.sensors[0].state;
+    let (mut sum, mut n) = (0.0, 0usize);
+    let mut k = 0;
+    while k + every < sc.steps {
+        let mut x = state_at(log.time(k, dt))?;
+        for s in k..k + every {
+            let row = log.row_at(log.time(s, dt));
+            let u = SVector::<f64, U>::from_fn(|r, _| log.input[r][row]);
+            x = model.transition(&x, &u);
+        }
+        let want = log.interpolate(&log.measured[0], log.time(k + every, dt));
+        sum += (x[watched] - want).powi(2);
+        n += 1;
+        k += every;
+    }
+    (n > 0).then(|| ((sum / n as f64).sqrt(), n))
+}

@@ -1,0 +1,149 @@
+//! Replaying logs (`docs/replay.md`): a simulated run written as a log replays
+//! to the same estimates bit for bit, and every bad log in `tests/bad-logs/`
+//! is refused with its file, row and column.
+
+use estlab_sim::{Registry, config, simulate_run};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+fn manifest_dir() -> PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("estlab-replay-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn experiment_on(log: &Path, extra: &str) -> Result<config::Experiment, String> {
+    let text = format!(
+        "description: replay\nruns: 1\nestimators: [ekf-analytic]\nscenarios:\n  - name: log\n    log: {{ file: {}{extra} }}\n",
+        log.display()
+    );
+    config::parse_in("replay", &text, &Registry::builtin(), Path::new(".")).map_err(|p| {
+        p.iter()
+            .map(|p| format!("{}: {}", p.path, p.message))
+            .collect::<Vec<_>>()
+            .join("\n")
+    })
+}
+
+#[test]
+fn a_simulated_run_replayed_open_loop_gives_its_estimates_bit_for_bit() {
+    // One kick run of every estimator; each estimator's own loop (its readings
+    // and the torque it applied) written as a log and replayed.
+    let kick = config::load(
+        &manifest_dir().join("../../experiments/kick.yaml"),
+        &Registry::builtin(),
+    )
+    .unwrap();
+    let out = simulate_run(&kick, 0);
+    let dir = scratch("kick");
+    for (e, spec) in kick.estimators.iter().enumerate() {
+        let tr = &out.traces[e];
+        let mut csv = String::from("time,position,torque\n");
+        let mut last = f64::NAN;
+        for k in 0..tr.len() {
+            if let Some(z) = tr.z[0][k] {
+                last = z;
+            }
+            // Between readings the position column holds the last one: the
+            // replay reads it only on reading steps, where it is exact.
+            writeln!(csv, "{:?},{:?},{:?}", kick.time(k as u64), last, tr.u[0][k]).unwrap();
+        }
+        let log = dir.join(format!("{}.csv", spec.label));
+        std::fs::write(&log, csv).unwrap();
+        let text = format!(
+            "description: replay of a kick run\nruns: 1\nestimators: [{}]\nscenarios:\n  - name: log\n    log: {{ file: {}, reference: {{}}, noise: as-logged, start: prior }}\n",
+            spec.name,
+            log.display()
+        );
+        let replay = config::parse_in("replay", &text, &Registry::builtin(), Path::new("."))
+            .unwrap_or_else(|p| panic!("{p:?}"));
+        assert_eq!(replay.scenarios[0].steps, kick.steps);
+        let got = &simulate_run(&replay, 0).traces[0];
+        assert_eq!(got.len(), tr.len(), "{}", spec.label);
+        for s in 0..2 {
+            assert_eq!(
+                got.estimate[s], tr.estimate[s],
+                "{}: estimate {s}",
+                spec.label
+            );
+        }
+        assert_eq!(got.cov, tr.cov, "{}: covariance", spec.label);
+        assert_eq!(got.nis, tr.nis, "{}: NIS", spec.label);
+        assert_eq!(got.z, tr.z, "{}: readings", spec.label);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn every_bad_log_is_refused_with_file_row_and_column() {
+    let dir = manifest_dir().join("../../tests/bad-logs");
+    let cases: &[(&str, &str, &str)] = &[
+        (
+            "missing-column.csv",
+            "",
+            "no column `torque` (the header has: time, position, velocity)",
+        ),
+        (
+            "missing-column.csv",
+            ", measure: [angle]",
+            "no column `angle`",
+        ),
+        (
+            "time-backwards.csv",
+            "",
+            "row 4, column `time`: 0.05 is before the previous row's 0.1",
+        ),
+        (
+            "time-duplicated.csv",
+            "",
+            "row 4, column `time`: 0.1 duplicates the previous row's 0.1",
+        ),
+        ("nan.csv", "", "row 3, column `position`: NaN is not finite"),
+        ("inf.csv", "", "row 3, column `torque`: inf is not finite"),
+        (
+            "gap.csv",
+            "",
+            "row 4, column `time`: a gap of 0.9500 s after t = 0.05 s exceeds max_gap_s = 0.1 s",
+        ),
+        ("empty.csv", "", "is empty"),
+        ("header-only.csv", "", "has a header but no data rows"),
+        ("truncated.csv", "", "row 4 has 3 field(s), the header 4"),
+        ("too-short.csv", "", "less than one sensor period (0.1 s)"),
+        (
+            "not-a-number.csv",
+            "",
+            "row 3, column `position`: `0.1x` is not a number",
+        ),
+        (
+            "time-backwards.csv",
+            ", noise: loud",
+            "unknown `loud` (allowed: emulated, as-logged)",
+        ),
+    ];
+    let mut failures = Vec::new();
+    for (file, extra, want) in cases {
+        let path = dir.join(file);
+        match experiment_on(&path, extra) {
+            Ok(_) => failures.push(format!("{file}{extra}: loaded")),
+            Err(msg) => {
+                if !msg.contains(want) || (!extra.contains("noise") && !msg.contains(file)) {
+                    failures.push(format!(
+                        "{file}{extra}:\n  expected: {want}\n  got:      {msg}"
+                    ));
+                }
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    assert_eq!(
+        std::fs::read_dir(&dir).unwrap().count(),
+        11,
+        "every file of the corpus is a case above"
+    );
+}

@@ -1,0 +1,80 @@
+//! `experiments/real-swingup.yaml` end to end on the three shipped DFKI logs
+//! (4 noise seeds here; the experiment has 20): every estimator completes on
+//! every log, the tables name the reference, and what the measurements of
+//! the real-logs issue found holds — the ranking changes from log to log
+//! (naive differencing wins on the DDP swing-up) and every filter is
+//! overconfident there (time-averaged NIS above its band).
+
+use estlab_sim::{Registry, config, simulate_run};
+use estlab_tables::replay::{self, ReplayCollector, RunStats};
+
+fn experiment() -> config::Experiment {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../experiments/real-swingup.yaml");
+    let mut exp = config::load(&path, &Registry::builtin()).unwrap_or_else(|e| panic!("{e}"));
+    exp.runs = 4;
+    exp
+}
+
+#[test]
+fn the_three_logs_replay_through_every_estimator() {
+    let exp = experiment();
+    assert!(exp.is_replay());
+    assert_eq!(exp.scenarios.len(), 3);
+    let mut c = ReplayCollector::new(&exp);
+    for run in 0..exp.runs {
+        let out = simulate_run(&exp, run);
+        let stats: Vec<RunStats> = out.traces.iter().map(|t| RunStats::of(&exp, t)).collect();
+        c.add(&out, stats);
+    }
+    let rows = replay::rows(&exp, &c);
+    assert_eq!(rows.len(), 12);
+    let get = |sc: &str, est: &str| {
+        rows.iter()
+            .find(|r| r.scenario == sc && r.estimator == est)
+            .unwrap()
+    };
+    for r in &rows {
+        assert_eq!(r.diverged, 0, "{} on {}", r.estimator, r.scenario);
+        assert!(r.rmse_ref[0].mean.is_finite() && r.rmse_ref[0].mean > 0.0);
+        assert!(r.anis_band.is_some());
+    }
+    // On the DDP swing-up naive differencing beats the EKF; on the energy-shaping
+    // one the EKF beats it.
+    assert!(
+        get("ddp", "naive-diff").rmse_ref[0].mean < get("ddp", "ekf-analytic").rmse_ref[0].mean
+    );
+    assert!(
+        get("energy-shaping", "ekf-analytic").rmse_ref[0].mean
+            < get("energy-shaping", "naive-diff").rmse_ref[0].mean
+    );
+    for sc in ["energy-shaping", "ddp", "pd-identification"] {
+        let r = get(sc, "ekf-analytic");
+        assert!(r.anis > r.anis_band.unwrap().hi, "{sc}: ANIS {}", r.anis);
+    }
+    let facts = replay::log_facts(&exp);
+    assert_eq!(facts.len(), 3);
+    for f in &facts {
+        let (rms, n) = f.model_fit.unwrap();
+        assert!(rms.is_finite() && n > 10, "{}: {rms} over {n}", f.scenario);
+        assert_eq!(f.reference_noise[0].1, "velocity");
+    }
+    let md = replay::markdown(&exp, &rows, &facts);
+    assert!(
+        md.contains("Reference for omega: the log's `velocity` column"),
+        "{md}"
+    );
+    let frame = replay::summary_frame(&exp, &rows, &facts).unwrap();
+    for col in [
+        "rmse_omega_ref",
+        "rmse_omega_ref_ci95",
+        "anis",
+        "anis_band_lo",
+        "anis_band_hi",
+        "ljung_box_q",
+        "ljung_box_p",
+        "whiteness_reject_share",
+    ] {
+        assert!(frame.column(col).is_ok(), "summary.csv has no {col}");
+    }
+}
