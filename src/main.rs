@@ -58,6 +58,7 @@ pub enum Failure {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    estlab_sim::log::set_parquet_reader(estlab_tables::logs::read_parquet_columns);
     let result = match cli.command {
         Command::Experiment(args) => pipeline::experiment(&args),
         Command::List { dir } => pipeline::list(&dir),

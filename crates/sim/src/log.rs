@@ -17,7 +17,8 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LogCfg {
-    /// The CSV file, relative to the experiment file's folder (or absolute).
+    /// The CSV (or `.parquet`) file, relative to the experiment file's folder
+    /// (or absolute).
     pub file: String,
     /// The time column (s); need not be uniform.
     #[serde(default = "defaults::time")]
@@ -120,6 +121,18 @@ impl Log {
     }
 }
 
+/// Reads a Parquet file into its column names and its columns as f64 (null:
+/// NaN), or a message; registered by a program that links a Parquet reader
+/// (the estlab binary: polars), since this crate does not.
+pub type ColumnReader = fn(&Path) -> Result<(Vec<String>, Vec<Vec<f64>>), String>;
+
+static PARQUET_READER: std::sync::OnceLock<ColumnReader> = std::sync::OnceLock::new();
+
+/// Registers the Parquet reader (the first registration wins).
+pub fn set_parquet_reader(read: ColumnReader) {
+    let _ = PARQUET_READER.set(read);
+}
+
 /// The fields of a CSV line: comma-separated, trimmed. The logs estlab reads
 /// are numeric, so quoting is not supported (a quoted field is not a number
 /// and is reported as such). Hand-written rather than the `csv` crate, whose
@@ -215,16 +228,29 @@ pub fn load(cfg: &LogCfg, base: &Path, needs: &Needs<'_>) -> Result<Log, Vec<(St
     }
     let shown = file.display().to_string();
     let fail = |msg: String| vec![("file".to_string(), format!("{shown}: {msg}"))];
-    let text =
-        std::fs::read_to_string(&file).map_err(|e| fail(format!("cannot read the log: {e}")))?;
+    let is_parquet = file.extension().is_some_and(|e| e == "parquet");
+    let text = if is_parquet {
+        String::new()
+    } else {
+        std::fs::read_to_string(&file).map_err(|e| fail(format!("cannot read the log: {e}")))?
+    };
     let mut lines = text
         .lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty());
-    let header: Vec<String> = lines
-        .next()
-        .map(|(_, l)| split(l).map(str::to_string).collect())
-        .unwrap_or_default();
+    let (header, parquet): (Vec<String>, Option<Vec<Vec<f64>>>) = if is_parquet {
+        let read = PARQUET_READER.get().ok_or_else(|| {
+            fail("Parquet logs are read by the estlab binary (this program registered no Parquet reader); convert it to CSV".into())
+        })?;
+        let (h, c) = read(&file).map_err(&fail)?;
+        (h, Some(c))
+    } else {
+        let h = lines
+            .next()
+            .map(|(_, l)| split(l).map(str::to_string).collect())
+            .unwrap_or_default();
+        (h, None)
+    };
     if header.is_empty() || header.iter().all(|h| h.is_empty()) {
         return Err(fail("is empty: a header row (e.g. `time,position,velocity,torque`) and data rows are required".into()));
     }
@@ -324,6 +350,23 @@ pub fn load(cfg: &LogCfg, base: &Path, needs: &Needs<'_>) -> Result<Log, Vec<(St
         .collect();
     let mut columns: Vec<Vec<f64>> = vec![Vec::new(); wanted.len()];
     let mut lines_of_rows = Vec::new();
+    if let Some(raw) = &parquet {
+        // Rows are counted from 1, the first data row (a Parquet file has no
+        // header line).
+        let rows = raw.first().map_or(0, Vec::len);
+        for (slot, &(c, name)) in wanted.iter().enumerate() {
+            for (i, &v) in raw[c].iter().enumerate() {
+                if !v.is_finite() {
+                    return Err(fail(format!(
+                        "row {}, column `{name}`: {v} is not finite (null or NaN): remove or fill the row",
+                        i + 1
+                    )));
+                }
+            }
+            columns[slot] = raw[c].clone();
+        }
+        lines_of_rows = (1..=rows).collect();
+    }
     for (r, line_text) in lines {
         let line = r + 1;
         let record: Vec<&str> = split(line_text).collect();

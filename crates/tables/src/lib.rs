@@ -17,6 +17,7 @@
 //! for any thread count.)
 
 pub mod collect;
+pub mod logs;
 pub mod plots;
 pub mod replay;
 pub mod runs;

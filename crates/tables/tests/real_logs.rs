@@ -78,3 +78,71 @@ fn the_three_logs_replay_through_every_estimator() {
         assert!(frame.column(col).is_ok(), "summary.csv has no {col}");
     }
 }
+
+/// A Parquet log replays exactly as the CSV it was made from, and a null in it
+/// is refused with its row and column.
+#[test]
+fn a_parquet_log_replays_as_its_csv() {
+    use polars::prelude::*;
+    estlab_sim::log::set_parquet_reader(estlab_tables::logs::read_parquet_columns);
+    let dir = std::env::temp_dir().join(format!("estlab-parquet-log-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../data/fixtures/dfki/ddp_swingup.csv");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut cols: Vec<Vec<f64>> = vec![Vec::new(); 4];
+    for line in text.lines().skip(1) {
+        for (c, v) in line.split(',').enumerate() {
+            cols[c].push(v.trim().parse().unwrap());
+        }
+    }
+    let names = ["time", "position", "velocity", "torque"];
+    let write = |path: &std::path::Path, cols: &[Vec<Option<f64>>]| {
+        let columns: Vec<Column> = names
+            .iter()
+            .zip(cols)
+            .map(|(n, c)| Column::new((*n).into(), c.clone()))
+            .collect();
+        let mut df = DataFrame::new(cols[0].len(), columns).unwrap();
+        ParquetWriter::new(std::fs::File::create(path).unwrap())
+            .finish(&mut df)
+            .unwrap();
+    };
+    let some: Vec<Vec<Option<f64>>> = cols
+        .iter()
+        .map(|c| c.iter().map(|v| Some(*v)).collect())
+        .collect();
+    let pq = dir.join("ddp.parquet");
+    write(&pq, &some);
+    let exp_on = |file: &std::path::Path| {
+        let yaml = format!(
+            "description: parquet\nruns: 2\nrates: {{ filter_hz: 50, sensor_hz: 10 }}\nplant: {{ kind: dfki-pendulum }}\nfilter: {{ q_scale: 1 }}\nestimators: [ekf-analytic, ukf]\nscenarios:\n  - name: ddp\n    log: {{ file: {} }}\n",
+            file.display()
+        );
+        config::parse_in(
+            "parquet",
+            &yaml,
+            &Registry::builtin(),
+            std::path::Path::new("."),
+        )
+    };
+    let (a, b) = (exp_on(&csv).unwrap(), exp_on(&pq).unwrap());
+    for run in 0..2 {
+        let (x, y) = (simulate_run(&a, run), simulate_run(&b, run));
+        for (tx, ty) in x.traces.iter().zip(&y.traces) {
+            assert_eq!(tx.estimate, ty.estimate);
+            assert_eq!(tx.reference, ty.reference);
+        }
+    }
+    let mut holes = some.clone();
+    holes[1][7] = None;
+    let bad = dir.join("holes.parquet");
+    write(&bad, &holes);
+    let err = exp_on(&bad).unwrap_err();
+    let msg = format!("{err:?}");
+    assert!(
+        msg.contains("holes.parquet: row 8, column `position`"),
+        "{msg}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
