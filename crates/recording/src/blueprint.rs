@@ -24,7 +24,14 @@ pub fn run_blueprint(exp: &Experiment) -> Blueprint {
                 .into(),
         );
     }
-    left.push(TimeSeriesView::new("NEES").with_origin("/nees").into());
+    // A replayed log has no truth and so no NEES: its consistency view is NIS.
+    left.push(if exp.is_replay() {
+        TimeSeriesView::new("NIS (no truth in a log)")
+            .with_origin("/nis")
+            .into()
+    } else {
+        TimeSeriesView::new("NEES").with_origin("/nees").into()
+    });
     let (up, fo) = (&l.states[l.upright], &l.states[l.focus]);
     Blueprint::new(Horizontal::new([
         Vertical::new(left).into(),
