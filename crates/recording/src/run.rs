@@ -148,6 +148,18 @@ impl RunLog<'_> {
             )?;
             w.scalars(&path, &steps, dt, 1, col.clone())?;
         }
+        if self.exp.is_replay() {
+            // A log's consistency view is NIS: its single-run 95 % bound χ²_m(0.95).
+            let m = layout.m();
+            let bound = chi2::single_run_upper(m).unwrap_or(f64::NAN);
+            w.lines_style(
+                "nis/bound",
+                &[format!("χ²({m}) 95 % bound")],
+                vec![rgba([120, 120, 120], 255)],
+                vec![1.0],
+            )?;
+            w.scalars("nis/bound", &steps, dt, 1, vec![bound; n0])?;
+        }
         let bound = chi2::single_run_upper(layout.n()).unwrap_or(f64::NAN);
         w.lines_style(
             "nees/bound",

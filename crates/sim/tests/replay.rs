@@ -81,6 +81,41 @@ fn a_simulated_run_replayed_open_loop_gives_its_estimates_bit_for_bit() {
 }
 
 #[test]
+fn a_log_is_decimated_dropped_out_and_quantised_as_configured() {
+    let log = manifest_dir().join("../../data/fixtures/dfki/ddp_swingup.csv");
+    let text = format!(
+        "description: emulated sensor\nruns: 1\nrates: {{ filter_hz: 50, sensor_hz: 5 }}\nplant: {{ kind: dfki-pendulum }}\nestimators: [ekf-analytic]\nscenarios:\n  - name: log\n    log: {{ file: {}, quantum: 0.01 }}\n    events:\n      - dropout: {{ start: 2.0, end: 3.0 }}\n",
+        log.display()
+    );
+    let exp = config::parse_in("emulated", &text, &Registry::builtin(), Path::new("."))
+        .unwrap_or_else(|p| panic!("{p:?}"));
+    let tr = &simulate_run(&exp, 0).traces[0];
+    let readings: Vec<usize> = (0..tr.len()).filter(|&k| tr.z[0][k].is_some()).collect();
+    // 5 Hz at 50 Hz: every 10th step, none in [2 s, 3 s) = steps 100..150.
+    assert!(
+        readings
+            .iter()
+            .all(|k| k % 10 == 0 && !(100..150).contains(k))
+    );
+    assert_eq!(
+        readings.len(),
+        (0..tr.len())
+            .filter(|k| k % 10 == 0 && !(100..150).contains(k))
+            .count()
+    );
+    for &k in &readings {
+        let z = tr.z[0][k].unwrap();
+        assert!(
+            ((z / 0.01).round() * 0.01 - z).abs() < 1e-12,
+            "step {k}: {z} not on the 0.01 grid"
+        );
+    }
+    // The reference and the logged input are there on every step.
+    assert_eq!(tr.reference.len(), 1);
+    assert!(tr.reference[0].iter().all(|v| v.is_finite()));
+}
+
+#[test]
 fn every_bad_log_is_refused_with_file_row_and_column() {
     let dir = manifest_dir().join("../../tests/bad-logs");
     let cases: &[(&str, &str, &str)] = &[
