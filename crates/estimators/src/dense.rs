@@ -5,7 +5,7 @@
 //! driver's own parallel loop over runs, and a sequential kernel keeps each
 //! result independent of the thread count (`docs/estimators.md`, "faer backend").
 
-use crate::{EstimatorError, Stage};
+use crate::{EstimatorError, Innovation, Stage};
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::llt;
 use faer::linalg::matmul::matmul;
@@ -208,4 +208,88 @@ pub(crate) fn factor_innovation(
         });
     }
     Ok(())
+}
+
+/// What both faer filters hold: the noise, the state and its covariance, the
+/// innovation covariance and gain buffers, the factorisation workspaces and the
+/// last innovation.
+pub(crate) struct Core<const N: usize, const M: usize> {
+    pub(crate) q: Mat<f64>,
+    pub(crate) r: Mat<f64>,
+    pub(crate) x: SVector<f64, N>,
+    pub(crate) p: Mat<f64>,
+    /// The next covariance, built in place, then swapped with `p`.
+    pub(crate) next: Mat<f64>,
+    pub(crate) s: Mat<f64>,
+    /// `Kᵀ`.
+    pub(crate) gain_t: Mat<f64>,
+    pub(crate) chol_n: Cholesky,
+    pub(crate) chol_m: Cholesky,
+    pub(crate) innovation: Option<Innovation<M>>,
+}
+
+impl<const N: usize, const M: usize> Core<N, M> {
+    /// From the prior and the noise, with the checks of the nalgebra filters:
+    /// a finite prior with `P₀` positive definite, a finite `Q`, `R` positive
+    /// definite.
+    pub(crate) fn new(
+        q: &SMatrix<f64, N, N>,
+        r: &SMatrix<f64, M, M>,
+        x0: SVector<f64, N>,
+        p0: &SMatrix<f64, N, N>,
+    ) -> Result<Self, EstimatorError> {
+        let mut c = Self {
+            q: Mat::zeros(N, N),
+            r: Mat::zeros(M, M),
+            x: x0,
+            p: Mat::zeros(N, N),
+            next: Mat::zeros(N, N),
+            s: Mat::zeros(M, M),
+            gain_t: Mat::zeros(M, N),
+            chol_n: Cholesky::new(N),
+            chol_m: Cholesky::new(M),
+            innovation: None,
+        };
+        load(c.q.as_mut(), q);
+        load(c.r.as_mut(), r);
+        load(c.p.as_mut(), p0);
+        check_state(Stage::Init, &x0, c.p.as_ref(), &mut c.chol_n)?;
+        if !q.iter().all(|v| v.is_finite()) {
+            return Err(EstimatorError::NonFinite {
+                stage: Stage::Init,
+                what: "process noise Q",
+            });
+        }
+        factor_innovation(&mut c.chol_m, c.r.as_ref()).map_err(|_| {
+            EstimatorError::NotPositiveDefinite {
+                stage: Stage::Init,
+                what: "measurement noise R",
+            }
+        })?;
+        Ok(c)
+    }
+
+    /// Symmetrises `next`, checks it with `x`, and makes the pair the state.
+    pub(crate) fn accept(
+        &mut self,
+        stage: Stage,
+        x: SVector<f64, N>,
+    ) -> Result<(), EstimatorError> {
+        symmetrise(self.next.as_mut());
+        check_state(stage, &x, self.next.as_ref(), &mut self.chol_n)?;
+        self.x = x;
+        std::mem::swap(&mut self.p, &mut self.next);
+        Ok(())
+    }
+
+    /// Records the innovation `(ν, S)` of the update just accepted.
+    pub(crate) fn innovation(&mut self, nu: SVector<f64, M>, present: &[bool; M]) -> Innovation<M> {
+        let innovation = Innovation {
+            nu,
+            s: store(self.s.as_ref()),
+            present: *present,
+        };
+        self.innovation = Some(innovation);
+        innovation
+    }
 }

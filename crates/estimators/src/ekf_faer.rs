@@ -1,8 +1,6 @@
 //! `ekf-faer`: the EKF of [`crate::Ekf`] on faer's dense kernels.
 
-use crate::dense::{
-    Cholesky, check_state, factor_innovation, gain_solve, load, mul, store, symmetrise,
-};
+use crate::dense::{Core, factor_innovation, gain_solve, load, mul, store};
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
 use crate::{Estimator, EstimatorError, Innovation, Stage, all_present};
 use estlab_model::Model;
@@ -23,23 +21,14 @@ use nalgebra::{SMatrix, SVector};
 /// [`crate::Ekf`] to round-off (`crates/estimators/tests/faer_backend.rs`).
 pub struct FaerEkf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     model: Mdl,
-    q: Mat<f64>,
-    r: Mat<f64>,
-    x: SVector<f64, N>,
-    p: Mat<f64>,
+    core: Core<N, M>,
     // Workspace, each named after what it holds during a step.
     f: Mat<f64>,
     fp: Mat<f64>,
-    next: Mat<f64>,
     h: Mat<f64>,
     r_masked: Mat<f64>,
     pht: Mat<f64>,
-    s: Mat<f64>,
-    gain_t: Mat<f64>,
     kr: Mat<f64>,
-    chol_n: Cholesky,
-    chol_m: Cholesky,
-    innovation: Option<Innovation<M>>,
     _input: std::marker::PhantomData<[f64; U]>,
 }
 
@@ -48,8 +37,8 @@ impl<Mdl, const N: usize, const M: usize, const U: usize> std::fmt::Debug
 {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("FaerEkf")
-            .field("x", &self.x)
-            .field("p", &self.p)
+            .field("x", &self.core.x)
+            .field("p", &self.core.p)
             .finish_non_exhaustive()
     }
 }
@@ -66,43 +55,17 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> FaerEk
         x0: SVector<f64, N>,
         p0: SMatrix<f64, N, N>,
     ) -> Result<Self, EstimatorError> {
-        let mut me = Self {
+        Ok(Self {
             model,
-            q: Mat::zeros(N, N),
-            r: Mat::zeros(M, M),
-            x: x0,
-            p: Mat::zeros(N, N),
+            core: Core::new(&q, &r, x0, &p0)?,
             f: Mat::zeros(N, N),
             fp: Mat::zeros(N, N),
-            next: Mat::zeros(N, N),
             h: Mat::zeros(M, N),
             r_masked: Mat::zeros(M, M),
             pht: Mat::zeros(N, M),
-            s: Mat::zeros(M, M),
-            gain_t: Mat::zeros(M, N),
             kr: Mat::zeros(N, M),
-            chol_n: Cholesky::new(N),
-            chol_m: Cholesky::new(M),
-            innovation: None,
             _input: std::marker::PhantomData,
-        };
-        load(me.q.as_mut(), &q);
-        load(me.r.as_mut(), &r);
-        load(me.p.as_mut(), &p0);
-        check_state(Stage::Init, &x0, me.p.as_ref(), &mut me.chol_n)?;
-        if !q.iter().all(|v| v.is_finite()) {
-            return Err(EstimatorError::NonFinite {
-                stage: Stage::Init,
-                what: "process noise Q",
-            });
-        }
-        factor_innovation(&mut me.chol_m, me.r.as_ref()).map_err(|_| {
-            EstimatorError::NotPositiveDefinite {
-                stage: Stage::Init,
-                what: "measurement noise R",
-            }
-        })?;
-        Ok(me)
+        })
     }
 }
 
@@ -114,34 +77,29 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     }
 
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
-        load(self.f.as_mut(), &self.model.transition_jacobian(&self.x, u));
-        let x_pred = self.model.transition(&self.x, u);
+        load(
+            self.f.as_mut(),
+            &self.model.transition_jacobian(&self.core.x, u),
+        );
+        let x_pred = self.model.transition(&self.core.x, u);
         // P⁻ = F·P·Fᵀ + Q
         mul(
             self.fp.as_mut(),
             Accum::Replace,
             self.f.as_ref(),
-            self.p.as_ref(),
+            self.core.p.as_ref(),
             1.0,
         );
         mul(
-            self.next.as_mut(),
+            self.core.next.as_mut(),
             Accum::Replace,
             self.fp.as_ref(),
             self.f.transpose(),
             1.0,
         );
-        self.next += &self.q;
-        symmetrise(self.next.as_mut());
-        check_state(
-            Stage::Predict,
-            &x_pred,
-            self.next.as_ref(),
-            &mut self.chol_n,
-        )?;
-        self.x = x_pred;
-        std::mem::swap(&mut self.p, &mut self.next);
-        self.innovation = None;
+        self.core.next += &self.core.q;
+        self.core.accept(Stage::Predict, x_pred)?;
+        self.core.innovation = None;
         Ok(())
     }
 
@@ -150,9 +108,12 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         z: &SVector<f64, M>,
         present: &[bool; M],
     ) -> Result<Innovation<M>, EstimatorError> {
-        load(self.h.as_mut(), &self.model.measurement_jacobian(&self.x));
-        let mut nu = z - self.model.measure(&self.x);
-        self.r_masked.copy_from(&self.r);
+        load(
+            self.h.as_mut(),
+            &self.model.measurement_jacobian(&self.core.x),
+        );
+        let mut nu = z - self.model.measure(&self.core.x);
+        self.r_masked.copy_from(&self.core.r);
         if !all_present(present) {
             for (i, &here) in present.iter().enumerate() {
                 if !here {
@@ -168,30 +129,37 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         mul(
             self.pht.as_mut(),
             Accum::Replace,
-            self.p.as_ref(),
+            self.core.p.as_ref(),
             self.h.transpose(),
             1.0,
         );
         mul(
-            self.s.as_mut(),
+            self.core.s.as_mut(),
             Accum::Replace,
             self.h.as_ref(),
             self.pht.as_ref(),
             1.0,
         );
-        self.s += &self.r_masked;
-        factor_innovation(&mut self.chol_m, self.s.as_ref())?;
-        self.gain_t.copy_from(self.pht.transpose());
-        gain_solve(&mut self.chol_m, self.s.as_ref(), self.gain_t.as_mut());
+        self.core.s += &self.r_masked;
+        factor_innovation(&mut self.core.chol_m, self.core.s.as_ref())?;
+        self.core.gain_t.copy_from(self.pht.transpose());
+        gain_solve(
+            &mut self.core.chol_m,
+            self.core.s.as_ref(),
+            self.core.gain_t.as_mut(),
+        );
         // x⁺ = x⁻ + K·ν (a matrix-vector product: a loop costs less than a call)
         let x_post = SVector::<f64, N>::from_fn(|i, _| {
-            self.x[i] + (0..M).map(|j| self.gain_t[(j, i)] * nu[j]).sum::<f64>()
+            self.core.x[i]
+                + (0..M)
+                    .map(|j| self.core.gain_t[(j, i)] * nu[j])
+                    .sum::<f64>()
         });
         // P⁺ = (I − K·H)·P⁻·(I − K·H)ᵀ + K·R·Kᵀ; `f` holds I − K·H.
         mul(
             self.f.as_mut(),
             Accum::Replace,
-            self.gain_t.transpose(),
+            self.core.gain_t.transpose(),
             self.h.as_ref(),
             -1.0,
         );
@@ -202,11 +170,11 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
             self.fp.as_mut(),
             Accum::Replace,
             self.f.as_ref(),
-            self.p.as_ref(),
+            self.core.p.as_ref(),
             1.0,
         );
         mul(
-            self.next.as_mut(),
+            self.core.next.as_mut(),
             Accum::Replace,
             self.fp.as_ref(),
             self.f.transpose(),
@@ -215,40 +183,31 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         mul(
             self.kr.as_mut(),
             Accum::Replace,
-            self.gain_t.transpose(),
+            self.core.gain_t.transpose(),
             self.r_masked.as_ref(),
             1.0,
         );
         mul(
-            self.next.as_mut(),
+            self.core.next.as_mut(),
             Accum::Add,
             self.kr.as_ref(),
-            self.gain_t.as_ref(),
+            self.core.gain_t.as_ref(),
             1.0,
         );
-        symmetrise(self.next.as_mut());
-        check_state(Stage::Update, &x_post, self.next.as_ref(), &mut self.chol_n)?;
-        self.x = x_post;
-        std::mem::swap(&mut self.p, &mut self.next);
-        let innovation = Innovation {
-            nu,
-            s: store(self.s.as_ref()),
-            present: *present,
-        };
-        self.innovation = Some(innovation);
-        Ok(innovation)
+        self.core.accept(Stage::Update, x_post)?;
+        Ok(self.core.innovation(nu, present))
     }
 
     fn state(&self) -> SVector<f64, N> {
-        self.x
+        self.core.x
     }
 
     fn covariance(&self) -> SMatrix<f64, N, N> {
-        store(self.p.as_ref())
+        store(self.core.p.as_ref())
     }
 
     fn last_innovation(&self) -> Option<Innovation<M>> {
-        self.innovation
+        self.core.innovation
     }
 }
 

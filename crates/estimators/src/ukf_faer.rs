@@ -1,8 +1,6 @@
 //! `ukf-faer`: the UKF of [`crate::Ukf`] on faer's dense kernels.
 
-use crate::dense::{
-    Cholesky, check_state, factor_innovation, gain_solve, load, mul, store, symmetrise,
-};
+use crate::dense::{Cholesky, Core, factor_innovation, gain_solve, mul, store};
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
 use crate::{
     Estimator, EstimatorError, Innovation, SigmaWeights, Stage, UkfDef, UkfParams, all_present,
@@ -25,24 +23,15 @@ use nalgebra::{SMatrix, SVector};
 pub struct FaerUkf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     model: Mdl,
     weights: SigmaWeights,
-    q: Mat<f64>,
-    r: Mat<f64>,
-    x: SVector<f64, N>,
-    p: Mat<f64>,
+    core: Core<N, M>,
     spread: Cholesky,
     plus: Mat<f64>,
     minus: Mat<f64>,
     zplus: Mat<f64>,
     zminus: Mat<f64>,
     zdiff: Mat<f64>,
-    next: Mat<f64>,
-    s: Mat<f64>,
     cross: Mat<f64>,
-    gain_t: Mat<f64>,
     ks: Mat<f64>,
-    chol_n: Cholesky,
-    chol_m: Cholesky,
-    innovation: Option<Innovation<M>>,
     _input: std::marker::PhantomData<[f64; U]>,
 }
 
@@ -51,8 +40,8 @@ impl<Mdl, const N: usize, const M: usize, const U: usize> std::fmt::Debug
 {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("FaerUkf")
-            .field("x", &self.x)
-            .field("p", &self.p)
+            .field("x", &self.core.x)
+            .field("p", &self.core.p)
             .finish_non_exhaustive()
     }
 }
@@ -80,53 +69,27 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> FaerUk
         p0: SMatrix<f64, N, N>,
     ) -> Result<Self, EstimatorError> {
         let weights = SigmaWeights::new(N, &params)?;
-        let mut me = Self {
+        Ok(Self {
             model,
             weights,
-            q: Mat::zeros(N, N),
-            r: Mat::zeros(M, M),
-            x: x0,
-            p: Mat::zeros(N, N),
+            core: Core::new(&q, &r, x0, &p0)?,
             spread: Cholesky::new(N),
             plus: Mat::zeros(N, N),
             minus: Mat::zeros(N, N),
             zplus: Mat::zeros(M, N),
             zminus: Mat::zeros(M, N),
             zdiff: Mat::zeros(M, N),
-            next: Mat::zeros(N, N),
-            s: Mat::zeros(M, M),
             cross: Mat::zeros(N, M),
-            gain_t: Mat::zeros(M, N),
             ks: Mat::zeros(N, M),
-            chol_n: Cholesky::new(N),
-            chol_m: Cholesky::new(M),
-            innovation: None,
             _input: std::marker::PhantomData,
-        };
-        load(me.q.as_mut(), &q);
-        load(me.r.as_mut(), &r);
-        load(me.p.as_mut(), &p0);
-        check_state(Stage::Init, &x0, me.p.as_ref(), &mut me.chol_n)?;
-        if !q.iter().all(|v| v.is_finite()) {
-            return Err(EstimatorError::NonFinite {
-                stage: Stage::Init,
-                what: "process noise Q",
-            });
-        }
-        factor_innovation(&mut me.chol_m, me.r.as_ref()).map_err(|_| {
-            EstimatorError::NotPositiveDefinite {
-                stage: Stage::Init,
-                what: "measurement noise R",
-            }
-        })?;
-        Ok(me)
+        })
     }
 
     /// Factors `(n + λ)·P` into the sigma-point spread `L`.
     fn spread(&mut self, stage: Stage) -> Result<(), EstimatorError> {
         if self
             .spread
-            .factor(self.p.as_ref(), self.weights.n_plus_lambda)
+            .factor(self.core.p.as_ref(), self.weights.n_plus_lambda)
         {
             Ok(())
         } else {
@@ -139,7 +102,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> FaerUk
 
     /// `x ± L_i`.
     fn point(&self, i: usize, sign: f64) -> SVector<f64, N> {
-        SVector::<f64, N>::from_fn(|k, _| self.x[k] + sign * self.spread.l[(k, i)])
+        SVector::<f64, N>::from_fn(|k, _| self.core.x[k] + sign * self.spread.l[(k, i)])
     }
 }
 
@@ -153,7 +116,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
         self.spread(Stage::Predict)?;
         let w = self.weights;
-        let y0 = self.model.transition(&self.x, u);
+        let y0 = self.model.transition(&self.core.x, u);
         let mut sum = SVector::<f64, N>::zeros();
         for i in 0..N {
             let yp = self.model.transition(&self.point(i, 1.0), u);
@@ -169,14 +132,14 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         centre(&mut self.plus, &mean);
         centre(&mut self.minus, &mean);
         mul(
-            self.next.as_mut(),
+            self.core.next.as_mut(),
             Accum::Replace,
             self.plus.as_ref(),
             self.plus.transpose(),
             w.other,
         );
         mul(
-            self.next.as_mut(),
+            self.core.next.as_mut(),
             Accum::Add,
             self.minus.as_ref(),
             self.minus.transpose(),
@@ -184,14 +147,11 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         );
         for j in 0..N {
             for i in 0..N {
-                self.next[(i, j)] += d0[i] * d0[j] * w.cov0 + self.q[(i, j)];
+                self.core.next[(i, j)] += d0[i] * d0[j] * w.cov0 + self.core.q[(i, j)];
             }
         }
-        symmetrise(self.next.as_mut());
-        check_state(Stage::Predict, &mean, self.next.as_ref(), &mut self.chol_n)?;
-        self.x = mean;
-        std::mem::swap(&mut self.p, &mut self.next);
-        self.innovation = None;
+        self.core.accept(Stage::Predict, mean)?;
+        self.core.innovation = None;
         Ok(())
     }
 
@@ -214,7 +174,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
             }
             y
         };
-        let z0 = measure(&self.x);
+        let z0 = measure(&self.core.x);
         let mut sum = SVector::<f64, M>::zeros();
         for i in 0..N {
             let yp = measure(&self.point(i, 1.0));
@@ -232,14 +192,14 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         centre(&mut self.zminus, &zhat);
         // S = W0c·dz₀dz₀ᵀ + Wi·(Z⁺Z⁺ᵀ + Z⁻Z⁻ᵀ) + R,  P_xz = Wi·L·(Z⁺ − Z⁻)ᵀ
         mul(
-            self.s.as_mut(),
+            self.core.s.as_mut(),
             Accum::Replace,
             self.zplus.as_ref(),
             self.zplus.transpose(),
             w.other,
         );
         mul(
-            self.s.as_mut(),
+            self.core.s.as_mut(),
             Accum::Add,
             self.zminus.as_ref(),
             self.zminus.transpose(),
@@ -249,13 +209,13 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         for j in 0..M {
             for i in 0..M {
                 let r = if full || (present[i] && present[j]) {
-                    self.r[(i, j)]
+                    self.core.r[(i, j)]
                 } else if i == j {
                     1.0
                 } else {
                     0.0
                 };
-                self.s[(i, j)] += dz0[i] * dz0[j] * w.cov0 + r;
+                self.core.s[(i, j)] += dz0[i] * dz0[j] * w.cov0 + r;
             }
             if !present[j] {
                 nu[j] = 0.0;
@@ -268,51 +228,49 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
             self.zdiff.transpose(),
             w.other,
         );
-        factor_innovation(&mut self.chol_m, self.s.as_ref())?;
-        self.gain_t.copy_from(self.cross.transpose());
-        gain_solve(&mut self.chol_m, self.s.as_ref(), self.gain_t.as_mut());
+        factor_innovation(&mut self.core.chol_m, self.core.s.as_ref())?;
+        self.core.gain_t.copy_from(self.cross.transpose());
+        gain_solve(
+            &mut self.core.chol_m,
+            self.core.s.as_ref(),
+            self.core.gain_t.as_mut(),
+        );
         let x_post = SVector::<f64, N>::from_fn(|i, _| {
-            self.x[i] + (0..M).map(|j| self.gain_t[(j, i)] * nu[j]).sum::<f64>()
+            self.core.x[i]
+                + (0..M)
+                    .map(|j| self.core.gain_t[(j, i)] * nu[j])
+                    .sum::<f64>()
         });
         // P⁺ = P⁻ − K·S·Kᵀ
         mul(
             self.ks.as_mut(),
             Accum::Replace,
-            self.gain_t.transpose(),
-            self.s.as_ref(),
+            self.core.gain_t.transpose(),
+            self.core.s.as_ref(),
             1.0,
         );
-        self.next.copy_from(&self.p);
+        self.core.next.copy_from(&self.core.p);
         mul(
-            self.next.as_mut(),
+            self.core.next.as_mut(),
             Accum::Add,
             self.ks.as_ref(),
-            self.gain_t.as_ref(),
+            self.core.gain_t.as_ref(),
             -1.0,
         );
-        symmetrise(self.next.as_mut());
-        check_state(Stage::Update, &x_post, self.next.as_ref(), &mut self.chol_n)?;
-        self.x = x_post;
-        std::mem::swap(&mut self.p, &mut self.next);
-        let innovation = Innovation {
-            nu,
-            s: store(self.s.as_ref()),
-            present: *present,
-        };
-        self.innovation = Some(innovation);
-        Ok(innovation)
+        self.core.accept(Stage::Update, x_post)?;
+        Ok(self.core.innovation(nu, present))
     }
 
     fn state(&self) -> SVector<f64, N> {
-        self.x
+        self.core.x
     }
 
     fn covariance(&self) -> SMatrix<f64, N, N> {
-        store(self.p.as_ref())
+        store(self.core.p.as_ref())
     }
 
     fn last_innovation(&self) -> Option<Innovation<M>> {
-        self.innovation
+        self.core.innovation
     }
 }
 
