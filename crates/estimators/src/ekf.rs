@@ -86,6 +86,28 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Ekf<Md
         })
     }
 
+    /// The filters' model.
+    pub fn model(&self) -> &Mdl {
+        &self.model
+    }
+
+    /// `R`.
+    pub fn measurement_noise(&self) -> SMatrix<f64, M, M> {
+        self.r
+    }
+
+    /// Sets the posterior of an update computed elsewhere (the IEKF's).
+    pub(crate) fn set_posterior(
+        &mut self,
+        x: SVector<f64, N>,
+        p: SMatrix<f64, N, N>,
+        innovation: Innovation<M>,
+    ) {
+        self.x = x;
+        self.p = p;
+        self.innovation = Some(innovation);
+    }
+
     /// The transition Jacobian this filter would use at `(x, u)`.
     pub fn jacobian_at(&self, x: &SVector<f64, N>, u: &SVector<f64, U>) -> SMatrix<f64, N, N> {
         match self.jacobian {

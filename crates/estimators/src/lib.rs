@@ -11,6 +11,8 @@
 //! | `naive-diff` | [`NaiveDiff`] | no model: last angle and the difference quotient of the last two |
 //! | `ekf-faer` | [`FaerEkf`] | the `ekf-analytic` equations on faer's dense kernels, for large state vectors |
 //! | `ukf-faer` | [`FaerUkf`] | the `ukf` equations on faer's dense kernels |
+//! | `ckf` | [`Ckf`] | cubature Kalman filter: 2n spherical-radial points |
+//! | `iekf` | [`Iekf`] | iterated EKF: Gauss–Newton measurement update |
 //!
 //! The first four use nalgebra's fixed-size types; the faer ones allocate their
 //! buffers once, at construction. No step of any of them allocates. Numerical
@@ -28,17 +30,21 @@
 use nalgebra::{Cholesky, SMatrix, SVector};
 use std::fmt;
 
+mod ckf;
 mod dense;
 mod ekf;
 mod ekf_faer;
+mod iekf;
 mod jacobian;
 mod naive;
 pub mod registry;
 mod ukf;
 mod ukf_faer;
 
+pub use ckf::{Ckf, CkfDef};
 pub use ekf::{Ekf, EkfAnalytic, EkfFd, JacobianSource};
 pub use ekf_faer::{EkfFaerDef, FaerEkf};
+pub use iekf::{Iekf, IekfDef, IekfParams};
 pub use jacobian::{FdScheme, fd_jacobian, fd_jacobian_with_step};
 pub use naive::{NaiveDiff, NaiveDiffDef, RatePair};
 pub use registry::{

@@ -52,8 +52,8 @@
 //! ```
 
 use crate::{
-    EkfAnalytic, EkfFaerDef, EkfFd, Estimator, EstimatorError, NaiveDiffDef, RatePair, UkfDef,
-    UkfFaerDef,
+    CkfDef, EkfAnalytic, EkfFaerDef, EkfFd, Estimator, EstimatorError, IekfDef, NaiveDiffDef,
+    RatePair, UkfDef, UkfFaerDef,
 };
 use estlab_model::Model;
 use nalgebra::{SMatrix, SVector};
@@ -73,6 +73,8 @@ where
         .with::<NaiveDiffDef>()
         .with::<EkfFaerDef>()
         .with::<UkfFaerDef>()
+        .with::<CkfDef>()
+        .with::<IekfDef>()
 }
 
 /// A built estimator.

@@ -26,7 +26,15 @@ fn anees_of_kalman_equivalent_filters_lies_in_the_chi2_band() {
     let r = SIGMA_Z * SIGMA_Z;
     let (x0, p0) = prior();
     let p0_chol = Cholesky::new(p0).unwrap().unpack();
-    let names = ["ekf-analytic", "ekf-fd", "ukf", "ekf-faer", "ukf-faer"];
+    let names = [
+        "ekf-analytic",
+        "ekf-fd",
+        "ukf",
+        "ekf-faer",
+        "ukf-faer",
+        "ckf",
+        "iekf",
+    ];
     let mut sums = vec![[0.0; STEPS]; names.len()];
     for run in 0..RUNS {
         let mut rng = rng(1000 + run as u64);

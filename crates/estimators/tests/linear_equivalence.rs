@@ -48,8 +48,8 @@ fn ekf_and_ukf_equal_the_linear_kalman_filter_over_500_steps() {
         p: p0,
     };
     let mut filters = model_based(model, q, r);
-    // ekf-analytic, ekf-fd (its round-off), ukf, ekf-faer, ukf-faer
-    let tolerances = [1e-12, 1e-6, 1e-12, 1e-12, 1e-12];
+    // ekf-analytic, ekf-fd (its round-off), ukf, ekf-faer, ukf-faer, ckf, iekf
+    let tolerances = [1e-12, 1e-6, 1e-12, 1e-12, 1e-12, 1e-12, 1e-12];
     let mut rng = rng(7);
     let mut truth = Vector2::new(0.15, -0.2);
     for k in 0..500 {

@@ -2,7 +2,8 @@
 #![allow(dead_code)]
 
 use estlab_estimators::{
-    Ekf, Estimator, FaerEkf, FaerUkf, FdScheme, JacobianSource, NaiveDiff, Ukf, UkfParams,
+    Ckf, Ekf, Estimator, FaerEkf, FaerUkf, FdScheme, Iekf, IekfParams, JacobianSource, NaiveDiff,
+    Ukf, UkfParams,
 };
 use estlab_model::Model;
 use nalgebra::{Matrix1, Matrix2, Vector2};
@@ -23,7 +24,8 @@ pub fn prior() -> (Vector2<f64>, Matrix2<f64>) {
     )
 }
 
-/// The five model-based estimators (three nalgebra, two faer) on `model`, with noise `(q, r)` and the prior.
+/// The seven model-based estimators (EKF analytic and FD, UKF, the faer EKF
+/// and UKF, CKF, IEKF) on `model`, with noise `(q, r)` and the prior.
 pub fn model_based<Mdl: Model<2, 1> + Clone + 'static>(
     model: Mdl,
     q: Matrix2<f64>,
@@ -58,7 +60,9 @@ pub fn model_based<Mdl: Model<2, 1> + Clone + 'static>(
         ),
         Box::new(Ukf::new(model.clone(), UkfParams::default(), q, r, x0, p0).unwrap()),
         Box::new(FaerEkf::new(model.clone(), q, r, x0, p0).unwrap()),
-        Box::new(FaerUkf::new(model, UkfParams::default(), q, r, x0, p0).unwrap()),
+        Box::new(FaerUkf::new(model.clone(), UkfParams::default(), q, r, x0, p0).unwrap()),
+        Box::new(Ckf::new(model.clone(), q, r, x0, p0).unwrap()),
+        Box::new(Iekf::new(model, IekfParams::default(), q, r, x0, p0).unwrap()),
     ]
 }
 
