@@ -78,6 +78,15 @@ def check(reports, runs_parquet, experiment, every):
             fail(f"{path}: recording id {rec.recording_id}")
         if rec.application_id != f"estlab-{experiment}":
             fail(f"{path}: application id {rec.application_id}")
+        # The viewer lists a recording by its name (not `<unknown>`) and shows
+        # its properties.
+        info = ents.get("/__properties", {}).get("static", {}).get("RecordingInfo:name")
+        if info != [f"{experiment} · {scenario} · seed {seed}"]:
+            fail(f"{path}: recording name {info}")
+        for key, want in [("experiment", experiment), ("scenario", scenario), ("seed", str(seed))]:
+            got = ents.get(f"/__properties/{key}", {}).get("static", {}).get("TextDocument:text")
+            if got != [want]:
+                fail(f"{path}: property {key} = {got}, expected {want}")
         for name, ent in ents.items():
             if ent["rows"] and ent["timelines"] != TIMELINES:
                 fail(f"{path}{name}: timelines {ent['timelines']}, expected {TIMELINES}")

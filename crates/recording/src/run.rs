@@ -28,9 +28,36 @@ pub fn write_run(
         Some(run_blueprint(exp)),
         live,
     )?;
-    let result = log_run(&rec, path, exp, out, scenario);
+    let result = describe(&rec, path, exp, &sc.name, out.seed)
+        .and_then(|()| log_run(&rec, path, exp, out, scenario));
     let closed = close(rec, path, live);
     result.and(closed)
+}
+
+/// The recording's name (the viewer lists it by that, not as `<unknown>`) and
+/// its properties: experiment, scenario, seed, estimators, plant, estlab version.
+fn describe(
+    rec: &RecordingStream,
+    path: &Path,
+    exp: &Experiment,
+    scenario: &str,
+    seed: u64,
+) -> Result<(), RecordingError> {
+    rec.send_recording_name(format!("{} · {scenario} · seed {seed}", exp.name))
+        .map_err(|e| fail(path, e))?;
+    let labels: Vec<&str> = exp.estimators.iter().map(|e| e.label.as_str()).collect();
+    for (key, value) in [
+        ("experiment", exp.name.clone()),
+        ("scenario", scenario.to_string()),
+        ("seed", seed.to_string()),
+        ("estimators", labels.join(", ")),
+        ("plant", exp.plant.describe()),
+        ("estlab", env!("CARGO_PKG_VERSION").to_string()),
+    ] {
+        rec.send_property(key, &rerun::TextDocument::new(value))
+            .map_err(|e| fail(path, e))?;
+    }
+    Ok(())
 }
 
 /// Strips of a 2D sketch, one batch per step.
