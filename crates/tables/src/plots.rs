@@ -19,6 +19,17 @@ fn rgb(i: usize) -> RGBColor {
     RGBColor(r, g, b)
 }
 
+/// A tick label: at most 6 decimals, trailing zeros dropped (`0.6`, not
+/// `0.6000000000000001`).
+pub fn tick(v: f64) -> String {
+    if v != 0.0 && v.abs() < 1e-4 {
+        return format!("{v:.0e}");
+    }
+    let s = format!("{v:.6}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s == "-0" { "0".into() } else { s.to_string() }
+}
+
 /// Plots a set of per-step series (one per estimator) on a log-scale y axis.
 #[allow(clippy::too_many_arguments)]
 fn time_series(
@@ -61,6 +72,8 @@ fn time_series(
         .configure_mesh()
         .x_desc("t (s)")
         .y_desc(y_label)
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
         .draw()
         .map_err(|e| err(path, e))?;
     if let Some((a, b)) = band {
@@ -130,15 +143,29 @@ fn bars(
         .y_label_area_size(70)
         .build_cartesian_2d(0f64..n as f64, 0f64..hi)
         .map_err(|e| err(path, e))?;
-    let names: Vec<String> = items.iter().map(|i| i.0.clone()).collect();
+    // No x ticks: the axis is continuous, so its "nice" tick positions are not
+    // the bars' centres. Each bar is labelled under its centre below instead.
     chart
         .configure_mesh()
         .disable_x_mesh()
-        .x_labels(n)
-        .x_label_formatter(&|x| names.get(x.floor() as usize).cloned().unwrap_or_default())
+        .x_labels(0)
+        .y_label_formatter(&|v| tick(*v))
         .y_desc(y_label)
         .draw()
         .map_err(|e| err(path, e))?;
+    let label_style =
+        ("sans-serif", 15)
+            .into_font()
+            .color(&BLACK)
+            .pos(plotters::style::text_anchor::Pos::new(
+                plotters::style::text_anchor::HPos::Center,
+                plotters::style::text_anchor::VPos::Top,
+            ));
+    for (i, (name, _, _)) in items.iter().enumerate() {
+        let (px, py) = chart.backend_coord(&(i as f64 + 0.5, 0.0));
+        root.draw(&Text::new(name.clone(), (px, py + 8), label_style.clone()))
+            .map_err(|e| err(path, e))?;
+    }
     for (i, (_, m, h)) in items.iter().enumerate() {
         if !m.is_finite() {
             continue;
