@@ -73,21 +73,18 @@ fn time_series(
         .x_desc("t (s)")
         .y_desc(y_label)
         .x_label_formatter(&|v| tick(*v))
+        .y_labels(12)
         .y_label_formatter(&|v| tick(*v))
         .draw()
         .map_err(|e| err(path, e))?;
     if let Some((a, b)) = band {
-        let grey = RGBColor(150, 150, 150);
-        for (v, name) in [(a, "95 % band"), (b, "")] {
-            let s = chart
-                .draw_series(LineSeries::new([(0.0, v), (tmax, v)], grey.stroke_width(2)))
-                .map_err(|e| err(path, e))?;
-            if !name.is_empty() {
-                s.label(name).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(2))
-                });
-            }
-        }
+        // The χ² band shaded.
+        let fill = RGBColor(150, 150, 150).mix(0.25);
+        chart
+            .draw_series([Rectangle::new([(0.0, a), (tmax, b)], fill.filled())])
+            .map_err(|e| err(path, e))?
+            .label("95 % χ² band")
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], fill.filled()));
     }
     if let Some(t) = marker_t {
         chart
@@ -97,18 +94,46 @@ fn time_series(
             ))
             .map_err(|e| err(path, e))?;
     }
+    // A series drawn over by a later one that coincides with it (to 1 % of the
+    // plot's range everywhere) is drawn wider, so that it shows as a rim, and
+    // says so in the legend.
+    let span = (hi.ln() - lo.ln()).abs().max(1e-12);
+    let covered_by = |i: usize| -> Vec<&str> {
+        series[i + 1..]
+            .iter()
+            .filter(|(_, w)| {
+                series[i].1.iter().zip(w).all(|(a, b)| {
+                    !(a.is_finite() && b.is_finite() && *a > 0.0 && *b > 0.0)
+                        || (a.ln() - b.ln()).abs() <= 0.01 * span
+                })
+            })
+            .map(|(n, _)| n.as_str())
+            .collect()
+    };
     for (i, (name, v)) in series.iter().enumerate() {
         let c = rgb(i);
+        let over = covered_by(i);
+        // Each series drawn over it adds 3 px, so every rim stays visible.
+        let (width, label) = if over.is_empty() {
+            (2, name.clone())
+        } else {
+            (
+                2 + 3 * over.len() as u32,
+                format!("{name} (under {})", over.join(", ")),
+            )
+        };
         let pts = v
             .iter()
             .enumerate()
             .filter(|(_, y)| y.is_finite() && **y > 0.0)
             .map(|(k, y)| (k as f64 * exp.dt, *y));
         chart
-            .draw_series(LineSeries::new(pts, c.stroke_width(2)))
+            .draw_series(LineSeries::new(pts, c.stroke_width(width)))
             .map_err(|e| err(path, e))?
-            .label(name.as_str())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+            .label(label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(width))
+            });
     }
     chart
         .configure_series_labels()

@@ -1,7 +1,9 @@
 //! What the plots show, read back from their SVG: every bar of the RMSE plot is
 //! labelled once, under its own bar; tick labels are short numbers, not
-//! `0.6000000000000001`. (Both failed before: the bar chart labelled two of four
-//! bars at plotters' "nice" tick positions, and ticks printed raw f64s.)
+//! `0.6000000000000001`; the χ² band is shaded; coinciding lines say which is
+//! under which. (Each failed before: the bar chart labelled two of four bars
+//! at plotters' "nice" tick positions, ticks printed raw f64s, the band was two
+//! lines, and the EKF lines hid under the UKF's unannounced.)
 
 use estlab_sim::{Registry, config, simulate_run};
 use estlab_tables::collect::Collector;
@@ -87,6 +89,22 @@ fn bars_are_labelled_under_their_bars_and_ticks_are_short() {
             }
         }
     }
+    // The ANEES plot shades its χ² band (a translucent rect, not two lines) and
+    // says which coinciding series are drawn under which.
+    let anees = std::fs::read_to_string(dir.join("anees_kick.svg")).unwrap();
+    assert!(
+        anees
+            .split("<rect ")
+            .skip(1)
+            .any(|r| r.contains("opacity=\"0.25\"")),
+        "no shaded band"
+    );
+    let legend: Vec<String> = texts(&anees).into_iter().map(|(_, s)| s).collect();
+    assert!(
+        legend.iter().any(|s| s.starts_with("ekf-analytic (under ")),
+        "coinciding EKF lines not named: {legend:?}"
+    );
+    assert!(legend.iter().any(|s| s == "naive-diff"), "{legend:?}");
     assert_eq!(plots::tick(0.6000000000000001), "0.6");
     assert_eq!(plots::tick(2.0), "2");
     assert_eq!(plots::tick(1e-5), "1e-5");
