@@ -58,7 +58,16 @@ scenarios:
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig {
+        cases: 48,
+        // A fixed seed: the same cases on every run and in CI; a failure is
+        // still saved beside this file (proptest-regressions/) and replayed first.
+        rng_seed: proptest::test_runner::RngSeed::Fixed(20_261_214),
+        failure_persistence: Some(Box::new(
+            proptest::test_runner::FileFailurePersistence::SourceParallel("proptest-regressions"),
+        )),
+        ..ProptestConfig::default()
+    })]
 
     #[test]
     fn runs_never_panic_and_covariances_stay_valid_or_diverge(
