@@ -36,11 +36,21 @@ fn quiet_anees(exp: &Experiment, s: usize, r: &SummaryRow) -> f64 {
     quiet(exp, s, &r.anees_windows)
 }
 
+/// `angle` → `Angle`.
+fn capitalise(s: &str) -> String {
+    let mut c = s.chars();
+    c.next()
+        .map_or_else(String::new, |f| f.to_uppercase().chain(c).collect())
+}
+
 /// The share of quiet steps in band above which a filter is called consistent.
 pub const CONSISTENT_SHARE: f64 = 0.9;
 
-/// The generated verdict: best estimator per metric, consistency, the cost of
-/// naive differencing, divergences. Plain statements of the numbers.
+/// The generated verdict, per scenario: one line per question — which estimator
+/// for the unmeasured rate (the focus state), which for the measured angle (the
+/// upright state), who is consistent, what naive differencing costs, what
+/// diverged — then the details (paired differences with CIs, ANEES per
+/// estimator). Plain statements of the numbers.
 pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
     let mut out = String::new();
     for (s, sc) in exp.scenarios.iter().enumerate() {
@@ -49,7 +59,10 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
         if !sc.description.is_empty() {
             let _ = write!(out, " ({})", sc.description.trim_end_matches('.'));
         }
-        out.push_str(". ");
+        out.push_str(".\n\n");
+        // One line per question first, the numbers behind them after.
+        let mut answers: Vec<String> = Vec::new();
+        let mut details = String::new();
         let layout = exp.layout();
         let defs = metric_defs(exp);
         let (fs, us) = (&layout.states[layout.focus], &layout.states[layout.upright]);
@@ -70,12 +83,14 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
                 .iter()
                 .find(|d| d.name == metric)
                 .map_or("", |d| d.unit.as_str());
+            let state = if metric == focus_metric { fs } else { us };
             let _ = write!(
-                out,
+                details,
                 "Lowest {what}: `{}` (RMSE {} {unit})",
                 best.estimator,
                 num(best.mean(metric))
             );
+            let mut as_good = Vec::new();
             let idx = |label: &str| {
                 exp.estimators
                     .iter()
@@ -92,6 +107,11 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
                     idx(&best.estimator),
                     metric,
                 );
+                if d.mean.abs() <= 1e-9 * base.abs() {
+                    as_good.push(format!("`{}` identical up to round-off", other.estimator));
+                } else if d.half_width.is_finite() && d.lo() <= 0.0 {
+                    as_good.push(format!("`{}` within noise", other.estimator));
+                }
                 let verdict = if d.mean.abs() <= 1e-9 * base.abs() {
                     "identical up to round-off".to_string()
                 } else if !d.half_width.is_finite() {
@@ -118,17 +138,29 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
                 ));
             }
             if !others.is_empty() {
-                let _ = write!(out, "; paired differences: {}", others.join("; "));
+                let _ = write!(details, "; paired differences: {}", others.join("; "));
             }
+            let tie = if as_good.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", as_good.join("; "))
+            };
+            answers.push(format!(
+                "- **{} ({}):** `{}`, RMSE {} {unit}{tie}.",
+                capitalise(state.quantity),
+                state.symbol,
+                best.estimator,
+                num(best.mean(metric))
+            ));
             let missing: Vec<String> = rows
                 .iter()
                 .filter(|r| !r.mean(metric).is_finite())
                 .map(|r| format!("`{}`", r.estimator))
                 .collect();
             if !missing.is_empty() {
-                let _ = write!(out, " ({} completed no run)", missing.join(", "));
+                let _ = write!(details, " ({} completed no run)", missing.join(", "));
             }
-            out.push_str(". ");
+            details.push_str(". ");
         }
         // Consistency.
         // Consistency, judged outside the disturbance window, against each
@@ -179,10 +211,34 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
             _ => String::new(),
         };
         let _ = write!(
-            out,
+            details,
             "Consistency (ANEES in its 95 % band{band} on ≥ {:.0} % of steps {window}): ",
             100.0 * CONSISTENT_SHARE
         );
+        let names = |v: &[String]| -> String {
+            v.iter()
+                .map(|l| l.split(" (").next().unwrap_or(l).to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let group = |what: &str, v: &[String]| {
+            if v.is_empty() {
+                String::new()
+            } else {
+                format!("; {what}: {}", names(v))
+            }
+        };
+        answers.push(format!(
+            "- **Consistent:** {}{}{}{}.",
+            if ok.is_empty() {
+                "none".to_string()
+            } else {
+                names(&ok)
+            },
+            group("in the band on average only", &mixed),
+            group("overconfident", &high),
+            group("conservative", &low),
+        ));
         let mut parts = Vec::new();
         for (name, v) in [
             ("consistent", &ok),
@@ -202,7 +258,7 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
                 ));
             }
         }
-        let _ = write!(out, "{}. ", parts.join("; "));
+        let _ = write!(details, "{}. ", parts.join("; "));
         // Naive differencing.
         let fm = focus_metric.as_str();
         let reference = exp.reference.map(|i| exp.estimators[i].label.as_str());
@@ -222,16 +278,20 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
                 } else {
                     format!("`{}`", naive.estimator)
                 };
-                let _ = write!(
-                    out,
-                    "{who} costs {}× the {} error of `{}` ({} vs {} {}). ",
+                answers.push(format!(
+                    "- **What {} costs:** {}× the {} error of `{}` ({} vs {} {}).",
+                    if who == "Naive differencing" {
+                        "naive differencing".to_string()
+                    } else {
+                        who.clone()
+                    },
                     num(ratio),
                     fs.quantity,
                     best.estimator,
                     num(naive.mean(fm)),
                     num(best.mean(fm)),
                     fs.unit
-                );
+                ));
             }
         }
         let diverged: Vec<String> = rows
@@ -240,15 +300,19 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
             .map(|r| format!("`{}` {} of {}", r.estimator, r.diverged, r.runs))
             .collect();
         if diverged.is_empty() {
-            out.push_str("No run diverged.");
+            answers.push("- **Diverged:** no run.".into());
         } else {
-            let _ = write!(
-                out,
-                "Diverged runs: {} (their metrics are left out of the means).",
+            answers.push(format!(
+                "- **Diverged:** {} (their metrics are left out of the means).",
                 diverged.join(", ")
-            );
+            ));
         }
-        out.push_str("\n\n");
+        let _ = write!(
+            out,
+            "{}\n\nDetails: {}\n\n",
+            answers.join("\n"),
+            details.trim_end()
+        );
     }
     out
 }
