@@ -61,6 +61,12 @@ pub fn config_hash(exp: &Experiment) -> String {
     hex(&Sha256::digest(format!("{exp:?}").as_bytes()))
 }
 
+/// The first 12 characters of a hash (of whatever a manifest file holds: it
+/// is read from disk, so never sliced by bytes).
+fn short(h: &str) -> String {
+    h.chars().take(12).collect()
+}
+
 fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
@@ -139,9 +145,9 @@ impl Manifest {
                     "{}: {} bytes, SHA-256 {}…, but the manifest says {} bytes, {}…",
                     path.display(),
                     now.bytes,
-                    &now.sha256[..12],
+                    short(&now.sha256),
                     f.bytes,
-                    &f.sha256[..12.min(f.sha256.len())]
+                    short(&f.sha256)
                 ));
             }
         }
@@ -152,7 +158,7 @@ impl Manifest {
     pub fn origin(&self) -> String {
         format!(
             "config {}…, estlab {} ({})",
-            &self.config_sha256[..12.min(self.config_sha256.len())],
+            short(&self.config_sha256),
             self.estlab_version,
             self.commit
         )

@@ -229,15 +229,15 @@ pub(crate) struct Core<const N: usize, const M: usize> {
 }
 
 impl<const N: usize, const M: usize> Core<N, M> {
-    /// From the prior and the noise, with the checks of the nalgebra filters:
-    /// a finite prior with `P₀` positive definite, a finite `Q`, `R` positive
-    /// definite.
+    /// From the prior and the noise, with the checks every filter makes
+    /// ([`crate::check_start`]).
     pub(crate) fn new(
         q: &SMatrix<f64, N, N>,
         r: &SMatrix<f64, M, M>,
         x0: SVector<f64, N>,
         p0: &SMatrix<f64, N, N>,
     ) -> Result<Self, EstimatorError> {
+        crate::check_start(&x0, p0, q, r)?;
         let mut c = Self {
             q: Mat::zeros(N, N),
             r: Mat::zeros(M, M),
@@ -253,19 +253,6 @@ impl<const N: usize, const M: usize> Core<N, M> {
         load(c.q.as_mut(), q);
         load(c.r.as_mut(), r);
         load(c.p.as_mut(), p0);
-        check_state(Stage::Init, &x0, c.p.as_ref(), &mut c.chol_n)?;
-        if !q.iter().all(|v| v.is_finite()) {
-            return Err(EstimatorError::NonFinite {
-                stage: Stage::Init,
-                what: "process noise Q",
-            });
-        }
-        factor_innovation(&mut c.chol_m, c.r.as_ref()).map_err(|_| {
-            EstimatorError::NotPositiveDefinite {
-                stage: Stage::Init,
-                what: "measurement noise R",
-            }
-        })?;
         Ok(c)
     }
 

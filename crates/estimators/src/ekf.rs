@@ -2,8 +2,8 @@
 
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
 use crate::{
-    Estimator, EstimatorError, FdScheme, Innovation, Stage, check_state, fd_jacobian,
-    innovation_cholesky, kalman_gain, mask_measurement, symmetrise,
+    Estimator, EstimatorError, FdScheme, Innovation, Stage, check_start, check_state, fd_jacobian,
+    kalman_gain, mask_measurement, symmetrise,
 };
 use estlab_model::Model;
 use nalgebra::{SMatrix, SVector};
@@ -62,17 +62,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Ekf<Md
         x0: SVector<f64, N>,
         p0: SMatrix<f64, N, N>,
     ) -> Result<Self, EstimatorError> {
-        check_state(Stage::Init, &x0, &p0)?;
-        if !q.iter().all(|v| v.is_finite()) {
-            return Err(EstimatorError::NonFinite {
-                stage: Stage::Init,
-                what: "process noise Q",
-            });
-        }
-        innovation_cholesky(&r).map_err(|_| EstimatorError::NotPositiveDefinite {
-            stage: Stage::Init,
-            what: "measurement noise R",
-        })?;
+        check_start(&x0, &p0, &q, &r)?;
         Ok(Self {
             name,
             model,

@@ -89,37 +89,36 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     ) -> Result<Innovation<M>, EstimatorError> {
         let (model, r0) = (self.ekf.model(), self.ekf.measurement_noise());
         let (x_prior, p_prior) = (self.ekf.state(), self.ekf.covariance());
-        let mut xi = x_prior;
-        let mut first: Option<Innovation<M>> = None;
-        let mut last = None;
-        for _ in 0..self.params.max_iterations {
-            let mut h = model.measurement_jacobian(&xi);
-            let mut nu = z - model.measure(&xi) - h * (x_prior - xi);
+        // One Gauss–Newton step from the iterate `xi`: its H, gain, masked R,
+        // the innovation it linearises and the next iterate.
+        let step = |xi: &SVector<f64, N>| -> Result<_, EstimatorError> {
+            let mut h = model.measurement_jacobian(xi);
+            let mut nu = z - model.measure(xi) - h * (x_prior - xi);
             let mut r = r0;
             mask_measurement(present, &mut h, &mut nu, &mut r);
             let pht = p_prior * h.transpose();
             let s = h * pht + r;
             let gain = kalman_gain(&pht, &s)?;
-            let next = x_prior + gain * nu;
-            if first.is_none() {
-                first = Some(Innovation {
-                    nu,
-                    s,
-                    present: *present,
-                });
-            }
-            let step = (next - xi).norm();
-            let scale = xi.norm().max(1.0);
-            xi = next;
-            last = Some((h, gain, r));
-            if step <= self.params.tolerance * scale {
+            Ok((h, gain, r, nu, s, x_prior + gain * nu))
+        };
+        // The first linearisation is at the prediction: the EKF's update, and
+        // the innovation reported.
+        let (mut h, mut gain, mut r, nu, s, mut xi) = step(&x_prior)?;
+        let innovation = Innovation {
+            nu,
+            s,
+            present: *present,
+        };
+        let mut moved = (xi - x_prior).norm();
+        let mut from = x_prior.norm().max(1.0);
+        for _ in 1..self.params.max_iterations {
+            if moved <= self.params.tolerance * from {
                 break;
             }
+            let (h2, gain2, r2, _, _, next) = step(&xi)?;
+            (moved, from) = ((next - xi).norm(), xi.norm().max(1.0));
+            (h, gain, r, xi) = (h2, gain2, r2, next);
         }
-        let ((h, gain, r), innovation) = (
-            last.expect("max_iterations ≥ 1"),
-            first.expect("max_iterations ≥ 1"),
-        );
         let i_kh = SMatrix::<f64, N, N>::identity() - gain * h;
         let p_post = symmetrise(&(i_kh * p_prior * i_kh.transpose() + gain * r * gain.transpose()));
         check_state(Stage::Update, &xi, &p_post)?;

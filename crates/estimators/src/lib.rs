@@ -227,6 +227,65 @@ pub(crate) fn symmetrise<const N: usize>(p: &SMatrix<f64, N, N>) -> SMatrix<f64,
     (p + p.transpose()) * 0.5
 }
 
+/// The checks every filter makes when it starts: a finite prior with `P₀`
+/// positive definite, a finite `Q`, and `R` positive definite.
+pub(crate) fn check_start<const N: usize, const M: usize>(
+    x0: &SVector<f64, N>,
+    p0: &SMatrix<f64, N, N>,
+    q: &SMatrix<f64, N, N>,
+    r: &SMatrix<f64, M, M>,
+) -> Result<(), EstimatorError> {
+    check_state(Stage::Init, x0, p0)?;
+    if !q.iter().all(|v| v.is_finite()) {
+        return Err(EstimatorError::NonFinite {
+            stage: Stage::Init,
+            what: "process noise Q",
+        });
+    }
+    innovation_cholesky(r).map_err(|_| EstimatorError::NotPositiveDefinite {
+        stage: Stage::Init,
+        what: "measurement noise R",
+    })?;
+    Ok(())
+}
+
+/// For sigma-point filters: sets the components of a predicted reading that
+/// did not arrive to 0 (at every point, so their rows of `S` and columns of
+/// `P_xz` vanish off the diagonal). Nothing when all are present.
+#[inline]
+pub(crate) fn zero_missing<const M: usize>(present: &[bool; M], y: &mut SVector<f64, M>) {
+    if all_present(present) {
+        return;
+    }
+    for (i, &here) in present.iter().enumerate() {
+        if !here {
+            y[i] = 0.0;
+        }
+    }
+}
+
+/// For sigma-point filters: the missing components' `ν` to 0 and their rows
+/// and columns of `R` to those of the identity, so the update uses the present
+/// components alone. Nothing when all are present.
+#[inline]
+pub(crate) fn mask_innovation<const M: usize>(
+    present: &[bool; M],
+    nu: &mut SVector<f64, M>,
+    r: &mut SMatrix<f64, M, M>,
+) {
+    if all_present(present) {
+        return;
+    }
+    for (i, &here) in present.iter().enumerate() {
+        if !here {
+            nu[i] = 0.0;
+            r.row_mut(i).fill(0.0);
+            r.column_mut(i).fill(0.0);
+            r[(i, i)] = 1.0;
+        }
+    }
+}
+
 /// Checks that `x` and `P` are finite and `P` is positive definite.
 #[inline]
 pub(crate) fn check_state<const N: usize>(

@@ -2,8 +2,8 @@
 
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
 use crate::{
-    Estimator, EstimatorError, Innovation, Stage, all_present, check_state, innovation_cholesky,
-    kalman_gain, symmetrise,
+    Estimator, EstimatorError, Innovation, Stage, check_start, check_state, kalman_gain,
+    mask_innovation, symmetrise, zero_missing,
 };
 use estlab_model::Model;
 use nalgebra::{Cholesky, SMatrix, SVector};
@@ -198,17 +198,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Ukf<Md
         p0: SMatrix<f64, N, N>,
     ) -> Result<Self, EstimatorError> {
         let weights = SigmaWeights::new(N, &params)?;
-        check_state(Stage::Init, &x0, &p0)?;
-        if !q.iter().all(|v| v.is_finite()) {
-            return Err(EstimatorError::NonFinite {
-                stage: Stage::Init,
-                what: "process noise Q",
-            });
-        }
-        innovation_cholesky(&r).map_err(|_| EstimatorError::NotPositiveDefinite {
-            stage: Stage::Init,
-            what: "measurement noise R",
-        })?;
+        check_start(&x0, &p0, &q, &r)?;
         Ok(Self {
             model,
             weights,
@@ -253,30 +243,14 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         present: &[bool; M],
     ) -> Result<Innovation<M>, EstimatorError> {
         let model = &self.model;
-        let full = all_present(present);
         let ut = transform::<N, M, true>(Stage::Update, &self.x, &self.p, &self.weights, |x| {
             let mut y = model.measure(x);
-            if !full {
-                for (i, &here) in present.iter().enumerate() {
-                    if !here {
-                        y[i] = 0.0;
-                    }
-                }
-            }
+            zero_missing(present, &mut y);
             y
         })?;
         let mut r = self.r;
         let mut nu = z - ut.mean;
-        if !full {
-            for (i, &here) in present.iter().enumerate() {
-                if !here {
-                    nu[i] = 0.0;
-                    r.row_mut(i).fill(0.0);
-                    r.column_mut(i).fill(0.0);
-                    r[(i, i)] = 1.0;
-                }
-            }
-        }
+        mask_innovation(present, &mut nu, &mut r);
         let s_innov = ut.cov + r;
         let gain = kalman_gain(&ut.cross, &s_innov)?;
         let x_post = self.x + gain * nu;

@@ -101,12 +101,15 @@ impl Layout {
     /// The covariance entries kept, `(a, b)` with `a ≤ b` in layout order
     /// (row-major upper triangle, or of each block with [`cov_block`](Self::cov_block)).
     pub fn cov_entries(&self) -> Vec<(usize, usize)> {
+        self.cov_entries_iter().collect()
+    }
+
+    fn cov_entries_iter(&self) -> impl Iterator<Item = (usize, usize)> {
         let n = self.n();
         let block = self.cov_block.unwrap_or(n).max(1);
         (0..n)
-            .flat_map(|a| (a..n).map(move |b| (a, b)))
-            .filter(|(a, b)| a / block == b / block)
-            .collect()
+            .flat_map(move |a| (a..n).map(move |b| (a, b)))
+            .filter(move |(a, b)| a / block == b / block)
     }
 
     /// The inputs the recordings show: all of them, or with
@@ -146,7 +149,7 @@ impl Layout {
     /// Index into [`cov_entries`](Self::cov_entries) of `P[a, b]`, if it is kept.
     pub fn cov_entry(&self, a: usize, b: usize) -> Option<usize> {
         let key = (a.min(b), a.max(b));
-        self.cov_entries().iter().position(|&e| e == key)
+        self.cov_entries_iter().position(|e| e == key)
     }
 
     /// `z_<sensor>` per measurement component.

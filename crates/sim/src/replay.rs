@@ -11,16 +11,20 @@
 //! share common random numbers and a run does not depend on the thread count.
 
 use crate::config::{Experiment, Scenario};
+use crate::log::Log;
 use crate::noise::NoiseTape;
 use crate::plants::Plant;
 use crate::runner::{Outcome, RunTrace, build_estimator};
 use nalgebra::SVector;
 
-/// Replays scenario `scenario`'s log through estimator `estimator` for run `run`.
+/// Replays `log`, the log of scenario `scenario`, through estimator
+/// `estimator` for run `run`.
+#[allow(clippy::too_many_arguments)]
 pub fn replay_on<P, const N: usize, const M: usize, const U: usize>(
     exp: &Experiment,
     plant: &P,
     scenario: usize,
+    log: &Log,
     estimator: usize,
     run: u64,
     tape: &NoiseTape,
@@ -29,7 +33,6 @@ where
     P: Plant<N, M, U>,
 {
     let sc: &Scenario = &exp.scenarios[scenario];
-    let log = sc.log.as_ref().expect("replay_on needs a log scenario");
     let spec = &exp.estimators[estimator];
     let dt = exp.dt;
     let layout = plant.layout();

@@ -273,8 +273,8 @@ pub fn simulate(
     run: u64,
     tape: &NoiseTape,
 ) -> RunTrace {
-    if exp.scenarios[scenario].log.is_some() {
-        return with_plant!(&exp.plant, p => crate::replay::replay_on(exp, p, scenario, estimator, run, tape));
+    if let Some(log) = &exp.scenarios[scenario].log {
+        return with_plant!(&exp.plant, p => crate::replay::replay_on(exp, p, scenario, log, estimator, run, tape));
     }
     with_plant!(&exp.plant, p => simulate_on(exp, p, scenario, estimator, run, tape))
 }

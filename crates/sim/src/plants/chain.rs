@@ -106,6 +106,8 @@ pub struct ChainPlant<const M: usize> {
     pub kd: f64,
     /// Torque limit (N·m).
     pub torque_limit: f64,
+    /// Its layout ([`layout`]`(M)`), kept so that asking for it takes no lock.
+    pub layout: &'static Layout,
 }
 
 /// The checked sections, before the size is known to the type system.
@@ -195,6 +197,7 @@ impl ChainSpec {
             kp: self.kp,
             kd: self.kd,
             torque_limit: self.torque_limit,
+            layout: layout(M),
         }
     }
 }
@@ -202,7 +205,8 @@ impl ChainSpec {
 /// The layout of a chain of `pendulums`: `theta_0, omega_0, theta_1, …`; a
 /// sensor `theta_i` and a motor `torque_i` per pendulum; tables and recordings
 /// show the first and the last pendulum. Built once per size (its names are
-/// leaked once, which `Layout`'s `&'static str` asks for).
+/// leaked once, which `Layout`'s `&'static str` asks for), when a chain is
+/// checked; the plant keeps it.
 pub fn layout(pendulums: usize) -> &'static Layout {
     static LAYOUTS: LazyLock<Mutex<Vec<(usize, &'static Layout)>>> =
         LazyLock::new(|| Mutex::new(Vec::new()));
@@ -333,7 +337,7 @@ macro_rules! chain_plant {
             type Truth = ChainOde;
 
             fn layout(&self) -> &'static Layout {
-                layout($m)
+                self.layout
             }
 
             fn model(&self) -> ChainModel<$m> {

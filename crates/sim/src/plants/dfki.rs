@@ -205,6 +205,11 @@ impl DfkiPlant {
         ]]
     }
 
+    /// The mount the rod hangs from.
+    pub fn scenery(&self) -> Vec<Vec<[f32; 2]>> {
+        vec![vec![[-0.1, 0.0], [0.1, 0.0]]]
+    }
+
     /// One line for the summary.
     pub fn describe(&self) -> String {
         let p = &self.params;

@@ -151,8 +151,7 @@ impl PlantSpec {
             PlantSpec::CartPole(_) => vec![vec![[-1.5, 0.0], [1.5, 0.0]]],
             PlantSpec::Chain10(p) => p.scenery(),
             PlantSpec::Chain32(p) => p.scenery(),
-            // The mount the rod hangs from.
-            PlantSpec::Dfki(_) => vec![vec![[-0.1, 0.0], [0.1, 0.0]]],
+            PlantSpec::Dfki(p) => p.scenery(),
         }
     }
 
