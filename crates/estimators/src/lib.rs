@@ -1,6 +1,6 @@
 //! # estlab-estimators — the estimators estlab compares
 //!
-//! One trait, [`Estimator`], and four implementations written against
+//! One trait, [`Estimator`], and its implementations written against
 //! [`estlab_model::Model`]:
 //!
 //! | name | type | what it is |
@@ -13,6 +13,11 @@
 //! | `ukf-faer` | [`FaerUkf`] | the `ukf` equations on faer's dense kernels |
 //! | `ckf` | [`Ckf`] | cubature Kalman filter: 2n spherical-radial points |
 //! | `iekf` | [`Iekf`] | iterated EKF: Gauss–Newton measurement update |
+//! | `enkf` | [`Enkf`] | stochastic ensemble Kalman filter, perturbed observations |
+//! | `pf` | [`Pf`] | particle filter: regularised with progressive correction, or bootstrap |
+//! | `ekf-sage-husa` | [`AdaptiveEkf`] | EKF adapting `Q` and `R`: Sage–Husa, forgetting factor |
+//! | `ekf-akhlaghi` | [`AdaptiveEkf`] | EKF adapting `Q` and `R`: Akhlaghi et al. 2017 |
+//! | `rts-ekf`, `rts-ukf` | [`Rts`] | Rauch–Tung–Striebel smoother over the EKF / UKF (offline) |
 //!
 //! The first four use nalgebra's fixed-size types; the faer ones allocate their
 //! buffers once, at construction. No step of any of them allocates. Numerical
@@ -30,26 +35,36 @@
 use nalgebra::{Cholesky, SMatrix, SVector};
 use std::fmt;
 
+mod adaptive;
 mod ckf;
 mod dense;
 mod ekf;
 mod ekf_faer;
+mod enkf;
+mod ensemble;
 mod iekf;
 mod jacobian;
 mod naive;
+mod pf;
 pub mod registry;
+mod rts;
 mod ukf;
 mod ukf_faer;
 
+pub use adaptive::{AdaptParams, AdaptRule, AdaptiveEkf, AkhlaghiDef, SageHusaDef};
 pub use ckf::{Ckf, CkfDef};
 pub use ekf::{Ekf, EkfAnalytic, EkfFd, JacobianSource};
 pub use ekf_faer::{EkfFaerDef, FaerEkf};
+pub use enkf::{Enkf, EnkfDef, EnkfParams};
+pub use ensemble::estimator_rng;
 pub use iekf::{Iekf, IekfDef, IekfParams};
 pub use jacobian::{FdScheme, fd_jacobian, fd_jacobian_with_step};
 pub use naive::{NaiveDiff, NaiveDiffDef, RatePair};
+pub use pf::{Pf, PfDef, PfParams, PfScheme};
 pub use registry::{
     BuildContext, EstimatorDef, ParamError, ParamReader, ParamValue, Params, Registry, builtin,
 };
+pub use rts::{ForwardStep, Rts, RtsEkfDef, RtsUkfDef, SmoothableFilter, rts_smooth};
 pub use ukf::{SigmaWeights, Ukf, UkfDef, UkfParams, unscented_transform};
 pub use ukf_faer::{FaerUkf, UkfFaerDef};
 
@@ -219,7 +234,20 @@ pub trait Estimator<const N: usize, const M: usize, const U: usize = 1>: Send {
     /// The innovation of the most recent update, if any happened since the last
     /// predict.
     fn last_innovation(&self) -> Option<Innovation<M>>;
+    /// The noise covariances `(Q, R)` in use now, for estimators that adapt
+    /// them (`None`: the fixed ones they were built with).
+    fn noise(&self) -> Option<(SMatrix<f64, N, N>, SMatrix<f64, M, M>)> {
+        None
+    }
+    /// For a smoother: the smoothed `(x̂_{k|T}, P_{k|T})` of every step so far,
+    /// the last one the current estimate (`None`: a causal filter).
+    fn smoothed(&self) -> Option<Result<Smoothed<N>, EstimatorError>> {
+        None
+    }
 }
+
+/// A smoothed trajectory: `(x̂_{k|T}, P_{k|T})` for every step `k`.
+pub type Smoothed<const N: usize> = Vec<(SVector<f64, N>, SMatrix<f64, N, N>)>;
 
 /// `(P + Pᵀ)/2`: removes the round-off asymmetry that would otherwise accumulate.
 #[inline]

@@ -52,8 +52,8 @@
 //! ```
 
 use crate::{
-    CkfDef, EkfAnalytic, EkfFaerDef, EkfFd, Estimator, EstimatorError, IekfDef, NaiveDiffDef,
-    RatePair, UkfDef, UkfFaerDef,
+    AkhlaghiDef, CkfDef, EkfAnalytic, EkfFaerDef, EkfFd, EnkfDef, Estimator, EstimatorError,
+    IekfDef, NaiveDiffDef, PfDef, RatePair, RtsEkfDef, RtsUkfDef, SageHusaDef, UkfDef, UkfFaerDef,
 };
 use estlab_model::Model;
 use nalgebra::{SMatrix, SVector};
@@ -75,6 +75,12 @@ where
         .with::<UkfFaerDef>()
         .with::<CkfDef>()
         .with::<IekfDef>()
+        .with::<EnkfDef>()
+        .with::<PfDef>()
+        .with::<SageHusaDef>()
+        .with::<AkhlaghiDef>()
+        .with::<RtsEkfDef>()
+        .with::<RtsUkfDef>()
 }
 
 /// A built estimator.
@@ -227,6 +233,9 @@ pub trait EstimatorDef: 'static {
     const PARAMS: &'static [&'static str];
     /// Whether it uses the model and `Q` (and so takes part in a `q_scale` sweep).
     const MODEL_BASED: bool = true;
+    /// Whether it adapts `Q` and `R` and reports them ([`Estimator::noise`]);
+    /// an experiment with one gets the `q_*`/`r_*` columns.
+    const ADAPTS_NOISE: bool = false;
     /// Its parsed parameters.
     type Params: Clone + PartialEq + fmt::Debug + Send + Sync + 'static;
     /// Parses the parameters for a state of dimension `n` (unknown parameters
@@ -289,6 +298,8 @@ pub struct Entry<Mdl, const N: usize, const M: usize, const U: usize> {
     pub accepts: &'static [&'static str],
     /// Whether it uses the model and `Q`.
     pub model_based: bool,
+    /// Whether it adapts and reports `Q` and `R`.
+    pub adapts_noise: bool,
     parse: ParseFn,
     build: BuildFn<Mdl, N, M, U>,
 }
@@ -386,6 +397,7 @@ where
             summary: E::SUMMARY,
             accepts: E::PARAMS,
             model_based: E::MODEL_BASED,
+            adapts_noise: E::ADAPTS_NOISE,
             parse: parse_as::<E>,
             build: build_as::<E, Mdl, N, M, U>,
         });

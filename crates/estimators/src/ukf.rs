@@ -215,6 +215,11 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Ukf<Md
     pub fn weights(&self) -> &SigmaWeights {
         &self.weights
     }
+
+    /// The filters' model.
+    pub fn model(&self) -> &Mdl {
+        &self.model
+    }
 }
 
 impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estimator<N, M, U>

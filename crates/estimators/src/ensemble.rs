@@ -1,0 +1,140 @@
+//! What the sampling estimators (`enkf`, `pf`) share: their own random
+//! streams, square roots of noise covariances, and sample moments.
+
+use nalgebra::{Cholesky, DMatrix, SMatrix, SVector, SymmetricEigen};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+/// The random stream of estimator `label` in the run with seed `run_seed`.
+///
+/// ChaCha8 keyed by the run seed, as the plant's streams are (`estlab-sim`'s
+/// `noise` module), but on ChaCha's stream `2⁶³ | FNV-1a(label) >> 1`: the
+/// plant's streams are 1–4, so an estimator's draws never touch the plant's or
+/// the sensor's, two labels get independent streams, and the same (seed, label)
+/// gives the same draws on any machine and thread count.
+pub fn estimator_rng(run_seed: u64, label: &str) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(run_seed);
+    rng.set_stream((1 << 63) | (fnv1a(label.as_bytes()) >> 1));
+    rng
+}
+
+/// 64-bit FNV-1a: a fixed, documented hash (std's hasher may change between
+/// Rust releases; this may not).
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+/// A square root `L` with `L·Lᵀ = A` of a symmetric positive semi-definite `A`:
+/// the lower Cholesky factor when `A` is positive definite, otherwise
+/// `V·√max(Λ, 0)` from its eigen-decomposition (so `Q = 0`, no process noise,
+/// is allowed). `None` when `A` is not finite.
+pub(crate) fn sqrt_psd<const N: usize>(a: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N, N>> {
+    if !a.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    if let Some(c) = Cholesky::new(*a) {
+        return Some(c.unpack());
+    }
+    let (values, vectors) = symmetric_eigen(a);
+    let mut l = vectors;
+    for (j, lambda) in values.iter().enumerate() {
+        let s = lambda.max(0.0).sqrt();
+        l.column_mut(j).scale_mut(s);
+    }
+    Some(l)
+}
+
+/// Eigenvalues and eigenvectors of a symmetric matrix (nalgebra's symmetric
+/// QR algorithm; on a heap copy, because its fixed-size form is not generic
+/// over every `N`). Used at construction and by the adaptive filters' floors.
+pub(crate) fn symmetric_eigen<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+    let e = SymmetricEigen::new(DMatrix::from_column_slice(N, N, a.as_slice()));
+    (
+        SVector::<f64, N>::from_column_slice(e.eigenvalues.as_slice()),
+        SMatrix::<f64, N, N>::from_column_slice(e.eigenvectors.as_slice()),
+    )
+}
+
+/// A vector of standard normals.
+#[inline]
+pub(crate) fn normals<const K: usize>(rng: &mut ChaCha8Rng) -> SVector<f64, K> {
+    SVector::<f64, K>::from_fn(|_, _| StandardNormal.sample(rng))
+}
+
+/// Sample mean and unbiased sample covariance (`1/(N−1)`) of `xs`.
+pub(crate) fn sample_moments<const N: usize>(
+    xs: &[SVector<f64, N>],
+) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+    let count = xs.len() as f64;
+    let mean = xs.iter().fold(SVector::<f64, N>::zeros(), |a, x| a + x) / count;
+    let mut cov = SMatrix::<f64, N, N>::zeros();
+    for x in xs {
+        let d = x - mean;
+        cov.ger(1.0, &d, &d, 1.0);
+    }
+    (mean, cov / (count - 1.0))
+}
+
+/// Weighted mean and covariance `Σ wᵢ(xᵢ − x̄)(xᵢ − x̄)ᵀ` (weights summing to 1).
+pub(crate) fn weighted_moments<const N: usize>(
+    xs: &[SVector<f64, N>],
+    w: &[f64],
+) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+    let mean = xs
+        .iter()
+        .zip(w)
+        .fold(SVector::<f64, N>::zeros(), |a, (x, wi)| a + x * *wi);
+    let mut cov = SMatrix::<f64, N, N>::zeros();
+    for (x, wi) in xs.iter().zip(w) {
+        let d = x - mean;
+        cov.ger(*wi, &d, &d, 1.0);
+    }
+    (mean, cov)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Matrix2;
+    use rand::Rng;
+
+    #[test]
+    fn fnv1a_matches_the_published_test_vectors() {
+        // From the FNV reference (draft-eastlake-fnv): "" and "a".
+        assert_eq!(fnv1a(b""), 0xcbf2_9ce4_8422_2325);
+        assert_eq!(fnv1a(b"a"), 0xaf63_dc4c_8601_ec8c);
+        assert_eq!(fnv1a(b"foobar"), 0x8594_4171_f739_67e8);
+    }
+
+    #[test]
+    fn labels_get_their_own_streams_and_seeds_theirs() {
+        let draw = |seed, label| estimator_rng(seed, label).next_u64();
+        assert_eq!(draw(7, "enkf"), draw(7, "enkf"));
+        assert_ne!(draw(7, "enkf"), draw(7, "pf"));
+        assert_ne!(draw(7, "enkf"), draw(8, "enkf"));
+        // Not one of the plant's streams (1–4 on the same key).
+        let mut plant = ChaCha8Rng::seed_from_u64(7);
+        for s in 1..=4 {
+            plant.set_stream(s);
+            plant.set_word_pos(0);
+            assert_ne!(plant.next_u64(), draw(7, "enkf"));
+        }
+    }
+
+    #[test]
+    fn square_root_of_semi_definite_matrices() {
+        let a = Matrix2::new(4.0, 2.0, 2.0, 3.0);
+        let l = sqrt_psd(&a).unwrap();
+        assert!((l * l.transpose() - a).abs().max() < 1e-14);
+        let singular = Matrix2::new(1.0, 1.0, 1.0, 1.0);
+        let l = sqrt_psd(&singular).unwrap();
+        assert!((l * l.transpose() - singular).abs().max() < 1e-14);
+        assert!((sqrt_psd(&Matrix2::zeros()).unwrap()).abs().max() == 0.0);
+        assert!(sqrt_psd(&Matrix2::new(f64::NAN, 0.0, 0.0, 1.0)).is_none());
+    }
+}
