@@ -10,7 +10,7 @@
 //! before `t_k`. The noise comes from the same per-run streams, so estimators
 //! share common random numbers and a run does not depend on the thread count.
 
-use crate::config::{Experiment, Scenario};
+use crate::config::{Experiment, NoiseEntry, Scenario};
 use crate::log::Log;
 use crate::noise::NoiseTape;
 use crate::plants::Plant;
@@ -39,7 +39,9 @@ where
     let cov_entries = layout.cov_entries();
     let refs = exp.reference_states();
     let steps = sc.steps;
-    let mut trace = RunTrace::with_capacity(steps as usize, N, M, U, cov_entries.len());
+    let noise_entries: Vec<NoiseEntry> = exp.noise_entries().into_iter().map(|e| e.1).collect();
+    let mut trace = RunTrace::with_capacity(steps as usize, N, M, U, cov_entries.len())
+        .with_noise(noise_entries.len(), steps as usize);
     trace.reference = refs
         .iter()
         .map(|_| Vec::with_capacity(steps as usize))
@@ -94,7 +96,7 @@ where
             if !sc.sensor_measures_at(j, k) {
                 continue;
             }
-            let s = &sc.sensors[j];
+            let s = sc.sensor_at(j, k);
             let mut reading = x[layout.sensors[j].state] + s.bias;
             if log.emulate_noise {
                 reading += s.sigma * tape.measurement[i * M + j];
@@ -131,6 +133,7 @@ where
         let u = SVector::<f64, U>::from_fn(|r, _| log.input[r][row]);
         // 3. record
         trace.push(&x, &z, &u, &u, &xh, &p, &cov_entries, f64::NAN, nis);
+        trace.push_noise(&noise_entries, est.noise());
         push_refs(&mut trace, t);
         trace.innovation.push(innovation);
         if !xh.iter().all(|v| v.is_finite()) {
@@ -149,6 +152,16 @@ where
             diverge(&mut trace, k + 1, format!("{}: {e}", spec.label));
             return trace;
         }
+    }
+    // A log has no truth: the smoothed estimates replace the forward ones, NEES stays undefined.
+    if let Err(reason) =
+        crate::runner::apply_smoother(&mut trace, est.as_ref(), &cov_entries, false)
+    {
+        diverge(
+            &mut trace,
+            steps.saturating_sub(1),
+            format!("{}: {reason}", spec.label),
+        );
     }
     trace
 }

@@ -14,7 +14,7 @@
 //!
 //! The runner is generic over [`Plant`]: it never names a state.
 
-use crate::config::{Experiment, Scenario};
+use crate::config::{Experiment, NoiseEntry, Scenario};
 use crate::noise::NoiseTape;
 use crate::plants::{Plant, PlantEntry};
 use crate::with_plant;
@@ -92,6 +92,10 @@ pub struct RunTrace {
     /// A replay's normalised innovation of the first sensor, `ν₀/√S₀₀`, where it
     /// updated (empty for a simulation): what the whiteness tests read.
     pub innovation: Vec<Option<f64>>,
+    /// An adaptive filter's `Q` and `R` after each step, one column per entry of
+    /// `Experiment::noise_entries` (empty unless the experiment has an adaptive
+    /// filter; null for the estimators that do not adapt and where undefined).
+    pub noise: Vec<Vec<Option<f64>>>,
     /// How the run ended.
     pub outcome: Outcome,
 }
@@ -172,6 +176,30 @@ impl RunTrace {
         }
         self.nees.push(nan);
         self.nis.push(None);
+        for c in self.noise.iter_mut() {
+            c.push(None);
+        }
+    }
+
+    /// With `entries` adapted-noise columns (`Experiment::noise_entries`).
+    pub fn with_noise(mut self, entries: usize, steps: usize) -> Self {
+        self.noise = (0..entries).map(|_| Vec::with_capacity(steps)).collect();
+        self
+    }
+
+    /// The noise covariances an estimator reported after a step (`None`: it
+    /// does not adapt them).
+    pub(crate) fn push_noise<const N: usize, const M: usize>(
+        &mut self,
+        entries: &[NoiseEntry],
+        noise: Option<(SMatrix<f64, N, N>, SMatrix<f64, M, M>)>,
+    ) {
+        for (c, e) in self.noise.iter_mut().zip(entries) {
+            c.push(noise.map(|(q, r)| match *e {
+                NoiseEntry::Q(a, b) => q[(a, b)],
+                NoiseEntry::R(i, j) => r[(i, j)],
+            }));
+        }
     }
 
     fn push_truth<const N: usize, const M: usize>(
@@ -236,6 +264,9 @@ impl RunTrace {
         self.nis.extend(more.nis);
         cat(&mut self.reference, more.reference);
         self.innovation.extend(more.innovation);
+        for (x, y) in self.noise.iter_mut().zip(more.noise) {
+            x.extend(y);
+        }
         self.outcome = more.outcome;
     }
 }
@@ -306,7 +337,9 @@ where
         .unwrap_or_else(SMatrix::<f64, N, N>::zeros);
     let layout = plant.layout();
     let cov_entries = layout.cov_entries();
-    let mut trace = RunTrace::with_capacity(exp.steps as usize, N, M, U, cov_entries.len());
+    let noise_entries: Vec<NoiseEntry> = exp.noise_entries().into_iter().map(|e| e.1).collect();
+    let mut trace = RunTrace::with_capacity(exp.steps as usize, N, M, U, cov_entries.len())
+        .with_noise(noise_entries.len(), exp.steps as usize);
     (trace.scenario, trace.estimator, trace.run, trace.seed) =
         (scenario, estimator, run, exp.run_seed(run));
     let truth = plant.truth(&sc.truth);
@@ -341,7 +374,7 @@ where
             if !sc.sensor_measures_at(j, k) {
                 continue;
             }
-            let s = &sc.sensors[j];
+            let s = sc.sensor_at(j, k);
             let d = i * M + j;
             let err = if tape.outlier_u[d] < s.outlier_prob {
                 s.outlier_sigma * tape.outlier_n[d]
@@ -376,6 +409,7 @@ where
         // 3. record
         let nees = mahalanobis_sq(&(x - xh), &p).unwrap_or(f64::NAN);
         trace.push(&x, &z, &u_cmd, &u, &xh, &p, &cov_entries, nees, nis);
+        trace.push_noise(&noise_entries, est.noise());
         if !u.iter().all(|v| v.is_finite()) || !nees.is_finite() {
             diverge(
                 &mut trace,
@@ -417,7 +451,49 @@ where
             pending = Some(format!("{}: {e}", spec.label));
         }
     }
+    if let Err(reason) = apply_smoother(&mut trace, est.as_ref(), &cov_entries, true) {
+        diverge(
+            &mut trace,
+            exp.steps.saturating_sub(1),
+            format!("{}: {reason}", spec.label),
+        );
+    }
     trace
+}
+
+/// For a smoother (`rts-*`) after a completed run: replaces the trace's
+/// estimates, covariances and (with `nees`) NEES by the smoothed ones. The
+/// NIS stays the forward pass's. Nothing for a causal filter.
+pub(crate) fn apply_smoother<const N: usize, const M: usize, const U: usize>(
+    trace: &mut RunTrace,
+    est: &dyn estlab_estimators::Estimator<N, M, U>,
+    cov_entries: &[(usize, usize)],
+    nees: bool,
+) -> Result<(), String> {
+    let Some(smoothed) = est.smoothed() else {
+        return Ok(());
+    };
+    let smoothed = smoothed.map_err(|e| format!("smoother: {e}"))?;
+    if smoothed.len() != trace.len() {
+        return Err(format!(
+            "smoother: {} smoothed steps for {} recorded",
+            smoothed.len(),
+            trace.len()
+        ));
+    }
+    for (k, (x, p)) in smoothed.iter().enumerate() {
+        for (c, v) in trace.estimate.iter_mut().zip(x.iter()) {
+            c[k] = *v;
+        }
+        for (c, &(a, b)) in trace.cov.iter_mut().zip(cov_entries) {
+            c[k] = p[(a, b)];
+        }
+        if nees {
+            let truth = SVector::<f64, N>::from_fn(|i, _| trace.truth[i][k]);
+            trace.nees[k] = mahalanobis_sq(&(truth - x), p).unwrap_or(f64::NAN);
+        }
+    }
+    Ok(())
 }
 
 /// Builds estimator `estimator` of `exp` for a run of scenario `scenario` with

@@ -45,6 +45,8 @@ fn float_columns(exp: &Experiment) -> Vec<String> {
         }
         c.push("innovation_norm".into());
     }
+    // An adaptive filter's Q and R (null for the others).
+    c.extend(exp.noise_entries().into_iter().map(|e| e.0));
     c
 }
 
@@ -109,6 +111,10 @@ pub fn frame(exp: &Experiment, out: &RunOutput) -> Result<DataFrame, TableError>
                 k += 1;
             }
             floats[k].extend_from_slice(&tr.innovation);
+        }
+        let first_noise = names.len() - tr.noise.len();
+        for (i, src) in tr.noise.iter().enumerate() {
+            floats[first_noise + i].extend(src.iter().map(|v| v.and_then(finite)));
         }
     }
     let mut columns = vec![
@@ -376,6 +382,8 @@ fn decode(
     let l = exp.layout();
     let (n_states, n_z, n_u) = (l.n(), l.m(), l.inputs.len());
     let n_cov = n_states * (n_states + 1) / 2;
+    let n_noise = exp.noise_entries().len();
+    let first_noise = v.len() - n_noise;
     let nan = |x: Option<f64>| x.unwrap_or(f64::NAN);
     let mut i = 0;
     let height = df.height();
@@ -419,6 +427,7 @@ fn decode(
             run: run[i],
             seed: seed[i],
             ..RunTrace::with_capacity(0, n_states, n_z, n_u, l.cov_entries().len())
+                .with_noise(n_noise, 0)
         };
         let start = i;
         while i < height
@@ -447,6 +456,9 @@ fn decode(
             }
             tr.nees.push(nan(v[c][i]));
             tr.nis.push(v[c + 1][i]);
+            for (k, col) in tr.noise.iter_mut().enumerate() {
+                col.push(v[first_noise + k][i]);
+            }
             if status[i].as_deref() == Some("diverged") {
                 tr.outcome = Outcome::Diverged {
                     step: step[i],

@@ -269,6 +269,10 @@ pub struct SensorCfg {
     /// Standard deviation of an outlier's error.
     #[serde(default)]
     pub outlier_sigma: Option<f64>,
+    /// From this time (s) on; before it, the sensor as the events before this
+    /// one left it (default: the whole run). Not with `rate_hz`.
+    #[serde(default)]
+    pub from_t: Option<f64>,
 }
 
 mod defaults {
@@ -344,6 +348,9 @@ pub struct Scenario {
     pub sensors: Vec<Sensor>,
     /// The kicks, sorted by step.
     pub kicks: Vec<Kick>,
+    /// Sensors that change during the run: `(from step, sensor, settings)`,
+    /// sorted by step (a `sensor` event with `from_t`).
+    pub sensor_changes: Vec<(u64, usize, Sensor)>,
     /// `[start, end)` step ranges without measurements, sorted, disjoint.
     pub dropouts: Vec<(u64, u64)>,
     /// Steps of this scenario (`Experiment::steps` unless it replays a log).
@@ -353,6 +360,16 @@ pub struct Scenario {
 }
 
 impl Scenario {
+    /// Sensor `j`'s settings at step `k` (its last change at or before `k`).
+    #[inline]
+    pub fn sensor_at(&self, j: usize, k: u64) -> &Sensor {
+        self.sensor_changes
+            .iter()
+            .rev()
+            .find(|(step, s, _)| *s == j && *step <= k)
+            .map_or(&self.sensors[j], |(_, _, s)| s)
+    }
+
     /// Whether sensor `j` delivers a reading at step `k`.
     pub fn sensor_measures_at(&self, j: usize, k: u64) -> bool {
         k.is_multiple_of(self.sensors[j].every) && !self.in_dropout(k)
@@ -375,13 +392,14 @@ impl Scenario {
             .count()
     }
 
-    /// The step of the first disturbance (kick or dropout start), if any: the
-    /// boundary of the metric windows.
+    /// The step of the first disturbance (kick, dropout start or sensor
+    /// change), if any: the boundary of the metric windows.
     pub fn disturbance_step(&self) -> Option<u64> {
         self.kicks
             .iter()
             .map(|k| k.step)
             .chain(self.dropouts.iter().map(|d| d.0))
+            .chain(self.sensor_changes.iter().map(|c| c.0))
             .min()
     }
 }
@@ -408,6 +426,8 @@ pub struct EstimatorSpec {
     pub params: Params,
     /// Whether it uses the model (and so `Q`).
     pub model_based: bool,
+    /// Whether it adapts `Q` and `R` (and reports them).
+    pub adapts_noise: bool,
     /// `Q = q_scale · Q_true`.
     pub q_scale: f64,
     /// What builds it.
@@ -422,8 +442,18 @@ impl PartialEq for EstimatorSpec {
             && self.name == o.name
             && self.params == o.params
             && self.model_based == o.model_based
+            && self.adapts_noise == o.adapts_noise
             && self.q_scale == o.q_scale
     }
+}
+
+/// One logged entry of an adaptive filter's noise covariances.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NoiseEntry {
+    /// `Q[(a, b)]`.
+    Q(usize, usize),
+    /// `R[(i, j)]`.
+    R(usize, usize),
 }
 
 /// A checked experiment: every invariant holds.
@@ -454,6 +484,44 @@ pub struct Experiment {
 }
 
 impl Experiment {
+    /// Whether an estimator adapts its noise covariances: then every trace
+    /// carries [`noise_entries`](Self::noise_entries) columns.
+    pub fn adapts_noise(&self) -> bool {
+        self.estimators.iter().any(|e| e.adapts_noise)
+    }
+
+    /// The adapted-noise columns, `(name, which)`: the entries of `Q` in the
+    /// layout's covariance order, `q_<a>_<b>` with the states' names, then the
+    /// upper triangle of `R`, `r_<sensor>` on the diagonal and
+    /// `r_<sensor>_<sensor>` off it. Empty unless [`adapts_noise`](Self::adapts_noise).
+    pub fn noise_entries(&self) -> Vec<(String, NoiseEntry)> {
+        if !self.adapts_noise() {
+            return Vec::new();
+        }
+        let l = self.layout();
+        let mut v: Vec<(String, NoiseEntry)> = l
+            .cov_entries()
+            .into_iter()
+            .map(|(a, b)| {
+                (
+                    format!("q_{}_{}", l.states[a].name, l.states[b].name),
+                    NoiseEntry::Q(a, b),
+                )
+            })
+            .collect();
+        for i in 0..l.m() {
+            for j in i..l.m() {
+                let name = if i == j {
+                    format!("r_{}", l.sensors[i].name)
+                } else {
+                    format!("r_{}_{}", l.sensors[i].name, l.sensors[j].name)
+                };
+                v.push((name, NoiseEntry::R(i, j)));
+            }
+        }
+        v
+    }
+
     /// Whether its scenarios replay logs (then every one does).
     pub fn is_replay(&self) -> bool {
         self.scenarios.iter().any(|s| s.log.is_some())

@@ -257,6 +257,7 @@ impl Validator<'_> {
                 prior: prior.clone(),
                 sensors: nominal.clone(),
                 kicks: Vec::new(),
+                sensor_changes: Vec::new(),
                 dropouts: Vec::new(),
                 steps,
                 log: None,
@@ -424,6 +425,7 @@ impl Validator<'_> {
                         name: entry.name,
                         params: params.clone(),
                         model_based: entry.model_based,
+                        adapts_noise: entry.adapts_noise,
                         q_scale,
                         entry: EntryHandle(Arc::new(*entry)),
                     };
@@ -620,7 +622,15 @@ impl Validator<'_> {
                     let base = sc.prior.clone();
                     sc.prior = self.prior(&p, layout.n(), i, &base);
                 }
-                EventCfg::Sensor(c) => self.sensor(&format!("{ep}.sensor"), c, f, layout, sc),
+                EventCfg::Sensor(c) => self.sensor(
+                    &format!("{ep}.sensor"),
+                    c,
+                    f,
+                    layout,
+                    duration,
+                    &to_step,
+                    sc,
+                ),
             }
         }
         sc.kicks.sort_by_key(|k| k.step);
@@ -655,12 +665,15 @@ impl Validator<'_> {
         }
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn sensor(
         &mut self,
         p: &str,
         c: &SensorCfg,
         f: &ExperimentFile,
         layout: &Layout,
+        duration: f64,
+        to_step: &dyn Fn(f64) -> u64,
         sc: &mut Scenario,
     ) {
         let j = match &c.name {
@@ -688,7 +701,10 @@ impl Validator<'_> {
             },
         };
         let unit = format!(" {}", layout.sensors[j].unit);
-        let mut s2 = sc.sensors[j];
+        let mut s2 = match c.from_t {
+            Some(_) => *sc.sensor_at(j, u64::MAX),
+            None => sc.sensors[j],
+        };
         if let Some(r) = c.rate_hz {
             s2.every = self.sensor_every(&format!("{p}.rate_hz"), f.rates.filter_hz, r);
         }
@@ -719,7 +735,28 @@ impl Validator<'_> {
                 "is required (> 0) when outlier_prob > 0",
             );
         }
-        sc.sensors[j] = s2;
+        match c.from_t {
+            None => sc.sensors[j] = s2,
+            Some(t) => {
+                if c.rate_hz.is_some() {
+                    self.problem(
+                        &format!("{p}.rate_hz"),
+                        "cannot change during a run: give `rate_hz` in a sensor event without `from_t`",
+                    );
+                }
+                if !(t.is_finite() && t > 0.0 && t < duration) {
+                    self.problem(
+                        &format!("{p}.from_t"),
+                        format!(
+                            "{t} s is outside the run: allowed 0 < t < duration_s = {duration} s"
+                        ),
+                    );
+                } else {
+                    sc.sensor_changes.push((to_step(t), j, s2));
+                    sc.sensor_changes.sort_by_key(|c| c.0);
+                }
+            }
+        }
     }
 }
 
