@@ -97,6 +97,31 @@ def main():
                           "`sincos` call, so there it adds little."]
         lines.append("")
 
+    est = {f: t for (g, f, v), t in e.items() if g == "estimators"}
+    if est:
+        lines += ["## The further estimators (`benches/estimators.rs`)", "",
+                  "Built by the registry from kick.yaml's settings and called through `dyn Estimator`, as the runner "
+                  "does, along the recorded closed-loop sequence; a cycle (one update, five predicts) divided by 5. "
+                  "`pf` is the regularised filter with progressive correction (1,000 particles), `enkf` 100 members.", "",
+                  "| estimator | per step | ÷ `ukf` |", "|---|---:|---:|"]
+        ukf = est.get("ukf/cycle", (math.nan,))[0]
+        for name in ["ukf", "ckf", "iekf", "ekf-sage-husa", "ekf-akhlaghi", "enkf", "pf", "pf-bootstrap"]:
+            t = est.get(f"{name}/cycle", (math.nan,))[0]
+            lines.append(f"| `{name}` | {ns(t / 5)} | {t / ukf:.2f} |")
+        lines.append("")
+    per = {}
+    for (g, f, v), t in e.items():
+        if g == "per-particle":
+            name, n = f.split("/")
+            per.setdefault(name, {})[int(n)] = t[0]
+    if per:
+        sizes = sorted({n for d in per.values() for n in d})
+        lines += ["Per particle (member) per step: the cycle ÷ (5·N).", "",
+                  "| filter | " + " | ".join(f"N = {n:,}" for n in sizes) + " |", "|---|" + "---:|" * len(sizes)]
+        for name in sorted(per):
+            lines.append(f"| `{name}` | " + " | ".join(ns(per[name][n] / (5 * n)) if n in per[name] else "" for n in sizes) + " |")
+        lines.append("")
+
     jac = {f: t for (g, f, v), t in e.items() if g == "jacobian"}
     if jac:
         lines += ["## Jacobian alone (`benches/jacobian.rs`)", "", "| method | time |", "|---|---:|"]

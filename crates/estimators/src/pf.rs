@@ -46,8 +46,10 @@ impl Default for PfParams {
     }
 }
 
-/// Bisection steps for a stage's exponent: `2⁻²⁰` of the remaining exponent.
-const BISECTION_STEPS: u32 = 20;
+/// Bisection steps for a stage's exponent: to `2⁻¹²` of the remaining
+/// exponent (each step is a pass of `N` exponentials; finer changes nothing
+/// measurable).
+const BISECTION_STEPS: u32 = 12;
 
 /// The particle filter. `N_p` particles `xᵢ` with weights `wᵢ` start as draws
 /// from `N(x̂₀, P₀)`, weights `1/N_p`.
@@ -82,6 +84,8 @@ pub struct Pf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     particles: Vec<SVector<f64, N>>,
     weights: Vec<f64>,
     loglik: Vec<f64>,
+    trial: Vec<f64>,
+    best: Vec<f64>,
     scratch: Vec<SVector<f64, N>>,
     x: SVector<f64, N>,
     p: SMatrix<f64, N, N>,
@@ -130,6 +134,8 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
             particles,
             weights: vec![1.0 / n as f64; n],
             loglik: vec![0.0; n],
+            trial: vec![0.0; n],
+            best: vec![0.0; n],
             x: x0,
             p: p0,
             rng,
@@ -160,28 +166,30 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
         Ok(())
     }
 
-    /// `1/Σvᵢ²` of the weights `wᵢ·e^{λ(ℓᵢ − ℓ_max)}` normalised, without
-    /// forming them (`ℓ` already shifted so its maximum is 0).
-    fn ess_at(&self, lambda: f64) -> f64 {
+    /// Fills `trial` with the unnormalised weights `vᵢ = wᵢ·e^{λℓᵢ}` (`ℓ`
+    /// shifted so that its maximum is 0) and returns `(Σvᵢ, (Σvᵢ)²/Σvᵢ²)`: their
+    /// sum and the ESS they would have normalised.
+    fn trial(&mut self, lambda: f64) -> (f64, f64) {
         let (mut s1, mut s2) = (0.0, 0.0);
-        for (w, l) in self.weights.iter().zip(&self.loglik) {
-            let v = w * (lambda * l).exp();
-            s1 += v;
-            s2 += v * v;
+        for ((v, w), l) in self.trial.iter_mut().zip(&self.weights).zip(&self.loglik) {
+            *v = w * (lambda * l).exp();
+            s1 += *v;
+            s2 += *v * *v;
         }
-        s1 * s1 / s2
+        (s1, s1 * s1 / s2)
+    }
+
+    /// The weights become `trial` normalised by its sum.
+    fn accept_trial(&mut self, sum: f64) {
+        for (w, v) in self.weights.iter_mut().zip(&self.trial) {
+            *w = v / sum;
+        }
     }
 
     /// Multiplies the weights by `e^{λℓᵢ}` and normalises them.
     fn reweight(&mut self, lambda: f64) {
-        let mut sum = 0.0;
-        for (w, l) in self.weights.iter_mut().zip(&self.loglik) {
-            *w *= (lambda * l).exp();
-            sum += *w;
-        }
-        for w in self.weights.iter_mut() {
-            *w /= sum;
-        }
+        let (sum, _) = self.trial(lambda);
+        self.accept_trial(sum);
     }
 
     fn ess(&self) -> f64 {
@@ -274,25 +282,37 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
         let half = self.particles.len() as f64 / 2.0;
         let mut remaining = 1.0;
         for stage in 1..=self.params.stages {
-            let mut last = stage == self.params.stages || self.ess_at(remaining) >= half;
+            // The whole remaining exponent if it keeps ESS ≥ N/2 (or at the
+            // last stage); else bisection, keeping the trial weights of the
+            // largest feasible exponent so that no exponential is computed twice.
+            let (whole_sum, whole_ess) = self.trial(remaining);
+            let mut last = stage == self.params.stages || whole_ess >= half;
             let lambda = if last {
+                self.accept_trial(whole_sum);
                 remaining
             } else {
                 let (mut lo, mut hi) = (0.0, remaining);
+                std::mem::swap(&mut self.trial, &mut self.best);
+                self.best.copy_from_slice(&self.weights);
+                let mut best_sum: f64 = self.best.iter().sum();
                 for _ in 0..BISECTION_STEPS {
                     let mid = 0.5 * (lo + hi);
-                    if self.ess_at(mid) >= half {
+                    let (sum, ess) = self.trial(mid);
+                    if ess >= half {
                         lo = mid;
+                        best_sum = sum;
+                        std::mem::swap(&mut self.trial, &mut self.best);
                     } else {
                         hi = mid;
                     }
                 }
+                std::mem::swap(&mut self.trial, &mut self.best);
+                self.accept_trial(best_sum);
                 lo
             };
             if lambda >= remaining {
                 last = true;
             }
-            self.reweight(lambda);
             remaining -= lambda;
             if !last || self.ess() < half {
                 self.resample(true)?;

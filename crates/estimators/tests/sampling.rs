@@ -15,9 +15,9 @@
 //! The regularised PF's covariance is the exception, by design: its kernel
 //! jitter inflates the cloud by `h²·P` at every resampling, and
 //! `h² = (4/(N(n+2)))^{2/(n+4)} ∝ N^{−1/3}` at n = 2. Its covariance error must
-//! fall at that rate (10^{1/3} ≈ 2.15 per decade, within ×1.35; measured 2.84
-//! and 2.51); its mean error, which that inflation reaches through later gains,
-//! falls by √10 within ×1.35 (measured 2.76 and 2.74). The bootstrap scheme,
+//! fall at that rate (10^{1/3} ≈ 2.15 per decade, within ×1.35; measured 2.83
+//! and 2.43); its mean error, which that inflation reaches through later gains,
+//! falls by √10 within ×1.35 (measured 2.71 and 2.72). The bootstrap scheme,
 //! which does not jitter, shows √10 for both (3.75/3.10 and 3.35/3.23); the
 //! EnKF 3.11/3.16 and 3.30/2.99.
 
