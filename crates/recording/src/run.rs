@@ -124,7 +124,11 @@ impl RunLog<'_> {
             w.scalars(&path, &steps, dt, 1, col.clone())?;
         }
         for (sensor, col) in layout.sensors.iter().zip(&first.z) {
-            if !self.shown.contains(&sensor.state) {
+            // A reading in another unit than its state (a camera's metres for
+            // an angle) is not drawn on the state's plot.
+            if !self.shown.contains(&sensor.state)
+                || sensor.unit != layout.states[sensor.state].unit
+            {
                 continue;
             }
             let z_steps: Vec<i64> = col

@@ -5,6 +5,7 @@
 //! [`EstimatorDef`] and one line in [`estlab_estimators::builtin`]. A test can add
 //! a throwaway one with [`Registry::with`].
 
+use crate::plants::camera::CameraModel;
 use crate::plants::cart_pole::CartPoleModel;
 use crate::plants::chain::ChainModel;
 use crate::plants::dfki::DfkiModel;
@@ -25,6 +26,8 @@ pub struct Registry {
     pub chain32: EstimatorRegistry<ChainModel<32>, 64, 32, 32>,
     /// For the DFKI rig.
     pub dfki: EstimatorRegistry<DfkiModel, 2, 1, 1>,
+    /// For the pendulum read by a tip camera.
+    pub camera: EstimatorRegistry<CameraModel, 2, 2, 1>,
 }
 
 impl Default for Registry {
@@ -42,6 +45,7 @@ impl Registry {
             chain10: builtin(),
             chain32: builtin(),
             dfki: builtin(),
+            camera: builtin(),
         }
     }
 
@@ -53,6 +57,7 @@ impl Registry {
             chain10: self.chain10.with::<E>(),
             chain32: self.chain32.with::<E>(),
             dfki: self.dfki.with::<E>(),
+            camera: self.camera.with::<E>(),
         }
     }
 

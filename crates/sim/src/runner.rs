@@ -381,7 +381,7 @@ where
             } else {
                 s.sigma * tape.measurement[d]
             };
-            let reading = x[layout.sensors[j].state] + s.bias + err;
+            let reading = plant.reading(&x, j, &truth) + s.bias + err;
             z[j] = Some(reading);
             zv[j] = reading;
             present[j] = true;

@@ -133,3 +133,37 @@ fn the_smoothers_see_the_ekfs_and_ukfs_runs_and_beat_them_offline() {
         assert!(s.mean("rmse_theta") < f.mean("rmse_theta"));
     }
 }
+
+#[test]
+fn sampling_filters_give_the_same_runs_on_one_and_two_threads() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/kick.yaml");
+    let text = std::fs::read_to_string(path).unwrap().replace(
+        "runs: 100",
+        "runs: 6\nestimators: [{ name: enkf, members: 50 }, { name: pf, particles: 200 }, { name: pf, particles: 200, label: pf-2 }]",
+    );
+    let exp = config::parse("kick", &text, &Registry::builtin()).unwrap();
+    let cancel = std::sync::atomic::AtomicBool::new(false);
+    let on = |threads: usize| {
+        let mut outs = Vec::new();
+        estlab_sim::drive(
+            &exp,
+            0..exp.runs,
+            threads,
+            &cancel,
+            |_| Ok(()),
+            |out, ()| {
+                outs.push(out);
+                Ok(())
+            },
+        )
+        .unwrap();
+        outs
+    };
+    let (one, two) = (on(1), on(2));
+    assert_eq!(one, two);
+    // Two labels, two streams: the same filter draws differently.
+    assert_ne!(one[0].traces[1].estimate, one[0].traces[2].estimate);
+    // And a sampling filter leaves the plant's draws alone: the truth before
+    // the first update is the same for every estimator.
+    assert_eq!(one[0].traces[0].truth[0][0], one[0].traces[1].truth[0][0]);
+}

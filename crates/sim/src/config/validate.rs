@@ -6,7 +6,8 @@ use super::{
     Prior, PriorCfg, Scenario, Sensor, SensorCfg,
 };
 use crate::plants::{
-    CartPolePlant, DfkiPlant, PendulumPlant, PlantSpec, Truth, cart_pole, chain, dfki, pendulum,
+    CameraPlant, CartPolePlant, DfkiPlant, PendulumPlant, PlantSpec, Truth, camera, cart_pole,
+    chain, dfki, pendulum,
 };
 use crate::problems::Validator;
 use crate::registry::Registry;
@@ -150,6 +151,12 @@ impl Validator<'_> {
                     _ => PlantSpec::Chain10(spec.sized()),
                 }
             }
+            "pendulum-camera" => {
+                let p: pendulum::PlantCfg = self.section("plant", f.plant.as_ref());
+                let n: camera::NoiseCfg = self.section("noise", f.noise.as_ref());
+                let c: pendulum::ControllerCfg = self.section("controller", f.controller.as_ref());
+                PlantSpec::Camera(CameraPlant::check(self, &p, &n, &c, dt))
+            }
             "dfki-pendulum" => {
                 let p: dfki::PlantCfg = self.section("plant", f.plant.as_ref());
                 let n: dfki::NoiseCfg = self.section("noise", f.noise.as_ref());
@@ -160,7 +167,7 @@ impl Validator<'_> {
                 self.problem(
                     "plant.kind",
                     format!(
-                        "unknown plant `{other}` (known: pendulum, cart-pole, chain, dfki-pendulum)"
+                        "unknown plant `{other}` (known: pendulum, pendulum-camera, cart-pole, chain, dfki-pendulum)"
                     ),
                 );
                 // Go on with the default pendulum so that the rest of the file
@@ -218,6 +225,7 @@ impl Validator<'_> {
             PlantSpec::Chain10(_) => self.estimators(&f, &registry.chain10, layout),
             PlantSpec::Chain32(_) => self.estimators(&f, &registry.chain32, layout),
             PlantSpec::Dfki(_) => self.estimators(&f, &registry.dfki, layout),
+            PlantSpec::Camera(_) => self.estimators(&f, &registry.camera, layout),
         };
         if f.scenarios.is_empty() {
             self.problem(
@@ -232,6 +240,7 @@ impl Validator<'_> {
             PlantSpec::Chain10(p) => Truth::Chain(p.ode),
             PlantSpec::Chain32(p) => Truth::Chain(p.ode),
             PlantSpec::Dfki(p) => Truth::Dfki(p.params),
+            PlantSpec::Camera(p) => Truth::Pendulum(p.pendulum.params),
         };
         let mut scenarios = Vec::new();
         let mut seen = Vec::<String>::new();
@@ -595,7 +604,8 @@ impl Validator<'_> {
                 EventCfg::ModelMismatch(value) => {
                     let p = format!("{ep}.model_mismatch");
                     match plant {
-                        PlantSpec::Pendulum(pl) => {
+                        PlantSpec::Pendulum(pl)
+                        | PlantSpec::Camera(CameraPlant { pendulum: pl, .. }) => {
                             let m: pendulum::MismatchCfg = self.section(&p, Some(value));
                             pl.mismatch(self, &p, &m, &mut sc.truth);
                         }
@@ -790,7 +800,7 @@ fn diagonal(s: &[f64]) -> Vec<f64> {
 /// The plant's default prior: mean and standard deviations.
 fn default_prior(plant: &PlantSpec) -> (Vec<f64>, Vec<f64>) {
     match plant {
-        PlantSpec::Pendulum(_) => (vec![0.1, 0.0], vec![0.1, 0.5]),
+        PlantSpec::Pendulum(_) | PlantSpec::Camera(_) => (vec![0.1, 0.0], vec![0.1, 0.5]),
         PlantSpec::CartPole(_) => (vec![0.0, 0.0, 0.05, 0.0], vec![0.01, 0.1, 0.05, 0.2]),
         // Every pendulum as the single pendulum: θ = 0.1 ± 0.1 rad, ω = 0 ± 0.5 rad/s.
         PlantSpec::Chain10(_) | PlantSpec::Chain32(_) => {
@@ -812,6 +822,7 @@ pub(crate) fn sensor_sigmas(plant: &PlantSpec) -> Vec<f64> {
         PlantSpec::Chain10(p) => vec![p.sigma_z; 10],
         PlantSpec::Chain32(p) => vec![p.sigma_z; 32],
         PlantSpec::Dfki(p) => vec![p.sigma_z],
+        PlantSpec::Camera(p) => vec![p.sigma_c; 2],
     }
 }
 

@@ -16,6 +16,7 @@
 //! Modules depend one way: `config` → `plants` → `problems`; `registry` →
 //! `plants`. A plant checks its own YAML sections with [`crate::problems`].
 
+pub mod camera;
 pub mod cart_pole;
 pub mod chain;
 pub mod dfki;
@@ -25,6 +26,7 @@ use estlab_estimators::registry::Entry;
 use estlab_model::{Discretisation, Dynamics, Layout, Model};
 use nalgebra::{SMatrix, SVector};
 
+pub use camera::CameraPlant;
 pub use cart_pole::CartPolePlant;
 pub use chain::ChainPlant;
 pub use dfki::DfkiPlant;
@@ -55,6 +57,12 @@ pub trait Plant<const N: usize, const M: usize, const U: usize>: Sync {
     fn limits(&self) -> SVector<f64, U>;
     /// Why the truth `x` ends the run, if it does (the plant fell).
     fn failure(&self, x: &SVector<f64, N>) -> Option<String>;
+    /// The noise-free reading of sensor `j` at the truth `x` (default: the
+    /// state it measures, `x[layout.sensors[j].state]`).
+    #[inline]
+    fn reading(&self, x: &SVector<f64, N>, j: usize, _truth: &Self::Truth) -> f64 {
+        x[self.layout().sensors[j].state]
+    }
 }
 
 /// The entry type a plant's estimators are stored as in a checked experiment.
@@ -74,6 +82,8 @@ pub enum PlantSpec {
     Chain32(ChainPlant<32>),
     /// The DFKI rig's identified pendulum.
     Dfki(DfkiPlant),
+    /// The pendulum read by a camera at its tip.
+    Camera(CameraPlant),
 }
 
 /// The truth's parameters in one scenario (the filters keep the plant's).
@@ -100,6 +110,7 @@ macro_rules! with_plant {
             $crate::plants::PlantSpec::Chain10($p) => $body,
             $crate::plants::PlantSpec::Chain32($p) => $body,
             $crate::plants::PlantSpec::Dfki($p) => $body,
+            $crate::plants::PlantSpec::Camera($p) => $body,
         }
     };
 }
@@ -113,6 +124,7 @@ impl PlantSpec {
             PlantSpec::Chain10(p) => Plant::<20, 10, 10>::layout(p),
             PlantSpec::Chain32(p) => Plant::<64, 32, 32>::layout(p),
             PlantSpec::Dfki(p) => Plant::<2, 1, 1>::layout(p),
+            PlantSpec::Camera(p) => Plant::<2, 2, 1>::layout(p),
         }
     }
 
@@ -124,6 +136,7 @@ impl PlantSpec {
             PlantSpec::Chain10(p) => Plant::<20, 10, 10>::limits(p).as_slice().to_vec(),
             PlantSpec::Chain32(p) => Plant::<64, 32, 32>::limits(p).as_slice().to_vec(),
             PlantSpec::Dfki(p) => Plant::<2, 1, 1>::limits(p).as_slice().to_vec(),
+            PlantSpec::Camera(p) => Plant::<2, 2, 1>::limits(p).as_slice().to_vec(),
         }
     }
 
@@ -136,13 +149,14 @@ impl PlantSpec {
             PlantSpec::Chain10(p) => p.sketch(x),
             PlantSpec::Chain32(p) => p.sketch(x),
             PlantSpec::Dfki(p) => p.sketch(x),
+            PlantSpec::Camera(p) => p.sketch(x),
         }
     }
 
     /// Static line strips (in metres, y up) drawn under the plant: the ground.
     pub fn scenery(&self) -> Vec<Vec<[f32; 2]>> {
         match self {
-            PlantSpec::Pendulum(p) => {
+            PlantSpec::Pendulum(p) | PlantSpec::Camera(CameraPlant { pendulum: p, .. }) => {
                 // Below the pivot by 0.3·L, wide enough for the rod to swing.
                 let l = p.params.length as f32;
                 vec![vec![[-1.3 * l, -0.3 * l], [1.3 * l, -0.3 * l]]]
@@ -168,6 +182,7 @@ impl PlantSpec {
             PlantSpec::Chain10(p) => p.describe(),
             PlantSpec::Chain32(p) => p.describe(),
             PlantSpec::Dfki(p) => p.describe(),
+            PlantSpec::Camera(p) => p.describe(),
         }
     }
 }
