@@ -1,6 +1,7 @@
 //! SVG plots for `summary.md`: ANEES against time with its χ² band, the RMS
-//! velocity error against time (recovery after the disturbance), and RMSE(ω) per
-//! estimator with its confidence interval.
+//! velocity error against time (recovery after the disturbance), RMSE(ω) per
+//! estimator with its confidence interval, and, for an experiment with several
+//! scenarios, each estimator's paired RMSE(ω) ratio to the baseline per scenario.
 
 use crate::TableError;
 use crate::collect::Collector;
@@ -215,6 +216,101 @@ fn bars(
     Ok(())
 }
 
+/// One series per estimator of `(ratio, half-width of its 95 % CI)` per
+/// scenario, drawn as points with whiskers over the scenarios (x: one slot
+/// each, labelled under it), and the line `ratio = 1` (the baseline).
+fn ratios(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    scenarios: &[String],
+    series: &[(usize, String, Vec<(f64, f64)>)],
+) -> Result<(), TableError> {
+    let values = series
+        .iter()
+        .flat_map(|(_, _, v)| v.iter().flat_map(|(r, h)| [r - h, r + h]))
+        .filter(|v| v.is_finite());
+    let (lo, hi) = values.fold((1.0f64, 1.0f64), |(a, b), v| (a.min(v), b.max(v)));
+    let pad = ((hi - lo) * 0.08).max(1e-3);
+    let (lo, hi) = (lo - pad, hi + pad);
+    let n = scenarios.len().max(1);
+    let width = (160 + 90 * n).max(720) as u32;
+    let root = SVGBackend::new(path, (width, 460)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(80)
+        .build_cartesian_2d(0f64..n as f64, lo..hi)
+        .map_err(|e| err(path, e))?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(0)
+        .y_label_formatter(&|v| tick(*v))
+        .y_desc(y_label)
+        .draw()
+        .map_err(|e| err(path, e))?;
+    let label_style =
+        ("sans-serif", 13)
+            .into_font()
+            .color(&BLACK)
+            .pos(plotters::style::text_anchor::Pos::new(
+                plotters::style::text_anchor::HPos::Center,
+                plotters::style::text_anchor::VPos::Top,
+            ));
+    for (i, name) in scenarios.iter().enumerate() {
+        let (px, py) = chart.backend_coord(&(i as f64 + 0.5, lo));
+        root.draw(&Text::new(name.clone(), (px, py + 8), label_style.clone()))
+            .map_err(|e| err(path, e))?;
+    }
+    chart
+        .draw_series(LineSeries::new(
+            [(0.0, 1.0), (n as f64, 1.0)],
+            BLACK.stroke_width(1),
+        ))
+        .map_err(|e| err(path, e))?
+        .label("baseline (ratio 1)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK));
+    let k = series.len().max(1) as f64;
+    for (j, (colour, label, points)) in series.iter().enumerate() {
+        let colour = rgb(*colour);
+        // Side by side within a scenario's slot, so that whiskers do not overlap.
+        let x = |i: usize| i as f64 + (j as f64 + 1.0) / (k + 1.0);
+        for (i, (r, h)) in points.iter().enumerate() {
+            if r.is_finite() && h.is_finite() {
+                chart
+                    .draw_series(LineSeries::new(
+                        [(x(i), r - h), (x(i), r + h)],
+                        colour.stroke_width(2),
+                    ))
+                    .map_err(|e| err(path, e))?;
+            }
+        }
+        chart
+            .draw_series(
+                points
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, (r, _))| r.is_finite())
+                    .map(|(i, (r, _))| Circle::new((x(i), *r), 4, colour.filled())),
+            )
+            .map_err(|e| err(path, e))?
+            .label(label.clone())
+            .legend(move |(x, y)| Circle::new((x + 9, y), 4, colour.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| err(path, e))?;
+    root.present().map_err(|e| err(path, e))?;
+    Ok(())
+}
+
 /// The plots of one experiment: `(file name, path to write)` pairs are chosen by
 /// `stage`, which returns the (temporary) path to draw into.
 pub fn draw_all(
@@ -293,6 +389,54 @@ pub fn draw_all(
             &items,
         )?;
         files.push(name);
+    }
+    // Across scenarios: each estimator's RMSE of the focus state as a ratio to
+    // the baseline's on the same runs (paired), with its 95 % CI.
+    if exp.scenarios.len() > 1 {
+        let layout = exp.layout();
+        let fs = &layout.states[layout.focus];
+        let metric = format!("rmse_{}", fs.name);
+        let names: Vec<String> = exp.scenarios.iter().map(|s| s.name.clone()).collect();
+        let baseline = &exp.estimators[t.baseline].label;
+        let series: Vec<(usize, String, Vec<(f64, f64)>)> = exp
+            .estimators
+            .iter()
+            .enumerate()
+            .filter(|(e, es)| *e != t.baseline && es.model_based)
+            .map(|(e, es)| {
+                let points = names
+                    .iter()
+                    .map(|sc| {
+                        t.paired
+                            .iter()
+                            .find(|p| {
+                                p.scenario == *sc && p.estimator == es.label && p.metric == metric
+                            })
+                            .map_or((f64::NAN, f64::NAN), |p| {
+                                (
+                                    1.0 + p.diff.mean / p.baseline_mean,
+                                    p.diff.half_width / p.baseline_mean,
+                                )
+                            })
+                    })
+                    .collect();
+                (e, es.label.clone(), points)
+            })
+            .collect();
+        if !series.is_empty() {
+            let name = format!("paired_rmse_{}.svg", fs.name);
+            ratios(
+                &stage(&name)?,
+                &format!(
+                    "RMSE {} ÷ {baseline}'s on the same runs (95 % CI), per scenario",
+                    fs.symbol
+                ),
+                &format!("RMSE {} ratio", fs.symbol),
+                &names,
+                &series,
+            )?;
+            files.push(name);
+        }
     }
     Ok(files)
 }

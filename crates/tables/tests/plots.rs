@@ -110,3 +110,56 @@ fn bars_are_labelled_under_their_bars_and_ticks_are_short() {
     assert_eq!(plots::tick(1e-5), "1e-5");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn across_scenarios_the_paired_ratio_plot_and_the_verdict_say_where_a_filter_differs() {
+    // Two kicked scenarios; `iekf` is the EKF on an angle-only sensor (a
+    // linear reading: identical, ratio exactly 1), `ekf-tight` is the EKF told
+    // a twentieth of the process noise (overconfident, slower to follow the
+    // kick: higher RMSE ω beyond noise).
+    let text = "description: two scenarios\nruns: 30\nestimators: [ekf-analytic, iekf, { name: ekf-analytic, label: ekf-tight, q_scale: 0.2 }, naive-diff]\nscenarios:\n  - name: small\n    events: [ { kick: { t: 6.0, delta_omega: 1.0 } } ]\n  - name: big\n    events: [ { kick: { t: 6.0, delta_omega: 2.2 } } ]\n";
+    let exp = config::parse("two", text, &Registry::builtin()).unwrap_or_else(|p| panic!("{p:?}"));
+    let mut c = Collector::new(&exp);
+    for run in 0..exp.runs {
+        c.add(&exp, &simulate_run(&exp, run));
+    }
+    let t = summary::tables(&exp, &c);
+    let v = summary::verdict(&exp, &c, &t);
+    assert!(v.contains("**Across the 2 scenarios**"), "{v}");
+    assert!(
+        v.contains("- `iekf`: lower beyond noise in 0 of 2, higher in 0, within noise in 2."),
+        "{v}"
+    );
+    let tight = v.lines().find(|l| l.starts_with("- `ekf-tight`")).unwrap();
+    assert!(
+        tight.starts_with("- `ekf-tight`: lower beyond noise in 0 of 2, higher in 2 (most: +"),
+        "{tight}"
+    );
+    // naive-diff is not model-based: not in the comparison.
+    assert!(!v.lines().any(|l| l.starts_with("- `naive-diff`:")), "{v}");
+
+    let dir = std::env::temp_dir().join(format!("estlab-paired-plot-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let files = plots::draw_all(&exp, &c, &t, |name| Ok(dir.join(name))).unwrap();
+    assert!(
+        files.contains(&"paired_rmse_omega.svg".to_string()),
+        "{files:?}"
+    );
+    let svg = std::fs::read_to_string(dir.join("paired_rmse_omega.svg")).unwrap();
+    let labels: Vec<(f64, String)> = texts(&svg)
+        .into_iter()
+        .filter(|(_, s)| s == "small" || s == "big")
+        .collect();
+    assert_eq!(labels.len(), 2, "{labels:?}");
+    assert!(
+        labels[0].1 == "small" && labels[0].0 < labels[1].0,
+        "{labels:?}"
+    );
+    for name in ["iekf", "ekf-tight", "baseline (ratio 1)"] {
+        assert!(
+            texts(&svg).iter().any(|(_, s)| s == name),
+            "no legend entry {name}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

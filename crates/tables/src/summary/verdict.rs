@@ -314,5 +314,74 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
             details.trim_end()
         );
     }
+    if exp.scenarios.len() > 1 {
+        out.push_str(&across_scenarios(exp, t));
+    }
     out
+}
+
+/// For an experiment with several scenarios: where each model-based estimator
+/// beats the baseline on the focus state's RMSE (paired, beyond noise), and
+/// where it loses to it.
+fn across_scenarios(exp: &Experiment, t: &Tables) -> String {
+    let layout = exp.layout();
+    let fs = &layout.states[layout.focus];
+    let metric = format!("rmse_{}", fs.name);
+    let baseline = &exp.estimators[t.baseline].label;
+    let n = exp.scenarios.len();
+    let mut lines = Vec::new();
+    for (e, es) in exp.estimators.iter().enumerate() {
+        if e == t.baseline || !es.model_based {
+            continue;
+        }
+        let rows: Vec<_> = t
+            .paired
+            .iter()
+            .filter(|p| p.estimator == es.label && p.metric == metric && p.diff.mean.is_finite())
+            .collect();
+        let better: Vec<_> = rows
+            .iter()
+            .filter(|p| p.significant() && p.diff.mean < 0.0)
+            .collect();
+        let worse: Vec<_> = rows
+            .iter()
+            .filter(|p| p.significant() && p.diff.mean > 0.0)
+            .collect();
+        let extreme = |v: &[&&crate::summary::PairedRow], pick: fn(f64, f64) -> bool| {
+            v.iter()
+                .copied()
+                .reduce(|a, b| {
+                    if pick(b.relative(), a.relative()) {
+                        b
+                    } else {
+                        a
+                    }
+                })
+                .map(|p| format!(" (most: {:+.2} % in {})", 100.0 * p.relative(), p.scenario))
+                .unwrap_or_default()
+        };
+        lines.push(format!(
+            "- `{}`: lower beyond noise in {} of {n}{}, higher in {}{}, within noise in {}{}.",
+            es.label,
+            better.len(),
+            extreme(&better, |a, b| a < b),
+            worse.len(),
+            extreme(&worse, |a, b| a > b),
+            rows.len() - better.len() - worse.len(),
+            if rows.len() < n {
+                format!("; no paired runs in {}", n - rows.len())
+            } else {
+                String::new()
+            }
+        ));
+    }
+    if lines.is_empty() {
+        return String::new();
+    }
+    format!(
+        "**Across the {n} scenarios**: RMSE {} against `{baseline}` on the same runs (`paired_rmse_{}.svg`).\n\n{}\n\n",
+        fs.symbol,
+        fs.name,
+        lines.join("\n")
+    )
 }
