@@ -13,6 +13,7 @@
 //! ([`crate::plants`]). Defaults are documented in `docs/`; a file states only
 //! what it changes.
 
+pub mod sweep;
 mod validate;
 
 pub use crate::problems::{Problem, locate};
@@ -218,6 +219,10 @@ pub struct ScenarioCfg {
     /// A recorded run to replay instead of simulating (`docs/replay.md`).
     #[serde(default)]
     pub log: Option<crate::log::LogCfg>,
+    /// Fields of this scenario (by path) and the values to sweep them over:
+    /// one scenario per combination ([`sweep`](self::sweep)).
+    #[serde(default)]
+    pub sweep: Option<serde_yaml::Mapping>,
 }
 
 /// A scenario event. Written as a one-key map, e.g. `- kick: { t: 6.0, delta_omega: 2.2 }`.
@@ -641,8 +646,15 @@ pub fn parse_in(
     base: &Path,
 ) -> Result<Experiment, Vec<Problem>> {
     let file: ExperimentFile = serde_yaml::from_str(text).map_err(|e| vec![yaml_problem(&e)])?;
+    // The scenarios as written, for sweeps (which substitute values by path).
+    let raw: serde_yaml::Value = serde_yaml::from_str(text).map_err(|e| vec![yaml_problem(&e)])?;
+    let raw_scenarios: Vec<serde_yaml::Value> = raw
+        .get("scenarios")
+        .and_then(|s| s.as_sequence())
+        .cloned()
+        .unwrap_or_default();
     let mut v = crate::problems::Validator::new(text);
-    let experiment = v.experiment(name, file, registry, base);
+    let experiment = v.experiment(name, file, registry, base, &raw_scenarios);
     if v.problems.is_empty() {
         Ok(experiment)
     } else {

@@ -3,7 +3,7 @@
 
 use super::{
     DropoutCfg, EntryHandle, EstimatorSpec, EventCfg, Experiment, ExperimentFile, Kick, MAX_ROWS,
-    Prior, PriorCfg, Scenario, Sensor, SensorCfg,
+    Prior, PriorCfg, Scenario, ScenarioCfg, Sensor, SensorCfg,
 };
 use crate::plants::{
     CameraPlant, CartPolePlant, DfkiPlant, PendulumPlant, PlantSpec, Truth, camera, cart_pole,
@@ -184,6 +184,7 @@ impl Validator<'_> {
         f: ExperimentFile,
         registry: &Registry,
         base: &std::path::Path,
+        raw_scenarios: &[serde_yaml::Value],
     ) -> Experiment {
         if !is_safe_name(name) {
             self.problem("", format!("the file name `{name}` is not a safe experiment name (lower-case letters, digits, `-`, `_`)"));
@@ -244,7 +245,17 @@ impl Validator<'_> {
         };
         let mut scenarios = Vec::new();
         let mut seen = Vec::<String>::new();
-        for (i, s) in f.scenarios.iter().enumerate() {
+        let written: Vec<(usize, ScenarioCfg)> = f
+            .scenarios
+            .iter()
+            .enumerate()
+            .flat_map(|(i, s)| {
+                super::sweep::expand(self, i, raw_scenarios.get(i), s)
+                    .into_iter()
+                    .map(move |c| (i, c))
+            })
+            .collect();
+        for (i, s) in &written {
             let path = format!("scenarios[{i}]");
             if !is_safe_name(&s.name) {
                 self.problem(&format!("{path}.name"), format!("`{}` is not allowed: use lower-case letters, digits, `-` and `_` (it names files)", s.name));
