@@ -56,8 +56,7 @@ fn a_sweep_is_its_scenarios_written_out() {
 
 fn problems(text: &str) -> Vec<String> {
     config::parse("bad", text, &Registry::builtin())
-        .err()
-        .expect("must be rejected")
+        .expect_err("must be rejected")
         .iter()
         .map(|p| {
             format!(

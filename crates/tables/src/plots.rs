@@ -216,6 +216,10 @@ fn bars(
     Ok(())
 }
 
+/// One estimator's series for [`ratios`]: its colour index, label, and
+/// `(ratio, half-width of its 95 % CI)` per scenario.
+type RatioSeries = (usize, String, Vec<(f64, f64)>);
+
 /// One series per estimator of `(ratio, half-width of its 95 % CI)` per
 /// scenario, drawn as points with whiskers over the scenarios (x: one slot
 /// each, labelled under it), and the line `ratio = 1` (the baseline).
@@ -224,7 +228,7 @@ fn ratios(
     title: &str,
     y_label: &str,
     scenarios: &[String],
-    series: &[(usize, String, Vec<(f64, f64)>)],
+    series: &[RatioSeries],
 ) -> Result<(), TableError> {
     let values = series
         .iter()
@@ -398,7 +402,7 @@ pub fn draw_all(
         let metric = format!("rmse_{}", fs.name);
         let names: Vec<String> = exp.scenarios.iter().map(|s| s.name.clone()).collect();
         let baseline = &exp.estimators[t.baseline].label;
-        let series: Vec<(usize, String, Vec<(f64, f64)>)> = exp
+        let series: Vec<RatioSeries> = exp
             .estimators
             .iter()
             .enumerate()

@@ -230,6 +230,40 @@ mod tests {
     }
 
     #[test]
+    fn iekf_with_one_iteration_is_the_ekf_on_this_plant() {
+        use estlab_estimators::{Ekf, Estimator, Iekf, IekfParams, JacobianSource};
+        let p = plant();
+        let (q, r) = (Plant::<2, 2, 1>::q_true(&p) * 4.0, p.r());
+        let (x0, p0) = (Vector2::new(0.1, 0.0), Matrix2::new(0.01, 0.0, 0.0, 0.25));
+        let mut ekf = Ekf::new("ekf", p.model(), JacobianSource::Analytic, q, r, x0, p0).unwrap();
+        let one = IekfParams {
+            max_iterations: 1,
+            ..IekfParams::default()
+        };
+        let mut iekf = Iekf::new(p.model(), one, q, r, x0, p0).unwrap();
+        for k in 0..200 {
+            let theta = 0.4 * (0.05 * k as f64).sin();
+            let z = Vector2::new(0.8 * theta.sin() + 0.01, 0.8 * theta.cos() - 0.02);
+            if k % 5 == 0 {
+                let (a, b) = (ekf.update(&z).unwrap(), iekf.update(&z).unwrap());
+                assert!((a.nu - b.nu).abs().max() <= 1e-12 && (a.s - b.s).abs().max() <= 1e-12);
+            }
+            let scale = |m: f64| m.abs().max(1.0);
+            assert!(
+                (ekf.state() - iekf.state()).abs().max() <= 1e-12 * scale(ekf.state().abs().max()),
+                "step {k}"
+            );
+            assert!(
+                (ekf.covariance() - iekf.covariance()).abs().max() <= 1e-12,
+                "step {k}"
+            );
+            let u = Vector1::new(-3.0 * theta);
+            ekf.predict(&u).unwrap();
+            iekf.predict(&u).unwrap();
+        }
+    }
+
+    #[test]
     fn the_truth_reading_uses_the_truths_length() {
         let p = plant();
         let x = Vector2::new(0.3, 0.0);
