@@ -147,6 +147,37 @@ fn time_series(
     Ok(())
 }
 
+/// Labels slot `i` (x from `i` to `i + 1`) of a categorical axis with
+/// `names[i]`, centred under it at height `y`: the axis is continuous, so its
+/// own "nice" tick positions would not sit under the slots.
+fn slot_labels(
+    path: &Path,
+    root: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
+    chart: &ChartContext<
+        '_,
+        SVGBackend<'_>,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    names: &[String],
+    y: f64,
+    size: u32,
+) -> Result<(), TableError> {
+    let style =
+        ("sans-serif", size)
+            .into_font()
+            .color(&BLACK)
+            .pos(plotters::style::text_anchor::Pos::new(
+                plotters::style::text_anchor::HPos::Center,
+                plotters::style::text_anchor::VPos::Top,
+            ));
+    for (i, name) in names.iter().enumerate() {
+        let (px, py) = chart.backend_coord(&(i as f64 + 0.5, y));
+        root.draw(&Text::new(name.clone(), (px, py + 8), style.clone()))
+            .map_err(|e| err(path, e))?;
+    }
+    Ok(())
+}
+
 fn bars(
     path: &Path,
     title: &str,
@@ -179,19 +210,8 @@ fn bars(
         .y_desc(y_label)
         .draw()
         .map_err(|e| err(path, e))?;
-    let label_style =
-        ("sans-serif", 15)
-            .into_font()
-            .color(&BLACK)
-            .pos(plotters::style::text_anchor::Pos::new(
-                plotters::style::text_anchor::HPos::Center,
-                plotters::style::text_anchor::VPos::Top,
-            ));
-    for (i, (name, _, _)) in items.iter().enumerate() {
-        let (px, py) = chart.backend_coord(&(i as f64 + 0.5, 0.0));
-        root.draw(&Text::new(name.clone(), (px, py + 8), label_style.clone()))
-            .map_err(|e| err(path, e))?;
-    }
+    let names: Vec<String> = items.iter().map(|(name, _, _)| name.clone()).collect();
+    slot_labels(path, &root, &chart, &names, 0.0, 15)?;
     for (i, (_, m, h)) in items.iter().enumerate() {
         if !m.is_finite() {
             continue;
@@ -256,19 +276,7 @@ fn ratios(
         .y_desc(y_label)
         .draw()
         .map_err(|e| err(path, e))?;
-    let label_style =
-        ("sans-serif", 13)
-            .into_font()
-            .color(&BLACK)
-            .pos(plotters::style::text_anchor::Pos::new(
-                plotters::style::text_anchor::HPos::Center,
-                plotters::style::text_anchor::VPos::Top,
-            ));
-    for (i, name) in scenarios.iter().enumerate() {
-        let (px, py) = chart.backend_coord(&(i as f64 + 0.5, lo));
-        root.draw(&Text::new(name.clone(), (px, py + 8), label_style.clone()))
-            .map_err(|e| err(path, e))?;
-    }
+    slot_labels(path, &root, &chart, scenarios, lo, 13)?;
     chart
         .draw_series(LineSeries::new(
             [(0.0, 1.0), (n as f64, 1.0)],
