@@ -113,6 +113,20 @@ def check(reports, runs_parquet, experiment, every):
             names = theta["static"].get("SeriesLines:names")
             if not names or names[0] != est:
                 fail(f"{path}: /theta/{est} series names {names}")
+            # An adaptive filter's R: one point per step where runs.parquet has it.
+            if "r_theta" in runs:
+                have = [i for i in rows if runs["r_theta"][i] is not None]
+                ent = ents.get(f"/adapted/r_theta/{est}")
+                if not have:
+                    if ent is not None:
+                        fail(f"{path}: /adapted/r_theta/{est} for a filter that does not adapt")
+                    continue
+                if ent is None:
+                    fail(f"{path}: no /adapted/r_theta/{est}")
+                for i in have:
+                    got = ent["rows"][runs["step"][i]]["Scalars:scalars"]
+                    if got != [runs["r_theta"][i]]:
+                        fail(f"{path}: /adapted/r_theta/{est} step {runs['step'][i]}: {got} != {runs['r_theta'][i]}")
         first = by[(scenario, seed, estimators[0])]
         z_steps = sorted(ents["/theta/z"]["rows"])
         want_steps = [runs["step"][i] for i in first if runs["z"][i] is not None]

@@ -20,6 +20,7 @@ description: Two scenarios, three runs, for the recording tests.
 runs: 3
 seed: 40
 duration_s: 2.0
+estimators: [ekf-analytic, ekf-fd, ukf, naive-diff, ekf-sage-husa]
 scenarios:
   - name: kick
     events:

@@ -32,6 +32,14 @@ pub fn run_blueprint(exp: &Experiment) -> Blueprint {
     } else {
         TimeSeriesView::new("NEES").with_origin("/nees").into()
     });
+    // Adaptive filters: the R they use now (Q is in runs.parquet).
+    if exp.adapts_noise() {
+        left.push(
+            TimeSeriesView::new("adapted R")
+                .with_origin("/adapted")
+                .into(),
+        );
+    }
     let (up, fo) = (&l.states[l.upright], &l.states[l.focus]);
     Blueprint::new(Horizontal::new([
         Vertical::new(left).into(),

@@ -326,7 +326,41 @@ impl RunLog<'_> {
             dt,
             1,
             nis_rows.iter().filter_map(|&i| tr.nis[i]).collect(),
-        )
+        )?;
+        self.adapted_noise(tr)
+    }
+
+    /// An adaptive filter's current R, one series per entry (`r_<sensor>`),
+    /// under `adapted/<entry>/<label>`; nothing for the other estimators.
+    fn adapted_noise(&self, tr: &RunTrace) -> Result<(), RecordingError> {
+        let (w, dt) = (&self.w, self.dt);
+        let e = tr.estimator;
+        let label = &self.exp.estimators[e].label;
+        let c = estimator_color(e);
+        for ((name, _), col) in self.exp.noise_entries().iter().zip(&tr.noise) {
+            if !name.starts_with("r_") {
+                continue;
+            }
+            let rows: Vec<usize> = (0..col.len()).filter(|&i| col[i].is_some()).collect();
+            if rows.is_empty() {
+                continue;
+            }
+            let entity = format!("adapted/{name}/{label}");
+            w.lines_style(
+                &entity,
+                &[format!("{label} {name}")],
+                vec![rgba(c, 255)],
+                vec![1.5],
+            )?;
+            w.scalars(
+                &entity,
+                &rows.iter().map(|&i| i as i64).collect::<Vec<_>>(),
+                dt,
+                1,
+                rows.iter().filter_map(|&i| col[i]).collect(),
+            )?;
+        }
+        Ok(())
     }
 
     /// One estimator's 2D views: the plant drawn from its estimate, and in
