@@ -5,7 +5,7 @@ use crate::ensemble::symmetric_eigen;
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
 use crate::{
     Estimator, EstimatorError, Innovation, Stage, check_start, check_state, is_positive_definite,
-    kalman_gain, mask_measurement, symmetrise,
+    kalman_gain, mask_innovation, mask_measurement, symmetrise,
 };
 use estlab_model::Model;
 use nalgebra::{Cholesky, SMatrix, SVector};
@@ -201,13 +201,15 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     ) -> Result<Innovation<M>, EstimatorError> {
         let mut h = self.model.measurement_jacobian(&self.x);
         let mut nu = z - self.model.measure(&self.x);
-        let mut scratch_r = self.r;
-        mask_measurement(present, &mut h, &mut nu, &mut scratch_r);
+        // H and ν of the readings that arrived; R is masked below, once adapted.
+        let mut r_before = self.r;
+        mask_measurement(present, &mut h, &mut nu, &mut r_before);
         let hph = h * self.p * h.transpose();
         let m = f64::from(self.predictions);
         let d_k = match self.rule {
             AdaptRule::SageHusa { b, floor } => {
-                let d = (1.0 - b) / (1.0 - b.powi(self.updates as i32 + 1));
+                let k = self.updates.min(i32::MAX as u64 - 1) as i32;
+                let d = (1.0 - b) / (1.0 - b.powi(k + 1));
                 let candidate = self.r * (1.0 - d) + (nu * nu.transpose() - hph) * d;
                 let candidate = Self::blend_present(&self.r, &symmetrise(&candidate), present);
                 self.r = psd_max(&candidate, &(self.r_nominal * floor)).ok_or(
@@ -221,9 +223,8 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
             AdaptRule::Akhlaghi { .. } => 0.0,
         };
         let mut r = self.r;
-        let mut unused = nu;
-        let mut h_unused = h;
-        mask_measurement(present, &mut h_unused, &mut unused, &mut r);
+        // ν's missing entries are 0 already; this masks R's rows and columns.
+        mask_innovation(present, &mut nu, &mut r);
         let pht = self.p * h.transpose();
         let s_innov = hph + r;
         let gain = kalman_gain(&pht, &s_innov)?;
