@@ -85,6 +85,22 @@ fn a_sweep_that_names_nothing_or_lists_nothing_is_an_error_at_its_line() {
             .any(|m| m.contains("sweep.events[0].kick.delta_omega: is not a list")),
         "{p:?}"
     );
+    // Too many combinations: an error, not an allocation.
+    let values: Vec<String> = (0..40)
+        .map(|k| format!("{}", 0.1 * k as f64 + 0.1))
+        .collect();
+    let huge = SWEPT
+        .replace("[0.5, 4]", &format!("[{}]", values.join(", ")))
+        .replace(
+            "[10, 2]",
+            "[10, 5, 2, 1, 10, 5, 2, 1, 10, 5, 2, 1, 10, 5, 2, 1, 10, 5, 2, 1, 10, 5, 2, 1, 10, 5]",
+        );
+    let p = problems(&huge);
+    assert!(
+        p.iter()
+            .any(|m| m.contains("sweep: makes 1040 scenarios: at most 1000")),
+        "{p:?}"
+    );
     // A swept value is checked like a written one: a kick after the run.
     let late = SWEPT.replace(
         "events[0].kick.delta_omega: [0.5, 4]",

@@ -22,6 +22,9 @@ use super::ScenarioCfg;
 use crate::problems::Validator;
 use serde_yaml::Value;
 
+/// The most scenarios one sweep may make.
+pub const MAX_CELLS: usize = 1_000;
+
 /// One step of a path: a map key or a list index.
 enum Step {
     Key(String),
@@ -145,7 +148,19 @@ pub(crate) fn expand(
         c.sweep = None;
         return vec![c];
     }
-    let total: usize = axes.iter().map(|a| a.2.len()).product();
+    let total = axes
+        .iter()
+        .try_fold(1usize, |t, a| t.checked_mul(a.2.len()))
+        .unwrap_or(usize::MAX);
+    if total > MAX_CELLS {
+        v.problem(
+            &format!("scenarios[{i}].sweep"),
+            format!("makes {total} scenarios: at most {MAX_CELLS} (sweep fewer values or split the experiment)"),
+        );
+        let mut c = cfg.clone();
+        c.sweep = None;
+        return vec![c];
+    }
     let mut out = Vec::with_capacity(total);
     for mut k in 0..total {
         // Mixed radix, last axis fastest.
