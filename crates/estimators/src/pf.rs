@@ -84,6 +84,8 @@ pub struct Pf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     particles: Vec<SVector<f64, N>>,
     weights: Vec<f64>,
     loglik: Vec<f64>,
+    /// Each particle's predicted reading `h(xᵢ)` (missing components 0).
+    readings: Vec<SVector<f64, M>>,
     trial: Vec<f64>,
     best: Vec<f64>,
     scratch: Vec<SVector<f64, N>>,
@@ -134,6 +136,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
             particles,
             weights: vec![1.0 / n as f64; n],
             loglik: vec![0.0; n],
+            readings: vec![SVector::zeros(); n],
             trial: vec![0.0; n],
             best: vec![0.0; n],
             x: x0,
@@ -235,23 +238,39 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
     }
 
     /// Each particle's log-likelihood of the reading `zm` (missing components
-    /// 0, `chol` the masked `R`'s factor), shifted so that the maximum over the
-    /// particles with weight is 0.
+    /// 0, `chol` the masked `R`'s factor) where the particles are now.
     fn likelihoods(
         &mut self,
         zm: &SVector<f64, M>,
         present: &[bool; M],
         chol: &Cholesky<f64, Const<M>>,
     ) -> Result<(), EstimatorError> {
+        self.measure_all(present);
+        self.score(zm, chol)
+    }
+
+    /// `readings[i] = h(xᵢ)` with the missing components 0.
+    fn measure_all(&mut self, present: &[bool; M]) {
+        for (y, x) in self.readings.iter_mut().zip(&self.particles) {
+            *y = self.model.measure(x);
+            zero_missing(present, y);
+        }
+    }
+
+    /// The log-likelihoods of `zm` from the stored `readings`, shifted so
+    /// that the maximum over the particles with weight is 0.
+    fn score(
+        &mut self,
+        zm: &SVector<f64, M>,
+        chol: &Cholesky<f64, Const<M>>,
+    ) -> Result<(), EstimatorError> {
         let mut best = f64::NEG_INFINITY;
-        for ((x, w), l) in self
-            .particles
+        for ((y, w), l) in self
+            .readings
             .iter()
             .zip(&self.weights)
             .zip(&mut self.loglik)
         {
-            let mut y = self.model.measure(x);
-            zero_missing(present, &mut y);
             let e = zm - y;
             *l = -0.5 * e.dot(&chol.solve(&e));
             if *w > 0.0 {
@@ -349,26 +368,23 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         let mut r = self.r;
         let mut zm = *z;
         zero_missing(present, &mut zm);
-        // The predicted reading's moments (for ν and S), then each particle's
-        // log-likelihood.
+        // Each particle's reading once: the predicted reading's moments (for
+        // ν and S), then the particles' log-likelihoods.
+        self.measure_all(present);
         let mut zhat = SVector::<f64, M>::zeros();
-        for (x, w) in self.particles.iter().zip(&self.weights) {
-            let mut y = self.model.measure(x);
-            zero_missing(present, &mut y);
+        for (y, w) in self.readings.iter().zip(&self.weights) {
             zhat += y * *w;
         }
         let mut pzz = SMatrix::<f64, M, M>::zeros();
         let mut nu = zm - zhat;
         mask_innovation(present, &mut nu, &mut r);
-        for (x, w) in self.particles.iter().zip(&self.weights) {
-            let mut y = self.model.measure(x);
-            zero_missing(present, &mut y);
+        for (y, w) in self.readings.iter().zip(&self.weights) {
             let dy = y - zhat;
             pzz.ger(*w, &dy, &dy, 1.0);
         }
         let s = symmetrise(&(pzz + r));
         let chol = innovation_cholesky(&r)?;
-        self.likelihoods(&zm, present, &chol)?;
+        self.score(&zm, &chol)?;
         match self.params.scheme {
             PfScheme::Regularised => self.correct_progressively(&zm, present, &chol)?,
             PfScheme::Bootstrap => {
