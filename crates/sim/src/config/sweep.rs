@@ -114,7 +114,7 @@ pub(crate) fn expand(
             ok = false;
             continue;
         };
-        if at(&mut base.clone(), &steps).is_none() {
+        if at(&mut base, &steps).is_none() {
             v.problem(
                 &where_,
                 format!("the scenario has no `{key_s}`: write the field with its base value in the scenario first"),
