@@ -256,9 +256,21 @@ fn summary_has_the_required_columns_and_a_verdict() {
     ] {
         assert!(md.contains(plot), "summary links {plot}");
         let svg = fs::read_to_string(out.join("reports/small-kick").join(plot)).unwrap();
+        // Every plotters SVG starts with a background rect, so a rect proves
+        // nothing: the time plots draw one polyline per estimator, the bar
+        // plot one bar (a filled rect after the background) per estimator.
+        let drawn = if plot.starts_with("rmse") {
+            svg.matches("<rect ").count() - 1
+        } else {
+            svg.matches("<polyline ").count()
+        };
+        assert!(drawn >= 4, "{plot} draws {drawn} series for 4 estimators");
+        let png = out
+            .join("reports/small-kick")
+            .join(plot.replace(".svg", ".png"));
         assert!(
-            svg.starts_with("<svg") && (svg.contains("polyline") || svg.contains("rect")),
-            "{plot} draws something"
+            fs::read(&png).is_ok_and(|b| b.starts_with(b"\x89PNG")),
+            "no PNG beside {plot}"
         );
     }
     fs::remove_dir_all(&dir).unwrap();

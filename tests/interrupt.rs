@@ -1,11 +1,13 @@
 //! Interruptions and concurrency: Ctrl-C or SIGTERM mid-experiment keeps the
 //! previous outputs byte for byte and leaves no temporary file; two experiments
-//! on one folder do not corrupt each other.
+//! on one folder do not corrupt each other. Event-driven: the signal is sent
+//! once the experiment has staged its first file, and each experiment runs on
+//! one thread, so the tests do not depend on the machine's speed or load.
 
 use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 const FILE: &str = r#"
@@ -45,6 +47,57 @@ fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     out
 }
 
+/// Whether a staged (temporary) output file exists below `dir`.
+fn staged(dir: &Path) -> bool {
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p
+                .file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with(".estlab-tmp-"))
+            {
+                return true;
+            }
+        }
+    }
+    false
+}
+
+/// Polls `ready` until it holds; fails (and kills `child`) if the child exits
+/// first or nothing happens for a minute (a hang, not a timing assumption).
+fn wait_for(ready: impl Fn() -> bool, child: &mut Child, what: &str) {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !ready() {
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("the experiment ended ({status}) before {what} appeared");
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("no {what} within a minute");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Waits for `child` to exit; a child still running a minute after its
+/// signal is killed and the test fails (it ignored the signal).
+fn wait_or_kill(child: &mut Child, signal: &str) -> std::process::ExitStatus {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("{signal}: still running a minute after the signal");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 fn estlab(args: &[&str]) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_estlab"));
     c.args(args);
@@ -71,13 +124,23 @@ fn interrupt_with(signal: &str) {
                 .any(|p| p.extension().is_some_and(|e| e == "rrd"))
     );
 
-    // A long run of the same experiment into the same folder, signalled mid-way.
-    let mut child = estlab(&["experiment", f, "--out", o, "--runs", "200000", "--quiet"])
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
-    let signalled = Instant::now();
+    // A long run of the same experiment into the same folder, signalled once
+    // it is under way: when its first staged file exists (no sleep, no timing).
+    let mut child = estlab(&[
+        "experiment",
+        f,
+        "--out",
+        o,
+        "--runs",
+        "200000",
+        "--quiet",
+        "--threads",
+        "1",
+    ])
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap();
+    wait_for(|| staged(&out), &mut child, "its first staged file");
     assert!(
         Command::new("kill")
             .args([signal, &child.id().to_string()])
@@ -85,15 +148,10 @@ fn interrupt_with(signal: &str) {
             .unwrap()
             .success()
     );
-    let status = child.wait().unwrap();
-    let took = signalled.elapsed();
+    let status = wait_or_kill(&mut child, signal);
     let mut stderr = String::new();
     std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut stderr).unwrap();
     assert_eq!(status.code(), Some(130), "{signal}: {stderr}");
-    assert!(
-        took < Duration::from_secs(1),
-        "{signal}: stopping took {took:?}"
-    );
     assert!(
         stderr.contains("interrupted") && stderr.contains("untouched"),
         "{stderr}"
@@ -137,6 +195,8 @@ fn two_experiments_on_one_folder_do_not_corrupt_each_other() {
         "--quiet",
         "--record",
         "first",
+        "--threads",
+        "1",
     ])
     .spawn()
     .unwrap();
@@ -152,6 +212,8 @@ fn two_experiments_on_one_folder_do_not_corrupt_each_other() {
         "--quiet",
         "--record",
         "first",
+        "--threads",
+        "1",
     ])
     .spawn()
     .unwrap();

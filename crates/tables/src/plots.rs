@@ -1,4 +1,4 @@
-//! SVG plots for `summary.md`: ANEES against time with its χ² band, the RMS
+//! The plots of `summary.md`, each as an SVG and a PNG beside it: ANEES against time with its χ² band, the RMS
 //! velocity error against time (recovery after the disturbance), RMSE(ω) per
 //! estimator with its confidence interval, and, for an experiment with several
 //! scenarios, each estimator's paired RMSE(ω) ratio to the baseline per scenario.
@@ -8,7 +8,11 @@ use crate::collect::Collector;
 use crate::summary::Tables;
 use estlab_sim::Experiment;
 use estlab_sim::style::estimator_color;
+use plotters::coord::Shift;
+use plotters::coord::combinators::BindKeyPoints;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
 
 fn err(path: &Path, e: impl std::fmt::Display) -> TableError {
@@ -31,145 +35,314 @@ pub fn tick(v: f64) -> String {
     if s == "-0" { "0".into() } else { s.to_string() }
 }
 
-/// Plots a set of per-step series (one per estimator) on a log-scale y axis.
-#[allow(clippy::too_many_arguments)]
-fn time_series(
-    path: &Path,
-    title: &str,
-    y_label: &str,
-    exp: &Experiment,
-    series: &[(String, Vec<f64>)],
-    band: Option<(f64, f64)>,
-    marker_t: Option<f64>,
-) -> Result<(), TableError> {
-    let tmax = exp.steps as f64 * exp.dt;
-    let finite = series
-        .iter()
-        .flat_map(|(_, v)| v.iter().copied())
-        .filter(|v| v.is_finite() && *v > 0.0);
-    let (lo, hi) = finite.fold((f64::INFINITY, 0.0f64), |(lo, hi), v| {
-        (lo.min(v), hi.max(v))
+/// The font of every plot's text. The SVGs name the family (`sans-serif`) and
+/// the viewer draws it; the PNGs are rasterised with DejaVu Sans, shipped in
+/// `crates/tables/fonts/` with its licence. Text is measured with the same
+/// font for both, so both have the same layout.
+const FONT: &[u8] = include_bytes!("../fonts/DejaVuSans.ttf");
+
+fn fonts() -> Result<(), TableError> {
+    static REGISTERED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *REGISTERED.get_or_init(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok()
     });
-    let (mut lo, mut hi) = if lo.is_finite() {
-        (lo, hi)
+    if ok {
+        Ok(())
     } else {
-        (0.1, 10.0)
-    };
-    if let Some((a, b)) = band {
-        lo = lo.min(a);
-        hi = hi.max(b);
+        Err(TableError::Mismatch(
+            "the plots' font (fonts/DejaVuSans.ttf) could not be read".into(),
+        ))
     }
-    let (lo, hi) = (lo * 0.8, hi * 1.25);
-    let root = SVGBackend::new(path, (960, 480)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(path, e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 20))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0f64..tmax, (lo..hi).log_scale())
-        .map_err(|e| err(path, e))?;
-    chart
-        .configure_mesh()
-        .x_desc("t (s)")
-        .y_desc(y_label)
-        .x_label_formatter(&|v| tick(*v))
-        .y_labels(12)
-        .y_label_formatter(&|v| tick(*v))
-        .draw()
-        .map_err(|e| err(path, e))?;
-    if let Some((a, b)) = band {
-        // The χ² band shaded.
-        let fill = RGBColor(150, 150, 150).mix(0.25);
-        chart
-            .draw_series([Rectangle::new([(0.0, a), (tmax, b)], fill.filled())])
-            .map_err(|e| err(path, e))?
-            .label("95 % χ² band")
-            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], fill.filled()));
+}
+
+/// A plot that draws on any plotters backend, so that the SVG and the PNG
+/// beside it are the same drawing.
+trait Plot {
+    /// Width and height in pixels.
+    fn size(&self) -> (u32, u32);
+    /// Draws the plot on `root`; `path` only names the file in errors.
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, Shift>,
+        path: &Path,
+    ) -> Result<(), TableError>;
+}
+
+/// Writes `plot` as an SVG to `svg` and as a PNG (8-bit RGB) to `png`.
+fn write(plot: &impl Plot, svg: &Path, png: &Path) -> Result<(), TableError> {
+    fonts()?;
+    let (w, h) = plot.size();
+    {
+        let root = SVGBackend::new(svg, (w, h)).into_drawing_area();
+        plot.draw(&root, svg)?;
+        root.present().map_err(|e| err(svg, e))?;
     }
-    if let Some(t) = marker_t {
-        chart
-            .draw_series(LineSeries::new(
-                [(t, lo), (t, hi)],
-                RGBColor(200, 200, 200).stroke_width(1),
-            ))
+    let mut pixels = vec![0u8; w as usize * h as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, (w, h)).into_drawing_area();
+        plot.draw(&root, png)?;
+        root.present().map_err(|e| err(png, e))?;
+    }
+    let file = std::fs::File::create(png).map_err(|e| err(png, e))?;
+    let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), w, h);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder.write_header().map_err(|e| err(png, e))?;
+    writer.write_image_data(&pixels).map_err(|e| err(png, e))?;
+    writer.finish().map_err(|e| err(png, e))
+}
+
+const LEGEND_FONT: u32 = 14;
+const LEGEND_ROW: i32 = 22;
+
+/// How one legend entry is drawn: a line of a width, a filled box, or a dot.
+#[derive(Clone, Copy)]
+enum Key {
+    Line(RGBColor, u32),
+    Fill(RGBAColor),
+    Dot(RGBColor),
+}
+
+/// The width of a legend panel that fits `entries` (key, gap, text, margins).
+fn legend_width(entries: &[(Key, String)]) -> u32 {
+    let font = ("sans-serif", LEGEND_FONT).into_font();
+    let text = entries
+        .iter()
+        .map(|(_, s)| {
+            font.box_size(s)
+                .map_or(8 * s.chars().count() as u32, |b| b.0)
+        })
+        .max()
+        .unwrap_or(0);
+    text + 60
+}
+
+/// The legend in its own panel beside the plot, so that it never covers data.
+fn legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    path: &Path,
+    top: i32,
+    entries: &[(Key, String)],
+) -> Result<(), TableError> {
+    let style = ("sans-serif", LEGEND_FONT)
+        .into_font()
+        .color(&BLACK)
+        .pos(Pos::new(HPos::Left, VPos::Center));
+    for (i, (key, text)) in entries.iter().enumerate() {
+        let y = top + LEGEND_ROW * i as i32;
+        let (x0, x1) = (10, 36);
+        match *key {
+            Key::Line(c, w) => {
+                area.draw(&PathElement::new(vec![(x0, y), (x1, y)], c.stroke_width(w)))
+            }
+            Key::Fill(c) => area.draw(&Rectangle::new([(x0, y - 6), (x1, y + 6)], c.filled())),
+            Key::Dot(c) => area.draw(&Circle::new(((x0 + x1) / 2, y), 4, c.filled())),
+        }
+        .map_err(|e| err(path, e))?;
+        area.draw(&Text::new(text.clone(), (x1 + 10, y), style.clone()))
             .map_err(|e| err(path, e))?;
     }
-    // A series drawn over by a later one that coincides with it (to 1 % of the
-    // plot's range everywhere) is drawn wider, so that it shows as a rim, and
-    // says so in the legend.
-    let span = (hi.ln() - lo.ln()).abs().max(1e-12);
-    let covered_by = |i: usize| -> Vec<&str> {
-        series[i + 1..]
+    Ok(())
+}
+
+/// A set of per-step series (one per estimator) on a log-scale y axis, with an
+/// optional shaded band and a vertical marker (the disturbance).
+struct TimeSeries<'a> {
+    title: String,
+    y_label: String,
+    exp: &'a Experiment,
+    series: Vec<(String, Vec<f64>)>,
+    band: Option<(f64, f64)>,
+    marker_t: Option<f64>,
+}
+
+const PLOT_W: u32 = 900;
+
+impl TimeSeries<'_> {
+    fn range(&self) -> (f64, f64) {
+        let finite = self
+            .series
             .iter()
-            .filter(|(_, w)| {
-                series[i].1.iter().zip(w).all(|(a, b)| {
-                    !(a.is_finite() && b.is_finite() && *a > 0.0 && *b > 0.0)
-                        || (a.ln() - b.ln()).abs() <= 0.01 * span
-                })
+            .flat_map(|(_, v)| v.iter().copied())
+            .filter(|v| v.is_finite() && *v > 0.0);
+        let (lo, hi) = finite.fold((f64::INFINITY, 0.0f64), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+        let (mut lo, mut hi) = if lo.is_finite() {
+            (lo, hi)
+        } else {
+            (0.1, 10.0)
+        };
+        if let Some((a, b)) = self.band {
+            lo = lo.min(a);
+            hi = hi.max(b);
+        }
+        (lo * 0.8, hi * 1.25)
+    }
+
+    /// Each series with the series drawn over it that coincide with it (to 1 %
+    /// of the plot's log range everywhere): those are drawn wider, so that they
+    /// show as a rim, and the legend says under which.
+    fn covered(&self) -> Vec<Vec<&str>> {
+        let (lo, hi) = self.range();
+        let span = (hi.ln() - lo.ln()).abs().max(1e-12);
+        let s = &self.series;
+        (0..s.len())
+            .map(|i| {
+                s[i + 1..]
+                    .iter()
+                    .filter(|(_, w)| {
+                        s[i].1.iter().zip(w).all(|(a, b)| {
+                            !(a.is_finite() && b.is_finite() && *a > 0.0 && *b > 0.0)
+                                || (a.ln() - b.ln()).abs() <= 0.01 * span
+                        })
+                    })
+                    .map(|(n, _)| n.as_str())
+                    .collect()
             })
-            .map(|(n, _)| n.as_str())
+            .collect()
+    }
+
+    fn entries(&self) -> Vec<(Key, String)> {
+        let mut out = Vec::new();
+        if self.band.is_some() {
+            out.push((Key::Fill(band_fill()), "95 % χ² band".to_string()));
+        }
+        for (i, ((name, _), over)) in self.series.iter().zip(self.covered()).enumerate() {
+            let label = if over.is_empty() {
+                name.clone()
+            } else {
+                format!("{name} (under {})", over.join(", "))
+            };
+            out.push((Key::Line(rgb(i), line_width(over.len())), label));
+        }
+        out
+    }
+}
+
+/// The labelled ticks of a log axis over `[lo, hi]`: 1, 2 and 5 times each
+/// power of ten inside it, or every integer multiple when that gives fewer
+/// than three (plotters' own log ticks leave a range below 1 unlabelled).
+pub fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
+    let pick = |mantissas: &[f64]| -> Vec<f64> {
+        let (a, b) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+        (a..=b)
+            .flat_map(|d| mantissas.iter().map(move |m| m * 10f64.powi(d)))
+            .filter(|v| (lo..=hi).contains(v))
             .collect()
     };
-    for (i, (name, v)) in series.iter().enumerate() {
-        let c = rgb(i);
-        let over = covered_by(i);
-        // Each series drawn over it adds 3 px, so every rim stays visible.
-        let (width, label) = if over.is_empty() {
-            (2, name.clone())
-        } else {
-            (
-                2 + 3 * over.len() as u32,
-                format!("{name} (under {})", over.join(", ")),
-            )
-        };
-        let pts = v
-            .iter()
-            .enumerate()
-            .filter(|(_, y)| y.is_finite() && **y > 0.0)
-            .map(|(k, y)| (k as f64 * exp.dt, *y));
-        chart
-            .draw_series(LineSeries::new(pts, c.stroke_width(width)))
-            .map_err(|e| err(path, e))?
-            .label(label)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(width))
-            });
+    let ticks = pick(&[1.0, 2.0, 5.0]);
+    if ticks.len() >= 3 || !(lo > 0.0 && hi > lo) {
+        ticks
+    } else {
+        pick(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0])
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| err(path, e))?;
-    root.present().map_err(|e| err(path, e))?;
-    Ok(())
+}
+
+/// The unlabelled grid lines of a log axis: every integer multiple of each
+/// power of ten inside `[lo, hi]`.
+fn log_ticks_light(lo: f64, hi: f64) -> Vec<f64> {
+    if !(lo > 0.0 && hi > lo) {
+        return Vec::new();
+    }
+    let (a, b) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    (a..=b)
+        .flat_map(|d| (1..10).map(move |m| m as f64 * 10f64.powi(d)))
+        .filter(|v| (lo..=hi).contains(v))
+        .collect()
+}
+
+/// Each series drawn over a line adds 3 px, so every rim stays visible.
+fn line_width(covering: usize) -> u32 {
+    2 + 3 * covering as u32
+}
+
+fn band_fill() -> RGBAColor {
+    RGBColor(150, 150, 150).mix(0.25)
+}
+
+impl Plot for TimeSeries<'_> {
+    fn size(&self) -> (u32, u32) {
+        (PLOT_W + legend_width(&self.entries()), 480)
+    }
+
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, Shift>,
+        path: &Path,
+    ) -> Result<(), TableError> {
+        let tmax = self.exp.steps as f64 * self.exp.dt;
+        let (lo, hi) = self.range();
+        root.fill(&WHITE).map_err(|e| err(path, e))?;
+        let (plot, side) = root.split_horizontally(PLOT_W);
+        let mut chart = ChartBuilder::on(&plot)
+            .caption(&self.title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(44)
+            .y_label_area_size(76)
+            .build_cartesian_2d(
+                0f64..tmax,
+                (lo..hi)
+                    .log_scale()
+                    .with_key_points(log_ticks(lo, hi))
+                    .with_light_points(log_ticks_light(lo, hi)),
+            )
+            .map_err(|e| err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc("t (s)")
+            .y_desc(&self.y_label)
+            .label_style(("sans-serif", 14))
+            .axis_desc_style(("sans-serif", 15))
+            .x_label_formatter(&|v| tick(*v))
+            .y_label_formatter(&|v| tick(*v))
+            .draw()
+            .map_err(|e| err(path, e))?;
+        if let Some((a, b)) = self.band {
+            chart
+                .draw_series([Rectangle::new([(0.0, a), (tmax, b)], band_fill().filled())])
+                .map_err(|e| err(path, e))?;
+        }
+        if let Some(t) = self.marker_t {
+            chart
+                .draw_series(LineSeries::new(
+                    [(t, lo), (t, hi)],
+                    RGBColor(200, 200, 200).stroke_width(1),
+                ))
+                .map_err(|e| err(path, e))?;
+        }
+        for (i, ((_, v), over)) in self.series.iter().zip(self.covered()).enumerate() {
+            let pts = v
+                .iter()
+                .enumerate()
+                .filter(|(_, y)| y.is_finite() && **y > 0.0)
+                .map(|(k, y)| (k as f64 * self.exp.dt, *y));
+            chart
+                .draw_series(LineSeries::new(
+                    pts,
+                    rgb(i).stroke_width(line_width(over.len())),
+                ))
+                .map_err(|e| err(path, e))?;
+        }
+        legend(&side, path, 60, &self.entries())
+    }
 }
 
 /// Labels slot `i` (x from `i` to `i + 1`) of a categorical axis with
 /// `names[i]`, centred under it at height `y`: the axis is continuous, so its
 /// own "nice" tick positions would not sit under the slots.
-fn slot_labels(
+fn slot_labels<DB: DrawingBackend>(
     path: &Path,
-    root: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
-    chart: &ChartContext<
-        '_,
-        SVGBackend<'_>,
-        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
-    >,
+    root: &DrawingArea<DB, Shift>,
+    chart: &ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
     names: &[String],
     y: f64,
     size: u32,
 ) -> Result<(), TableError> {
-    let style =
-        ("sans-serif", size)
-            .into_font()
-            .color(&BLACK)
-            .pos(plotters::style::text_anchor::Pos::new(
-                plotters::style::text_anchor::HPos::Center,
-                plotters::style::text_anchor::VPos::Top,
-            ));
+    let style = ("sans-serif", size)
+        .into_font()
+        .color(&BLACK)
+        .pos(Pos::new(HPos::Center, VPos::Top));
     for (i, name) in names.iter().enumerate() {
         let (px, py) = chart.backend_coord(&(i as f64 + 0.5, y));
         root.draw(&Text::new(name.clone(), (px, py + 8), style.clone()))
@@ -178,149 +351,177 @@ fn slot_labels(
     Ok(())
 }
 
-fn bars(
-    path: &Path,
-    title: &str,
-    y_label: &str,
-    items: &[(String, f64, f64)],
-) -> Result<(), TableError> {
-    let hi = items
-        .iter()
-        .map(|(_, m, h)| m + if h.is_finite() { *h } else { 0.0 })
-        .filter(|v| v.is_finite())
-        .fold(0.0f64, f64::max);
-    let hi = if hi > 0.0 { hi * 1.15 } else { 1.0 };
-    let root = SVGBackend::new(path, (720, 420)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(path, e))?;
-    let n = items.len().max(1);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 20))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0f64..n as f64, 0f64..hi)
-        .map_err(|e| err(path, e))?;
-    // No x ticks: the axis is continuous, so its "nice" tick positions are not
-    // the bars' centres. Each bar is labelled under its centre below instead.
-    chart
-        .configure_mesh()
-        .disable_x_mesh()
-        .x_labels(0)
-        .y_label_formatter(&|v| tick(*v))
-        .y_desc(y_label)
-        .draw()
-        .map_err(|e| err(path, e))?;
-    let names: Vec<String> = items.iter().map(|(name, _, _)| name.clone()).collect();
-    slot_labels(path, &root, &chart, &names, 0.0, 15)?;
-    for (i, (_, m, h)) in items.iter().enumerate() {
-        if !m.is_finite() {
-            continue;
-        }
-        let x = i as f64;
-        chart
-            .draw_series([Rectangle::new(
-                [(x + 0.2, 0.0), (x + 0.8, *m)],
-                rgb(i).filled(),
-            )])
-            .map_err(|e| err(path, e))?;
-        if h.is_finite() {
-            chart
-                .draw_series(LineSeries::new(
-                    [(x + 0.5, m - h), (x + 0.5, m + h)],
-                    BLACK.stroke_width(2),
-                ))
-                .map_err(|e| err(path, e))?;
-        }
-    }
-    root.present().map_err(|e| err(path, e))?;
-    Ok(())
+/// One bar per estimator (mean) with its whisker (± half-width of its CI).
+struct Bars {
+    title: String,
+    y_label: String,
+    items: Vec<(String, f64, f64)>,
 }
 
-/// One estimator's series for [`ratios`]: its colour index, label, and
+impl Plot for Bars {
+    fn size(&self) -> (u32, u32) {
+        ((160 + 130 * self.items.len()).max(720) as u32, 420)
+    }
+
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, Shift>,
+        path: &Path,
+    ) -> Result<(), TableError> {
+        let items = &self.items;
+        let hi = items
+            .iter()
+            .map(|(_, m, h)| m + if h.is_finite() { *h } else { 0.0 })
+            .filter(|v| v.is_finite())
+            .fold(0.0f64, f64::max);
+        let hi = if hi > 0.0 { hi * 1.15 } else { 1.0 };
+        root.fill(&WHITE).map_err(|e| err(path, e))?;
+        let n = items.len().max(1);
+        let mut chart = ChartBuilder::on(root)
+            .caption(&self.title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(76)
+            .build_cartesian_2d(0f64..n as f64, 0f64..hi)
+            .map_err(|e| err(path, e))?;
+        // No x ticks: the axis is continuous, so its "nice" tick positions are
+        // not the bars' centres. Each bar is labelled under its centre instead.
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(0)
+            .label_style(("sans-serif", 14))
+            .axis_desc_style(("sans-serif", 15))
+            .y_label_formatter(&|v| tick(*v))
+            .y_desc(&self.y_label)
+            .draw()
+            .map_err(|e| err(path, e))?;
+        let names: Vec<String> = items.iter().map(|(name, _, _)| name.clone()).collect();
+        slot_labels(path, root, &chart, &names, 0.0, 15)?;
+        for (i, (_, m, h)) in items.iter().enumerate() {
+            if !m.is_finite() {
+                continue;
+            }
+            let x = i as f64;
+            chart
+                .draw_series([Rectangle::new(
+                    [(x + 0.2, 0.0), (x + 0.8, *m)],
+                    rgb(i).filled(),
+                )])
+                .map_err(|e| err(path, e))?;
+            if h.is_finite() {
+                chart
+                    .draw_series(LineSeries::new(
+                        [(x + 0.5, m - h), (x + 0.5, m + h)],
+                        BLACK.stroke_width(2),
+                    ))
+                    .map_err(|e| err(path, e))?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One estimator's series for [`Ratios`]: its colour index, label, and
 /// `(ratio, half-width of its 95 % CI)` per scenario.
 type RatioSeries = (usize, String, Vec<(f64, f64)>);
 
 /// One series per estimator of `(ratio, half-width of its 95 % CI)` per
 /// scenario, drawn as points with whiskers over the scenarios (x: one slot
 /// each, labelled under it), and the line `ratio = 1` (the baseline).
-fn ratios(
-    path: &Path,
-    title: &str,
-    y_label: &str,
-    scenarios: &[String],
-    series: &[RatioSeries],
-) -> Result<(), TableError> {
-    let values = series
-        .iter()
-        .flat_map(|(_, _, v)| v.iter().flat_map(|(r, h)| [r - h, r + h]))
-        .filter(|v| v.is_finite());
-    let (lo, hi) = values.fold((1.0f64, 1.0f64), |(a, b), v| (a.min(v), b.max(v)));
-    let pad = ((hi - lo) * 0.08).max(1e-3);
-    let (lo, hi) = (lo - pad, hi + pad);
-    let n = scenarios.len().max(1);
-    let width = (160 + 90 * n).max(720) as u32;
-    let root = SVGBackend::new(path, (width, 460)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(path, e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 20))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(80)
-        .build_cartesian_2d(0f64..n as f64, lo..hi)
-        .map_err(|e| err(path, e))?;
-    chart
-        .configure_mesh()
-        .disable_x_mesh()
-        .x_labels(0)
-        .y_label_formatter(&|v| tick(*v))
-        .y_desc(y_label)
-        .draw()
-        .map_err(|e| err(path, e))?;
-    slot_labels(path, &root, &chart, scenarios, lo, 13)?;
-    chart
-        .draw_series(LineSeries::new(
-            [(0.0, 1.0), (n as f64, 1.0)],
-            BLACK.stroke_width(1),
-        ))
-        .map_err(|e| err(path, e))?
-        .label("baseline (ratio 1)")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK));
-    let k = series.len().max(1) as f64;
-    for (j, (colour, label, points)) in series.iter().enumerate() {
-        let colour = rgb(*colour);
-        // Side by side within a scenario's slot, so that whiskers do not overlap.
-        let x = |i: usize| i as f64 + (j as f64 + 1.0) / (k + 1.0);
-        for (i, (r, h)) in points.iter().enumerate() {
-            if r.is_finite() && h.is_finite() {
-                chart
-                    .draw_series(LineSeries::new(
-                        [(x(i), r - h), (x(i), r + h)],
-                        colour.stroke_width(2),
-                    ))
-                    .map_err(|e| err(path, e))?;
-            }
+struct Ratios {
+    title: String,
+    y_label: String,
+    scenarios: Vec<String>,
+    series: Vec<RatioSeries>,
+}
+
+impl Ratios {
+    fn entries(&self) -> Vec<(Key, String)> {
+        let mut out = vec![(Key::Line(BLACK, 1), "baseline (ratio 1)".to_string())];
+        for (colour, label, _) in &self.series {
+            out.push((Key::Dot(rgb(*colour)), label.clone()));
         }
-        chart
-            .draw_series(
-                points
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, (r, _))| r.is_finite())
-                    .map(|(i, (r, _))| Circle::new((x(i), *r), 4, colour.filled())),
-            )
-            .map_err(|e| err(path, e))?
-            .label(label.clone())
-            .legend(move |(x, y)| Circle::new((x + 9, y), 4, colour.filled()));
+        out
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| err(path, e))?;
-    root.present().map_err(|e| err(path, e))?;
-    Ok(())
+
+    fn plot_width(&self) -> u32 {
+        (160 + 90 * self.scenarios.len()).max(720) as u32
+    }
+}
+
+impl Plot for Ratios {
+    fn size(&self) -> (u32, u32) {
+        (self.plot_width() + legend_width(&self.entries()), 460)
+    }
+
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, Shift>,
+        path: &Path,
+    ) -> Result<(), TableError> {
+        let values = self
+            .series
+            .iter()
+            .flat_map(|(_, _, v)| v.iter().flat_map(|(r, h)| [r - h, r + h]))
+            .filter(|v| v.is_finite());
+        let (lo, hi) = values.fold((1.0f64, 1.0f64), |(a, b), v| (a.min(v), b.max(v)));
+        let pad = ((hi - lo) * 0.08).max(1e-3);
+        let (lo, hi) = (lo - pad, hi + pad);
+        let n = self.scenarios.len().max(1);
+        root.fill(&WHITE).map_err(|e| err(path, e))?;
+        let (plot, side) = root.split_horizontally(self.plot_width());
+        let mut chart = ChartBuilder::on(&plot)
+            .caption(&self.title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(80)
+            .build_cartesian_2d(0f64..n as f64, lo..hi)
+            .map_err(|e| err(path, e))?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(0)
+            .label_style(("sans-serif", 14))
+            .axis_desc_style(("sans-serif", 15))
+            .y_label_formatter(&|v| tick(*v))
+            .y_desc(&self.y_label)
+            .draw()
+            .map_err(|e| err(path, e))?;
+        slot_labels(path, &plot, &chart, &self.scenarios, lo, 13)?;
+        chart
+            .draw_series(LineSeries::new(
+                [(0.0, 1.0), (n as f64, 1.0)],
+                BLACK.stroke_width(1),
+            ))
+            .map_err(|e| err(path, e))?;
+        let k = self.series.len().max(1) as f64;
+        for (j, (colour, _, points)) in self.series.iter().enumerate() {
+            let colour = rgb(*colour);
+            // Side by side within a scenario's slot, so that whiskers do not overlap.
+            let x = |i: usize| i as f64 + (j as f64 + 1.0) / (k + 1.0);
+            for (i, (r, h)) in points.iter().enumerate() {
+                if r.is_finite() && h.is_finite() {
+                    chart
+                        .draw_series(LineSeries::new(
+                            [(x(i), r - h), (x(i), r + h)],
+                            colour.stroke_width(2),
+                        ))
+                        .map_err(|e| err(path, e))?;
+                }
+            }
+            chart
+                .draw_series(
+                    points
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, (r, _))| r.is_finite())
+                        .map(|(i, (r, _))| Circle::new((x(i), *r), 4, colour.filled())),
+                )
+                .map_err(|e| err(path, e))?;
+        }
+        legend(&side, path, 60, &self.entries())
+    }
 }
 
 /// The plots of one experiment: `(file name, path to write)` pairs are chosen by
@@ -341,17 +542,15 @@ pub fn draw_all(
             .map(|(e, es)| (es.label.clone(), c.consistency(s, e).anees))
             .collect();
         let band = c.consistency(s, 0).nees_band.map(|b| (b.lo, b.hi));
-        let name = format!("anees_{}.svg", sc.name);
-        time_series(
-            &stage(&name)?,
-            &format!("{}: ANEES against time (95 % χ² band)", sc.name),
-            "ANEES",
+        let plot = TimeSeries {
+            title: format!("{}: ANEES against time (95 % χ² band)", sc.name),
+            y_label: "ANEES".into(),
             exp,
-            &anees,
+            series: anees,
             band,
-            marker,
-        )?;
-        files.push(name);
+            marker_t: marker,
+        };
+        files.push(both(&plot, &format!("anees_{}", sc.name), &mut stage)?);
 
         let layout = exp.layout();
         let fs = &layout.states[layout.focus];
@@ -364,17 +563,16 @@ pub fn draw_all(
                 (es.label.clone(), per_state.swap_remove(layout.focus))
             })
             .collect();
-        let name = format!("{}_error_{}.svg", fs.name, sc.name);
-        time_series(
-            &stage(&name)?,
-            &format!("{}: RMS {} error across runs", sc.name, fs.symbol),
-            &format!("RMS {} error ({})", fs.symbol, fs.unit),
+        let plot = TimeSeries {
+            title: format!("{}: RMS {} error across runs", sc.name, fs.symbol),
+            y_label: format!("RMS {} error ({})", fs.symbol, fs.unit),
             exp,
-            &err_focus,
-            None,
-            marker,
-        )?;
-        files.push(name);
+            series: err_focus,
+            band: None,
+            marker_t: marker,
+        };
+        let name = format!("{}_error_{}", fs.name, sc.name);
+        files.push(both(&plot, &name, &mut stage)?);
 
         let items: Vec<(String, f64, f64)> = t
             .summary
@@ -390,17 +588,16 @@ pub fn draw_all(
                 (r.estimator.clone(), m.mean, m.half_width)
             })
             .collect();
-        let name = format!("rmse_{}_{}.svg", fs.name, sc.name);
-        bars(
-            &stage(&name)?,
-            &format!(
+        let plot = Bars {
+            title: format!(
                 "{}: RMSE {} per estimator (mean ± 95 % CI)",
                 sc.name, fs.symbol
             ),
-            &format!("RMSE {} ({})", fs.symbol, fs.unit),
-            &items,
-        )?;
-        files.push(name);
+            y_label: format!("RMSE {} ({})", fs.symbol, fs.unit),
+            items,
+        };
+        let name = format!("rmse_{}_{}", fs.name, sc.name);
+        files.push(both(&plot, &name, &mut stage)?);
     }
     // Across scenarios: each estimator's RMSE of the focus state as a ratio to
     // the baseline's on the same runs (paired), with its 95 % CI.
@@ -436,19 +633,30 @@ pub fn draw_all(
             })
             .collect();
         if !series.is_empty() {
-            let name = format!("paired_rmse_{}.svg", fs.name);
-            ratios(
-                &stage(&name)?,
-                &format!(
+            let plot = Ratios {
+                title: format!(
                     "RMSE {} ÷ {baseline}'s on the same runs (95 % CI), per scenario",
                     fs.symbol
                 ),
-                &format!("RMSE {} ratio", fs.symbol),
-                &names,
-                &series,
-            )?;
-            files.push(name);
+                y_label: format!("RMSE {} ratio", fs.symbol),
+                scenarios: names,
+                series,
+            };
+            let name = format!("paired_rmse_{}", fs.name);
+            files.push(both(&plot, &name, &mut stage)?);
         }
     }
     Ok(files)
+}
+
+/// Writes `plot` as `<stem>.svg` and `<stem>.png` (each path chosen by
+/// `stage`); returns the SVG's file name.
+fn both(
+    plot: &impl Plot,
+    stem: &str,
+    stage: &mut impl FnMut(&str) -> Result<std::path::PathBuf, TableError>,
+) -> Result<String, TableError> {
+    let (svg, png) = (format!("{stem}.svg"), format!("{stem}.png"));
+    write(plot, &stage(&svg)?, &stage(&png)?)?;
+    Ok(svg)
 }

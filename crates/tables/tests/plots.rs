@@ -163,3 +163,99 @@ fn across_scenarios_the_paired_ratio_plot_and_the_verdict_say_where_a_filter_dif
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Every x coordinate of every polyline (the data) in an SVG.
+fn polyline_xs(svg: &str) -> Vec<f64> {
+    svg.split("<polyline ")
+        .skip(1)
+        .filter_map(|p| p.split("points=\"").nth(1)?.split('"').next())
+        .flat_map(|pts| {
+            pts.split_whitespace()
+                .filter_map(|xy| xy.split(',').next()?.parse().ok())
+                .collect::<Vec<f64>>()
+        })
+        .collect()
+}
+
+fn svg_size(svg: &str) -> (u32, u32) {
+    let head = &svg[..svg.find('>').unwrap()];
+    let attr = |n: &str| -> u32 {
+        head.split(&format!("{n}=\""))
+            .nth(1)
+            .and_then(|s| s.split('"').next())
+            .and_then(|s| s.parse().ok())
+            .unwrap()
+    };
+    (attr("width"), attr("height"))
+}
+
+#[test]
+fn pngs_beside_the_svgs_legends_beside_the_data_log_ticks_below_one() {
+    // (Each failed before: no PNG was written, the legend sat in the plot's
+    // upper right corner over the lines, and the velocity error's log axis,
+    // 0.15–3 rad/s, was labelled only at 1, 2 and 3.)
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/kick.yaml");
+    let mut exp = config::load(&path, &Registry::builtin()).unwrap();
+    exp.runs = 6;
+    let mut c = Collector::new(&exp);
+    for run in 0..exp.runs {
+        c.add(&exp, &simulate_run(&exp, run));
+    }
+    let t = summary::tables(&exp, &c);
+    let dir = std::env::temp_dir().join(format!("estlab-png-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let files = plots::draw_all(&exp, &c, &t, |name| Ok(dir.join(name))).unwrap();
+    for f in &files {
+        let svg = std::fs::read_to_string(dir.join(f)).unwrap();
+        let png_path = dir.join(f.replace(".svg", ".png"));
+        let decoder = png::Decoder::new(std::io::BufReader::new(
+            std::fs::File::open(&png_path).unwrap(),
+        ));
+        let mut reader = decoder.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert_eq!((info.width, info.height), svg_size(&svg), "{f}");
+        assert_eq!(info.color_type, png::ColorType::Rgb, "{f}");
+        // The same drawing: each estimator's colour is in the PNG (its line,
+        // bar or legend key), and so is black text.
+        let pixels: std::collections::HashSet<[u8; 3]> =
+            buf.chunks(3).map(|p| [p[0], p[1], p[2]]).collect();
+        for i in 0..exp.estimators.len() {
+            let colour = estlab_sim::style::estimator_color(i);
+            assert!(
+                pixels.contains(&colour),
+                "{f}: no pixel of colour {colour:?}"
+            );
+        }
+        assert!(pixels.contains(&[0, 0, 0]), "{f}: no black text");
+    }
+    for f in ["anees_kick.svg", "omega_error_kick.svg"] {
+        let svg = std::fs::read_to_string(dir.join(f)).unwrap();
+        let right = polyline_xs(&svg).into_iter().fold(0.0f64, f64::max);
+        for spec in &exp.estimators {
+            let (x, _) = texts(&svg)
+                .into_iter()
+                .find(|(_, s)| s.starts_with(&spec.label))
+                .unwrap_or_else(|| panic!("{f}: no legend entry {}", spec.label));
+            assert!(
+                x > right,
+                "{f}: {}'s legend entry at x = {x} lies over the data (right edge {right})",
+                spec.label
+            );
+        }
+    }
+    let err = std::fs::read_to_string(dir.join("omega_error_kick.svg")).unwrap();
+    let below_one: Vec<f64> = texts(&err)
+        .into_iter()
+        .filter_map(|(_, s)| s.parse::<f64>().ok())
+        .filter(|v| *v > 0.0 && *v < 1.0)
+        .collect();
+    assert!(
+        below_one.len() >= 2,
+        "the log axis labels {below_one:?} below 1"
+    );
+    assert_eq!(plots::log_ticks(0.15, 3.0), [0.2, 0.5, 1.0, 2.0]);
+    // A range too narrow for three of 1, 2, 5 gets every integer multiple.
+    assert_eq!(plots::log_ticks(1.5, 4.5), [2.0, 3.0, 4.0]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
