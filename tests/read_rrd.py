@@ -59,6 +59,85 @@ def load(path):
     return recs[0], out
 
 
+def blueprint(path):
+    """The blueprint stored in a recording file: entity -> {component: value}."""
+    reader = rrx.RrdReader(path)
+    stores = reader.blueprints()
+    if len(stores) != 1:
+        fail(f"{path}: {len(stores)} blueprints, expected 1")
+    out = {}
+    for chunk in reader.stream(store=stores[0]).to_chunks():
+        batch = chunk.to_record_batch().to_pydict()
+        ent = out.setdefault(chunk.entity_path, {})
+        for k, v in batch.items():
+            if k not in ("rerun.controls.RowId", "blueprint"):
+                ent[k] = v[-1]
+    return out
+
+
+def views(bp, cls):
+    """The views of a class: {display name: (view path, its entity)}."""
+    return {
+        e["ViewBlueprint:display_name"][0]: (p, e)
+        for p, e in bp.items()
+        if e.get("ViewBlueprint:class_identifier") == [cls]
+    }
+
+
+def check_layout(path, ents, estimators):
+    """What the viewer shows: no time series legend over the data, a phase
+    view framed on the run, a plant view whose estimator labels do not sit on
+    each other, and the run's verdict and experiment file as documents."""
+    bp = blueprint(path)
+    for name, (p, _) in views(bp, "TimeSeries").items():
+        legend = bp.get(f"{p}/PlotLegend", {}).get("PlotLegend:visible")
+        if legend != [False]:
+            fail(f"{path}: time series '{name}' shows its legend over the data ({legend})")
+    spatial = views(bp, "2D")
+    phase = [v for n, v in spatial.items() if n.startswith("phase")]
+    if len(phase) != 1:
+        fail(f"{path}: phase views {sorted(spatial)}")
+    bounds = bp.get(f"{phase[0][0]}/VisualBounds2D", {}).get("VisualBounds2D:range")
+    if not bounds:
+        fail(f"{path}: the phase view has no bounds (it is framed on everything, the run sits in a corner)")
+    (x0, x1), (y0, y1) = bounds[0]["x_range"], bounds[0]["y_range"]
+    truth = [pt for e, ent in ents.items() if e.startswith("/phase/truth/")
+             for row in ent["rows"].values() for pt in row["Points2D:positions"]]
+    xs, ys = [p[0] for p in truth], [p[1] for p in truth]
+    if not truth or min(xs) < x0 or max(xs) > x1 or min(ys) < y0 or max(ys) > y1:
+        fail(f"{path}: the run's truth leaves the phase view's bounds {bounds}")
+    # The run fills the frame: at least half of each axis, and a box the
+    # view's shape (1–4 times as wide as tall), since both axes share a scale.
+    if (max(xs) - min(xs)) < 0.5 * (x1 - x0) or (max(ys) - min(ys)) < 0.5 * (y1 - y0):
+        fail(f"{path}: the run fills little of the phase view ({min(xs)}..{max(xs)} in {x0}..{x1}, {min(ys)}..{max(ys)} in {y0}..{y1})")
+    if not 1.0 <= (x1 - x0) / (y1 - y0) <= 4.0:
+        fail(f"{path}: the phase view's frame is {x1 - x0} by {y1 - y0}: a sliver")
+    for e, ent in ents.items():
+        if e.startswith("/plant/") and e != "/plant/key" and any(k.endswith(":labels") for k in ent["static"]):
+            fail(f"{path}: {e} is labelled on the sketch (the labels sit on each other)")
+    key = ents.get("/plant/key", {}).get("static", {})
+    labels, pos = key.get("Points2D:labels"), key.get("Points2D:positions")
+    if sorted(labels or []) != sorted(estimators) or len(pos) != len(labels):
+        fail(f"{path}: colour key {labels}, expected {estimators}")
+    plant = [v for n, v in spatial.items() if not n.startswith("phase")][0][0]
+    (_, _), (py0, py1) = [(r["x_range"], r["y_range"]) for r in bp[f"{plant}/VisualBounds2D"]["VisualBounds2D:range"]][0]
+    gaps = sorted(p[1] for p in pos)
+    if any(b - a < (py1 - py0) / (len(pos) + 2) for a, b in zip(gaps, gaps[1:])):
+        fail(f"{path}: the key's labels are closer than a row apart: {gaps}")
+    docs = {n for n in views(bp, "TextDocument")}
+    if docs != {"this run", "experiment file", "resolved config"}:
+        fail(f"{path}: text views {docs}")
+    run = ents.get("/about/run", {}).get("static", {}).get("TextDocument:text", [""])[0]
+    if not all(f"`{e}`" in run for e in estimators) or "lowest RMSE" not in run:
+        fail(f"{path}: the run's verdict does not name every estimator: {run[:200]}")
+    yaml = ents.get("/about/experiment", {}).get("static", {}).get("TextDocument:text", [""])[0]
+    if "description:" not in yaml or "scenarios:" not in yaml:
+        fail(f"{path}: the experiment file is missing: {yaml[:200]}")
+    config = ents.get("/__properties/config", {}).get("static", {}).get("TextDocument:text", [""])[0]
+    if not config.startswith("Experiment {") or "scenarios:" not in config:
+        fail(f"{path}: the resolved-config property is {config[:80]}")
+
+
 def check(reports, runs_parquet, experiment, every):
     runs = pq.read_table(runs_parquet).to_pydict()
     n = len(runs["step"])
@@ -91,6 +170,7 @@ def check(reports, runs_parquet, experiment, every):
             if ent["rows"] and ent["timelines"] != TIMELINES:
                 fail(f"{path}{name}: timelines {ent['timelines']}, expected {TIMELINES}")
         estimators = sorted({e for (s, sd, e) in by if s == scenario and sd == seed})
+        check_layout(path, ents, estimators)
         for est in estimators:
             rows = by[(scenario, seed, est)]
             theta = ents.get(f"/theta/{est}")
@@ -141,6 +221,13 @@ def check(reports, runs_parquet, experiment, every):
     rec, ents = load(summary)
     if rec.recording_id != f"{experiment}-summary" or not any(e.endswith("/anees/band") for e in ents):
         fail(f"{summary}: unexpected content ({rec.recording_id}, {sorted(ents)[:5]})")
+    bp = blueprint(summary)
+    for name, (p, _) in views(bp, "TimeSeries").items():
+        if bp.get(f"{p}/PlotLegend", {}).get("PlotLegend:visible") != [False]:
+            fail(f"{summary}: time series '{name}' shows its legend over the data")
+    every_label = sorted({e for (_, _, e) in by})
+    if sorted(ents.get("/key", {}).get("static", {}).get("Points2D:labels") or []) != every_label:
+        fail(f"{summary}: no colour key for {every_label}")
     print(f"read_rrd: {len(pairs)} recordings and summary.rrd match {runs_parquet}")
 
 

@@ -1,8 +1,10 @@
 //! Recordings read back by an independent reader: the pinned `rerun-sdk`
 //! Python package (`rerun.experimental.RrdReader`) and `rerun rrd verify`.
 //!
-//! Without that package the test says it is skipped; with
-//! `ESTLAB_REQUIRE_RRD_READER=1` (set by `.ci/run`) it is required.
+//! The test needs that package and the `rerun` CLI, so the README's test
+//! command lists it as ignored, with the reason; `.ci/run` installs both and
+//! runs it (`-- --ignored`). Run by hand without them, it fails saying what
+//! to install.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -30,23 +32,26 @@ scenarios:
       - dropout: { start: 0.5, end: 1.2 }
 "#;
 
-fn reader_available() -> bool {
-    let ok = Command::new("python3")
+/// Fails with what to install when the reader or the CLI is missing.
+fn require_reader() {
+    let python = Command::new("python3")
         .args([
             "-c",
             "import rerun, rerun.experimental; assert rerun.__version__ == '0.36.3'",
         ])
         .output()
         .is_ok_and(|o| o.status.success());
-    if !ok {
-        if std::env::var("ESTLAB_REQUIRE_RRD_READER").is_ok_and(|v| v == "1") {
-            panic!("rerun-sdk 0.36.3 is required: pip install \"rerun-sdk[catalog]==0.36.3\"");
-        }
-        eprintln!(
-            "skipped: the recording reader needs `pip install \"rerun-sdk[catalog]==0.36.3\"`"
-        );
-    }
-    ok
+    let cli = Command::new("rerun")
+        .arg("--version")
+        .env("RERUN_ANALYTICS", "false")
+        .output()
+        .is_ok_and(|o| o.status.success() && String::from_utf8_lossy(&o.stdout).contains("0.36.3"));
+    assert!(
+        python && cli,
+        "the recording test needs rerun-sdk 0.36.3 (Python module {}, `rerun` CLI {}): pip install \"rerun-sdk[catalog]==0.36.3\"",
+        if python { "found" } else { "missing" },
+        if cli { "found" } else { "missing" },
+    );
 }
 
 fn run(dir: &Path, out: &Path) {
@@ -83,10 +88,9 @@ fn python(args: &[&str]) {
 }
 
 #[test]
+#[ignore = "needs the rerun-sdk 0.36.3 reader: pip install \"rerun-sdk[catalog]==0.36.3\", then cargo test --workspace --release -- --ignored"]
 fn recordings_read_back_match_the_parquet_data_and_are_reproducible() {
-    if !reader_available() {
-        return;
-    }
+    require_reader();
     let dir: PathBuf = std::env::temp_dir().join(format!("estlab-rec-{}", std::process::id()));
     let _ = fs::remove_dir_all(&dir);
     fs::create_dir_all(&dir).unwrap();

@@ -16,10 +16,13 @@
 //! | `nees/<est>`, `nees/bound` | NEES; single-run χ²(n) 95 % bound |
 //! | `nis/<est>` | NIS on update steps (points) |
 //! | `plant/<est>`, `plant/truth`, `plant/ground` | the plant drawn in 2D from its sketch (upright is up) |
-//! | `phase/<est>`, `phase/<est>/ellipse`, `phase/truth/<est>` | (upright state, focus state), e.g. (θ, ω), with its 2σ ellipse |
+//! | `plant/key` (`key` in the summary) | the estimators' colour key: one labelled dot each (static) |
+//! | `phase/<est>`, `phase/<est>/ellipse`, `phase/truth/<est>` | (upright state, focus state), e.g. (θ, ω), with its 2σ ellipse, each axis in the units the phase view's title gives |
 //! | `events` | a text entry when a run diverges |
+//! | `about/run`, `about/experiment`, `about/config` | this run's verdict, the experiment file, the resolved config (static markdown) |
 //!
-//! Modules: [`blueprint`] (the viewer layout), `stream` (opening, closing and
+//! Modules: [`blueprint`] (the viewer layout, written as blueprint archetypes
+//! with numbered ids: hidden legends, framed 2D views), `stream` (opening, closing and
 //! column writers), [`geometry`] (ellipses), `run` and `summary` (what each
 //! recording holds), `sink` (the recording sink the driver calls).
 //!
@@ -108,4 +111,31 @@ pub(crate) fn rgba([r, g, b]: [u8; 3], a: u8) -> rerun::Color {
 /// on the viewer's dark background and keeps the estimator's hue.
 pub(crate) fn light(c: [u8; 3]) -> rerun::Color {
     rgba(c, 110)
+}
+
+/// The estimators' colour key: one labelled dot per estimator in a column
+/// from `at` downwards, `spacing` apart (scene units). It replaces the time
+/// series' legends, which covered the data, and the labels on the plant
+/// sketches, which sat on top of each other.
+pub(crate) fn key(
+    w: &stream::Writer<'_>,
+    entity: &str,
+    exp: &estlab_sim::Experiment,
+    at: [f64; 2],
+    spacing: f64,
+) -> Result<(), RecordingError> {
+    let n = exp.estimators.len();
+    let points = (0..n).map(|i| [at[0] as f32, (at[1] + spacing * i as f64) as f32]);
+    let colours = (0..n).map(|i| rgba(estlab_sim::style::estimator_color(i), 255));
+    let labels = exp.estimators.iter().map(|e| e.label.clone());
+    w.rec
+        .log_static(
+            entity,
+            &rerun::Points2D::new(points)
+                .with_colors(colours)
+                .with_labels(labels)
+                .with_radii([rerun::Radius::new_ui_points(5.0)])
+                .with_show_labels(true),
+        )
+        .map_err(|e| fail(w.path, e))
 }

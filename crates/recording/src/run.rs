@@ -5,6 +5,7 @@ use crate::{
     RecordingError, application_id, ellipse, fail, light, recording_id, rgba, run_blueprint,
 };
 use estlab_metrics::chi2;
+use estlab_metrics::stats::{mean, rmse};
 use estlab_sim::Layout;
 use estlab_sim::style::{TRUTH, estimator_color};
 use estlab_sim::{Experiment, Outcome, RunOutput, RunTrace};
@@ -21,43 +22,192 @@ pub fn write_run(
     live: bool,
 ) -> Result<(), RecordingError> {
     let sc = &exp.scenarios[scenario];
+    let traces: Vec<&RunTrace> = out
+        .traces
+        .iter()
+        .filter(|t| t.scenario == scenario)
+        .collect();
+    let frame = Frame::of(exp, &traces);
+    let layout = run_blueprint(exp, frame.units, frame.phase, frame.plant);
     let rec = open(
         path,
         &application_id(exp),
         &recording_id(exp, &sc.name, out.seed),
-        Some(run_blueprint(exp)),
+        Some(&layout),
         live,
     )?;
-    let result = describe(&rec, path, exp, &sc.name, out.seed)
-        .and_then(|()| log_run(&rec, path, exp, out, scenario));
+    let result = describe(
+        &rec,
+        path,
+        exp,
+        format!("{} · {} · seed {}", exp.name, sc.name, out.seed),
+        vec![
+            ("scenario", sc.name.clone()),
+            ("seed", out.seed.to_string()),
+        ],
+    )
+    .and_then(|()| log_run(&rec, path, exp, &traces, &frame));
     let closed = close(rec, path, live);
     result.and(closed)
 }
 
-/// The recording's name (the viewer lists it by that, not as `<unknown>`) and
-/// its properties: experiment, scenario, seed, estimators, plant, estlab version.
-fn describe(
+/// Where the 2D views are framed: the phase space on the truths of the run
+/// (every estimator's loop), the plant on its scenery and the first loop's
+/// truth with room on the left for the estimators' colour key.
+struct Frame {
+    /// The phase view's units: a point is drawn at `(x_up / units[0],
+    /// x_focus / units[1])`. The 2D view scales both axes alike, so a run's
+    /// θ of ±0.3 rad against ω of ±3 rad/s drawn as is would be a thin
+    /// vertical sliver; in these units the run fills a box twice as wide as
+    /// tall, like the view.
+    units: [f64; 2],
+    phase: Option<[f64; 4]>,
+    plant: Option<[f64; 4]>,
+    /// Where the key's first entry sits and how far apart the entries are.
+    key: Option<([f64; 2], f64)>,
+}
+
+/// `[min, max]` of the finite values, or `None`.
+fn extent(values: impl Iterator<Item = f64>) -> Option<[f64; 2]> {
+    values
+        .filter(|v| v.is_finite())
+        .fold(None, |acc: Option<[f64; 2]>, v| {
+            Some(acc.map_or([v, v], |[a, b]| [a.min(v), b.max(v)]))
+        })
+}
+
+/// `v` rounded to two significant digits (a positive scale; 1 otherwise).
+fn round2(v: f64) -> f64 {
+    if !(v.is_finite() && v > 0.0) {
+        return 1.0;
+    }
+    let p = 10f64.powi(v.log10().floor() as i32 - 1);
+    (v / p).round() * p
+}
+
+/// `[lo, hi]` widened by `pad` of its span on each side (at least `min_half`
+/// from its centre, so a constant series still gets a frame).
+fn padded([lo, hi]: [f64; 2], pad: f64, min_half: f64) -> [f64; 2] {
+    let (c, half) = (
+        (lo + hi) / 2.0,
+        ((hi - lo) / 2.0 * (1.0 + 2.0 * pad)).max(min_half),
+    );
+    [c - half, c + half]
+}
+
+impl Frame {
+    fn of(exp: &Experiment, traces: &[&RunTrace]) -> Self {
+        let l = exp.layout();
+        let (up, fo) = (l.upright, l.focus);
+        // A replay's truth is NaN: its phase view is framed on the estimates.
+        let col = |t: &&RunTrace, s: usize| -> Vec<f64> {
+            if t.truth[s].iter().any(|v| v.is_finite()) {
+                t.truth[s].clone()
+            } else {
+                t.estimate[s].clone()
+            }
+        };
+        let xs = extent(traces.iter().flat_map(|t| col(t, up)));
+        let ys = extent(traces.iter().flat_map(|t| col(t, fo)));
+        let (x, y) = (
+            xs.map(|x| padded(x, 0.15, 0.05)),
+            ys.map(|y| padded(y, 0.15, 0.05)),
+        );
+        let half = |r: Option<[f64; 2]>| r.map_or(1.0, |[a, b]| a.abs().max(b.abs()));
+        let units = [round2(half(x) / 2.0), round2(half(y))];
+        let phase = x.zip(y).map(|([x0, x1], [y0, y1])| {
+            [x0 / units[0], x1 / units[0], y0 / units[1], y1 / units[1]]
+        });
+        let Some(first) = traces.first() else {
+            return Frame {
+                units,
+                phase,
+                plant: None,
+                key: None,
+            };
+        };
+        let scene: Vec<[f32; 2]> = mirror(exp.plant.scenery())
+            .into_iter()
+            .chain((0..first.len()).flat_map(|i| {
+                let x: Vec<f64> = first
+                    .truth
+                    .iter()
+                    .zip(&first.estimate)
+                    .map(|(t, e)| if t[i].is_finite() { t[i] } else { e[i] })
+                    .collect();
+                mirror(exp.plant.sketch(&x))
+            }))
+            .flatten()
+            .collect();
+        let px = extent(scene.iter().map(|p| p[0] as f64));
+        let py = extent(scene.iter().map(|p| p[1] as f64));
+        let (Some(px), Some(py)) = (px, py) else {
+            return Frame {
+                units,
+                phase,
+                plant: None,
+                key: None,
+            };
+        };
+        let ([x0, x1], [y0, y1]) = (padded(px, 0.08, 0.1), padded(py, 0.15, 0.1));
+        // The key takes a column as wide as 60 % of the scene on its left, one
+        // row per estimator over the frame's height.
+        let (w, h) = (x1 - x0, y1 - y0);
+        let n = exp.estimators.len().max(4) as f64;
+        let left = x0 - 0.6 * w;
+        // Labels are centred under their dots: the dots sit mid-column.
+        Frame {
+            units,
+            phase,
+            plant: Some([left, x1, y0, y1]),
+            key: Some(([left + 0.3 * w, y0 + h / (n + 1.0)], h / (n + 1.0))),
+        }
+    }
+}
+
+/// The recording's name (the viewer lists it by that, not as `<unknown>`),
+/// its properties (experiment, estimators, plant, estlab version, the
+/// resolved configuration, then `extra`: scenario and seed, or the run
+/// count), and the experiment file and resolved configuration as documents.
+pub(crate) fn describe(
     rec: &RecordingStream,
     path: &Path,
     exp: &Experiment,
-    scenario: &str,
-    seed: u64,
+    name: String,
+    extra: Vec<(&str, String)>,
 ) -> Result<(), RecordingError> {
-    rec.send_recording_name(format!("{} · {scenario} · seed {seed}", exp.name))
-        .map_err(|e| fail(path, e))?;
+    rec.send_recording_name(name).map_err(|e| fail(path, e))?;
     let labels: Vec<&str> = exp.estimators.iter().map(|e| e.label.as_str()).collect();
-    for (key, value) in [
+    let common = [
         ("experiment", exp.name.clone()),
-        ("scenario", scenario.to_string()),
-        ("seed", seed.to_string()),
         ("estimators", labels.join(", ")),
         ("plant", exp.plant.describe()),
         ("estlab", env!("CARGO_PKG_VERSION").to_string()),
-    ] {
+        ("config", format!("{exp:?}")),
+    ];
+    for (key, value) in common.into_iter().chain(extra) {
         rec.send_property(key, &rerun::TextDocument::new(value))
             .map_err(|e| fail(path, e))?;
     }
+    let file = if exp.source.0.is_empty() {
+        "(this experiment was not read from a file)".to_string()
+    } else {
+        format!("```yaml\n{}\n```", exp.source.0.trim_end())
+    };
+    for (entity, text) in [
+        ("about/experiment", file),
+        ("about/config", format!("```text\n{}\n```", resolved(exp))),
+    ] {
+        rec.log_static(entity, &rerun::TextDocument::from_markdown(text))
+            .map_err(|e| fail(path, e))?;
+    }
     Ok(())
+}
+
+/// Every resolved field of the experiment (its defaults filled in), as the
+/// shards' config fingerprint reads it.
+fn resolved(exp: &Experiment) -> String {
+    format!("{exp:#?}")
 }
 
 /// Strips of a 2D sketch, one batch per step.
@@ -67,14 +217,9 @@ fn log_run(
     rec: &RecordingStream,
     path: &Path,
     exp: &Experiment,
-    out: &RunOutput,
-    scenario: usize,
+    traces: &[&RunTrace],
+    frame: &Frame,
 ) -> Result<(), RecordingError> {
-    let traces: Vec<&RunTrace> = out
-        .traces
-        .iter()
-        .filter(|t| t.scenario == scenario)
-        .collect();
     let Some(first) = traces.first() else {
         return Ok(());
     };
@@ -86,18 +231,22 @@ fn log_run(
         dt: exp.dt,
         shown: layout.shown_states(),
         shown_inputs: layout.shown_inputs(),
+        units: frame.units,
     };
     // Truth and measurements (the same z for every estimator; the truth differs
     // per estimator in closed loop, so the truth shown is that of the first
     // estimator's loop, and each estimator's own truth is in its phase view).
     log.truth_and_readings(first)?;
     log.scenery(first)?;
-    for tr in &traces {
+    if let Some((at, spacing)) = frame.key {
+        crate::key(&log.w, "plant/key", exp, at, spacing)?;
+    }
+    for tr in traces {
         log.estimator_series(tr)?;
         log.estimator_views(tr)?;
         log.divergence(tr)?;
     }
-    Ok(())
+    log.verdict(traces, first.seed)
 }
 
 /// What every part of one run's recording needs.
@@ -108,6 +257,8 @@ struct RunLog<'a> {
     dt: f64,
     shown: Vec<usize>,
     shown_inputs: Vec<usize>,
+    /// The phase view's units (see [`Frame::units`]).
+    units: [f64; 2],
 }
 
 impl RunLog<'_> {
@@ -379,8 +530,7 @@ impl RunLog<'_> {
             &plant,
             &rerun::LineStrips2D::update_fields()
                 .with_colors([rgba(c, 200)])
-                .with_radii([0.012f32])
-                .with_labels([label.as_str()]),
+                .with_radii([0.012f32]),
         )?;
         self.send_sketch(&plant, times.clone(), self.sketches(&tr.estimate, &rows))?;
         let (up, fo) = (layout.upright, layout.focus);
@@ -391,14 +541,18 @@ impl RunLog<'_> {
                 .with_colors([rgba(c, 255)])
                 .with_radii([0.01f32]),
         )?;
+        let [a, b] = self.units;
         let (xu, xf) = (&tr.estimate[up], &tr.estimate[fo]);
         w.rec
             .send_columns(
                 phase,
                 times.clone(),
-                rerun::Points2D::new(rows.iter().map(|&i| [xu[i] as f32, xf[i] as f32]))
-                    .columns_of_unit_batches()
-                    .map_err(|e| fail(path, e))?,
+                rerun::Points2D::new(
+                    rows.iter()
+                        .map(|&i| [(xu[i] / a) as f32, (xf[i] / b) as f32]),
+                )
+                .columns_of_unit_batches()
+                .map_err(|e| fail(path, e))?,
             )
             .map_err(|e| fail(path, e))?;
         let ell = format!("phase/{label}/ellipse");
@@ -419,10 +573,15 @@ impl RunLog<'_> {
             .send_columns(
                 ell,
                 times,
-                rerun::LineStrips2D::new(
-                    rows.iter()
-                        .map(|&i| ellipse(xu[i], xf[i], puu[i], puf.map_or(0.0, |c| c[i]), pff[i])),
-                )
+                rerun::LineStrips2D::new(rows.iter().map(|&i| {
+                    ellipse(
+                        xu[i] / a,
+                        xf[i] / b,
+                        puu[i] / (a * a),
+                        puf.map_or(0.0, |c| c[i]) / (a * b),
+                        pff[i] / (b * b),
+                    )
+                }))
                 .columns_of_unit_batches()
                 .map_err(|e| fail(path, e))?,
             )
@@ -442,12 +601,106 @@ impl RunLog<'_> {
                     tr.truth[up]
                         .iter()
                         .zip(&tr.truth[fo])
-                        .map(|(a, b)| [*a as f32, *b as f32]),
+                        .map(|(x, y)| [(x / a) as f32, (y / b) as f32]),
                 )
                 .columns_of_unit_batches()
                 .map_err(|e| fail(path, e))?,
             )
             .map_err(|e| fail(path, e))
+    }
+
+    /// This run's verdict as a text document: the lowest error of the focus
+    /// state, then each estimator's RMSE of every shown state, mean NEES and
+    /// outcome in this run.
+    fn verdict(&self, traces: &[&RunTrace], seed: u64) -> Result<(), RecordingError> {
+        let (layout, exp) = (self.layout, self.exp);
+        let replay = exp.is_replay();
+        let refs = exp.reference_states();
+        // In a log there is no truth: a held-out reference where the log has
+        // one, the logged channel of a measured state otherwise.
+        let rms = |tr: &RunTrace, s: usize| {
+            let against = match refs.iter().position(|&r| r == s) {
+                Some(k) if replay => &tr.reference[k],
+                _ => &tr.truth[s],
+            };
+            let e = (0..tr.len())
+                .filter(|&i| tr.has_estimate(i))
+                .map(|i| against[i] - tr.estimate[s][i])
+                .filter(|e| e.is_finite());
+            rmse(e)
+        };
+        let fs = &layout.states[layout.focus];
+        let mut text = String::new();
+        let best = traces
+            .iter()
+            .map(|t| (t, rms(t, layout.focus)))
+            .filter(|(_, r)| r.is_finite())
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        let against = if replay {
+            " against the log's held-out reference"
+        } else {
+            ""
+        };
+        text.push_str(&match best {
+            Some((t, r)) => format!(
+                "**Seed {seed}**: the lowest RMSE {}{against} in this run is `{}`'s, {} {}.\n\n",
+                fs.symbol,
+                exp.estimators[t.estimator].label,
+                sig(r),
+                fs.unit
+            ),
+            None => format!(
+                "**Seed {seed}**: nothing to compare {} with in this run (a log without a reference).\n\n",
+                fs.symbol
+            ),
+        });
+        let (stat, dof) = if replay {
+            ("mean NIS", layout.m())
+        } else {
+            ("mean NEES", layout.n())
+        };
+        text.push_str("| estimator |");
+        for &si in &self.shown {
+            let s = &layout.states[si];
+            text.push_str(&format!(" RMSE {} ({}) |", s.symbol, s.unit));
+        }
+        text.push_str(&format!(" {stat} | outcome |\n|---|"));
+        text.push_str(&"---|".repeat(self.shown.len() + 2));
+        text.push('\n');
+        for tr in traces {
+            let consistency = if replay {
+                mean(tr.nis.iter().flatten().copied().filter(|v| v.is_finite()))
+            } else {
+                mean(
+                    (0..tr.len())
+                        .filter(|&i| tr.has_estimate(i))
+                        .map(|i| tr.nees[i])
+                        .filter(|v| v.is_finite()),
+                )
+            };
+            text.push_str(&format!("| `{}` |", exp.estimators[tr.estimator].label));
+            for &si in &self.shown {
+                text.push_str(&format!(" {} |", sig(rms(tr, si))));
+            }
+            let outcome = match &tr.outcome {
+                Outcome::Completed => "completed".to_string(),
+                Outcome::Diverged { t, reason, .. } => {
+                    format!("diverged at t = {t:.2} s: {reason}")
+                }
+            };
+            text.push_str(&format!(" {} | {outcome} |\n", sig(consistency)));
+        }
+        if replay {
+            text.push_str("\nA log has no truth: a state with a held-out reference is compared with it, a measured state with its logged reading, and the rest not at all (—).");
+        }
+        text.push_str(&format!(
+            "\nA consistent filter's {stat} is {dof} (the {} dimension); the tables over all runs are in `summary.md`.\n",
+            if replay { "reading's" } else { "state's" }
+        ));
+        self.w
+            .rec
+            .log_static("about/run", &rerun::TextDocument::from_markdown(text))
+            .map_err(|e| fail(self.w.path, e))
     }
 
     /// A text event at the step where the estimator diverged, if it did.
@@ -479,4 +732,16 @@ fn mirror(strips: Vec<Vec<[f32; 2]>>) -> Vec<Vec<[f32; 2]>> {
         .into_iter()
         .map(|s| s.into_iter().map(|[x, y]| [x, -y]).collect())
         .collect()
+}
+
+/// Three significant digits, `—` for an undefined value.
+fn sig(v: f64) -> String {
+    if !v.is_finite() {
+        return "—".into();
+    }
+    if v == 0.0 {
+        return "0".into();
+    }
+    let digits = (2 - v.abs().log10().floor() as i32).max(0) as usize;
+    format!("{v:.digits$}")
 }

@@ -1,7 +1,7 @@
 //! Opening and closing recording streams, and the column writers they use.
 
+use crate::blueprint::{self, Node};
 use crate::{RecordingError, fail};
-use rerun::blueprint::Blueprint;
 use rerun::{RecordingStream, RecordingStreamBuilder, TimeColumn};
 use std::path::Path;
 
@@ -9,14 +9,11 @@ pub(crate) fn open(
     path: &Path,
     app: &str,
     id: &str,
-    blueprint: Option<Blueprint>,
+    layout: Option<&Node>,
     live: bool,
 ) -> Result<RecordingStream, RecordingError> {
-    let app = rerun::ApplicationId::try_new(app).map_err(|e| fail(path, e))?;
-    let mut b = RecordingStreamBuilder::new(app).recording_id(id.to_string());
-    if let Some(bp) = blueprint {
-        b = b.with_blueprint(bp);
-    }
+    let app_id = rerun::ApplicationId::try_new(app).map_err(|e| fail(path, e))?;
+    let b = RecordingStreamBuilder::new(app_id).recording_id(id.to_string());
     let rec = if live {
         let file = rerun::sink::FileSink::new(path).map_err(|e| fail(path, e))?;
         let sinks: Vec<Box<dyn rerun::sink::LogSink>> =
@@ -27,6 +24,9 @@ pub(crate) fn open(
     };
     rec.set_log_time_enabled(false);
     rec.set_log_tick_enabled(false);
+    if let Some(root) = layout {
+        blueprint::send(&rec, path, app, id, root)?;
+    }
     Ok(rec)
 }
 

@@ -1,11 +1,11 @@
 //! `summary.rrd`: the across-run views of an experiment.
 
+use crate::blueprint::Node;
 use crate::stream::{Writer, close, open, steps_of};
 use crate::{RecordingError, application_id, fail, rgba};
 use estlab_metrics::chi2;
 use estlab_sim::Experiment;
 use estlab_sim::style::estimator_color;
-use rerun::blueprint::{Blueprint, Horizontal, TimeSeriesView, Vertical};
 use std::path::Path;
 
 /// Per-step across-run series of one (scenario, estimator) for the summary.
@@ -33,36 +33,57 @@ pub fn write_summary(
     path: &Path,
     live: bool,
 ) -> Result<(), RecordingError> {
-    let mut views = Vec::new();
-    for (name, _, _) in per_scenario {
-        views.push(
-            Vertical::new([
-                TimeSeriesView::new(format!("{name}: ANEES, 95 % band"))
-                    .with_origin(format!("/{name}/anees"))
-                    .into(),
-                TimeSeriesView::new(format!("{name}: ANIS, 95 % band"))
-                    .with_origin(format!("/{name}/anis"))
-                    .into(),
-                TimeSeriesView::new(format!(
-                    "{name}: RMS {} error across runs",
-                    exp.layout().states[exp.layout().focus].symbol
-                ))
-                .with_origin(format!("/{name}/rmse_omega"))
-                .into(),
+    let focus = exp.layout().states[exp.layout().focus].symbol;
+    let views = per_scenario
+        .iter()
+        .map(|(name, _, _)| {
+            Node::vertical(vec![
+                Node::time_series(
+                    format!("{name}: ANEES, 95 % band (grey)"),
+                    format!("/{name}/anees"),
+                ),
+                Node::time_series(
+                    format!("{name}: ANIS, 95 % band (grey)"),
+                    format!("/{name}/anis"),
+                ),
+                Node::time_series(
+                    format!("{name}: RMS {focus} error across runs"),
+                    format!("/{name}/rmse_omega"),
+                ),
             ])
-            .into(),
-        );
-    }
-    let bp = Blueprint::new(Horizontal::new(views));
+        })
+        .collect();
+    let mut views: Vec<Node> = views;
+    let mut shares = vec![4.0f32; views.len()];
+    shares.push(1.5);
+    // The estimators' colour key (the time series show no legend).
+    let rows = exp.estimators.len().max(4) as f64;
+    views.push(Node::vertical(vec![
+        Node::spatial_2d("estimators", "/key", Some([-0.5, 6.0, -1.0, rows])),
+        Node::tabs(vec![
+            Node::text("experiment file", "/about/experiment"),
+            Node::text("resolved config", "/about/config"),
+        ]),
+    ]));
+    let layout = Node::columns(views, shares);
     let rec = open(
         path,
         &application_id(exp),
         &format!("{}-summary", exp.name),
-        Some(bp),
+        Some(&layout),
         live,
     )?;
     let result = (|| {
         let w = Writer { rec: &rec, path };
+        let runs = per_scenario.first().map_or(0, |(_, r, _)| *r);
+        crate::run::describe(
+            &rec,
+            path,
+            exp,
+            format!("{} · summary of {runs} runs per scenario", exp.name),
+            vec![("runs", runs.to_string())],
+        )?;
+        crate::key(&w, "key", exp, [2.75, 0.0], 1.0)?;
         let dt = exp.dt;
         for (name, runs, series) in per_scenario {
             let Some(n) = series.first().map(|s| s.anees.len()) else {

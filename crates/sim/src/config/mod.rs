@@ -486,6 +486,20 @@ pub struct Experiment {
     pub baseline: usize,
     /// Index of the model-free reference whose cost the verdict states.
     pub reference: Option<usize>,
+    /// The experiment file's text as it was read (shown in the recordings).
+    pub source: Source,
+}
+
+/// The text an experiment was parsed from. Its `Debug` form omits the text, so
+/// that an experiment's fingerprint (`{exp:?}`) is its resolved fields alone,
+/// not its comments and layout.
+#[derive(Clone, Default, PartialEq)]
+pub struct Source(pub std::sync::Arc<str>);
+
+impl std::fmt::Debug for Source {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Source(..)")
+    }
 }
 
 impl Experiment {
@@ -654,7 +668,8 @@ pub fn parse_in(
         .cloned()
         .unwrap_or_default();
     let mut v = crate::problems::Validator::new(text);
-    let experiment = v.experiment(name, file, registry, base, &raw_scenarios);
+    let mut experiment = v.experiment(name, file, registry, base, &raw_scenarios);
+    experiment.source = Source(text.into());
     if v.problems.is_empty() {
         Ok(experiment)
     } else {

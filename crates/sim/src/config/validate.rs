@@ -343,6 +343,7 @@ impl Validator<'_> {
             scenarios,
             baseline,
             reference,
+            source: Default::default(),
         };
         let rows = experiment.rows();
         if rows > MAX_ROWS {
