@@ -331,3 +331,75 @@ fn list_marks_invalid_files_instead_of_failing() {
     );
     fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `--live` with no viewer to start or reach writes what a run without it
+/// writes, says so, and ends. (Before, the process hung for good at the end of
+/// the first live recording: the SDK's gRPC sink never let its stream close.)
+#[test]
+fn live_without_a_viewer_writes_the_files_and_ends() {
+    let dir = scratch("live");
+    let file = experiment_file(&dir);
+    let (plain, live) = (dir.join("plain"), dir.join("live"));
+    run_ok(&[
+        "experiment",
+        file.to_str().unwrap(),
+        "--out",
+        plain.to_str().unwrap(),
+        "--quiet",
+    ]);
+    let empty = dir.join("empty-path");
+    fs::create_dir_all(&empty).unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_estlab"))
+        .args([
+            "experiment",
+            file.to_str().unwrap(),
+            "--out",
+            live.to_str().unwrap(),
+            "--quiet",
+            "--live",
+        ])
+        .env("PATH", &empty)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // A hang is what this test is about: give it a minute, then fail.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("estlab --live without a viewer did not end within a minute");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut stderr).unwrap();
+    assert!(status.success(), "{stderr}");
+    assert!(
+        stderr.contains("writing the recordings to their files only"),
+        "{stderr}"
+    );
+    for f in [
+        "data/small-kick/runs.parquet",
+        "reports/small-kick/summary.md",
+        "reports/small-kick/summary.csv",
+    ] {
+        assert_eq!(
+            fs::read(plain.join(f)).unwrap(),
+            fs::read(live.join(f)).unwrap(),
+            "{f} differs with --live"
+        );
+    }
+    let names = |d: &Path| -> Vec<String> {
+        let mut v: Vec<String> = fs::read_dir(d.join("reports/small-kick/recordings"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    };
+    assert_eq!(names(&plain), names(&live));
+    fs::remove_dir_all(&dir).unwrap();
+}

@@ -1,4 +1,5 @@
-//! On a linear model every model-based estimator must *be* the Kalman filter.
+//! On a linear model every model-based estimator must *be* the Kalman filter:
+//! its state, covariance, innovation, innovation covariance S and NIS.
 
 mod common;
 use common::{DT, SIGMA_Z, assert_close, model_based, prior, rng};
@@ -23,11 +24,14 @@ impl PlainKf {
         self.x = self.a * self.x + self.b * u;
         self.p = self.a * self.p * self.a.transpose() + self.q;
     }
-    fn update(&mut self, z: f64) {
+    /// Returns the innovation `ν = z − C·x⁻` and its covariance `S = C·P⁻·Cᵀ + R`.
+    fn update(&mut self, z: f64) -> (f64, f64) {
         let s = (self.c * self.p * self.c.transpose())[0] + self.r;
         let k = self.p * self.c.transpose() / s;
-        self.x += k * (z - (self.c * self.x)[0]);
+        let nu = z - (self.c * self.x)[0];
+        self.x += k * nu;
         self.p = (Matrix2::identity() - k * self.c) * self.p;
+        (nu, s)
     }
 }
 
@@ -50,15 +54,23 @@ fn ekf_and_ukf_equal_the_linear_kalman_filter_over_500_steps() {
     let mut filters = model_based(model, q, r);
     // ekf-analytic, ekf-fd (its round-off), ukf, ekf-faer, ukf-faer, ckf, iekf
     let tolerances = [1e-12, 1e-6, 1e-12, 1e-12, 1e-12, 1e-12, 1e-12];
+    assert_eq!(filters.len(), tolerances.len());
     let mut rng = rng(7);
     let mut truth = Vector2::new(0.15, -0.2);
     for k in 0..500 {
         if k % 5 == 0 {
             let noise: f64 = StandardNormal.sample(&mut rng);
             let z = truth[0] + SIGMA_Z * noise;
-            kf.update(z);
-            for f in filters.iter_mut() {
-                f.update(&Vector1::new(z)).unwrap();
+            let (nu, s) = kf.update(z);
+            // Each filter's innovation, its S and its NIS are the Kalman
+            // filter's: ν, C·P⁻·Cᵀ + R and ν²/S.
+            for (f, tol) in filters.iter_mut().zip(tolerances) {
+                let innov = f.update(&Vector1::new(z)).unwrap();
+                let what = format!("{} step {k}", f.name());
+                assert_close(&[innov.nu[0]], &[nu], tol, &format!("{what} ν"));
+                assert_close(&[innov.s[(0, 0)]], &[s], tol, &format!("{what} S"));
+                let nis = innov.nis().unwrap();
+                assert_close(&[nis], &[nu * nu / s], tol, &format!("{what} NIS"));
             }
         }
         for (f, tol) in filters.iter().zip(tolerances) {

@@ -14,7 +14,7 @@ pub(crate) fn open(
 ) -> Result<RecordingStream, RecordingError> {
     let app_id = rerun::ApplicationId::try_new(app).map_err(|e| fail(path, e))?;
     let b = RecordingStreamBuilder::new(app_id).recording_id(id.to_string());
-    let rec = if live {
+    let rec = if live && viewer_listening() {
         let file = rerun::sink::FileSink::new(path).map_err(|e| fail(path, e))?;
         let sinks: Vec<Box<dyn rerun::sink::LogSink>> =
             vec![Box::new(file), Box::new(rerun::sink::GrpcSink::default())];
@@ -28,6 +28,15 @@ pub(crate) fn open(
         blueprint::send(&rec, path, app, id, root)?;
     }
     Ok(rec)
+}
+
+/// Whether something listens on the viewer's port (`DEFAULT_SERVER_PORT` on
+/// this machine). The SDK's gRPC sink, given no server, never lets its stream
+/// be dropped (the process hung at the end of the first live recording), so a
+/// live recording without a viewer is written to its file only.
+pub(crate) fn viewer_listening() -> bool {
+    let addr = std::net::SocketAddr::from(([127, 0, 0, 1], rerun::DEFAULT_SERVER_PORT));
+    std::net::TcpStream::connect_timeout(&addr, std::time::Duration::from_millis(500)).is_ok()
 }
 
 /// Closes a stream: flush, then drop the last handle (which writes the footer).
@@ -47,13 +56,18 @@ pub(crate) fn close(rec: RecordingStream, path: &Path, live: bool) -> Result<(),
 /// Starts a Rerun viewer for `--live` if the `rerun` binary is on PATH (one that
 /// is already listening is reused). Returns what happened, for the user.
 pub fn spawn_viewer() -> String {
-    match rerun::spawn(&rerun::SpawnOptions::default()) {
-        Ok(_) => format!(
+    let spawned = rerun::spawn(&rerun::SpawnOptions::default());
+    match (spawned, viewer_listening()) {
+        (_, true) => format!(
             "streaming to the Rerun viewer at {}",
             rerun::DEFAULT_CONNECT_URL
         ),
-        Err(e) => format!(
-            "could not start a Rerun viewer ({e}); streaming to {} in case one is running (install one with `pip install rerun-sdk==0.36.3`)",
+        (Ok(_), false) => format!(
+            "the Rerun viewer started but does not listen at {}: writing the recordings to their files only",
+            rerun::DEFAULT_CONNECT_URL
+        ),
+        (Err(e), false) => format!(
+            "could not start a Rerun viewer ({e}) and none listens at {}: writing the recordings to their files only (install one with `pip install rerun-sdk==0.36.3`)",
             rerun::DEFAULT_CONNECT_URL
         ),
     }

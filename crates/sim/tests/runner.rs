@@ -104,3 +104,103 @@ fn dropout_delivers_nothing_inside_its_window() {
         assert_eq!(z.is_some(), k % 5 == 0 && !blind, "step {k}");
     }
 }
+
+/// The kick lands on the truth's ω at the step of its time, and nowhere else:
+/// with the same seed, a kicked and an unkicked run agree bit for bit up to
+/// step 299, and at step 300 (t = 6 s at 50 Hz) the truth's ω differs by the
+/// kick, 2.2 rad/s, and θ not at all. (The same noise tape drives both.)
+#[test]
+fn the_kick_lands_on_the_truth_at_its_step() {
+    let text = |events: &str| {
+        format!(
+            "description: kick placement\nruns: 2\nduration_s: 6.4\nestimators: [ekf-analytic]\nscenarios:\n  - name: s\n{events}"
+        )
+    };
+    let kicked = config::parse(
+        "k",
+        &text("    events:\n      - kick: { t: 6.0, delta_omega: 2.2 }\n"),
+        &Registry::builtin(),
+    )
+    .unwrap();
+    let quiet = config::parse("q", &text(""), &Registry::builtin()).unwrap();
+    for run in 0..2 {
+        let (a, b) = (simulate_run(&kicked, run), simulate_run(&quiet, run));
+        let (a, b) = (&a.traces[0], &b.traces[0]);
+        for k in 0..300 {
+            assert_eq!(
+                (a.truth[0][k], a.truth[1][k]),
+                (b.truth[0][k], b.truth[1][k]),
+                "run {run}: the truths differ at step {k}, before the kick"
+            );
+        }
+        assert_eq!(a.truth[0][300], b.truth[0][300], "θ moved at the kick");
+        let jump = a.truth[1][300] - b.truth[1][300];
+        assert!(
+            (jump - 2.2).abs() < 1e-12,
+            "run {run}: ω jumped by {jump} at step 300"
+        );
+    }
+}
+
+/// x₀ is drawn from the scenario's prior: over 4,000 runs of one step the
+/// initial truth's mean and covariance match the prior's within five
+/// standard errors (mean: σ/√n; variance: σ²·√(2/n); covariance: √((σ₁²σ₂²+c²)/n)).
+#[test]
+fn the_initial_truth_is_drawn_from_the_prior() {
+    let text = "description: prior draws\nruns: 4000\nduration_s: 0.02\nestimators: [naive-diff]\nprior: { mean: [0.05, -0.2], cov: [[0.01, 0.004], [0.004, 0.09]] }\nscenarios:\n  - name: s\n";
+    let exp = config::parse("p", text, &Registry::builtin()).unwrap();
+    let n = exp.runs as f64;
+    let x0: Vec<[f64; 2]> = (0..exp.runs)
+        .map(|r| {
+            let t = &simulate_run(&exp, r).traces[0];
+            [t.truth[0][0], t.truth[1][0]]
+        })
+        .collect();
+    let mean = |i: usize| x0.iter().map(|x| x[i]).sum::<f64>() / n;
+    let (m0, m1) = (mean(0), mean(1));
+    let cov = |i: usize, j: usize, mi: f64, mj: f64| {
+        x0.iter().map(|x| (x[i] - mi) * (x[j] - mj)).sum::<f64>() / (n - 1.0)
+    };
+    let (c00, c01, c11) = (cov(0, 0, m0, m0), cov(0, 1, m0, m1), cov(1, 1, m1, m1));
+    let (s00, s01, s11) = (0.01f64, 0.004f64, 0.09f64);
+    assert!((m0 - 0.05).abs() < 5.0 * (s00 / n).sqrt(), "mean θ₀ {m0}");
+    assert!((m1 + 0.2).abs() < 5.0 * (s11 / n).sqrt(), "mean ω₀ {m1}");
+    assert!(
+        (c00 - s00).abs() < 5.0 * s00 * (2.0 / n).sqrt(),
+        "var θ₀ {c00}"
+    );
+    assert!(
+        (c11 - s11).abs() < 5.0 * s11 * (2.0 / n).sqrt(),
+        "var ω₀ {c11}"
+    );
+    assert!(
+        (c01 - s01).abs() < 5.0 * ((s00 * s11 + s01 * s01) / n).sqrt(),
+        "cov θ₀ω₀ {c01}"
+    );
+}
+
+/// The control law itself, from docs/plants/pendulum.md: u_cmd = −Kp·θ̂ − Kd·ω̂
+/// with Kp = 30, Kd = 8 by default, on the estimate of the same step (after
+/// its update), and with the gains an experiment sets.
+#[test]
+fn the_controller_is_the_documented_pd_law_on_the_estimate() {
+    for (gains, kp, kd) in [
+        ("", 30.0, 8.0),
+        ("controller: { kp: 12, kd: 3 }\n", 12.0, 3.0),
+    ] {
+        let text = format!(
+            "description: control law\nruns: 1\nduration_s: 2.0\nestimators: [ekf-analytic, naive-diff]\n{gains}scenarios:\n  - name: s\n"
+        );
+        let exp = config::parse("c", &text, &Registry::builtin()).unwrap();
+        for t in &simulate_run(&exp, 0).traces {
+            for k in 0..t.len() {
+                let want = -kp * t.estimate[0][k] - kd * t.estimate[1][k];
+                assert!(
+                    (t.u_cmd[0][k] - want).abs() <= 1e-12 * want.abs().max(1.0),
+                    "step {k}: u_cmd {} vs {want}",
+                    t.u_cmd[0][k]
+                );
+            }
+        }
+    }
+}
