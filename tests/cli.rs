@@ -403,3 +403,50 @@ fn live_without_a_viewer_writes_the_files_and_ends() {
     assert_eq!(names(&plain), names(&live));
     fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `aggregate` with nothing to aggregate, and with shards planned for
+/// different run counts: exit 2, an error naming the folder or both
+/// manifests and their run counts, and no tables written.
+#[test]
+fn aggregate_refuses_nothing_and_mixed_run_counts() {
+    let dir = scratch("aggregate");
+    let file = experiment_file(&dir);
+    let f = file.to_str().unwrap();
+    let out = dir.join("out");
+    let o = out.to_str().unwrap();
+    let nothing = estlab(&["aggregate", f, "--out", o]);
+    assert_eq!(nothing.status.code(), Some(2));
+    let msg = String::from_utf8_lossy(&nothing.stderr);
+    assert!(
+        msg.contains("nothing to aggregate") && msg.contains("--shard I/N"),
+        "{msg}"
+    );
+    for (shard, runs) in [("1/2", "4"), ("2/2", "6")] {
+        run_ok(&[
+            "experiment",
+            f,
+            "--out",
+            o,
+            "--runs",
+            runs,
+            "--shard",
+            shard,
+            "--record",
+            "none",
+            "--quiet",
+        ]);
+    }
+    let mixed = estlab(&["aggregate", f, "--out", o]);
+    assert_eq!(mixed.status.code(), Some(2));
+    let msg = String::from_utf8_lossy(&mixed.stderr);
+    assert!(
+        msg.contains("1-of-2/manifest.json")
+            && msg.contains("2-of-2/manifest.json")
+            && msg.contains("for 4 runs")
+            && msg.contains("for 6 runs"),
+        "{msg}"
+    );
+    assert!(!out.join("reports/small-kick/summary.csv").exists());
+    assert!(!out.join("data/small-kick/runs.parquet").exists());
+    fs::remove_dir_all(&dir).unwrap();
+}

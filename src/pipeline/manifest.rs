@@ -154,11 +154,15 @@ impl Manifest {
         Ok(())
     }
 
-    /// What must agree between shards to be merged: config, version, commit.
+    /// What must agree between shards to be merged: config (with the run
+    /// count and base seed it was planned for, the usual reasons two differ),
+    /// version, commit.
     pub fn origin(&self) -> String {
         format!(
-            "config {}…, estlab {} ({})",
+            "config {}… for {} runs from seed {}, estlab {} ({})",
             short(&self.config_sha256),
+            self.runs_total,
+            self.base_seed,
             self.estlab_version,
             self.commit
         )
