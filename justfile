@@ -48,6 +48,17 @@ screenshot NAME="kick" SCENARIO="kick":
     mkdir -p reports/screenshots
     rerun --headless --window-size 1400x900 --screenshot-to reports/screenshots/{{NAME}}.png "$rrd"
 
+# Copy the kick's three plots and nonlinearity's paired-ratio plot (SVG and PNG) into reports/figures/
+figures:
+    #!/usr/bin/env bash
+    set -euo pipefail
+    test -f reports/kick/rmse_omega_kick.svg || cargo run --release -- experiment kick --quiet --record none
+    test -f reports/nonlinearity/paired_rmse_omega.svg || cargo run --release -- experiment nonlinearity --quiet --record none
+    mkdir -p reports/figures
+    for f in kick/anees_kick kick/omega_error_kick kick/rmse_omega_kick nonlinearity/paired_rmse_omega; do
+        cp reports/$f.svg reports/$f.png reports/figures/
+    done
+
 # Check that `cargo run` and `cargo test` (release) share every artifact
 check-features:
     python3 tools/feature_sets.py

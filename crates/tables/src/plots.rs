@@ -329,13 +329,13 @@ impl Plot for TimeSeries<'_> {
 }
 
 /// Labels slot `i` (x from `i` to `i + 1`) of a categorical axis with
-/// `names[i]`, centred under it at height `y`: the axis is continuous, so its
-/// own "nice" tick positions would not sit under the slots.
+/// `names[i]`, centred under it at height `y`, one line per entry: the axis is
+/// continuous, so its own "nice" tick positions would not sit under the slots.
 fn slot_labels<DB: DrawingBackend>(
     path: &Path,
     root: &DrawingArea<DB, Shift>,
     chart: &ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
-    names: &[String],
+    names: &[Vec<String>],
     y: f64,
     size: u32,
 ) -> Result<(), TableError> {
@@ -343,12 +343,60 @@ fn slot_labels<DB: DrawingBackend>(
         .into_font()
         .color(&BLACK)
         .pos(Pos::new(HPos::Center, VPos::Top));
-    for (i, name) in names.iter().enumerate() {
+    let line = (size as f64 * 1.25).round() as i32;
+    for (i, lines) in names.iter().enumerate() {
         let (px, py) = chart.backend_coord(&(i as f64 + 0.5, y));
-        root.draw(&Text::new(name.clone(), (px, py + 8), style.clone()))
+        for (j, text) in lines.iter().enumerate() {
+            root.draw(&Text::new(
+                text.clone(),
+                (px, py + 8 + line * j as i32),
+                style.clone(),
+            ))
             .map_err(|e| err(path, e))?;
+        }
     }
     Ok(())
+}
+
+/// Scenario names as slot labels: the prefix every name shares (a sweep's
+/// scenario name and its `-`) dropped, the rest one line per swept field
+/// (`kick-delta_omega0p5-rate_hz10` → `delta_omega0p5`, `rate_hz10`).
+pub fn scenario_lines(names: &[String]) -> Vec<Vec<String>> {
+    let shared = match names {
+        [first, rest @ ..] if !rest.is_empty() => {
+            let mut n = first.len();
+            for other in rest {
+                n = first
+                    .char_indices()
+                    .zip(other.chars())
+                    .take_while(|((_, a), b)| a == b)
+                    .last()
+                    .map_or(0, |((i, a), _)| i + a.len_utf8())
+                    .min(n);
+            }
+            // Cut after the last `-` inside the shared part.
+            first[..n].rfind('-').map_or(0, |i| i + 1)
+        }
+        _ => 0,
+    };
+    names
+        .iter()
+        .map(|n| n[shared..].split('-').map(str::to_string).collect())
+        .collect()
+}
+
+/// The widest of `lines` in pixels at `size`.
+fn widest(lines: &[Vec<String>], size: u32) -> u32 {
+    let font = ("sans-serif", size).into_font();
+    lines
+        .iter()
+        .flatten()
+        .map(|s| {
+            font.box_size(s)
+                .map_or(8 * s.chars().count() as u32, |b| b.0)
+        })
+        .max()
+        .unwrap_or(0)
 }
 
 /// One bar per estimator (mean) with its whisker (± half-width of its CI).
@@ -396,7 +444,10 @@ impl Plot for Bars {
             .y_desc(&self.y_label)
             .draw()
             .map_err(|e| err(path, e))?;
-        let names: Vec<String> = items.iter().map(|(name, _, _)| name.clone()).collect();
+        let names: Vec<Vec<String>> = items
+            .iter()
+            .map(|(name, _, _)| vec![name.clone()])
+            .collect();
         slot_labels(path, root, &chart, &names, 0.0, 15)?;
         for (i, (_, m, h)) in items.iter().enumerate() {
             if !m.is_finite() {
@@ -445,14 +496,29 @@ impl Ratios {
         out
     }
 
+    /// Each slot as wide as its widest label line (and at least 90 px).
     fn plot_width(&self) -> u32 {
-        (160 + 90 * self.scenarios.len()).max(720) as u32
+        let slot = (widest(&scenario_lines(&self.scenarios), 13) + 14).max(90);
+        (160 + slot * self.scenarios.len() as u32).max(720)
+    }
+
+    /// Room under the axis for the most label lines.
+    fn label_area(&self) -> u32 {
+        let lines = scenario_lines(&self.scenarios)
+            .iter()
+            .map(Vec::len)
+            .max()
+            .unwrap_or(1) as u32;
+        24 + 17 * lines
     }
 }
 
 impl Plot for Ratios {
     fn size(&self) -> (u32, u32) {
-        (self.plot_width() + legend_width(&self.entries()), 460)
+        (
+            self.plot_width() + legend_width(&self.entries()),
+            420 + self.label_area(),
+        )
     }
 
     fn draw<DB: DrawingBackend>(
@@ -474,7 +540,7 @@ impl Plot for Ratios {
         let mut chart = ChartBuilder::on(&plot)
             .caption(&self.title, ("sans-serif", 20))
             .margin(12)
-            .x_label_area_size(40)
+            .x_label_area_size(self.label_area())
             .y_label_area_size(80)
             .build_cartesian_2d(0f64..n as f64, lo..hi)
             .map_err(|e| err(path, e))?;
@@ -488,7 +554,38 @@ impl Plot for Ratios {
             .y_desc(&self.y_label)
             .draw()
             .map_err(|e| err(path, e))?;
-        slot_labels(path, &plot, &chart, &self.scenarios, lo, 13)?;
+        slot_labels(
+            path,
+            &plot,
+            &chart,
+            &scenario_lines(&self.scenarios),
+            lo,
+            13,
+        )?;
+        // A scenario where no run was completed by an estimator and the
+        // baseline both has no ratio to draw:
+        // it says so instead of staying blank.
+        let note = ("sans-serif", 13)
+            .into_font()
+            .color(&RGBColor(110, 110, 110))
+            .pos(Pos::new(HPos::Center, VPos::Center));
+        for i in 0..n {
+            if self
+                .series
+                .iter()
+                .all(|(_, _, p)| p.get(i).is_none_or(|(r, _)| !r.is_finite()))
+            {
+                for (j, text) in ["no ratio:", "no run both", "completed"].iter().enumerate() {
+                    let (px, py) = chart.backend_coord(&(i as f64 + 0.5, lo + 0.8 * (hi - lo)));
+                    plot.draw(&Text::new(
+                        *text,
+                        (px, py + 16 * (j as i32 - 1)),
+                        note.clone(),
+                    ))
+                    .map_err(|e| err(path, e))?;
+                }
+            }
+        }
         chart
             .draw_series(LineSeries::new(
                 [(0.0, 1.0), (n as f64, 1.0)],

@@ -259,3 +259,58 @@ fn pngs_beside_the_svgs_legends_beside_the_data_log_ticks_below_one() {
     assert_eq!(plots::log_ticks(1.5, 4.5), [2.0, 3.0, 4.0]);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A sweep's scenario names under the paired-ratio plot: the shared prefix
+/// dropped, one line per swept field, and no two labels on one line closer
+/// than their width (6 px per character, a floor for the 13 px font). (Failed
+/// before: the twelve `kick-delta_omegaX-rate_hzY` names were one line each in
+/// 90 px slots, printed over each other.)
+#[test]
+fn sweep_labels_are_split_per_field_and_do_not_overlap() {
+    assert_eq!(
+        plots::scenario_lines(&[
+            "kick-delta_omega0p5-rate_hz10".to_string(),
+            "kick-delta_omega4-rate_hz2".to_string(),
+        ]),
+        [
+            vec!["delta_omega0p5".to_string(), "rate_hz10".to_string()],
+            vec!["delta_omega4".to_string(), "rate_hz2".to_string()],
+        ]
+    );
+    assert_eq!(
+        plots::scenario_lines(&["small".to_string(), "big".to_string()]),
+        [vec!["small".to_string()], vec!["big".to_string()]]
+    );
+    let text = "description: a sweep\nruns: 3\nduration_s: 2.0\nestimators: [ekf-analytic, ukf]\nscenarios:\n  - name: kick\n    events:\n      - kick: { t: 1.0, delta_omega: 1.0 }\n      - sensor: { rate_hz: 10 }\n    sweep:\n      events[0].kick.delta_omega: [0.5, 1, 1.5, 2, 3, 4]\n      events[1].sensor.rate_hz: [10, 5]\n";
+    let exp =
+        config::parse("sweep", text, &Registry::builtin()).unwrap_or_else(|p| panic!("{p:?}"));
+    assert_eq!(exp.scenarios.len(), 12);
+    let mut c = Collector::new(&exp);
+    for run in 0..exp.runs {
+        c.add(&exp, &simulate_run(&exp, run));
+    }
+    let t = summary::tables(&exp, &c);
+    let dir = std::env::temp_dir().join(format!("estlab-sweep-plot-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    plots::draw_all(&exp, &c, &t, |name| Ok(dir.join(name))).unwrap();
+    let svg = std::fs::read_to_string(dir.join("paired_rmse_omega.svg")).unwrap();
+    for field in ["delta_omega", "rate_hz"] {
+        let mut labels: Vec<(f64, String)> = texts(&svg)
+            .into_iter()
+            .filter(|(_, s)| s.starts_with(field))
+            .collect();
+        assert_eq!(labels.len(), 12, "{field}: {labels:?}");
+        labels.sort_by(|a, b| a.0.total_cmp(&b.0));
+        for w in labels.windows(2) {
+            let room = 3.0 * (w[0].1.len() + w[1].1.len()) as f64;
+            assert!(
+                w[1].0 - w[0].0 >= room,
+                "{:?} and {:?} overlap ({} px apart, {room} needed)",
+                w[0].1,
+                w[1].1,
+                w[1].0 - w[0].0
+            );
+        }
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
