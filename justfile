@@ -5,6 +5,10 @@
 experiment NAME *ARGS:
     cargo run --release -- experiment {{NAME}} {{ARGS}}
 
+# Tune each estimator's noise scales from NAME's runs (extra flags go to estlab tune)
+tune NAME *ARGS:
+    cargo run --release -- tune {{NAME}} {{ARGS}}
+
 # Run the whole test suite (the README's test command)
 test:
     cargo test --workspace --release

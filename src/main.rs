@@ -43,6 +43,9 @@ enum Command {
     /// Replay a log of real hardware (CSV) through every estimator, open loop,
     /// with no experiment file.
     Replay(pipeline::ReplayArgs),
+    /// Choose each model-based estimator's noise scales (q_scale, r_scale) from
+    /// the data, with 95 % intervals: reports/<exp>/tuning.md and tuning.csv.
+    Tune(pipeline::TuneArgs),
 }
 
 /// How a command failed.
@@ -66,6 +69,7 @@ fn main() -> ExitCode {
         Command::Aggregate(args) => pipeline::aggregate(&args),
         Command::Plan(args) => pipeline::plan(&args),
         Command::Replay(args) => pipeline::replay(&args),
+        Command::Tune(args) => pipeline::tune(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

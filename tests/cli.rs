@@ -450,3 +450,75 @@ fn aggregate_refuses_nothing_and_mixed_run_counts() {
     assert!(!out.join("data/small-kick/runs.parquet").exists());
     fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `estlab tune`: tuning.csv has the contracted columns and one row per
+/// estimator and parameter; the same seed gives the same files on 1 and 2
+/// threads; bad combinations exit 2 and name the fix, writing nothing.
+#[test]
+fn tune_writes_its_tables_reproducibly_and_refuses_bad_combinations() {
+    let dir = scratch("tune");
+    let file = experiment_file(&dir);
+    let f = file.to_str().unwrap();
+    let (one, two) = (dir.join("one"), dir.join("two"));
+    for (out, threads) in [(&one, "1"), (&two, "2")] {
+        run_ok(&[
+            "tune",
+            f,
+            "--runs",
+            "6",
+            "--out",
+            out.to_str().unwrap(),
+            "--threads",
+            threads,
+            "--quiet",
+        ]);
+    }
+    let csv = fs::read_to_string(one.join("reports/small-kick/tuning.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some("estimator,parameter,objective,value,lo,hi,identifiable")
+    );
+    // The model-based estimators of the default set (naive-diff is not tuned).
+    let rows: Vec<&str> = lines.collect();
+    assert_eq!(rows.len(), 3, "{csv}");
+    for (row, est) in rows.iter().zip(["ekf-analytic", "ekf-fd", "ukf"]) {
+        assert!(
+            row.starts_with(&format!("{est},q_scale,likelihood,")),
+            "{row}"
+        );
+    }
+    assert_eq!(
+        csv,
+        fs::read_to_string(two.join("reports/small-kick/tuning.csv")).unwrap(),
+        "tuning.csv depends on the thread count"
+    );
+    let md = fs::read_to_string(one.join("reports/small-kick/tuning.md")).unwrap();
+    assert!(
+        md.contains("```yaml") && md.contains("label: ekf-analytic-tuned"),
+        "{md}"
+    );
+    assert!(
+        one.join("reports/small-kick/tuning_ukf_q_scale.png")
+            .exists()
+    );
+
+    let bad = dir.join("bad");
+    let refused = estlab(&[
+        "tune",
+        f,
+        "--objective",
+        "nis",
+        "--params",
+        "q,r",
+        "--out",
+        bad.to_str().unwrap(),
+    ]);
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&refused.stderr)
+            .contains("--params q,r needs --objective likelihood")
+    );
+    assert!(!bad.exists(), "a refused tune wrote files");
+    fs::remove_dir_all(&dir).unwrap();
+}

@@ -10,12 +10,14 @@ mod manifest;
 mod plan;
 mod replay;
 mod shard;
+mod tune;
 
 pub use aggregate::{AggregateArgs, aggregate};
 pub use catalog::{list, validate};
 pub use experiment::{ExperimentArgs, experiment};
 pub use plan::{PlanArgs, plan};
 pub use replay::{ReplayArgs, replay};
+pub use tune::{TuneArgs, tune};
 
 use crate::Failure;
 use anyhow::{Context as _, anyhow};

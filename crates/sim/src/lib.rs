@@ -18,6 +18,7 @@ pub mod noise;
 pub mod output;
 pub mod plants;
 pub mod problems;
+pub mod refilter;
 pub mod registry;
 pub mod replay;
 pub mod runner;

@@ -525,7 +525,7 @@ where
     let ctx = BuildContext {
         model: &model,
         q: plant.q_true() * spec.q_scale,
-        r: plant.r(),
+        r: plant.r() * spec.r_scale,
         prior_mean: SVector::<f64, N>::from_column_slice(&sc.prior.mean),
         prior_cov: SMatrix::<f64, N, N>::from_row_slice(&sc.prior.cov),
         rate_pairs: &pairs,

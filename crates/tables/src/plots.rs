@@ -757,3 +757,119 @@ fn both(
     write(plot, &stage(&svg)?, &stage(&png)?)?;
     Ok(svg)
 }
+
+/// The objective of `estlab tune` against one scale (log x axis): the curve,
+/// the threshold lines (`χ²₁(0.95)` for the likelihood, the band's ends for
+/// NIS/NEES), the chosen value and the interval shaded.
+pub struct ProfilePlot {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub points: Vec<(f64, f64)>,
+    pub thresholds: Vec<f64>,
+    pub value: f64,
+    pub interval: (Option<f64>, Option<f64>),
+}
+
+impl ProfilePlot {
+    fn entries(&self) -> Vec<(Key, String)> {
+        vec![
+            (Key::Line(rgb(0), 2), "objective".to_string()),
+            (Key::Line(BLACK, 1), "threshold".to_string()),
+            (Key::Line(rgb(3), 2), "chosen value".to_string()),
+            (Key::Fill(band_fill()), "95 % interval".to_string()),
+        ]
+    }
+}
+
+impl Plot for ProfilePlot {
+    fn size(&self) -> (u32, u32) {
+        (PLOT_W + legend_width(&self.entries()), 440)
+    }
+
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, Shift>,
+        path: &Path,
+    ) -> Result<(), TableError> {
+        let xs = self.points.iter().map(|p| p.0).filter(|v| *v > 0.0);
+        let (x0, x1) = xs.fold((f64::INFINITY, 0.0f64), |(a, b), v| (a.min(v), b.max(v)));
+        let (x0, x1) = if x0.is_finite() && x1 > x0 {
+            (x0, x1)
+        } else {
+            (self.value / 10.0, self.value * 10.0)
+        };
+        let ys = self
+            .points
+            .iter()
+            .map(|p| p.1)
+            .chain(self.thresholds.iter().copied())
+            .filter(|v| v.is_finite());
+        let (y0, y1) = ys.fold((0.0f64, 1.0f64), |(a, b), v| (a.min(v), b.max(v)));
+        let y1 = y1.min(8.0 * self.thresholds.iter().copied().fold(1.0, f64::max));
+        let (y0, y1) = (y0, y1 * 1.05);
+        root.fill(&WHITE).map_err(|e| err(path, e))?;
+        let (plot, side) = root.split_horizontally(PLOT_W);
+        let mut chart = ChartBuilder::on(&plot)
+            .caption(&self.title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(44)
+            .y_label_area_size(76)
+            .build_cartesian_2d(
+                (x0..x1)
+                    .log_scale()
+                    .with_key_points(log_ticks(x0, x1))
+                    .with_light_points(log_ticks_light(x0, x1)),
+                y0..y1,
+            )
+            .map_err(|e| err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc(&self.x_label)
+            .y_desc(&self.y_label)
+            .label_style(("sans-serif", 14))
+            .axis_desc_style(("sans-serif", 15))
+            .x_label_formatter(&|v| tick(*v))
+            .y_label_formatter(&|v| tick(*v))
+            .draw()
+            .map_err(|e| err(path, e))?;
+        let (lo, hi) = (
+            self.interval.0.unwrap_or(x0).max(x0),
+            self.interval.1.unwrap_or(x1).min(x1),
+        );
+        chart
+            .draw_series([Rectangle::new([(lo, y0), (hi, y1)], band_fill().filled())])
+            .map_err(|e| err(path, e))?;
+        for &t in &self.thresholds {
+            chart
+                .draw_series(LineSeries::new([(x0, t), (x1, t)], BLACK.stroke_width(1)))
+                .map_err(|e| err(path, e))?;
+        }
+        chart
+            .draw_series(LineSeries::new(
+                [(self.value, y0), (self.value, y1)],
+                rgb(3).stroke_width(2),
+            ))
+            .map_err(|e| err(path, e))?;
+        chart
+            .draw_series(LineSeries::new(
+                self.points
+                    .iter()
+                    .filter(|p| p.1.is_finite() && p.1 <= y1)
+                    .copied(),
+                rgb(0).stroke_width(2),
+            ))
+            .map_err(|e| err(path, e))?;
+        legend(&side, path, 60, &self.entries())
+    }
+}
+
+/// Writes a [`ProfilePlot`] as `<stem>.svg` and `<stem>.png`; returns the
+/// SVG's file name.
+pub fn draw_profile(
+    plot: &ProfilePlot,
+    stem: &str,
+    mut stage: impl FnMut(&str) -> Result<std::path::PathBuf, TableError>,
+) -> Result<String, TableError> {
+    both(plot, stem, &mut stage)
+}

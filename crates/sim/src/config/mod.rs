@@ -143,8 +143,8 @@ impl Default for FilterCfg {
 
 /// One estimator entry: a registry name and the parameters it takes. Written
 /// either as the bare name (`- ukf`) or as a map (`- { name: ukf, alpha: 0.5 }`);
-/// every key besides `name`, `label` and `q_scale` is a parameter that the
-/// estimator reads itself.
+/// every key besides `name`, `label`, `q_scale` and `r_scale` is a parameter
+/// that the estimator reads itself.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(remote = "Self")]
 pub struct EstimatorCfg {
@@ -156,6 +156,10 @@ pub struct EstimatorCfg {
     /// Overrides `filter.q_scale` for this estimator.
     #[serde(default)]
     pub q_scale: Option<f64>,
+    /// The filter's `R = r_scale · R_plant` (default 1; `estlab tune
+    /// --params q,r` chooses it).
+    #[serde(default)]
+    pub r_scale: Option<f64>,
     /// The estimator's own parameters, in file order.
     #[serde(flatten)]
     pub params: serde_yaml::Mapping,
@@ -189,6 +193,7 @@ impl EstimatorCfg {
             name: name.into(),
             label: None,
             q_scale: None,
+            r_scale: None,
             params: serde_yaml::Mapping::new(),
         }
     }
@@ -435,6 +440,8 @@ pub struct EstimatorSpec {
     pub adapts_noise: bool,
     /// `Q = q_scale · Q_true`.
     pub q_scale: f64,
+    /// `R = r_scale · R` of the plant's sensors.
+    pub r_scale: f64,
     /// What builds it.
     pub entry: EntryHandle,
 }
@@ -449,6 +456,7 @@ impl PartialEq for EstimatorSpec {
             && self.model_based == o.model_based
             && self.adapts_noise == o.adapts_noise
             && self.q_scale == o.q_scale
+            && self.r_scale == o.r_scale
     }
 }
 

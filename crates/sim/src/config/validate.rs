@@ -437,6 +437,10 @@ impl Validator<'_> {
             if e.q_scale.is_some() {
                 self.positive(&format!("{path}.q_scale"), q_scale, "");
             }
+            let r_scale = e.r_scale.unwrap_or(1.0);
+            if e.r_scale.is_some() {
+                self.positive(&format!("{path}.r_scale"), r_scale, "");
+            }
             let given = param_values(&e.params);
             match entry.parse(&given, layout.n()) {
                 Ok(params) => {
@@ -448,6 +452,7 @@ impl Validator<'_> {
                         model_based: entry.model_based,
                         adapts_noise: entry.adapts_noise,
                         q_scale,
+                        r_scale,
                         entry: EntryHandle(Arc::new(*entry)),
                     };
                     match &f.sweep {

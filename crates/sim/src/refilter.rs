@@ -1,0 +1,156 @@
+//! One estimator run again, open loop, over the inputs and readings a run
+//! recorded, with its noise covariances scaled: what `estlab tune` scores.
+//!
+//! The data stay fixed while `Q` and `R` change (in closed loop a different
+//! filter would steer the plant elsewhere, and the likelihood would compare
+//! different data). The step order is the runner's: update with `z_k` if it
+//! arrived, score, then predict with the applied `u_k`. The readings and
+//! inputs are exogenous given the past, so the innovations' Gaussian
+//! log-likelihood `Σ −½ (log det S + νᵀS⁻¹ν + m log 2π)` is the data's
+//! likelihood under the filter's model (docs/tuning.md).
+
+use crate::config::Experiment;
+use crate::plants::Plant;
+use crate::runner::{RunTrace, build_estimator};
+use crate::with_plant;
+use estlab_estimators::mahalanobis_sq;
+use nalgebra::{Cholesky, SVector};
+
+/// What one pass scores.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Scores {
+    /// The innovations' Gaussian log-likelihood.
+    pub log_likelihood: f64,
+    /// Σ NIS over the updates.
+    pub nis_sum: f64,
+    /// Σ of the updates' degrees of freedom (readings present).
+    pub nis_dof: usize,
+    /// Updates.
+    pub updates: usize,
+    /// Σ NEES over the steps with a finite truth.
+    pub nees_sum: f64,
+    /// Steps in `nees_sum`.
+    pub nees_steps: usize,
+    /// Σ of the squared error of the focus state against the truth, or in a
+    /// log against its held-out reference, where there is one.
+    pub focus_sq_sum: f64,
+    /// Steps in `focus_sq_sum`.
+    pub focus_steps: usize,
+}
+
+impl Scores {
+    /// The sum of two passes (runs or scenarios pooled).
+    pub fn add(&mut self, o: &Scores) {
+        self.log_likelihood += o.log_likelihood;
+        self.nis_sum += o.nis_sum;
+        self.nis_dof += o.nis_dof;
+        self.updates += o.updates;
+        self.nees_sum += o.nees_sum;
+        self.nees_steps += o.nees_steps;
+        self.focus_sq_sum += o.focus_sq_sum;
+        self.focus_steps += o.focus_steps;
+    }
+
+    /// RMSE of the focus state (NaN without a reference).
+    pub fn focus_rmse(&self) -> f64 {
+        if self.focus_steps == 0 {
+            f64::NAN
+        } else {
+            (self.focus_sq_sum / self.focus_steps as f64).sqrt()
+        }
+    }
+}
+
+/// Runs estimator `trace.estimator` of `exp` over `trace`'s applied inputs and
+/// readings with `Q = q_scale·Q_true` and `R = r_scale·R`, scoring the steps
+/// before `until`; an error names the step where the filter failed (a non-PD
+/// `S`, or the estimator's own).
+pub fn refilter(
+    exp: &Experiment,
+    trace: &RunTrace,
+    q_scale: f64,
+    r_scale: f64,
+    until: usize,
+) -> Result<Scores, String> {
+    with_plant!(&exp.plant, p => refilter_on(exp, p, trace, q_scale, r_scale, until))
+}
+
+fn refilter_on<P, const N: usize, const M: usize, const U: usize>(
+    exp: &Experiment,
+    plant: &P,
+    trace: &RunTrace,
+    q_scale: f64,
+    r_scale: f64,
+    until: usize,
+) -> Result<Scores, String>
+where
+    P: Plant<N, M, U>,
+{
+    let mut scaled = exp.clone();
+    let spec = &mut scaled.estimators[trace.estimator];
+    spec.q_scale = q_scale;
+    spec.r_scale = r_scale;
+    let mut est = build_estimator(&scaled, plant, trace.scenario, trace.estimator, trace.seed)
+        .map_err(|e| format!("the estimator could not start: {e}"))?;
+    let mut s = Scores::default();
+    let focus = plant.layout().focus;
+    // The focus state's reference: a log's held-out channel, else the truth.
+    let reference = exp
+        .reference_states()
+        .iter()
+        .position(|&r| r == focus)
+        .filter(|_| exp.is_replay())
+        .map_or(&trace.truth[focus], |k| &trace.reference[k]);
+    let ln_2pi = (2.0 * std::f64::consts::PI).ln();
+    // Rows with an estimate: a diverged run's last row has none (and no input).
+    let rows = (0..trace.len())
+        .filter(|&i| trace.has_estimate(i))
+        .count()
+        .min(until);
+    for (k, &want) in reference.iter().enumerate().take(rows) {
+        let mut zv = SVector::<f64, M>::zeros();
+        let mut present = [false; M];
+        for j in 0..M {
+            if let Some(z) = trace.z[j][k] {
+                zv[j] = z;
+                present[j] = true;
+            }
+        }
+        if present.iter().any(|p| *p) {
+            let innov = est
+                .update_masked(&zv, &present)
+                .map_err(|e| format!("step {k}: {e}"))?;
+            // Missing components have an identity block in S (and ν = 0), so
+            // the full determinant is the present block's.
+            let chol = Cholesky::new(innov.s).ok_or_else(|| {
+                format!("step {k}: the innovation covariance is not positive definite")
+            })?;
+            let ln_det: f64 = 2.0 * chol.l().diagonal().iter().map(|d| d.ln()).sum::<f64>();
+            let nis = innov
+                .nis()
+                .ok_or_else(|| format!("step {k}: the NIS is not finite"))?;
+            let m = innov.dof();
+            s.log_likelihood += -0.5 * (ln_det + nis + m as f64 * ln_2pi);
+            s.nis_sum += nis;
+            s.nis_dof += m;
+            s.updates += 1;
+        }
+        let x = SVector::<f64, N>::from_fn(|i, _| trace.truth[i][k]);
+        if x.iter().all(|v| v.is_finite())
+            && let Some(nees) = mahalanobis_sq(&(x - est.state()), &est.covariance())
+        {
+            s.nees_sum += nees;
+            s.nees_steps += 1;
+        }
+        let err = want - est.state()[focus];
+        if err.is_finite() {
+            s.focus_sq_sum += err * err;
+            s.focus_steps += 1;
+        }
+        if k + 1 < rows {
+            let u = SVector::<f64, U>::from_fn(|i, _| trace.u[i][k]);
+            est.predict(&u).map_err(|e| format!("step {k}: {e}"))?;
+        }
+    }
+    Ok(s)
+}
