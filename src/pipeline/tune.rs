@@ -372,19 +372,27 @@ pub fn tune(args: &TuneArgs) -> Result<(), Failure> {
     if exp.is_replay() {
         let _ = writeln!(
             md,
-            "A log is replayed open loop: both rows score the same data, pooled over every scenario's runs; the RMSE is against the log's held-out reference.\n\n| estimator | scales | {focus} | time-averaged NIS |\n|---|---|---|---|"
+            "A log is replayed open loop: both rows score the same data, pooled over every scenario's runs; the RMSE is against the log's held-out reference; whiteness: runs whose innovations fail Ljung–Box (10 lags) at 5 %.\n\n| estimator | scales | {focus} | time-averaged NIS | whiteness rejected |\n|---|---|---|---|---|"
         );
         for (e, r) in &results {
             let Ok(t) = r else { continue };
             let label = &exp.estimators[*e].label;
             let before = before_scores(&exp, &data, *e);
-            for (what, s) in [("configured", before), ("tuned", Some(t.at_best))] {
+            let spec = &exp.estimators[*e];
+            let after = &tuned_exp.estimators[*e];
+            for (what, s, q, r) in [
+                ("configured", before, spec.q_scale, spec.r_scale),
+                ("tuned", Some(t.at_best), after.q_scale, after.r_scale),
+            ] {
                 let Some(s) = s else { continue };
                 let _ = writeln!(
                     md,
-                    "| `{label}` | {what} | {} | {} |",
+                    "| `{label}` | {what} (q {}, r {}) | {} | {} | {} |",
+                    num(q),
+                    num(r),
                     num(s.focus_rmse()),
-                    num(s.nis_sum / s.nis_dof.max(1) as f64)
+                    num(s.nis_sum / s.nis_dof.max(1) as f64),
+                    whiteness(&exp, &data, *e, q, r)
                 );
             }
         }
@@ -396,7 +404,7 @@ pub fn tune(args: &TuneArgs) -> Result<(), Failure> {
         let (before, after) = pool.install(|| (simulate_all(&fresh), simulate_all(&fresh_tuned)));
         let _ = writeln!(
             md,
-            "Closed loop on {} fresh seeds ({}–{}), scenario `{}`; the quiet window's mean ANEES and ANIS against their per-step 95 % bands.\n\n| estimator | scales | {focus} | ANEES (quiet) | ANIS (quiet) |\n|---|---|---|---|---|",
+            "Closed loop on {} fresh seeds ({}–{}), scenario `{}`; the quiet window's mean ANEES and ANIS against their per-step 95 % bands; whiteness: runs whose quiet-window innovations fail Ljung–Box (10 lags) at 5 %.\n\n| estimator | scales | {focus} | ANEES (quiet) | ANIS (quiet) | whiteness rejected |\n|---|---|---|---|---|---|",
             fresh.runs,
             fresh.seed,
             fresh.seed + fresh.runs - 1,
@@ -428,12 +436,14 @@ pub fn tune(args: &TuneArgs) -> Result<(), Failure> {
                 ),
             ] {
                 let c = check(x, outs, *e);
+                let spec = &x.estimators[*e];
                 let _ = writeln!(
                     md,
-                    "| `{label}` | {what} | {} | {} | {} |",
+                    "| `{label}` | {what} | {} | {} | {} | {} |",
                     num(c.rmse),
                     band(c.anees, c.anees_band),
-                    band(c.anis, c.anis_band)
+                    band(c.anis, c.anis_band),
+                    whiteness(x, outs, *e, spec.q_scale, spec.r_scale)
                 );
             }
         }
@@ -468,6 +478,35 @@ pub fn tune(args: &TuneArgs) -> Result<(), Failure> {
         );
     }
     Ok(())
+}
+
+/// The share of runs whose innovations (first sensor, normalised) fail the
+/// Ljung–Box test over 10 lags at 5 %, among the runs long enough to test.
+fn whiteness(exp: &Experiment, data: &[RunOutput], e: usize, q_scale: f64, r_scale: f64) -> String {
+    use estlab_metrics::whiteness::{LAGS, ljung_box, whiteness_rejected};
+    let (mut tested, mut rejected) = (0usize, 0usize);
+    for t in data
+        .iter()
+        .flat_map(|o| o.traces.iter().filter(|t| t.estimator == e))
+    {
+        let until = exp.scenarios[t.scenario]
+            .disturbance_step()
+            .map_or(usize::MAX, |d| d as usize);
+        let Ok((_, nu)) =
+            estlab_sim::refilter::refilter_innovations(exp, t, q_scale, r_scale, until)
+        else {
+            continue;
+        };
+        if let Some(lb) = ljung_box(&nu, LAGS) {
+            tested += 1;
+            rejected += usize::from(whiteness_rejected(&lb));
+        }
+    }
+    if tested == 0 {
+        "—".into()
+    } else {
+        format!("{rejected} of {tested}")
+    }
 }
 
 /// The configured scales' scores on the same data (a log's "before").

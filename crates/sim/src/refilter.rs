@@ -72,7 +72,21 @@ pub fn refilter(
     r_scale: f64,
     until: usize,
 ) -> Result<Scores, String> {
-    with_plant!(&exp.plant, p => refilter_on(exp, p, trace, q_scale, r_scale, until))
+    with_plant!(&exp.plant, p => refilter_on(exp, p, trace, q_scale, r_scale, until, None))
+}
+
+/// [`refilter`], also returning the first sensor's normalised innovations
+/// `ν₀/√S₀₀` on its updates (for a whiteness test).
+pub fn refilter_innovations(
+    exp: &Experiment,
+    trace: &RunTrace,
+    q_scale: f64,
+    r_scale: f64,
+    until: usize,
+) -> Result<(Scores, Vec<f64>), String> {
+    let mut e = Vec::new();
+    let s = with_plant!(&exp.plant, p => refilter_on(exp, p, trace, q_scale, r_scale, until, Some(&mut e)))?;
+    Ok((s, e))
 }
 
 fn refilter_on<P, const N: usize, const M: usize, const U: usize>(
@@ -82,6 +96,7 @@ fn refilter_on<P, const N: usize, const M: usize, const U: usize>(
     q_scale: f64,
     r_scale: f64,
     until: usize,
+    mut innovations: Option<&mut Vec<f64>>,
 ) -> Result<Scores, String>
 where
     P: Plant<N, M, U>,
@@ -130,6 +145,12 @@ where
                 .nis()
                 .ok_or_else(|| format!("step {k}: the NIS is not finite"))?;
             let m = innov.dof();
+            if let Some(out) = innovations.as_deref_mut()
+                && present[0]
+                && innov.s[(0, 0)] > 0.0
+            {
+                out.push(innov.nu[0] / innov.s[(0, 0)].sqrt());
+            }
             s.log_likelihood += -0.5 * (ln_det + nis + m as f64 * ln_2pi);
             s.nis_sum += nis;
             s.nis_dof += m;
