@@ -11,7 +11,7 @@
 
 use crate::config::Experiment;
 use crate::plants::Plant;
-use crate::runner::{RunTrace, build_estimator};
+use crate::runner::{RunTrace, build_scaled};
 use crate::with_plant;
 use estlab_estimators::mahalanobis_sq;
 use nalgebra::{Cholesky, SVector};
@@ -101,12 +101,16 @@ fn refilter_on<P, const N: usize, const M: usize, const U: usize>(
 where
     P: Plant<N, M, U>,
 {
-    let mut scaled = exp.clone();
-    let spec = &mut scaled.estimators[trace.estimator];
-    spec.q_scale = q_scale;
-    spec.r_scale = r_scale;
-    let mut est = build_estimator(&scaled, plant, trace.scenario, trace.estimator, trace.seed)
-        .map_err(|e| format!("the estimator could not start: {e}"))?;
+    let mut est = build_scaled(
+        exp,
+        plant,
+        trace.scenario,
+        trace.estimator,
+        trace.seed,
+        q_scale,
+        r_scale,
+    )
+    .map_err(|e| format!("the estimator could not start: {e}"))?;
     let mut s = Scores::default();
     let focus = plant.layout().focus;
     // The focus state's reference: a log's held-out channel, else the truth.

@@ -498,13 +498,39 @@ pub(crate) fn apply_smoother<const N: usize, const M: usize, const U: usize>(
 
 /// Builds estimator `estimator` of `exp` for a run of scenario `scenario` with
 /// seed `seed`, exactly as the runner does: the plant's model, `Q = q_scale ·
-/// Q_true`, the plant's `R`, the scenario's prior.
+/// Q_true`, `R = r_scale · R` of the plant, the scenario's prior.
 pub fn build_estimator<P, const N: usize, const M: usize, const U: usize>(
     exp: &Experiment,
     plant: &P,
     scenario: usize,
     estimator: usize,
     seed: u64,
+) -> Result<Boxed<N, M, U>, EstimatorError>
+where
+    P: Plant<N, M, U>,
+{
+    let spec = &exp.estimators[estimator];
+    build_scaled(
+        exp,
+        plant,
+        scenario,
+        estimator,
+        seed,
+        spec.q_scale,
+        spec.r_scale,
+    )
+}
+
+/// [`build_estimator`] with the noise scales given instead of the spec's
+/// (what `estlab tune` scores).
+pub fn build_scaled<P, const N: usize, const M: usize, const U: usize>(
+    exp: &Experiment,
+    plant: &P,
+    scenario: usize,
+    estimator: usize,
+    seed: u64,
+    q_scale: f64,
+    r_scale: f64,
 ) -> Result<Boxed<N, M, U>, EstimatorError>
 where
     P: Plant<N, M, U>,
@@ -524,8 +550,8 @@ where
         .collect();
     let ctx = BuildContext {
         model: &model,
-        q: plant.q_true() * spec.q_scale,
-        r: plant.r() * spec.r_scale,
+        q: plant.q_true() * q_scale,
+        r: plant.r() * r_scale,
         prior_mean: SVector::<f64, N>::from_column_slice(&sc.prior.mean),
         prior_cov: SMatrix::<f64, N, N>::from_row_slice(&sc.prior.cov),
         rate_pairs: &pairs,

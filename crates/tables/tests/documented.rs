@@ -164,6 +164,17 @@ fn chi2_quantile_even(k: usize, p: f64) -> f64 {
     0.5 * (lo + hi)
 }
 
+/// The `estimator` column.
+fn estimators(df: &DataFrame) -> Vec<String> {
+    df.column("estimator")
+        .unwrap()
+        .str()
+        .unwrap()
+        .iter()
+        .map(|v| v.unwrap().to_string())
+        .collect()
+}
+
 fn floats(df: &DataFrame, name: &str) -> Vec<Option<f64>> {
     df.column(name)
         .unwrap_or_else(|e| panic!("{name}: {e}"))
@@ -193,14 +204,7 @@ fn band_columns_and_in_band_shares_are_the_chi2_band_and_its_share() {
         chi2_quantile_even(4, 0.975) / r,
     );
     let cons = summary::consistency_frame(&exp, &c).unwrap();
-    let est: Vec<String> = cons
-        .column("estimator")
-        .unwrap()
-        .str()
-        .unwrap()
-        .iter()
-        .map(|v| v.unwrap().to_string())
-        .collect();
+    let est = estimators(&cons);
     let col = |n: &str| floats(&cons, n);
     let (anees, alo, ahi) = (col("anees"), col("anees_band_lo"), col("anees_band_hi"));
     let (anis, ilo, ihi) = (col("anis"), col("anis_band_lo"), col("anis_band_hi"));
@@ -220,14 +224,7 @@ fn band_columns_and_in_band_shares_are_the_chi2_band_and_its_share() {
         );
     }
     let sum = summary::summary_frame(&exp, &t).unwrap();
-    let sum_est: Vec<String> = sum
-        .column("estimator")
-        .unwrap()
-        .str()
-        .unwrap()
-        .iter()
-        .map(|v| v.unwrap().to_string())
-        .collect();
+    let sum_est = estimators(&sum);
     let share = |v: &[Option<f64>], lo: f64, hi: f64, rows: &[usize]| {
         let vals: Vec<f64> = rows.iter().filter_map(|&i| v[i]).collect();
         vals.iter().filter(|x| **x >= lo && **x <= hi).count() as f64 / vals.len() as f64

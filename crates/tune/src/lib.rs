@@ -337,9 +337,9 @@ pub fn by_likelihood(p: &Problem<'_>, both: bool) -> Result<Tuned, TuneError> {
     })
 }
 
-/// Tunes one scale (`q_scale`, or `r_scale` when `r`) so that the pooled NIS
-/// (`nees`: NEES) equals its expectation; the interval is where it lies in
-/// its two-sided 95 % χ² band.
+/// Tunes `q_scale` (R kept at the configured `r_scale`) so that the pooled
+/// NIS (`Objective::Nees`: NEES) equals its expectation; the interval is where
+/// it lies in its two-sided 95 % χ² band.
 pub fn by_consistency(
     p: &Problem<'_>,
     objective: Objective,

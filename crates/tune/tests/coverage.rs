@@ -14,6 +14,17 @@ fn nominal(runs: u64, seed: u64) -> Experiment {
     config::parse("known", &text, &Registry::builtin()).unwrap_or_else(|p| panic!("{p:?}"))
 }
 
+/// Every run's trace of `data` scored over every step, R at the truth's.
+fn problem<'a>(exp: &'a Experiment, data: &'a [RunTrace], plot_points: usize) -> Problem<'a> {
+    Problem {
+        exp,
+        traces: data.iter().collect(),
+        until: vec![usize::MAX; data.len()],
+        r_scale: 1.0,
+        plot_points,
+    }
+}
+
 fn traces(exp: &Experiment) -> Vec<RunTrace> {
     (0..exp.runs)
         .flat_map(|r| simulate_run(exp, r).traces)
@@ -50,13 +61,7 @@ fn the_likelihood_interval_for_q_covers_the_truth_95_percent_of_the_time() {
     for i in 0..studies {
         let exp = nominal(runs, 10_000 + i * runs);
         let data = traces(&exp);
-        let p = Problem {
-            exp: &exp,
-            traces: data.iter().collect(),
-            until: vec![usize::MAX; data.len()],
-            r_scale: 1.0,
-            plot_points: 0,
-        };
+        let p = problem(&exp, &data, 0);
         let t = by_likelihood(&p, false).unwrap();
         let f = &t.fits[0];
         estimates.push(f.value);
@@ -85,13 +90,7 @@ fn tuning_does_not_depend_on_the_thread_count() {
             .build()
             .unwrap()
             .install(|| {
-                let p = Problem {
-                    exp: &exp,
-                    traces: data.iter().collect(),
-                    until: vec![usize::MAX; data.len()],
-                    r_scale: 1.0,
-                    plot_points: 41,
-                };
+                let p = problem(&exp, &data, 41);
                 by_likelihood(&p, false).unwrap()
             })
     };
@@ -111,13 +110,7 @@ fn the_likelihood_intervals_for_q_and_r_cover_the_truth() {
     for i in 0..studies {
         let exp = nominal(runs, 50_000 + i * runs);
         let data = traces(&exp);
-        let p = Problem {
-            exp: &exp,
-            traces: data.iter().collect(),
-            until: vec![usize::MAX; data.len()],
-            r_scale: 1.0,
-            plot_points: 0,
-        };
+        let p = problem(&exp, &data, 0);
         let t = by_likelihood(&p, true).unwrap();
         for (k, f) in t.fits.iter().enumerate() {
             if f.lo.is_some_and(|lo| lo <= 1.0) && f.hi.is_some_and(|hi| hi >= 1.0) {
