@@ -21,6 +21,18 @@ bench:
 bench-quick:
     cargo bench --bench step -- --quick
 
+# Save the step benchmark as criterion baseline NAME (compare later with bench-compare)
+bench-baseline NAME:
+    cargo bench --bench step -- --save-baseline {{NAME}}
+
+# Run the step benchmark against the saved baseline NAME (criterion prints each change)
+bench-compare NAME:
+    cargo bench --bench step -- --baseline {{NAME}}
+
+# Build the binary with cargo's timing report (target/cargo-timings/cargo-timing.html)
+build-timings:
+    cargo build --release --timings
+
 # Write reports/bench/README.md from criterion's latest estimates
 bench-report:
     python3 benches/report.py

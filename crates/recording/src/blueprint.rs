@@ -8,12 +8,13 @@
 //! ids are numbered, not random, so a recording's blueprint is the same on
 //! every run.
 
+use crate::rerun;
 use crate::{RecordingError, fail};
 use estlab_sim::Experiment;
-use rerun::external::re_log_types::{BlueprintActivationCommand, LogMsg};
-use rerun::external::re_sdk_types::blueprint::archetypes as bp;
-use rerun::external::re_sdk_types::blueprint::components as bc;
-use rerun::external::re_sdk_types::datatypes;
+use re_log_types::{BlueprintActivationCommand, LogMsg};
+use re_sdk_types::blueprint::archetypes as bp;
+use re_sdk_types::blueprint::components as bc;
+use re_sdk_types::datatypes;
 use rerun::{AsComponents, RecordingStream, RecordingStreamBuilder, SerializedComponentBatch};
 use std::path::Path;
 

@@ -24,7 +24,8 @@
 //! Modules: [`blueprint`] (the viewer layout, written as blueprint archetypes
 //! with numbered ids: hidden legends, framed 2D views), `stream` (opening, closing and
 //! column writers), [`geometry`] (ellipses), `run` and `summary` (what each
-//! recording holds), `sink` (the recording sink the driver calls).
+//! recording holds), `sink` (the recording sink the driver calls), `rerun`
+//! (the SDK's names as the `rerun` crate spells them).
 //!
 //! Not here: running anything, tables. The recording of a file stream is
 //! finished (footer written) when its last handle is dropped; [`write_run`] and
@@ -32,6 +33,7 @@
 
 pub mod blueprint;
 pub mod geometry;
+mod rerun;
 mod run;
 mod sink;
 mod stream;

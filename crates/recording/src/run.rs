@@ -1,5 +1,6 @@
 //! The recording of one (scenario, seed) with all its estimators.
 
+use crate::rerun;
 use crate::stream::{Writer, close, open, steps_of};
 use crate::{
     RecordingError, application_id, ellipse, fail, light, recording_id, rgba, run_blueprint,

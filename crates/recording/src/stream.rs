@@ -1,6 +1,7 @@
 //! Opening and closing recording streams, and the column writers they use.
 
 use crate::blueprint::{self, Node};
+use crate::rerun;
 use crate::{RecordingError, fail};
 use rerun::{RecordingStream, RecordingStreamBuilder, TimeColumn};
 use std::path::Path;

@@ -1,6 +1,7 @@
 //! `summary.rrd`: the across-run views of an experiment.
 
 use crate::blueprint::Node;
+use crate::rerun;
 use crate::stream::{Writer, close, open, steps_of};
 use crate::{RecordingError, application_id, fail, rgba};
 use estlab_metrics::chi2;

@@ -1,4 +1,4 @@
-//! A second, independent aggregation: polars group-bys over the per-run and
+//! A second, independent aggregation: polars (eager) group-bys over the per-run and
 //! per-step frames must give what the tables' fixed-order Rust sums give, to
 //! ≤ 1e-12 relative. (The tables keep the Rust sums because their order, and so
 //! every bit of the result, does not depend on the thread count or on how polars
@@ -39,6 +39,25 @@ fn floats(df: &DataFrame, name: &str) -> Vec<f64> {
         .collect()
 }
 
+/// The mean of each of `values` per group of `keys`, groups in the order of
+/// their first row, named as the value columns. Polars' eager group-by
+/// (`GroupBy::mean`, deprecated in favour of its lazy engine, which estlab
+/// does not build) is a grouped mean all the same, and independent of the
+/// tables' sums.
+fn group_means(df: DataFrame, keys: &[&str], values: &[String]) -> DataFrame {
+    #[allow(deprecated)]
+    let mut by = df
+        .group_by_stable(keys.iter().copied())
+        .unwrap()
+        .select(values.iter().map(String::as_str))
+        .mean()
+        .unwrap();
+    for v in values {
+        by.rename(&format!("{v}_mean"), v.as_str().into()).unwrap();
+    }
+    by
+}
+
 fn strings(df: &DataFrame, name: &str) -> Vec<String> {
     df.column(name)
         .unwrap()
@@ -64,21 +83,31 @@ fn summary_means_equal_a_polars_group_by(name: &str, runs: u64) {
         .into_iter()
         .map(|m| m.name)
         .collect();
-    // Non-finite per-run values are left out of a mean, as `mean_ci` does.
-    let aggs: Vec<Expr> = names
-        .iter()
-        .map(|m| {
-            let v = col(m.as_str()).cast(DataType::Float64);
-            v.clone().filter(v.is_not_nan()).mean().alias(m.as_str())
-        })
-        .collect();
-    let by = metrics
-        .lazy()
-        .filter(col("status").eq(lit("completed")))
-        .group_by_stable([col("scenario"), col("estimator")])
-        .agg(aggs)
-        .collect()
-        .unwrap();
+    // Non-finite per-run values are left out of a mean, as `mean_ci` does:
+    // they become nulls, which polars' mean skips.
+    let completed = metrics
+        .column("status")
+        .unwrap()
+        .str()
+        .unwrap()
+        .equal("completed");
+    let completed = metrics.filter(&completed).unwrap();
+    let mut cols = vec![
+        completed.column("scenario").unwrap().clone(),
+        completed.column("estimator").unwrap().clone(),
+    ];
+    for m in &names {
+        let v: Float64Chunked = floats(&completed, m)
+            .into_iter()
+            .map(|v| Some(v).filter(|v| !v.is_nan()))
+            .collect();
+        cols.push(v.with_name(m.as_str().into()).into_column());
+    }
+    let by = group_means(
+        DataFrame::new_infer_height(cols).unwrap(),
+        &["scenario", "estimator"],
+        &names,
+    );
     let (bs, be) = (strings(&by, "scenario"), strings(&by, "estimator"));
     let (ss, se) = (strings(&sum, "scenario"), strings(&sum, "estimator"));
     let mut compared = 0;
@@ -120,27 +149,41 @@ fn per_step_anees_and_rmse_equal_a_polars_group_by_over_runs_parquet() {
     let mut frames = Vec::new();
     for run in 0..exp.runs {
         let out = simulate_run(&exp, run);
-        frames.push(runs::frame(&exp, &out).unwrap().lazy());
+        frames.push(runs::frame(&exp, &out).unwrap());
         c.add(&exp, &out);
     }
-    let rows = concat(frames, UnionArgs::default()).unwrap();
-    let by = rows
-        .with_columns([
-            (col("theta_hat") - col("theta_true"))
-                .pow(2)
-                .alias("se_theta"),
-            (col("omega_hat") - col("omega_true"))
-                .pow(2)
-                .alias("se_omega"),
-        ])
-        .group_by_stable([col("scenario"), col("estimator"), col("step")])
-        .agg([
-            col("nees").mean().alias("anees"),
-            col("se_theta").mean().sqrt().alias("rmse_theta"),
-            col("se_omega").mean().sqrt().alias("rmse_omega"),
-        ])
-        .collect()
+    let mut rows = frames.remove(0);
+    for f in &frames {
+        rows.vstack_mut(f).unwrap();
+    }
+    let squared_error = |hat: &str, truth: &str| {
+        let e = (rows.column(hat).unwrap().as_materialized_series()
+            - rows.column(truth).unwrap().as_materialized_series())
         .unwrap();
+        (&e * &e).unwrap()
+    };
+    let (se_theta, se_omega) = (
+        squared_error("theta_hat", "theta_true"),
+        squared_error("omega_hat", "omega_true"),
+    );
+    rows.with_column(se_theta.with_name("se_theta".into()).into_column())
+        .unwrap();
+    rows.with_column(se_omega.with_name("se_omega".into()).into_column())
+        .unwrap();
+    let mut by = group_means(
+        rows,
+        &["scenario", "estimator", "step"],
+        &["nees", "se_theta", "se_omega"].map(String::from),
+    );
+    by.rename("nees", "anees".into()).unwrap();
+    for (se, rmse) in [("se_theta", "rmse_theta"), ("se_omega", "rmse_omega")] {
+        let v: Float64Chunked = floats(&by, se)
+            .into_iter()
+            .map(|v| Some(v.sqrt()))
+            .collect();
+        by.with_column(v.with_name(rmse.into()).into_column())
+            .unwrap();
+    }
     let cons = summary::consistency_frame(&exp, &c).unwrap();
     assert_eq!(by.height(), cons.height());
     for name in ["anees", "rmse_theta", "rmse_omega"] {
