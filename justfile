@@ -37,6 +37,10 @@ build-timings:
 bench-report:
     python3 benches/report.py
 
+# Measure what recording costs (kick --record all against none) into reports/bench/README.md
+bench-recording:
+    python3 benches/report.py --recording
+
 # Open the recordings of an experiment in the Rerun viewer
 view NAME:
     #!/usr/bin/env bash

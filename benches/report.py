@@ -3,6 +3,7 @@
 measured experiment runs. Run after `cargo bench` (or `just bench`):
 
     python3 benches/report.py            # or: just bench-report
+    python3 benches/report.py --recording   # only what recording costs (no criterion needed)
 
 Reads $CARGO_TARGET_DIR/criterion (default ./target/criterion); runs the release
 binary for the wall-time breakdown and the peak-memory comparison.
@@ -15,9 +16,11 @@ import os
 import platform
 import re
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -52,6 +55,40 @@ def fit_exponent(points):
     return sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sum((x - mx) ** 2 for x in xs)
 
 
+def commit():
+    r = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT)
+    return r.stdout.strip() or "an unknown commit"
+
+
+def recording_cost(repeats=5):
+    """`kick --record all` against `kick --record none` (100 runs each, the
+    default threads), interleaved in the same session so that both see the
+    same machine, and the size of each run's recording."""
+    times = {"none": [], "all": []}
+    sizes = []
+    for _ in range(repeats):
+        for policy in ("none", "all"):
+            with tempfile.TemporaryDirectory() as tmp:
+                t = time.perf_counter()
+                subprocess.run([str(BINARY), "experiment", "kick", "--record", policy, "--quiet", "--out", tmp],
+                               capture_output=True, check=True, cwd=ROOT)
+                times[policy].append(time.perf_counter() - t)
+                if policy == "all":
+                    files = list(Path(tmp, "reports", "kick", "recordings").glob("*.rrd"))
+                    sizes.append(sum(f.stat().st_size for f in files) / len(files))
+    med = {k: statistics.median(v) for k, v in times.items()}
+    ratio = med["all"] / med["none"]
+    size = statistics.median(sizes) / 1e6
+    verdict = lambda ok: "within" if ok else "**over**"
+    return ["## What recording costs (`kick --record all` against `--record none`)", "",
+            f"{repeats} runs of each, interleaved; median wall time (s), whole experiment (100 runs, tables, plots), "
+            f"measured on {commit()} (`just bench-recording` rewrites only this section):", "",
+            "| `--record` | median | all runs |", "|---|---:|---|",
+            *(f"| `{k}` | {med[k]:.3f} | {', '.join(f'{v:.3f}' for v in times[k])} |" for k in ("none", "all")), "",
+            f"Recording everything costs **{ratio:.2f}×** the wall time of recording nothing ({verdict(ratio <= 1.5)} the 1.5× target); "
+            f"each run's recording is **{size:.3f} MB** ({verdict(size <= 0.4)} the 0.4 MB target).", ""]
+
+
 def peak_rss_mb(args):
     code = "import resource,subprocess,sys; r=subprocess.run(sys.argv[1:], capture_output=True, text=True); " \
            "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss); sys.stderr.write(r.stdout[-2000:]); sys.exit(r.returncode)"
@@ -59,7 +96,28 @@ def peak_rss_mb(args):
     return int(r.stdout.strip()) / 1024, r.stderr
 
 
+def recording_only():
+    """`--recording`: measure only what recording costs and put that section
+    into the existing report (replacing an earlier one), without criterion."""
+    out = ROOT / "reports" / "bench" / "README.md"
+    text = out.read_text() if out.exists() else "# Benchmarks\n"
+    section = "\n".join(recording_cost())
+    head = "## What recording costs"
+    if head in text:
+        before, rest = text.split(head, 1)
+        after = rest.split("\n## ", 1)
+        text = before + section + ("\n## " + after[1] if len(after) > 1 else "\n")
+    else:
+        text = text.rstrip("\n") + "\n\n" + section + "\n"
+    out.write_text(text)
+    print(f"wrote the recording section of {out}")
+
+
 def main():
+    if "--recording" in sys.argv[1:]:
+        if not BINARY.exists():
+            sys.exit(f"no release binary at {BINARY}: run `cargo build --release` first")
+        return recording_only()
     e = estimates()
     if not e:
         sys.exit(f"no criterion estimates under {CRITERION}: run `cargo bench` first")
@@ -180,6 +238,7 @@ def main():
         lines.append("")
 
     if BINARY.exists():
+        lines += recording_cost()
         with tempfile.TemporaryDirectory() as tmp:
             r = subprocess.run([str(BINARY), "experiment", "kick", "--out", tmp], capture_output=True, text=True, cwd=ROOT)
             timing = [l for l in r.stdout.splitlines() if " rows in " in l]

@@ -17,7 +17,7 @@
 //! | `nis/<est>` | NIS on update steps (points) |
 //! | `plant/<est>`, `plant/truth`, `plant/ground` | the plant drawn in 2D from its sketch (upright is up) |
 //! | `plant/key` (`key` in the summary) | the estimators' colour key: one labelled dot each (static) |
-//! | `phase/<est>`, `phase/<est>/ellipse`, `phase/truth/<est>` | (upright state, focus state), e.g. (θ, ω), with its 2σ ellipse, each axis in the units the phase view's title gives |
+//! | `phase/<est>`, `phase/<est>/ellipse`, `phase/truth/<est>` | (upright state, focus state), e.g. (θ, ω), each axis in the units the phase view's title gives; the 2σ ellipse is one static circle and a transform per step ([`geometry`]) |
 //! | `events` | a text entry when a run diverges |
 //! | `about/run`, `about/experiment`, `about/config` | this run's verdict, the experiment file, the resolved config (static markdown) |
 //!
@@ -26,6 +26,9 @@
 //! column writers), [`geometry`] (ellipses), `run` and `summary` (what each
 //! recording holds), `sink` (the recording sink the driver calls), `rerun`
 //! (the SDK's names as the `rerun` crate spells them).
+//!
+//! The files are written without the optional RRD footer (`stream.rs`), so
+//! check them with `rerun rrd verify --check-footers false`.
 //!
 //! Not here: running anything, tables. The recording of a file stream is
 //! finished (footer written) when its last handle is dropped; [`write_run`] and
@@ -40,7 +43,7 @@ mod stream;
 mod summary;
 
 pub use blueprint::run_blueprint;
-pub use geometry::{ELLIPSE_VERTICES, ellipse};
+pub use geometry::{ELLIPSE_VERTICES, ellipse_transform, two_sigma_circle};
 pub use run::write_run;
 pub use sink::RecordingSink;
 pub use stream::spawn_viewer;

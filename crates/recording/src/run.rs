@@ -1,9 +1,11 @@
 //! The recording of one (scenario, seed) with all its estimators.
 
+use crate::geometry::two_sigma_circle;
 use crate::rerun;
 use crate::stream::{Writer, close, open, steps_of};
 use crate::{
-    RecordingError, application_id, ellipse, fail, light, recording_id, rgba, run_blueprint,
+    RecordingError, application_id, ellipse_transform, fail, light, recording_id, rgba,
+    run_blueprint,
 };
 use estlab_metrics::chi2;
 use estlab_metrics::stats::{mean, rmse};
@@ -299,6 +301,13 @@ impl RunLog<'_> {
                 col.iter().flatten().copied().collect(),
             )?;
         }
+        // Constant lines (input limits, χ² bounds) need only their two ends:
+        // the viewer draws the same line through the run.
+        let ends: Vec<i64> = if n0 > 1 {
+            vec![0, n0 as i64 - 1]
+        } else {
+            steps.clone()
+        };
         let limits = self.exp.plant.limits();
         for &ui in &self.shown_inputs {
             let (input, lim) = (&layout.inputs[ui], limits[ui]);
@@ -311,10 +320,10 @@ impl RunLog<'_> {
             )?;
             w.scalars(
                 &path,
-                &steps,
+                &ends,
                 dt,
                 2,
-                steps.iter().flat_map(|_| [lim, -lim]).collect(),
+                ends.iter().flat_map(|_| [lim, -lim]).collect(),
             )?;
         }
         // A replay's held-out references (the logged velocity, …).
@@ -341,7 +350,7 @@ impl RunLog<'_> {
                 vec![rgba([120, 120, 120], 255)],
                 vec![1.0],
             )?;
-            w.scalars("nis/bound", &steps, dt, 1, vec![bound; n0])?;
+            w.scalars("nis/bound", &ends, dt, 1, vec![bound; ends.len()])?;
         }
         let bound = chi2::single_run_upper(layout.n()).unwrap_or(f64::NAN);
         w.lines_style(
@@ -350,7 +359,7 @@ impl RunLog<'_> {
             vec![rgba([120, 120, 120], 255)],
             vec![1.0],
         )?;
-        w.scalars("nees/bound", &steps, dt, 1, vec![bound; n0])
+        w.scalars("nees/bound", &ends, dt, 1, vec![bound; ends.len()])
     }
 
     /// The plant's sketch at the rows of a trace's state columns, mirrored:
@@ -556,12 +565,15 @@ impl RunLog<'_> {
                 .map_err(|e| fail(path, e))?,
             )
             .map_err(|e| fail(path, e))?;
+        // The 2σ ellipse: a static circle, mapped onto each step's ellipse by
+        // that step's transform (see `geometry`). Its line width is in UI
+        // points, which the transform does not scale.
         let ell = format!("phase/{label}/ellipse");
         w.style(
             &ell,
-            &rerun::LineStrips2D::update_fields()
+            &rerun::LineStrips2D::new([two_sigma_circle()])
                 .with_colors([light(c)])
-                .with_radii([0.004f32]),
+                .with_radii([rerun::Radius::new_ui_points(0.7)]),
         )?;
         let (puu, pff) = (
             &tr.cov[layout.variance_entry(up)],
@@ -570,21 +582,28 @@ impl RunLog<'_> {
         // A layout that does not keep P[up, fo] (`cov_block`) gets the
         // axis-aligned ellipse of the two variances.
         let puf = layout.cov_entry(up, fo).map(|k| &tr.cov[k]);
+        let (translations, matrices): (Vec<_>, Vec<_>) = rows
+            .iter()
+            .map(|&i| {
+                let (t, m) = ellipse_transform(
+                    xu[i] / a,
+                    xf[i] / b,
+                    puu[i] / (a * a),
+                    puf.map_or(0.0, |c| c[i]) / (a * b),
+                    pff[i] / (b * b),
+                );
+                (t, rerun::datatypes::Mat3x3(m))
+            })
+            .unzip();
         w.rec
             .send_columns(
                 ell,
                 times,
-                rerun::LineStrips2D::new(rows.iter().map(|&i| {
-                    ellipse(
-                        xu[i] / a,
-                        xf[i] / b,
-                        puu[i] / (a * a),
-                        puf.map_or(0.0, |c| c[i]) / (a * b),
-                        pff[i] / (b * b),
-                    )
-                }))
-                .columns_of_unit_batches()
-                .map_err(|e| fail(path, e))?,
+                rerun::Transform3D::update_fields()
+                    .with_many_translation(translations)
+                    .with_many_mat3x3(matrices)
+                    .columns_of_unit_batches()
+                    .map_err(|e| fail(path, e))?,
             )
             .map_err(|e| fail(path, e))?;
         let truth = format!("phase/truth/{label}");

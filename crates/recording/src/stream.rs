@@ -15,14 +15,22 @@ pub(crate) fn open(
 ) -> Result<RecordingStream, RecordingError> {
     let app_id = rerun::ApplicationId::try_new(app).map_err(|e| fail(path, e))?;
     let b = RecordingStreamBuilder::new(app_id).recording_id(id.to_string());
-    let rec = if live && viewer_listening() {
-        let file = rerun::sink::FileSink::new(path).map_err(|e| fail(path, e))?;
-        let sinks: Vec<Box<dyn rerun::sink::LogSink>> =
-            vec![Box::new(file), Box::new(rerun::sink::GrpcSink::default())];
-        b.set_sinks(sinks).map_err(|e| fail(path, e))?
-    } else {
-        b.save(path).map_err(|e| fail(path, e))?
-    };
+    // No RRD footer: it indexes a file's chunks for random access into large
+    // recordings, and for a run's ~130 chunks it cost a sixth of the file
+    // (about 150 kB) and of the time spent writing it. The viewer and
+    // `rerun rrd verify` read a file without one from front to back.
+    let file = rerun::sink::FileSink::with_options(
+        path,
+        rerun::sink::FileSinkOptions {
+            write_footer: false,
+        },
+    )
+    .map_err(|e| fail(path, e))?;
+    let mut sinks: Vec<Box<dyn rerun::sink::LogSink>> = vec![Box::new(file)];
+    if live && viewer_listening() {
+        sinks.push(Box::new(rerun::sink::GrpcSink::default()));
+    }
+    let rec = b.set_sinks(sinks).map_err(|e| fail(path, e))?;
     rec.set_log_time_enabled(false);
     rec.set_log_tick_enabled(false);
     if let Some(root) = layout {
