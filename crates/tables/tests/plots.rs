@@ -137,6 +137,35 @@ fn across_scenarios_the_paired_ratio_plot_and_the_verdict_say_where_a_filter_dif
     );
     // naive-diff is not model-based: not in the comparison.
     assert!(!v.lines().any(|l| l.starts_with("- `naive-diff`:")), "{v}");
+    // Where each pays off: nowhere for these two, ...
+    assert!(
+        v.contains("within noise in 2. It pays off nowhere: its RMSE ω is never below `ekf-analytic`'s beyond noise."),
+        "{v}"
+    );
+    assert!(
+        tight.ends_with(
+            "It pays off nowhere: its RMSE ω is never below `ekf-analytic`'s beyond noise."
+        ),
+        "{tight}"
+    );
+    // ... while against the overconfident filter as the baseline the nominal
+    // EKF pays off in both cells, the first one named with its CI.
+    let against_tight = config::parse(
+        "two",
+        &text.replace("runs: 30\n", "runs: 30\nbaseline: ekf-tight\n"),
+        &Registry::builtin(),
+    )
+    .unwrap_or_else(|p| panic!("{p:?}"));
+    let t2 = summary::tables(&against_tight, &c);
+    let v2 = summary::verdict(&against_tight, &c, &t2);
+    let nominal = v2
+        .lines()
+        .find(|l| l.starts_with("- `ekf-analytic`"))
+        .unwrap();
+    assert!(
+        nominal.contains("It pays off (RMSE ω at least 1 % below `ekf-tight`'s, the whole 95 % CI) in 2 of 2: small, big; first in small, -"),
+        "{nominal}"
+    );
 
     let dir = std::env::temp_dir().join(format!("estlab-paired-plot-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

@@ -320,6 +320,57 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
     out
 }
 
+/// How much lower than the baseline's an estimator's RMSE must be, the whole
+/// 95 % CI of the paired difference included, to "pay off": a gain users
+/// would notice, not only one the runs can resolve.
+pub const PAYS_OFF: f64 = 0.01;
+
+/// The sentence that answers "where does this estimator start to pay off
+/// over the baseline?": the cells (in the experiment's order, the sweep's
+/// first field slowest) where its paired RMSE is at least [`PAYS_OFF`] lower
+/// with the whole CI, the first of them; or, when there is none, its largest
+/// gain beyond noise.
+fn pays_off(rows: &[&crate::summary::PairedRow], n: usize, baseline: &str, symbol: &str) -> String {
+    let pct = |v: f64| format!("{:+.2} %", 100.0 * v);
+    let ci = |p: &crate::summary::PairedRow| {
+        format!(
+            "{} [{}, {}]",
+            pct(p.relative()),
+            pct(p.diff.lo() / p.baseline_mean),
+            pct(p.diff.hi() / p.baseline_mean)
+        )
+    };
+    let threshold = format!("{:.0} %", 100.0 * PAYS_OFF);
+    let paying: Vec<_> = rows
+        .iter()
+        .filter(|p| p.diff.hi() / p.baseline_mean <= -PAYS_OFF)
+        .collect();
+    if let Some(first) = paying.first() {
+        let cells: Vec<&str> = paying.iter().map(|p| p.scenario.as_str()).collect();
+        return format!(
+            "It pays off (RMSE {symbol} at least {threshold} below `{baseline}`'s, the whole 95 % CI) in {} of {n}: {}; first in {}, {}.",
+            paying.len(),
+            cells.join(", "),
+            first.scenario,
+            ci(first)
+        );
+    }
+    let best = rows
+        .iter()
+        .filter(|p| p.significant() && p.diff.mean < 0.0)
+        .min_by(|a, b| a.relative().total_cmp(&b.relative()));
+    match best {
+        Some(p) => format!(
+            "It pays off nowhere (never {threshold} below `{baseline}`'s RMSE {symbol} with the whole 95 % CI): its largest gain is {} in {}.",
+            ci(p),
+            p.scenario
+        ),
+        None => format!(
+            "It pays off nowhere: its RMSE {symbol} is never below `{baseline}`'s beyond noise."
+        ),
+    }
+}
+
 /// For an experiment with several scenarios: where each model-based estimator
 /// beats the baseline on the focus state's RMSE (paired, beyond noise), and
 /// where it loses to it.
@@ -361,7 +412,7 @@ fn across_scenarios(exp: &Experiment, t: &Tables) -> String {
                 .unwrap_or_default()
         };
         lines.push(format!(
-            "- `{}`: lower beyond noise in {} of {n}{}, higher in {}{}, within noise in {}{}.",
+            "- `{}`: lower beyond noise in {} of {n}{}, higher in {}{}, within noise in {}{}. {}",
             es.label,
             better.len(),
             extreme(&better, |a, b| a < b),
@@ -372,7 +423,8 @@ fn across_scenarios(exp: &Experiment, t: &Tables) -> String {
                 format!("; no paired runs in {}", n - rows.len())
             } else {
                 String::new()
-            }
+            },
+            pays_off(&rows, n, baseline, fs.symbol)
         ));
     }
     if lines.is_empty() {
