@@ -5,6 +5,24 @@
 
 use estlab_sim::{Experiment, Registry, config, simulate_run};
 
+/// `criterion_main!` with the plots' font registered first: estlab-tables
+/// builds plotters with `ab_glyph` text, which knows only the fonts it is
+/// given, and criterion draws its report's plots with the same plotters (they
+/// failed with `FontUnavailable` without this).
+macro_rules! criterion_main_with_font {
+    ( $( $group:path ),+ $(,)? ) => {
+        fn main() {
+            if let Err(e) = estlab_tables::plots::register_font() {
+                eprintln!("criterion's plots will have no font: {e}");
+            }
+            $( $group(); )+
+            criterion::Criterion::default()
+                .configure_from_args()
+                .final_summary();
+        }
+    };
+}
+
 /// The package root as cargo gives it when it runs the test (not as it was at
 /// compile time: a shared target directory may hold a build from another clone).
 fn manifest_dir() -> std::path::PathBuf {

@@ -9,9 +9,10 @@
 //! particles × steps per second, the inverse of the cost per particle per step
 //! (progressive correction included for the PF).
 
+#[macro_use]
 mod common;
 
-use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{Criterion, Throughput, criterion_group};
 use estlab_estimators::Estimator;
 use estlab_sim::plants::PlantSpec;
 use estlab_sim::{Experiment, Registry, config};
@@ -105,4 +106,4 @@ fn benchmarks(c: &mut Criterion) {
 }
 
 criterion_group!(benches, benchmarks);
-criterion_main!(benches);
+criterion_main_with_font!(benches);

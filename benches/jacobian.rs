@@ -1,7 +1,10 @@
 //! The transition Jacobian alone: analytical against central and forward
 //! differences (2N and N extra evaluations of f).
 
-use criterion::{Criterion, criterion_group, criterion_main};
+#[macro_use]
+mod common;
+
+use criterion::{Criterion, criterion_group};
 use estlab_estimators::{FdScheme, fd_jacobian};
 use estlab_model::{Model, Pendulum, PendulumParams};
 use nalgebra::{Vector1, Vector2};
@@ -49,4 +52,4 @@ fn jacobians(c: &mut Criterion) {
 }
 
 criterion_group!(benches, jacobians);
-criterion_main!(benches);
+criterion_main_with_font!(benches);

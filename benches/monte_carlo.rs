@@ -2,9 +2,10 @@
 //! run, recording off), on one worker thread and on all cores: the parallel
 //! efficiency of the runner.
 
+#[macro_use]
 mod common;
 
-use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{Criterion, Throughput, criterion_group};
 use estlab_sim::drive;
 use std::hint::black_box;
 use std::sync::atomic::AtomicBool;
@@ -42,4 +43,4 @@ fn monte_carlo(c: &mut Criterion) {
 }
 
 criterion_group!(benches, monte_carlo);
-criterion_main!(benches);
+criterion_main_with_font!(benches);

@@ -1,9 +1,10 @@
 //! Timesteps written to an `.rrd` per second: one run recording of the kick
 //! scenario (four estimators × 500 steps), so logging never dominates.
 
+#[macro_use]
 mod common;
 
-use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{Criterion, Throughput, criterion_group};
 use estlab_sim::simulate_run;
 
 fn recording(c: &mut Criterion) {
@@ -26,4 +27,4 @@ fn recording(c: &mut Criterion) {
 }
 
 criterion_group!(benches, recording);
-criterion_main!(benches);
+criterion_main_with_font!(benches);

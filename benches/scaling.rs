@@ -6,7 +6,10 @@
 //! tested in `crates/estimators/tests/faer_backend.rs`. The fitted exponents are
 //! computed by `benches/report.py`.
 
-use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+#[macro_use]
+mod common;
+
+use criterion::{BenchmarkId, Criterion, criterion_group};
 use estlab_estimators::{Ekf, Estimator, FaerEkf, FaerUkf, JacobianSource, Ukf, UkfParams};
 use estlab_model::{PendulumChain, PendulumParams};
 use nalgebra::{SMatrix, SVector};
@@ -102,4 +105,4 @@ fn scaling(c: &mut Criterion) {
 }
 
 criterion_group!(benches, scaling);
-criterion_main!(benches);
+criterion_main_with_font!(benches);

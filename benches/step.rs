@@ -8,12 +8,11 @@
 //! calls to an angle of several radians and a covariance of 10⁶, where the trig
 //! functions and the numbers are nothing like a running filter's.
 
+#[macro_use]
 mod common;
 
 use criterion::measurement::WallTime;
-use criterion::{
-    BatchSize, BenchmarkGroup, Criterion, Throughput, criterion_group, criterion_main,
-};
+use criterion::{BatchSize, BenchmarkGroup, Criterion, Throughput, criterion_group};
 use estlab_estimators::{Ekf, Estimator, FdScheme, JacobianSource, NaiveDiff, Ukf, UkfParams};
 use estlab_model::white_accel_q;
 use estlab_sim::plants::pendulum::PendulumModel;
@@ -478,4 +477,4 @@ fn step_benchmarks(c: &mut Criterion) {
 }
 
 criterion_group!(benches, step_benchmarks);
-criterion_main!(benches);
+criterion_main_with_font!(benches);

@@ -31,7 +31,7 @@
 //! check them with `rerun rrd verify --check-footers false`.
 //!
 //! Not here: running anything, tables. The recording of a file stream is
-//! finished (footer written) when its last handle is dropped; [`write_run`] and
+//! finished (end-of-stream marker written) when its last handle is dropped; [`write_run`] and
 //! [`write_summary`] drop theirs before returning, on every path.
 
 pub mod blueprint;

@@ -17,8 +17,9 @@ pub(crate) fn open(
     let b = RecordingStreamBuilder::new(app_id).recording_id(id.to_string());
     // No RRD footer: it indexes a file's chunks for random access into large
     // recordings, and for a run's ~130 chunks it cost a sixth of the file
-    // (about 150 kB) and of the time spent writing it. The viewer and
-    // `rerun rrd verify` read a file without one from front to back.
+    // (about 150 kB) and of the time spent writing it. The viewer reads a
+    // file without one from front to back, and `rerun rrd verify
+    // --check-footers false` checks it.
     let file = rerun::sink::FileSink::with_options(
         path,
         rerun::sink::FileSinkOptions {

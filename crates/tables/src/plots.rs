@@ -41,6 +41,15 @@ pub fn tick(v: f64) -> String {
 /// font for both, so both have the same layout.
 const FONT: &[u8] = include_bytes!("../fonts/DejaVuSans.ttf");
 
+/// Registers the plots' font with plotters (once). estlab's plots call it;
+/// so must anything else in the process that draws text with plotters, such
+/// as criterion's benchmark plots: with the `ab_glyph` text backend plotters
+/// knows no font it was not given, and criterion's plots would fail with
+/// `FontUnavailable`.
+pub fn register_font() -> Result<(), TableError> {
+    fonts()
+}
+
 fn fonts() -> Result<(), TableError> {
     static REGISTERED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     let ok = *REGISTERED.get_or_init(|| {

@@ -326,8 +326,8 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
 pub const PAYS_OFF: f64 = 0.01;
 
 /// The sentence that answers "where does this estimator start to pay off
-/// over the baseline?": the cells (in the experiment's order, the sweep's
-/// first field slowest) where its paired RMSE is at least [`PAYS_OFF`] lower
+/// over the baseline?": the cells (in the experiment's scenario order, which
+/// for a sweep is the order it expands in) where its paired RMSE is at least [`PAYS_OFF`] lower
 /// with the whole CI, the first of them; or, when there is none, its largest
 /// gain beyond noise.
 fn pays_off(rows: &[&crate::summary::PairedRow], n: usize, baseline: &str, symbol: &str) -> String {
