@@ -17,7 +17,8 @@ pub(crate) fn open(
     let b = RecordingStreamBuilder::new(app_id).recording_id(id.to_string());
     // No RRD footer: it indexes a file's chunks for random access into large
     // recordings, and for a run's ~130 chunks it cost a sixth of the file
-    // (about 150 kB) and of the time spent writing it. The viewer reads a
+    // (about 150 kB) and a third of the CPU time spent writing it (4.7 s
+    // against 3.2 s for the kick's 100 recordings). The viewer reads a
     // file without one from front to back, and `rerun rrd verify
     // --check-footers false` checks it.
     let file = rerun::sink::FileSink::with_options(
