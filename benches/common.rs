@@ -25,7 +25,7 @@ macro_rules! criterion_main_with_font {
 
 /// The package root as cargo gives it when it runs the test (not as it was at
 /// compile time: a shared target directory may hold a build from another clone).
-fn manifest_dir() -> std::path::PathBuf {
+pub fn manifest_dir() -> std::path::PathBuf {
     std::env::var_os("CARGO_MANIFEST_DIR")
         .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
 }

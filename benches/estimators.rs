@@ -21,7 +21,7 @@ use std::hint::black_box;
 
 /// kick.yaml with `estimators` replaced.
 fn kick_with(estimators: &str) -> Experiment {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/kick.yaml");
+    let path = common::manifest_dir().join("experiments/kick.yaml");
     let text = std::fs::read_to_string(path)
         .expect("experiments/kick.yaml")
         .replace("runs: 100", &format!("runs: 1\nestimators: {estimators}"));

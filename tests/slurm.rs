@@ -9,9 +9,17 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
+/// This package's directory, from cargo at run time: a test binary reused from
+/// a clone elsewhere (one target directory shared by clones, as `.ci/run` does)
+/// has the other clone's `env!("CARGO_MANIFEST_DIR")` compiled in.
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
+}
+
 fn estlab(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_estlab"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .current_dir(manifest_dir())
         .args(args)
         .output()
         .expect("the estlab binary runs")

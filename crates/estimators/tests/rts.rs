@@ -13,6 +13,14 @@ use estlab_estimators::{
 use estlab_model::LinearModel;
 use nalgebra::{Matrix1, Matrix2, RowVector2, Vector1, Vector2};
 
+/// This package's directory, from cargo at run time: a test binary reused from
+/// a clone elsewhere (one target directory shared by clones, as `.ci/run` does)
+/// has the other clone's `env!("CARGO_MANIFEST_DIR")` compiled in.
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
+}
+
 struct Row {
     z: f64,
     filtered: [f64; 5],
@@ -20,7 +28,7 @@ struct Row {
 }
 
 fn fixture() -> Vec<Row> {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/fixtures/rts.csv");
+    let path = manifest_dir().join("../../data/fixtures/rts.csv");
     let text = std::fs::read_to_string(&path).unwrap();
     text.lines()
         .filter(|l| !l.starts_with('#'))

@@ -5,11 +5,16 @@
 
 use estlab_metrics::whiteness::{ljung_box, normalised_autocorrelation, sample_autocorrelation};
 
+/// This package's directory, from cargo at run time: a test binary reused from
+/// a clone elsewhere (one target directory shared by clones, as `.ci/run` does)
+/// has the other clone's `env!("CARGO_MANIFEST_DIR")` compiled in.
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
+}
+
 fn fixture() -> (Vec<f64>, Vec<(String, usize, f64)>) {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../data/fixtures/ljung_box.csv"
-    );
+    let path = manifest_dir().join("../../data/fixtures/ljung_box.csv");
     let text = std::fs::read_to_string(path).expect("the fixture is committed");
     let mut e = Vec::new();
     let mut rows = Vec::new();

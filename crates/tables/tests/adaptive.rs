@@ -18,9 +18,16 @@
 use estlab_metrics::chi2::chi2_quantile;
 use estlab_sim::{Experiment, Registry, RunOutput, config, simulate_run};
 
+/// This package's directory, from cargo at run time: a test binary reused from
+/// a clone elsewhere (one target directory shared by clones, as `.ci/run` does)
+/// has the other clone's `env!("CARGO_MANIFEST_DIR")` compiled in.
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
+}
+
 fn experiment(name: &str, edit: impl Fn(String) -> String) -> Experiment {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join(format!("../../experiments/{name}.yaml"));
+    let path = manifest_dir().join(format!("../../experiments/{name}.yaml"));
     let text = edit(std::fs::read_to_string(path).unwrap());
     config::parse(name, &text, &Registry::builtin()).unwrap_or_else(|p| panic!("{p:?}"))
 }

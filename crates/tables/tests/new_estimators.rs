@@ -9,8 +9,16 @@ use estlab_sim::{Registry, config, simulate_run};
 use estlab_tables::collect::Collector;
 use estlab_tables::summary::{self, SummaryRow};
 
+/// This package's directory, from cargo at run time: a test binary reused from
+/// a clone elsewhere (one target directory shared by clones, as `.ci/run` does)
+/// has the other clone's `env!("CARGO_MANIFEST_DIR")` compiled in.
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
+}
+
 fn kick(estimators: &str, runs: u64) -> Vec<SummaryRow> {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/kick.yaml");
+    let path = manifest_dir().join("../../experiments/kick.yaml");
     let text = std::fs::read_to_string(path).unwrap().replace(
         "runs: 100",
         &format!("runs: {runs}\nestimators: {estimators}"),
@@ -99,7 +107,7 @@ fn adaptive_filters_track_the_ekf_on_the_kick() {
 
 #[test]
 fn the_smoothers_see_the_ekfs_and_ukfs_runs_and_beat_them_offline() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/kick.yaml");
+    let path = manifest_dir().join("../../experiments/kick.yaml");
     let text = std::fs::read_to_string(path).unwrap().replace(
         "runs: 100",
         "runs: 10\nestimators: [ekf-analytic, rts-ekf, ukf, rts-ukf]",
@@ -136,7 +144,7 @@ fn the_smoothers_see_the_ekfs_and_ukfs_runs_and_beat_them_offline() {
 
 #[test]
 fn sampling_filters_give_the_same_runs_on_one_and_two_threads() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/kick.yaml");
+    let path = manifest_dir().join("../../experiments/kick.yaml");
     let text = std::fs::read_to_string(path).unwrap().replace(
         "runs: 100",
         "runs: 6\nestimators: [{ name: enkf, members: 50 }, { name: pf, particles: 200 }, { name: pf, particles: 200, label: pf-2 }]",

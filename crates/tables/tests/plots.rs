@@ -9,6 +9,14 @@ use estlab_sim::{Registry, config, simulate_run};
 use estlab_tables::collect::Collector;
 use estlab_tables::{plots, summary};
 
+/// This package's directory, from cargo at run time: a test binary reused from
+/// a clone elsewhere (one target directory shared by clones, as `.ci/run` does)
+/// has the other clone's `env!("CARGO_MANIFEST_DIR")` compiled in.
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
+}
+
 fn texts(svg: &str) -> Vec<(f64, String)> {
     let mut v = Vec::new();
     let mut rest = svg;
@@ -49,7 +57,7 @@ fn rects(svg: &str) -> Vec<(f64, f64)> {
 
 #[test]
 fn bars_are_labelled_under_their_bars_and_ticks_are_short() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/kick.yaml");
+    let path = manifest_dir().join("../../experiments/kick.yaml");
     let mut exp = config::load(&path, &Registry::builtin()).unwrap();
     exp.runs = 6;
     let mut c = Collector::new(&exp);
@@ -223,7 +231,7 @@ fn pngs_beside_the_svgs_legends_beside_the_data_log_ticks_below_one() {
     // (Each failed before: no PNG was written, the legend sat in the plot's
     // upper right corner over the lines, and the velocity error's log axis,
     // 0.15–3 rad/s, was labelled only at 1, 2 and 3.)
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/kick.yaml");
+    let path = manifest_dir().join("../../experiments/kick.yaml");
     let mut exp = config::load(&path, &Registry::builtin()).unwrap();
     exp.runs = 6;
     let mut c = Collector::new(&exp);

@@ -8,9 +8,16 @@
 use estlab_sim::{Registry, config, simulate_run};
 use estlab_tables::replay::{self, ReplayCollector, RunStats};
 
+/// This package's directory, from cargo at run time: a test binary reused from
+/// a clone elsewhere (one target directory shared by clones, as `.ci/run` does)
+/// has the other clone's `env!("CARGO_MANIFEST_DIR")` compiled in.
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
+}
+
 fn experiment() -> config::Experiment {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../experiments/real-swingup.yaml");
+    let path = manifest_dir().join("../../experiments/real-swingup.yaml");
     let mut exp = config::load(&path, &Registry::builtin()).unwrap_or_else(|e| panic!("{e}"));
     exp.runs = 4;
     exp
@@ -87,8 +94,7 @@ fn a_parquet_log_replays_as_its_csv() {
     estlab_sim::log::set_parquet_reader(estlab_tables::logs::read_parquet_columns);
     let dir = std::env::temp_dir().join(format!("estlab-parquet-log-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let csv = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../data/fixtures/dfki/ddp_swingup.csv");
+    let csv = manifest_dir().join("../../data/fixtures/dfki/ddp_swingup.csv");
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut cols: Vec<Vec<f64>> = vec![Vec::new(); 4];
     for line in text.lines().skip(1) {

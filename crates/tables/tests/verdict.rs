@@ -8,8 +8,16 @@ use estlab_sim::{Registry, config, simulate_run};
 use estlab_tables::collect::Collector;
 use estlab_tables::summary;
 
+/// This package's directory, from cargo at run time: a test binary reused from
+/// a clone elsewhere (one target directory shared by clones, as `.ci/run` does)
+/// has the other clone's `env!("CARGO_MANIFEST_DIR")` compiled in.
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
+}
+
 fn verdict_of(yaml_edit: impl Fn(String) -> String) -> String {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/kick.yaml");
+    let path = manifest_dir().join("../../experiments/kick.yaml");
     let text = yaml_edit(std::fs::read_to_string(path).unwrap());
     let exp =
         config::parse("kick", &text, &Registry::builtin()).unwrap_or_else(|p| panic!("{p:?}"));

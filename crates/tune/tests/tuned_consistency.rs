@@ -7,8 +7,16 @@ use estlab_sim::{Experiment, Registry, config, simulate_run};
 use estlab_tables::collect::Collector;
 use estlab_tune::{Objective, Problem, by_consistency};
 
+/// This package's directory, from cargo at run time: a test binary reused from
+/// a clone elsewhere (one target directory shared by clones, as `.ci/run` does)
+/// has the other clone's `env!("CARGO_MANIFEST_DIR")` compiled in.
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
+}
+
 fn kick() -> Experiment {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/kick.yaml");
+    let path = manifest_dir().join("../../experiments/kick.yaml");
     let mut exp = config::load(&path, &Registry::builtin()).unwrap();
     exp.estimators.retain(|e| e.label == "ekf-analytic");
     exp
