@@ -1,7 +1,9 @@
 //! `enkf`: the stochastic ensemble Kalman filter with perturbed observations
 //! (Evensen 1994; Burgers, van Leeuwen & Evensen 1998).
 
-use crate::ensemble::{estimator_rng, normals, sample_moments, sqrt_psd};
+use crate::ensemble::{
+    RunningMoments, estimator_rng, fill_normals, normals, sample_moments, sqrt_psd,
+};
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
 use crate::{
     Estimator, EstimatorError, Innovation, Stage, check_start, check_state, kalman_gain,
@@ -51,6 +53,8 @@ pub struct Enkf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     r: SMatrix<f64, M, M>,
     r_sqrt: SMatrix<f64, M, M>,
     members: Vec<SVector<f64, N>>,
+    /// The predict's process-noise draws `εᵢ`, one per member.
+    noise: Vec<SVector<f64, N>>,
     predicted: Vec<SVector<f64, M>>,
     x: SVector<f64, N>,
     p: SMatrix<f64, N, N>,
@@ -97,6 +101,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Enkf<M
             r,
             r_sqrt,
             predicted: vec![SVector::zeros(); params.members],
+            noise: vec![SVector::zeros(); params.members],
             members,
             x,
             p: symmetrise(&p),
@@ -108,6 +113,17 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Enkf<M
 
     fn refresh(&mut self, stage: Stage) -> Result<(), EstimatorError> {
         let (x, p) = sample_moments(&self.members);
+        self.accept(stage, x, p)
+    }
+
+    /// The reported state and covariance become `x` and `p` (symmetrised),
+    /// if they are finite and `p` positive definite.
+    fn accept(
+        &mut self,
+        stage: Stage,
+        x: SVector<f64, N>,
+        p: SMatrix<f64, N, N>,
+    ) -> Result<(), EstimatorError> {
         let p = symmetrise(&p);
         check_state(stage, &x, &p)?;
         self.x = x;
@@ -124,11 +140,15 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     }
 
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
-        for x in self.members.iter_mut() {
-            *x = self.model.transition(x, u) + self.q_sqrt * normals::<N>(&mut self.rng);
+        fill_normals(&mut self.rng, &mut self.noise);
+        let mut moments = RunningMoments::new();
+        for (x, e) in self.members.iter_mut().zip(&self.noise) {
+            *x = self.model.transition(x, u) + self.q_sqrt * e;
+            moments.add(x, 1.0);
         }
         self.innovation = None;
-        self.refresh(Stage::Predict)
+        let (x, p) = moments.unbiased();
+        self.accept(Stage::Predict, x, p)
     }
 
     fn update_masked(

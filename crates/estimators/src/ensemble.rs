@@ -66,6 +66,19 @@ pub(crate) fn normals<const K: usize>(rng: &mut ChaCha8Rng) -> SVector<f64, K> {
     SVector::<f64, K>::from_fn(|_, _| StandardNormal.sample(rng))
 }
 
+/// Fills `out` with standard normals, vector by vector and component by
+/// component: the same draws, in the same order, as calling [`normals`] once per
+/// element. Drawing them in one tight loop, before the loop that uses them, lets
+/// the generator's work overlap instead of sitting between each member's
+/// transition and the next.
+pub(crate) fn fill_normals<const K: usize>(rng: &mut ChaCha8Rng, out: &mut [SVector<f64, K>]) {
+    for v in out.iter_mut() {
+        for c in v.iter_mut() {
+            *c = StandardNormal.sample(rng);
+        }
+    }
+}
+
 /// Sample mean and unbiased sample covariance (`1/(N−1)`) of `xs`.
 pub(crate) fn sample_moments<const N: usize>(
     xs: &[SVector<f64, N>],
@@ -78,6 +91,54 @@ pub(crate) fn sample_moments<const N: usize>(
         cov.ger(1.0, &d, &d, 1.0);
     }
     (mean, cov / (count - 1.0))
+}
+
+/// The moments of vectors summed in the pass that produces them, about a
+/// shift `c` (the first vector added): `Σwᵢdᵢ` and `Σwᵢdᵢdᵢᵀ` with
+/// `dᵢ = xᵢ − c`. With `c` inside the cloud the subtraction in
+/// [`Self::unbiased`] and [`Self::weighted`] loses no more than a bit or two
+/// (the textbook one-pass formula about 0 can lose all of them).
+pub(crate) struct RunningMoments<const N: usize> {
+    shift: Option<SVector<f64, N>>,
+    count: usize,
+    sum: SVector<f64, N>,
+    outer: SMatrix<f64, N, N>,
+}
+
+impl<const N: usize> RunningMoments<N> {
+    pub(crate) fn new() -> Self {
+        Self {
+            shift: None,
+            count: 0,
+            sum: SVector::zeros(),
+            outer: SMatrix::zeros(),
+        }
+    }
+
+    #[inline]
+    pub(crate) fn add(&mut self, x: &SVector<f64, N>, w: f64) {
+        let c = *self.shift.get_or_insert(*x);
+        let d = x - c;
+        self.count += 1;
+        self.sum.axpy(w, &d, 1.0);
+        self.outer.ger(w, &d, &d, 1.0);
+    }
+
+    /// Sample mean and unbiased covariance (`1/(N−1)`) of vectors added with
+    /// weight 1, as [`sample_moments`].
+    pub(crate) fn unbiased(&self) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+        let n = self.count as f64;
+        let m = self.sum / n;
+        let cov = (self.outer - m * self.sum.transpose()) / (n - 1.0);
+        (self.shift.unwrap_or_else(SVector::zeros) + m, cov)
+    }
+
+    /// Weighted mean and covariance of vectors added with weights summing to
+    /// 1, as [`weighted_moments`].
+    pub(crate) fn weighted(&self) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+        let cov = self.outer - self.sum * self.sum.transpose();
+        (self.shift.unwrap_or_else(SVector::zeros) + self.sum, cov)
+    }
 }
 
 /// Weighted mean and covariance `Σ wᵢ(xᵢ − x̄)(xᵢ − x̄)ᵀ` (weights summing to 1).
@@ -124,6 +185,30 @@ mod tests {
             plant.set_word_pos(0);
             assert_ne!(plant.next_u64(), draw(7, "enkf"));
         }
+    }
+
+    #[test]
+    fn running_moments_match_the_two_pass_ones() {
+        // A cloud far from the origin (θ ≈ 1e3 rad, spread 1e-3): the one-pass
+        // sums about 0 would lose every digit; about the first member, none.
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let xs: Vec<SVector<f64, 2>> = (0..500)
+            .map(|_| SVector::<f64, 2>::new(1e3, -2.0) + normals::<2>(&mut rng) * 1e-3)
+            .collect();
+        let w: Vec<f64> = (0..500).map(|i| (1 + i % 7) as f64).collect();
+        let total: f64 = w.iter().sum();
+        let w: Vec<f64> = w.iter().map(|v| v / total).collect();
+        let (mut plain, mut weighted) = (RunningMoments::new(), RunningMoments::new());
+        for (x, wi) in xs.iter().zip(&w) {
+            plain.add(x, 1.0);
+            weighted.add(x, *wi);
+        }
+        let close = |a: (SVector<f64, 2>, Matrix2<f64>), b: (SVector<f64, 2>, Matrix2<f64>)| {
+            assert!((a.0 - b.0).abs().max() <= 1e-12 * 1e3, "{} vs {}", a.0, b.0);
+            assert!((a.1 - b.1).abs().max() <= 1e-9 * 1e-6, "{} vs {}", a.1, b.1);
+        };
+        close(plain.unbiased(), sample_moments(&xs));
+        close(weighted.weighted(), weighted_moments(&xs, &w));
     }
 
     #[test]

@@ -3,7 +3,9 @@
 //! filter (Gordon, Salmond & Smith 1993) as `scheme: bootstrap`.
 
 use crate::enkf::member_count;
-use crate::ensemble::{estimator_rng, normals, sqrt_psd, weighted_moments};
+use crate::ensemble::{
+    RunningMoments, estimator_rng, fill_normals, normals, sqrt_psd, weighted_moments,
+};
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
 use crate::{
     Estimator, EstimatorError, Innovation, Stage, check_start, check_state, innovation_cholesky,
@@ -46,10 +48,23 @@ impl Default for PfParams {
     }
 }
 
-/// Bisection steps for a stage's exponent: to `2⁻¹²` of the remaining
-/// exponent (each step is a pass of `N` exponentials; finer changes nothing
-/// measurable).
-const BISECTION_STEPS: u32 = 12;
+/// At most this many trial exponents per stage (each a pass of `N_p`
+/// exponentials); as many halvings would pin it to `2⁻¹²` of the remainder.
+const MAX_TRIALS: u32 = 12;
+
+/// A stage's exponent is accepted once its ESS is within this fraction above
+/// `N_p/2` (or the bracket has shrunk to `2⁻¹²` of the remaining exponent).
+const ESS_TOLERANCE: f64 = 0.01;
+
+/// `X(r) = (1 − r² + √(1 − r²))/(2r²)`: the `x = λs` at which a Gaussian
+/// likelihood `e^{−λs·ε²}`, `ε ~ N(0, 1)`, leaves uniformly weighted particles
+/// the fraction `r = √(1 + 4x)/(1 + 2x)` of their ESS (in expectation); the
+/// inverse of that map, solved as a quadratic in `x`. `r ≥ 1` gives 0.
+fn gaussian_sharpness(r: f64) -> f64 {
+    let r = r.min(1.0);
+    let q = 1.0 - r * r;
+    (q + q.sqrt()) / (2.0 * r * r)
+}
 
 /// The particle filter. `N_p` particles `xᵢ` with weights `wᵢ` start as draws
 /// from `N(x̂₀, P₀)`, weights `1/N_p`.
@@ -58,8 +73,9 @@ const BISECTION_STEPS: u32 = 12;
 /// predict:  xᵢ ← f(xᵢ, u) + chol(Q)·εᵢ
 /// update:   ℓᵢ = −½·(z − h(xᵢ))ᵀ R⁻¹ (z − h(xᵢ))         (components that arrived)
 ///           regularised: remaining exponent a = 1; for stage s = 1…S:
-///             λ = a if ESS(w·e^{a·ℓ}) ≥ N_p/2 or s = S, else the largest λ ≤ a
-///                 with ESS(w·e^{λ·ℓ}) ≥ N_p/2 (bisection);     ESS(w) = 1/Σwᵢ² (normalised)
+///             λ = a if ESS(w·e^{a·ℓ}) ≥ N_p/2 or s = S, else a λ < a with
+///                 N_p/2 ≤ ESS(w·e^{λ·ℓ}) ≤ 1.01·N_p/2 (Illinois regula falsi on
+///                 ln ESS(λ) − ln(N_p/2));                 ESS(w) = 1/Σwᵢ² (normalised)
 ///             wᵢ ∝ wᵢ·e^{λ·ℓᵢ};  a ← a − λ
 ///             unless this was the last stage and ESS ≥ N_p/2:
 ///               D = chol(Σ wᵢ(xᵢ − x̄)(xᵢ − x̄)ᵀ), systematic resampling, wᵢ = 1/N_p,
@@ -88,12 +104,15 @@ pub struct Pf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     readings: Vec<SVector<f64, M>>,
     trial: Vec<f64>,
     best: Vec<f64>,
+    /// Resampling's target buffer, and the draws `εᵢ` of a predict or a jitter.
     scratch: Vec<SVector<f64, N>>,
     x: SVector<f64, N>,
     p: SMatrix<f64, N, N>,
     rng: ChaCha8Rng,
     innovation: Option<Innovation<M>>,
     resamplings: u64,
+    /// Passes of `N_p` exponentials spent searching for stage exponents.
+    trials: u64,
     _input: std::marker::PhantomData<[f64; U]>,
 }
 
@@ -144,6 +163,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
             rng,
             innovation: None,
             resamplings: 0,
+            trials: 0,
             _input: std::marker::PhantomData,
         };
         pf.refresh(Stage::Init)?;
@@ -155,6 +175,13 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
         self.resamplings
     }
 
+    /// How many trial exponents the root search has evaluated so far (each a
+    /// pass of `N_p` exponentials; the whole-remainder trial of each stage is
+    /// not counted).
+    pub fn exponent_trials(&self) -> u64 {
+        self.trials
+    }
+
     /// The particles and their weights.
     pub fn cloud(&self) -> (&[SVector<f64, N>], &[f64]) {
         (&self.particles, &self.weights)
@@ -162,6 +189,17 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
 
     fn refresh(&mut self, stage: Stage) -> Result<(), EstimatorError> {
         let (x, p) = weighted_moments(&self.particles, &self.weights);
+        self.accept(stage, x, p)
+    }
+
+    /// The reported state and covariance become `x` and `p` (symmetrised),
+    /// if they are finite and `p` positive definite.
+    fn accept(
+        &mut self,
+        stage: Stage,
+        x: SVector<f64, N>,
+        p: SMatrix<f64, N, N>,
+    ) -> Result<(), EstimatorError> {
         let p = symmetrise(&p);
         check_state(stage, &x, &p)?;
         self.x = x;
@@ -230,8 +268,9 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
         if jitter {
             let h = (4.0 / (n as f64 * (N as f64 + 2.0))).powf(1.0 / (N as f64 + 4.0));
             let hd = d * h;
-            for x in self.particles.iter_mut() {
-                *x += hd * normals::<N>(&mut self.rng);
+            fill_normals(&mut self.rng, &mut self.scratch);
+            for (x, e) in self.particles.iter_mut().zip(&self.scratch) {
+                *x += hd * e;
             }
         }
         Ok(())
@@ -289,6 +328,77 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
         Ok(())
     }
 
+    /// A stage's exponent when the whole remainder `a` would drop the ESS
+    /// below `half` (`ess_a`): a `λ ∈ [0, a)` whose ESS is at least `half` and
+    /// at most `(1 + ESS_TOLERANCE)·half`, or the largest feasible one tried
+    /// once the bracket is `2⁻¹²·a` wide or `MAX_TRIALS` were spent. The
+    /// weights become those of `λ` (normalised) and `λ` is returned.
+    ///
+    /// Regula falsi with the Illinois modification (Dowell & Jarratt 1971) on
+    /// `ψ(λ) = X(ESS(λ)/ESS(0))`, where `X(r) = (1 − r² + √(1 − r²))/(2r²)`
+    /// inverts the ESS of a Gaussian likelihood: for uniform weights and
+    /// `ℓ = −s·ε²`, `ε ~ N(0, 1)`, `ESS(λ)/ESS(0) = √(1 + 4λs)/(1 + 2λs)`
+    /// exactly in expectation, so `ψ(λ) = λs` is a straight line through 0
+    /// (`tests`). The root `ψ(λ) = X(half/ESS(0))` is bracketed by 0, where
+    /// `ψ = 0` and the ESS is at least `half` (each update leaves it there,
+    /// by resampling or not), and `a`, whose ESS the caller has. The first
+    /// secant therefore needs no new pass, and where the likelihood is close
+    /// to Gaussian it lands within the tolerance at once; elsewhere Illinois
+    /// (halving the stale end's residual when the same end moves twice)
+    /// converges superlinearly, where bisection gains one bit per pass of
+    /// `N_p` exponentials. The trial weights of the best feasible `λ` are
+    /// kept, so none is computed twice.
+    fn largest_feasible_exponent(&mut self, a: f64, ess_a: f64, half: f64) -> f64 {
+        let ess0 = self.ess();
+        let psi = |ess: f64| gaussian_sharpness(ess / ess0);
+        let target = psi(half);
+        // Residuals `target − ψ`: ≥ 0 exactly where the ESS is ≥ half.
+        let (mut lo, mut hi) = (0.0, a);
+        let (mut g_lo, mut g_hi) = (target, target - psi(ess_a));
+        // `best` holds the weights at `lo`: at first the current ones.
+        self.best.copy_from_slice(&self.weights);
+        let mut best_sum: f64 = self.best.iter().sum();
+        let mut moved = 0i8; // +1: lo moved last, −1: hi moved last
+        for _ in 0..MAX_TRIALS {
+            if hi - lo <= a * f64::powi(2.0, -12) {
+                break;
+            }
+            let secant = lo + g_lo * (hi - lo) / (g_lo - g_hi);
+            // Strictly inside the bracket (the secant can fall on an end when
+            // one residual dwarfs the other, or be NaN if one is infinite).
+            let lambda = if secant > lo && secant < hi {
+                secant
+            } else {
+                0.5 * (lo + hi)
+            };
+            let (sum, ess) = self.trial(lambda);
+            self.trials += 1;
+            if ess >= half {
+                lo = lambda;
+                g_lo = target - psi(ess);
+                best_sum = sum;
+                std::mem::swap(&mut self.trial, &mut self.best);
+                if ess <= (1.0 + ESS_TOLERANCE) * half {
+                    break;
+                }
+                if moved == 1 {
+                    g_hi *= 0.5;
+                }
+                moved = 1;
+            } else {
+                hi = lambda;
+                g_hi = target - psi(ess);
+                if moved == -1 {
+                    g_lo *= 0.5;
+                }
+                moved = -1;
+            }
+        }
+        std::mem::swap(&mut self.trial, &mut self.best);
+        self.accept_trial(best_sum);
+        lo
+    }
+
     /// The regularised scheme's stages. After a resampling the particles have
     /// moved (jitter), so the remaining exponent applies to their new
     /// likelihoods.
@@ -302,32 +412,14 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
         let mut remaining = 1.0;
         for stage in 1..=self.params.stages {
             // The whole remaining exponent if it keeps ESS ≥ N/2 (or at the
-            // last stage); else bisection, keeping the trial weights of the
-            // largest feasible exponent so that no exponential is computed twice.
+            // last stage); else the root search.
             let (whole_sum, whole_ess) = self.trial(remaining);
             let mut last = stage == self.params.stages || whole_ess >= half;
             let lambda = if last {
                 self.accept_trial(whole_sum);
                 remaining
             } else {
-                let (mut lo, mut hi) = (0.0, remaining);
-                std::mem::swap(&mut self.trial, &mut self.best);
-                self.best.copy_from_slice(&self.weights);
-                let mut best_sum: f64 = self.best.iter().sum();
-                for _ in 0..BISECTION_STEPS {
-                    let mid = 0.5 * (lo + hi);
-                    let (sum, ess) = self.trial(mid);
-                    if ess >= half {
-                        lo = mid;
-                        best_sum = sum;
-                        std::mem::swap(&mut self.trial, &mut self.best);
-                    } else {
-                        hi = mid;
-                    }
-                }
-                std::mem::swap(&mut self.trial, &mut self.best);
-                self.accept_trial(best_sum);
-                lo
+                self.largest_feasible_exponent(remaining, whole_ess, half)
             };
             if lambda >= remaining {
                 last = true;
@@ -353,11 +445,20 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     }
 
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
-        for x in self.particles.iter_mut() {
-            *x = self.model.transition(x, u) + self.q_sqrt * normals::<N>(&mut self.rng);
+        fill_normals(&mut self.rng, &mut self.scratch);
+        let mut moments = RunningMoments::new();
+        for ((x, e), w) in self
+            .particles
+            .iter_mut()
+            .zip(&self.scratch)
+            .zip(&self.weights)
+        {
+            *x = self.model.transition(x, u) + self.q_sqrt * e;
+            moments.add(x, *w);
         }
         self.innovation = None;
-        self.refresh(Stage::Predict)
+        let (x, p) = moments.weighted();
+        self.accept(Stage::Predict, x, p)
     }
 
     fn update_masked(
@@ -472,5 +573,140 @@ impl EstimatorDef for PfDef {
             ctx.prior_cov,
             estimator_rng(ctx.seed, ctx.label),
         )?))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use estlab_model::LinearModel;
+    use nalgebra::{Matrix1, Matrix2, Vector2};
+    use rand::SeedableRng;
+
+    /// A filter whose weights and log-likelihoods the test sets directly.
+    fn filter(n: usize) -> Pf<LinearModel<2, 1>, 2, 1> {
+        let model = LinearModel {
+            a: Matrix2::identity(),
+            b: Vector2::zeros(),
+            c: SMatrix::<f64, 1, 2>::new(1.0, 0.0),
+            dt: 0.02,
+        };
+        let params = PfParams {
+            particles: n,
+            ..PfParams::default()
+        };
+        Pf::new(
+            model,
+            params,
+            Matrix2::identity() * 1e-4,
+            Matrix1::new(1e-2),
+            Vector2::zeros(),
+            Matrix2::identity(),
+            ChaCha8Rng::seed_from_u64(1),
+        )
+        .unwrap()
+    }
+
+    /// ESS of `wᵢ·e^{λℓᵢ}` by direct summation, independent of `trial`.
+    fn ess_at(w: &[f64], l: &[f64], lambda: f64) -> f64 {
+        let v: Vec<f64> = w
+            .iter()
+            .zip(l)
+            .map(|(w, l)| w * (lambda * l).exp())
+            .collect();
+        let s1: f64 = v.iter().sum();
+        s1 * s1 / v.iter().map(|v| v * v).sum::<f64>()
+    }
+
+    #[test]
+    fn stage_exponent_lands_just_above_half_the_particles_in_few_passes() {
+        // Sharp likelihoods (ℓ spread over hundreds of nats, as after the kick)
+        // and mild ones, on uniform and on uneven weights.
+        for (k, (spread, uneven)) in [(400.0, false), (40.0, true), (4.0, false), (2.5, true)]
+            .into_iter()
+            .enumerate()
+        {
+            let n = 1_000;
+            let mut f = filter(n);
+            let mut rng = ChaCha8Rng::seed_from_u64(10 + k as u64);
+            let mut l: Vec<f64> = (0..n)
+                .map(|_| -spread * normals::<1>(&mut rng)[0].powi(2))
+                .collect();
+            let top = l.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            l.iter_mut().for_each(|v| *v -= top);
+            let mut w: Vec<f64> = (0..n)
+                .map(|i| if uneven { 1.0 + (i % 3) as f64 } else { 1.0 })
+                .collect();
+            let total: f64 = w.iter().sum();
+            w.iter_mut().for_each(|v| *v /= total);
+            let half = n as f64 / 2.0;
+            let ess_one = ess_at(&w, &l, 1.0);
+            assert!(ess_one < half, "case {k}: the whole exponent is feasible");
+            f.weights.copy_from_slice(&w);
+            f.loglik.copy_from_slice(&l);
+            let lambda = f.largest_feasible_exponent(1.0, ess_one, half);
+            // The independent check: the root by 200 bisections on `ess_at`.
+            let (mut lo, mut hi) = (0.0, 1.0);
+            for _ in 0..200 {
+                let mid = 0.5 * (lo + hi);
+                if ess_at(&w, &l, mid) >= half {
+                    lo = mid
+                } else {
+                    hi = mid
+                }
+            }
+            let ess = ess_at(&w, &l, lambda);
+            assert!(
+                ess >= half && ess <= 1.01 * half,
+                "case {k}: λ {lambda} has ESS {ess}"
+            );
+            assert!(lambda <= lo, "case {k}: λ {lambda} beyond the root {lo}");
+            // The weights are those of λ, normalised.
+            let v: Vec<f64> = w
+                .iter()
+                .zip(&l)
+                .map(|(w, l)| w * (lambda * l).exp())
+                .collect();
+            let s: f64 = v.iter().sum();
+            for (a, b) in f.weights.iter().zip(&v) {
+                assert!((a - b / s).abs() <= 1e-15, "case {k}: {a} vs {}", b / s);
+            }
+            assert!(
+                (1.0 / f.weights.iter().map(|w| w * w).sum::<f64>() - ess).abs() < 1e-9 * ess,
+                "case {k}"
+            );
+            assert!(
+                f.exponent_trials() <= 6,
+                "case {k}: {} trials",
+                f.exponent_trials()
+            );
+        }
+    }
+
+    #[test]
+    fn gaussian_sharpness_inverts_the_ess_of_a_gaussian_likelihood() {
+        // Closed form: r(x) = √(1 + 4x)/(1 + 2x), and X(r(x)) = x.
+        for x in [0.0, 1e-3, 0.5, 3.23, 40.0] {
+            let r = (1.0f64 + 4.0 * x).sqrt() / (1.0 + 2.0 * x);
+            assert!((gaussian_sharpness(r) - x).abs() <= 1e-9 * (1.0 + x), "{x}");
+        }
+        assert_eq!(gaussian_sharpness(1.5), 0.0);
+        // Against sampled particles: 10⁶ uniform weights, ℓ = −s·ε². The ESS
+        // ratio of N draws estimates r to O(1/√N), so ψ/λ = s to a few ‰.
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (n, s) = (1_000_000, 7.0);
+        let l: Vec<f64> = (0..n)
+            .map(|_| -s * normals::<1>(&mut rng)[0].powi(2))
+            .collect();
+        let w = vec![1.0 / n as f64; n];
+        for lambda in [0.05, 0.2, 0.5] {
+            let r = ess_at(&w, &l, lambda) / n as f64;
+            let psi = gaussian_sharpness(r);
+            assert!(
+                (psi / lambda / s - 1.0).abs() < 0.01,
+                "λ {lambda}: ψ/λ = {}",
+                psi / lambda
+            );
+        }
     }
 }
