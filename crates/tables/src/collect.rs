@@ -29,6 +29,25 @@ pub struct Series {
     pub consistency: ConsistencyAcc,
     /// Σ (x_s − x̂_s)² per state and step over completed runs.
     pub sq_err: Vec<Vec<f64>>,
+    /// Per adapted noise entry ([`Experiment::noise_entries`]), each completed
+    /// run's time average over its last third ([`adapted_average`]); empty
+    /// for an estimator that does not adapt.
+    pub adapted: Vec<Vec<f64>>,
+}
+
+/// A run's time average of an adapted noise entry over the steps
+/// `⌊2·len/3⌋ ≤ k < len` that report one (`None` if none does): late enough
+/// that a forgetting-factor estimate has left its start behind (Sage–Husa's
+/// b = 0.98 forgets with a time constant of 50 updates, 5 s at 10 Hz, a third
+/// of the kick's 10 s run is 3.3 s after its last 6.7), and long enough to
+/// average its noise.
+pub fn adapted_average(col: &[Option<f64>]) -> Option<f64> {
+    let from = col.len() * 2 / 3;
+    let (sum, n) = col[from..]
+        .iter()
+        .flatten()
+        .fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+    (n > 0).then(|| sum / n as f64)
 }
 
 /// Everything the tables need, accumulated in run order.
@@ -80,6 +99,7 @@ impl Collector {
         let steps = exp.steps as usize;
         let ns = exp.layout().n();
         let n = exp.scenarios.len() * exp.estimators.len();
+        let entries = exp.noise_entries().len();
         let series = (0..n)
             .map(|i| {
                 let sc = &exp.scenarios[i / exp.estimators.len()];
@@ -87,6 +107,7 @@ impl Collector {
                 Series {
                     consistency: ConsistencyAcc::with_dof(steps, ns, dof),
                     sq_err: vec![vec![0.0; steps]; ns],
+                    adapted: vec![Vec::new(); entries],
                 }
             })
             .collect();
@@ -128,6 +149,9 @@ impl Collector {
         for tr in &out.traces {
             if tr.outcome == Outcome::Completed {
                 let s = &mut self.series[tr.scenario * self.estimators + tr.estimator];
+                for (acc, col) in s.adapted.iter_mut().zip(&tr.noise) {
+                    acc.extend(adapted_average(col));
+                }
                 if s.consistency.add(&tr.nees, &tr.nis) {
                     for (st, acc) in s.sq_err.iter_mut().enumerate() {
                         let (x, xh) = (&tr.truth[st], &tr.estimate[st]);

@@ -192,3 +192,79 @@ fn after_the_sigma_step_adaptive_nis_returns_to_its_band_fixed_r_does_not() {
     assert!(back.is_none(), "the fixed-R EKF came back at {back:?}");
     assert!(late > 2.0 * band.1, "fixed-R EKF late ANIS {late}");
 }
+
+/// The "Adapted noise" table: its values against an independent reading of
+/// the same runs' traces, what the filters were told against the plant's own
+/// numbers (σ_z = 0.06 rad, Q_true of white acceleration q = 0.05), the truth
+/// at the end against the σ step's 0.12 rad, and the section in `summary.md`
+/// only where a filter adapts.
+#[test]
+fn the_adapted_noise_table_reads_the_runs_it_summarises() {
+    use estlab_tables::collect::Collector;
+    use estlab_tables::summary;
+    let exp = experiment("sigma-step", |s| s.replace("runs: 100", "runs: 24"));
+    let outs = runs(&exp);
+    let mut c = Collector::new(&exp);
+    for o in &outs {
+        c.add(&exp, o);
+    }
+    let t = summary::tables(&exp, &c);
+    let names: Vec<String> = exp.noise_entries().into_iter().map(|e| e.0).collect();
+    assert_eq!(
+        names,
+        ["q_theta_theta", "q_theta_omega", "q_omega_omega", "r_theta"]
+    );
+    // Two adaptive filters × four entries, nothing for the EKF and the UKF.
+    assert_eq!(t.adapted.len(), 8);
+    let from = (exp.steps * 2 / 3) as usize;
+    let dt = exp.dt;
+    for a in &t.adapted {
+        let e = label_index(&exp, &a.estimator);
+        let col = names.iter().position(|n| *n == a.entry).unwrap();
+        // Independently: each completed run's mean of its rows ≥ ⌊2·steps/3⌋.
+        let per_run: Vec<f64> = outs
+            .iter()
+            .map(|o| &o.traces[e])
+            .filter(|tr| tr.outcome == estlab_sim::Outcome::Completed)
+            .map(|tr| {
+                let v: Vec<f64> = tr.noise[col][from..].iter().map(|x| x.unwrap()).collect();
+                v.iter().sum::<f64>() / v.len() as f64
+            })
+            .collect();
+        let mean = per_run.iter().sum::<f64>() / per_run.len() as f64;
+        assert_eq!(a.adapted.n, per_run.len(), "{a:?}");
+        assert!(
+            (a.adapted.mean - mean).abs() <= 1e-12 * mean.abs(),
+            "{a:?} vs {mean}"
+        );
+        let (told, truth) = match a.entry.as_str() {
+            "r_theta" => (0.06f64.powi(2), Some(0.12f64.powi(2))),
+            // Q_true = q·[[dt³/3, dt²/2], [dt²/2, dt]], q = 0.05.
+            "q_theta_theta" => (0.05 * dt.powi(3) / 3.0, None),
+            "q_theta_omega" => (0.05 * dt.powi(2) / 2.0, None),
+            "q_omega_omega" => (0.05 * dt, None),
+            other => panic!("unexpected entry {other}"),
+        };
+        assert!((a.told - told).abs() <= 1e-15, "{a:?}: told {told}");
+        match (a.truth, truth) {
+            (Some(x), Some(y)) => assert!((x - y).abs() <= 1e-15, "{a:?}"),
+            (None, None) => {}
+            other => panic!("{a:?}: truth {other:?}"),
+        }
+    }
+    let md = summary::summary_markdown(&exp, &c, &t, "estlab experiment sigma-step", &[]);
+    assert!(md.contains("### Adapted noise"));
+    assert!(
+        md.contains("| sigma-step | `ekf-sage-husa` | `r_theta` | 0.0036 |"),
+        "{md}"
+    );
+    // The kick has no adaptive filter: no such section.
+    let kick = experiment("kick", |s| s.replace("runs: 100", "runs: 2"));
+    let mut c = Collector::new(&kick);
+    for r in 0..kick.runs {
+        c.add(&kick, &simulate_run(&kick, r));
+    }
+    let t = summary::tables(&kick, &c);
+    assert!(t.adapted.is_empty());
+    assert!(!summary::summary_markdown(&kick, &c, &t, "", &[]).contains("Adapted noise"));
+}

@@ -115,7 +115,24 @@ macro_rules! with_plant {
     };
 }
 
+/// `(Q_true, R)` of a plant, each row-major.
+fn nominal_noise_of<P: Plant<N, M, U>, const N: usize, const M: usize, const U: usize>(
+    p: &P,
+) -> (Vec<f64>, Vec<f64>) {
+    (
+        p.q_true().transpose().as_slice().to_vec(),
+        p.r().transpose().as_slice().to_vec(),
+    )
+}
+
 impl PlantSpec {
+    /// The truth's process noise `Q_true` (`n × n`) and the measurement noise
+    /// the filters assume, `R` (`m × m`), each row-major: what an estimator
+    /// with `q_scale` and `r_scale` 1 is told.
+    pub fn nominal_noise(&self) -> (Vec<f64>, Vec<f64>) {
+        crate::with_plant!(self, p => nominal_noise_of(p))
+    }
+
     /// The layout.
     pub fn layout(&self) -> &'static Layout {
         match self {

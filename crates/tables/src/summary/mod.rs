@@ -126,6 +126,25 @@ impl PairedRow {
     }
 }
 
+/// What an adaptive filter made of one noise entry in one scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AdaptedRow {
+    /// Scenario name.
+    pub scenario: String,
+    /// Estimator label.
+    pub estimator: String,
+    /// The entry's column name (`r_theta`, `q_omega_omega`, …).
+    pub entry: String,
+    /// What the filter was told: `q_scale·Q_true` or `r_scale·R`.
+    pub told: f64,
+    /// Mean and CI over the completed runs of each run's time average over
+    /// its last third ([`crate::collect::adapted_average`]).
+    pub adapted: MeanCi,
+    /// The variance of the sensor's noise at the run's last step, for a
+    /// diagonal `R` entry (outliers aside); `None` for the others.
+    pub truth: Option<f64>,
+}
+
 /// All tables of an experiment.
 #[derive(Debug, Clone)]
 pub struct Tables {
@@ -135,6 +154,44 @@ pub struct Tables {
     pub paired: Vec<PairedRow>,
     /// The baseline estimator of the paired comparisons.
     pub baseline: usize,
+    /// The adaptive filters' noise estimates (empty without one).
+    pub adapted: Vec<AdaptedRow>,
+}
+
+/// The adaptive filters' noise estimates, scenario-major, in
+/// [`Experiment::noise_entries`] order.
+fn adapted_rows(exp: &Experiment, c: &Collector) -> Vec<AdaptedRow> {
+    let entries = exp.noise_entries();
+    let (q, r) = exp.plant.nominal_noise();
+    let (n, m) = (exp.layout().n(), exp.layout().m());
+    let last = exp.steps.saturating_sub(1);
+    let mut rows = Vec::new();
+    for (s, sc) in exp.scenarios.iter().enumerate() {
+        for (e, es) in exp.estimators.iter().enumerate() {
+            if !es.adapts_noise {
+                continue;
+            }
+            let series = &c.series[s * exp.estimators.len() + e];
+            for ((name, entry), values) in entries.iter().zip(&series.adapted) {
+                let (told, truth) = match *entry {
+                    estlab_sim::config::NoiseEntry::Q(a, b) => (es.q_scale * q[a * n + b], None),
+                    estlab_sim::config::NoiseEntry::R(i, j) => (
+                        es.r_scale * r[i * m + j],
+                        (i == j).then(|| sc.sensor_at(i, last).sigma.powi(2)),
+                    ),
+                };
+                rows.push(AdaptedRow {
+                    scenario: sc.name.clone(),
+                    estimator: es.label.clone(),
+                    entry: name.clone(),
+                    told,
+                    adapted: mean_ci(values),
+                    truth,
+                });
+            }
+        }
+    }
+    rows
 }
 
 /// The baseline named in the experiment (default: its first estimator).
@@ -234,6 +291,7 @@ pub fn tables(exp: &Experiment, c: &Collector) -> Tables {
         summary,
         paired,
         baseline: base,
+        adapted: adapted_rows(exp, c),
     }
 }
 
