@@ -1,6 +1,8 @@
 //! The real binary, end to end, on a small kick experiment.
 
-use polars::prelude::*;
+use polars_core::prelude::*;
+
+use polars_io::prelude::*;
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

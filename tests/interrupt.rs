@@ -221,8 +221,9 @@ fn two_experiments_on_one_folder_do_not_corrupt_each_other() {
         assert!(c.wait().unwrap().success());
     }
     // Whichever committed last, every table comes from that one run.
-    let read = |p: &str| polars::prelude::ParquetReader::new(fs::File::open(out.join(p)).unwrap());
-    use polars::prelude::SerReader;
+    let read =
+        |p: &str| polars_io::prelude::ParquetReader::new(fs::File::open(out.join(p)).unwrap());
+    use polars_io::prelude::SerReader;
     let seeds = |p: &str| -> Vec<u64> {
         let df = read(p).finish().unwrap();
         let mut v: Vec<u64> = df

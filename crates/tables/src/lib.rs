@@ -32,7 +32,7 @@ pub enum TableError {
         /// What was being done.
         context: String,
         /// The polars error.
-        source: polars::prelude::PolarsError,
+        source: polars_core::prelude::PolarsError,
     },
     /// The filesystem failed.
     #[error("{context}: {source}")]
@@ -51,7 +51,7 @@ pub(crate) trait Context<T> {
     fn ctx(self, what: impl FnOnce() -> String) -> Result<T, TableError>;
 }
 
-impl<T> Context<T> for Result<T, polars::prelude::PolarsError> {
+impl<T> Context<T> for Result<T, polars_core::prelude::PolarsError> {
     fn ctx(self, what: impl FnOnce() -> String) -> Result<T, TableError> {
         self.map_err(|source| TableError::Polars {
             context: what(),

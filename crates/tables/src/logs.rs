@@ -2,7 +2,9 @@
 //! reader of its own): every column as f64, nulls as NaN (reported by the log's
 //! checks with their row).
 
-use polars::prelude::*;
+use polars_core::prelude::*;
+
+use polars_io::prelude::*;
 use std::path::Path;
 
 /// The column names and columns of a Parquet log.

@@ -17,7 +17,7 @@ use estlab_metrics::stats::{MeanCi, mean_ci};
 use estlab_metrics::whiteness::{self, LAGS, LjungBox};
 use estlab_sim::sink::{Accept, Prepare, Prepared, Sink, SinkError, prepared};
 use estlab_sim::{Experiment, Outcome, RunOutput, RunTrace, with_plant};
-use polars::prelude::*;
+use polars_core::prelude::*;
 use std::fmt::Write as _;
 
 /// One trace's statistics.

@@ -9,7 +9,8 @@
 
 use crate::{Context, TableError, finite};
 use estlab_sim::{Experiment, Outcome, RunOutput, RunTrace};
-use polars::prelude::*;
+use polars_core::prelude::*;
+use polars_io::prelude::*;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
@@ -153,7 +154,7 @@ pub const ROW_GROUP_ROWS: usize = 1 << 16;
 /// Boundaries depend only on the sequence of runs, so the same runs in the same
 /// order give the same file.
 pub struct RunsWriter {
-    writer: Option<polars::io::parquet::write::BatchedWriter<File>>,
+    writer: Option<polars_io::parquet::write::BatchedWriter<File>>,
     path: PathBuf,
     buffer: Option<DataFrame>,
     group_rows: usize,
@@ -272,7 +273,7 @@ fn open(path: &Path) -> Result<File, TableError> {
 }
 
 /// The footer of a Parquet file.
-fn footer(path: &Path) -> Result<polars::io::parquet::metadata::FileMetadataRef, TableError> {
+fn footer(path: &Path) -> Result<polars_io::parquet::metadata::FileMetadataRef, TableError> {
     Ok(ParquetReader::new(open(path)?)
         .get_metadata()
         .ctx(|| format!("reading the footer of {}", path.display()))?

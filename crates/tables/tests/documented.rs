@@ -11,7 +11,7 @@
 use estlab_sim::{Registry, config, simulate_run};
 use estlab_tables::collect::Collector;
 use estlab_tables::summary;
-use polars::prelude::*;
+use polars_core::prelude::*;
 use std::collections::BTreeSet;
 
 fn manifest_dir() -> std::path::PathBuf {

@@ -7,7 +7,7 @@
 use estlab_sim::{Registry, config, simulate_run};
 use estlab_tables::collect::Collector;
 use estlab_tables::{runs, summary};
-use polars::prelude::*;
+use polars_core::prelude::*;
 
 fn manifest_dir() -> std::path::PathBuf {
     std::env::var_os("CARGO_MANIFEST_DIR")

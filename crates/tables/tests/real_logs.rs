@@ -90,7 +90,8 @@ fn the_three_logs_replay_through_every_estimator() {
 /// is refused with its row and column.
 #[test]
 fn a_parquet_log_replays_as_its_csv() {
-    use polars::prelude::*;
+    use polars_core::prelude::*;
+    use polars_io::prelude::*;
     estlab_sim::log::set_parquet_reader(estlab_tables::logs::read_parquet_columns);
     let dir = std::env::temp_dir().join(format!("estlab-parquet-log-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

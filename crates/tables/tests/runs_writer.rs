@@ -7,7 +7,7 @@
 use estlab_sim::registry::Registry;
 use estlab_sim::{config, simulate_run};
 use estlab_tables::runs::{self, RunsWriter};
-use polars::prelude::*;
+use polars_io::prelude::*;
 use std::fs::File;
 
 const FILE: &str = r#"

@@ -4,7 +4,8 @@ use super::{PairedRow, SummaryRow, Tables, metric_defs};
 use crate::collect::Collector;
 use crate::{Context, TableError, finite};
 use estlab_sim::{Experiment, Outcome};
-use polars::prelude::*;
+use polars_core::prelude::*;
+use polars_io::prelude::*;
 use std::fs::File;
 use std::path::Path;
 
