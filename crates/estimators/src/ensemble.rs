@@ -190,7 +190,9 @@ mod tests {
     #[test]
     fn running_moments_match_the_two_pass_ones() {
         // A cloud far from the origin (θ ≈ 1e3 rad, spread 1e-3): the one-pass
-        // sums about 0 would lose every digit; about the first member, none.
+        // sums about 0 would keep about 4 of the covariance's 16 digits (an
+        // error near 1e-10 against the 1e-15 allowed); about the first member,
+        // nearly all.
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let xs: Vec<SVector<f64, 2>> = (0..500)
             .map(|_| SVector::<f64, 2>::new(1e3, -2.0) + normals::<2>(&mut rng) * 1e-3)

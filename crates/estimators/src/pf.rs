@@ -58,8 +58,9 @@ const ESS_TOLERANCE: f64 = 0.01;
 
 /// `X(r) = (1 − r² + √(1 − r²))/(2r²)`: the `x = λs` at which a Gaussian
 /// likelihood `e^{−λs·ε²}`, `ε ~ N(0, 1)`, leaves uniformly weighted particles
-/// the fraction `r = √(1 + 4x)/(1 + 2x)` of their ESS (in expectation); the
-/// inverse of that map, solved as a quadratic in `x`. `r ≥ 1` gives 0.
+/// the fraction `r = √(1 + 4x)/(1 + 2x)` of their ESS (as the particles grow
+/// many: `E[e^{−xε²}]²/E[e^{−2xε²}]`); the inverse of that map, solved as a
+/// quadratic in `x`. `r ≥ 1` gives 0.
 fn gaussian_sharpness(r: f64) -> f64 {
     let r = r.min(1.0);
     let q = 1.0 - r * r;
@@ -74,8 +75,8 @@ fn gaussian_sharpness(r: f64) -> f64 {
 /// update:   ℓᵢ = −½·(z − h(xᵢ))ᵀ R⁻¹ (z − h(xᵢ))         (components that arrived)
 ///           regularised: remaining exponent a = 1; for stage s = 1…S:
 ///             λ = a if ESS(w·e^{a·ℓ}) ≥ N_p/2 or s = S, else a λ < a with
-///                 N_p/2 ≤ ESS(w·e^{λ·ℓ}) ≤ 1.01·N_p/2 (Illinois regula falsi on
-///                 ln ESS(λ) − ln(N_p/2));                 ESS(w) = 1/Σwᵢ² (normalised)
+///                 N_p/2 ≤ ESS(w·e^{λ·ℓ}) ≤ 1.01·N_p/2 (Illinois regula falsi
+///                 on X(ESS(λ)/ESS(0)), see below);       ESS(w) = 1/Σwᵢ² (normalised)
 ///             wᵢ ∝ wᵢ·e^{λ·ℓᵢ};  a ← a − λ
 ///             unless this was the last stage and ESS ≥ N_p/2:
 ///               D = chol(Σ wᵢ(xᵢ − x̄)(xᵢ − x̄)ᵀ), systematic resampling, wᵢ = 1/N_p,
@@ -337,8 +338,8 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
     /// Regula falsi with the Illinois modification (Dowell & Jarratt 1971) on
     /// `ψ(λ) = X(ESS(λ)/ESS(0))`, where `X(r) = (1 − r² + √(1 − r²))/(2r²)`
     /// inverts the ESS of a Gaussian likelihood: for uniform weights and
-    /// `ℓ = −s·ε²`, `ε ~ N(0, 1)`, `ESS(λ)/ESS(0) = √(1 + 4λs)/(1 + 2λs)`
-    /// exactly in expectation, so `ψ(λ) = λs` is a straight line through 0
+    /// `ℓ = −s·ε²`, `ε ~ N(0, 1)`, `ESS(λ)/ESS(0) → √(1 + 4λs)/(1 + 2λs)` as
+    /// the particles grow many, so `ψ(λ) = λs` is a straight line through 0
     /// (`tests`). The root `ψ(λ) = X(half/ESS(0))` is bracketed by 0, where
     /// `ψ = 0` and the ESS is at least `half` (each update leaves it there,
     /// by resampling or not), and `a`, whose ESS the caller has. The first

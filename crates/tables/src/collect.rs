@@ -37,10 +37,10 @@ pub struct Series {
 
 /// A run's time average of an adapted noise entry over the steps
 /// `⌊2·len/3⌋ ≤ k < len` that report one (`None` if none does): late enough
-/// that a forgetting-factor estimate has left its start behind (Sage–Husa's
-/// b = 0.98 forgets with a time constant of 50 updates, 5 s at 10 Hz, a third
-/// of the kick's 10 s run is 3.3 s after its last 6.7), and long enough to
-/// average its noise.
+/// that a forgetting-factor estimate has mostly left its start behind
+/// (Sage–Husa's b = 0.98 forgets with a time constant of 50 updates, 5 s at
+/// 10 Hz; the last third of the kick's 10 s run starts 6.7 s in, of
+/// sigma-step's 20 s 13.3 s in), and long enough to average its noise.
 pub fn adapted_average(col: &[Option<f64>]) -> Option<f64> {
     let from = col.len() * 2 / 3;
     let (sum, n) = col[from..]
