@@ -2,12 +2,12 @@
 //! (Evensen 1994; Burgers, van Leeuwen & Evensen 1998).
 
 use crate::ensemble::{
-    RunningMoments, estimator_rng, fill_normals, normals, sample_moments, sqrt_psd,
+    RunningMoments, checked_moments, estimator_rng, fill_normals, normals, sample_moments, sqrt_psd,
 };
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
 use crate::{
-    Estimator, EstimatorError, Innovation, Stage, check_start, check_state, kalman_gain,
-    mask_innovation, symmetrise, zero_missing,
+    Estimator, EstimatorError, Innovation, Stage, check_start, kalman_gain, mask_innovation,
+    symmetrise, zero_missing,
 };
 use estlab_model::Model;
 use nalgebra::{SMatrix, SVector};
@@ -113,21 +113,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Enkf<M
 
     fn refresh(&mut self, stage: Stage) -> Result<(), EstimatorError> {
         let (x, p) = sample_moments(&self.members);
-        self.accept(stage, x, p)
-    }
-
-    /// The reported state and covariance become `x` and `p` (symmetrised),
-    /// if they are finite and `p` positive definite.
-    fn accept(
-        &mut self,
-        stage: Stage,
-        x: SVector<f64, N>,
-        p: SMatrix<f64, N, N>,
-    ) -> Result<(), EstimatorError> {
-        let p = symmetrise(&p);
-        check_state(stage, &x, &p)?;
-        self.x = x;
-        self.p = p;
+        (self.x, self.p) = checked_moments(stage, x, p)?;
         Ok(())
     }
 }
@@ -148,7 +134,8 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         }
         self.innovation = None;
         let (x, p) = moments.unbiased();
-        self.accept(Stage::Predict, x, p)
+        (self.x, self.p) = checked_moments(Stage::Predict, x, p)?;
+        Ok(())
     }
 
     fn update_masked(

@@ -1,6 +1,7 @@
 //! What the sampling estimators (`enkf`, `pf`) share: their own random
 //! streams, square roots of noise covariances, and sample moments.
 
+use crate::{EstimatorError, Stage, check_state, symmetrise};
 use nalgebra::{Cholesky, DMatrix, SMatrix, SVector, SymmetricEigen};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -139,6 +140,18 @@ impl<const N: usize> RunningMoments<N> {
         let cov = self.outer - self.sum * self.sum.transpose();
         (self.shift.unwrap_or_else(SVector::zeros) + self.sum, cov)
     }
+}
+
+/// The state and covariance a sampling filter reports from its moments: `p`
+/// symmetrised, if both are finite and `p` is positive definite.
+pub(crate) fn checked_moments<const N: usize>(
+    stage: Stage,
+    x: SVector<f64, N>,
+    p: SMatrix<f64, N, N>,
+) -> Result<(SVector<f64, N>, SMatrix<f64, N, N>), EstimatorError> {
+    let p = symmetrise(&p);
+    check_state(stage, &x, &p)?;
+    Ok((x, p))
 }
 
 /// Weighted mean and covariance `Σ wᵢ(xᵢ − x̄)(xᵢ − x̄)ᵀ` (weights summing to 1).

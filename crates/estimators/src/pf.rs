@@ -4,11 +4,12 @@
 
 use crate::enkf::member_count;
 use crate::ensemble::{
-    RunningMoments, estimator_rng, fill_normals, normals, sqrt_psd, weighted_moments,
+    RunningMoments, checked_moments, estimator_rng, fill_normals, normals, sqrt_psd,
+    weighted_moments,
 };
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
 use crate::{
-    Estimator, EstimatorError, Innovation, Stage, check_start, check_state, innovation_cholesky,
+    Estimator, EstimatorError, Innovation, Stage, check_start, innovation_cholesky,
     mask_innovation, symmetrise, zero_missing,
 };
 use estlab_model::Model;
@@ -190,21 +191,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
 
     fn refresh(&mut self, stage: Stage) -> Result<(), EstimatorError> {
         let (x, p) = weighted_moments(&self.particles, &self.weights);
-        self.accept(stage, x, p)
-    }
-
-    /// The reported state and covariance become `x` and `p` (symmetrised),
-    /// if they are finite and `p` positive definite.
-    fn accept(
-        &mut self,
-        stage: Stage,
-        x: SVector<f64, N>,
-        p: SMatrix<f64, N, N>,
-    ) -> Result<(), EstimatorError> {
-        let p = symmetrise(&p);
-        check_state(stage, &x, &p)?;
-        self.x = x;
-        self.p = p;
+        (self.x, self.p) = checked_moments(stage, x, p)?;
         Ok(())
     }
 
@@ -459,7 +446,8 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         }
         self.innovation = None;
         let (x, p) = moments.weighted();
-        self.accept(Stage::Predict, x, p)
+        (self.x, self.p) = checked_moments(Stage::Predict, x, p)?;
+        Ok(())
     }
 
     fn update_masked(
@@ -676,8 +664,9 @@ mod tests {
                 (1.0 / f.weights.iter().map(|w| w * w).sum::<f64>() - ess).abs() < 1e-9 * ess,
                 "case {k}"
             );
+            // The bisection this replaced took 12 passes on every case.
             assert!(
-                f.exponent_trials() <= 6,
+                f.exponent_trials() <= 4,
                 "case {k}: {} trials",
                 f.exponent_trials()
             );
