@@ -253,7 +253,8 @@ fn write_replay_tables(
         &mut replay::summary_frame(exp, &rows, &facts)?,
         &stage(layout.reports.join("summary.csv"))?,
     )?;
-    let text = replay::markdown(exp, &rows, &facts);
+    let text =
+        replay::markdown(exp, &rows, &facts) + &summary::adapted_markdown(exp, &c.adapted(exp));
     let md = format!(
         "# {}\n\n{}\n\nPlant: {}.\n\n{text}\n## Reproduce\n\n```sh\n{command}\n```\n",
         exp.name,

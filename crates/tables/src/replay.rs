@@ -96,6 +96,9 @@ pub struct ReplayCollector {
     pub rows: Vec<RunStats>,
     /// Per (scenario, estimator): per step, the sum of NIS and the count.
     nis_sums: Vec<Vec<(f64, usize)>>,
+    /// Per (scenario, estimator) and adapted noise entry, each completed
+    /// run's average over its last third ([`crate::collect::adapted_average`]).
+    adapted: Vec<Vec<Vec<f64>>>,
     estimators: usize,
 }
 
@@ -106,6 +109,7 @@ impl ReplayCollector {
         Self {
             rows: Vec::new(),
             nis_sums: vec![vec![(0.0, 0); exp.steps as usize]; pairs],
+            adapted: vec![vec![Vec::new(); exp.noise_entries().len()]; pairs],
             estimators: exp.estimators.len(),
         }
     }
@@ -113,7 +117,13 @@ impl ReplayCollector {
     /// Adds one run (its statistics computed by [`RunStats::of`]).
     pub fn add(&mut self, out: &RunOutput, stats: Vec<RunStats>) {
         for tr in &out.traces {
-            let sums = &mut self.nis_sums[tr.scenario * self.estimators + tr.estimator];
+            let pair = tr.scenario * self.estimators + tr.estimator;
+            if tr.outcome == estlab_sim::Outcome::Completed {
+                for (acc, col) in self.adapted[pair].iter_mut().zip(&tr.noise) {
+                    acc.extend(crate::collect::adapted_average(col));
+                }
+            }
+            let sums = &mut self.nis_sums[pair];
             for (k, v) in tr.nis.iter().enumerate() {
                 if let (Some(v), Some(slot)) = (v, sums.get_mut(k)) {
                     slot.0 += v;
@@ -122,6 +132,12 @@ impl ReplayCollector {
             }
         }
         self.rows.extend(stats);
+    }
+
+    /// The adaptive filters' noise estimates over the noise seeds, as in a
+    /// simulated experiment's "Adapted noise" table (no truth: the log's).
+    pub fn adapted(&self, exp: &Experiment) -> Vec<crate::summary::AdaptedRow> {
+        crate::summary::adapted_rows(exp, |pair| &self.adapted[pair])
     }
 
     /// ANIS per step of one (scenario, estimator) over the runs that updated

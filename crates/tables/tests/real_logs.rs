@@ -153,3 +153,66 @@ fn a_parquet_log_replays_as_its_csv() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A replay with an adaptive filter gets the "Adapted noise" table: one row
+/// per log and entry, each the mean over the noise seeds of the trace's
+/// last-third average (read here independently), and no truth (the rig's
+/// noise is not known).
+#[test]
+fn a_replay_tables_what_an_adaptive_filter_made_of_the_rigs_noise() {
+    // real-swingup.yaml with the adaptive EKF alone and the logs' paths
+    // absolute, read from a temporary file.
+    let root = manifest_dir().join("../..");
+    let text = std::fs::read_to_string(root.join("experiments/real-swingup.yaml"))
+        .unwrap()
+        .replace(
+            "estimators: [ekf-analytic, ekf-fd, ukf, naive-diff]",
+            "estimators: [ekf-sage-husa]",
+        )
+        .replace("../data/", &format!("{}/data/", root.display()));
+    let dir = std::env::temp_dir().join(format!("estlab-adaptive-replay-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("real-swingup-adaptive.yaml");
+    std::fs::write(&path, text).unwrap();
+    let mut exp = config::load(&path, &Registry::builtin()).unwrap_or_else(|e| panic!("{e}"));
+    std::fs::remove_dir_all(&dir).unwrap();
+    exp.runs = 3;
+    assert!(exp.adapts_noise());
+    let mut c = ReplayCollector::new(&exp);
+    let mut outs = Vec::new();
+    for run in 0..exp.runs {
+        let out = simulate_run(&exp, run);
+        let stats: Vec<RunStats> = out.traces.iter().map(|t| RunStats::of(&exp, t)).collect();
+        c.add(&out, stats);
+        outs.push(out);
+    }
+    let rows = c.adapted(&exp);
+    let names: Vec<String> = exp.noise_entries().into_iter().map(|e| e.0).collect();
+    assert_eq!(rows.len(), 3 * names.len());
+    for a in &rows {
+        let s = exp
+            .scenarios
+            .iter()
+            .position(|sc| sc.name == a.scenario)
+            .unwrap();
+        let col = names.iter().position(|n| *n == a.entry).unwrap();
+        let per_run: Vec<f64> = outs
+            .iter()
+            .map(|o| {
+                let tr = &o.traces[s];
+                let from = tr.len() * 2 / 3;
+                let v: Vec<f64> = tr.noise[col][from..].iter().flatten().copied().collect();
+                v.iter().sum::<f64>() / v.len() as f64
+            })
+            .collect();
+        let mean = per_run.iter().sum::<f64>() / per_run.len() as f64;
+        assert_eq!(a.adapted.n, 3, "{a:?}");
+        assert!(
+            (a.adapted.mean - mean).abs() <= 1e-12 * mean.abs(),
+            "{a:?} vs {mean}"
+        );
+        assert!(a.truth.is_none(), "{a:?}");
+    }
+    let md = estlab_tables::summary::adapted_markdown(&exp, &rows);
+    assert!(md.contains("unknown for a replayed log"), "{md}");
+}

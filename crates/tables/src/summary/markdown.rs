@@ -232,20 +232,26 @@ fn paired_markdown(exp: &Experiment, t: &Tables) -> String {
     out
 }
 
-/// The adaptive filters' noise estimates against what they were told and,
-/// for `R`, the truth at the end of the run; nothing without an adaptive filter.
-fn adapted_markdown(exp: &Experiment, t: &Tables) -> String {
+/// The adaptive filters' noise estimates (`rows`: [`Tables::adapted`], or a
+/// replay's) against what they were told and, for `R`, the truth at the end of
+/// the run; nothing without an adaptive filter.
+pub fn adapted_markdown(exp: &Experiment, rows: &[super::AdaptedRow]) -> String {
     let mut out = String::new();
-    if t.adapted.is_empty() {
+    if rows.is_empty() {
         return out;
     }
     let _ = writeln!(
         out,
-        "\n### Adapted noise\n\nWhat the adaptive filters made of Q and R: each completed run's time average over its last third (t ≥ {} s), mean with 95 % CI over the runs; “told” is what the filter started from (q_scale·Q_true, r_scale·R), “true at the end” the variance of the sensor's noise at the last step (outliers aside). `runs.parquet` has every step's value.\n",
-        num((exp.steps * 2 / 3) as f64 * exp.dt)
+        "\n### Adapted noise\n\nWhat the adaptive filters made of Q and R: each completed run's time average over its last third (t ≥ {} s), mean with 95 % CI over the runs; “told” is what the filter started from (q_scale·Q_true, r_scale·R), “true at the end” the variance of the sensor's noise at the last step (outliers aside{}). `runs.parquet` has every step's value.\n",
+        num((exp.steps * 2 / 3) as f64 * exp.dt),
+        if exp.is_replay() {
+            "; unknown for a replayed log, whose readings carry the rig's own noise"
+        } else {
+            ""
+        }
     );
     out.push_str("| scenario | estimator | entry | told | adapted [95 % CI] | true at the end | adapted ÷ true |\n|---|---|---|---:|---|---:|---:|\n");
-    for a in &t.adapted {
+    for a in rows {
         let (truth, ratio) = a.truth.map_or(("—".to_string(), "—".to_string()), |v| {
             (num(v), format!("{:.2}", a.adapted.mean / v))
         });
@@ -310,7 +316,7 @@ pub fn summary_markdown(
     out.push_str(&markdown_tables(exp, t));
     out.push_str("### Paired comparisons\n\n");
     out.push_str(&paired_markdown(exp, t));
-    out.push_str(&adapted_markdown(exp, t));
+    out.push_str(&adapted_markdown(exp, &t.adapted));
     if !plots.is_empty() {
         out.push_str("\n## Plots\n\n");
         for p in plots {

@@ -14,7 +14,7 @@ mod verdict;
 pub use frames::{
     consistency_frame, metrics_frame, paired_frame, summary_frame, write_csv, write_parquet,
 };
-pub use markdown::{markdown_tables, num, summary_markdown};
+pub use markdown::{adapted_markdown, markdown_tables, num, summary_markdown};
 pub use verdict::{CONSISTENT_SHARE, verdict};
 
 use crate::collect::{Collector, MetricsRow};
@@ -141,7 +141,8 @@ pub struct AdaptedRow {
     /// its last third ([`crate::collect::adapted_average`]).
     pub adapted: MeanCi,
     /// The variance of the sensor's noise at the run's last step, for a
-    /// diagonal `R` entry (outliers aside); `None` for the others.
+    /// diagonal `R` entry (outliers aside); `None` for the others and in a
+    /// replayed log.
     pub truth: Option<f64>,
 }
 
@@ -159,8 +160,12 @@ pub struct Tables {
 }
 
 /// The adaptive filters' noise estimates, scenario-major, in
-/// [`Experiment::noise_entries`] order.
-fn adapted_rows(exp: &Experiment, c: &Collector) -> Vec<AdaptedRow> {
+/// [`Experiment::noise_entries`] order; `adapted(pair)` gives the per-entry
+/// run averages of (scenario, estimator) pair `s·estimators + e`.
+pub(crate) fn adapted_rows<'a>(
+    exp: &Experiment,
+    adapted: impl Fn(usize) -> &'a [Vec<f64>],
+) -> Vec<AdaptedRow> {
     let entries = exp.noise_entries();
     let (q, r) = exp.plant.nominal_noise();
     let (n, m) = (exp.layout().n(), exp.layout().m());
@@ -171,13 +176,15 @@ fn adapted_rows(exp: &Experiment, c: &Collector) -> Vec<AdaptedRow> {
             if !es.adapts_noise {
                 continue;
             }
-            let series = &c.series[s * exp.estimators.len() + e];
-            for ((name, entry), values) in entries.iter().zip(&series.adapted) {
+            for ((name, entry), values) in entries.iter().zip(adapted(s * exp.estimators.len() + e))
+            {
                 let (told, truth) = match *entry {
                     estlab_sim::config::NoiseEntry::Q(a, b) => (es.q_scale * q[a * n + b], None),
                     estlab_sim::config::NoiseEntry::R(i, j) => (
                         es.r_scale * r[i * m + j],
-                        (i == j).then(|| sc.sensor_at(i, last).sigma.powi(2)),
+                        // A replayed log's readings carry the rig's own noise,
+                        // which nothing here knows.
+                        (i == j && !exp.is_replay()).then(|| sc.sensor_at(i, last).sigma.powi(2)),
                     ),
                 };
                 rows.push(AdaptedRow {
@@ -291,7 +298,7 @@ pub fn tables(exp: &Experiment, c: &Collector) -> Tables {
         summary,
         paired,
         baseline: base,
-        adapted: adapted_rows(exp, c),
+        adapted: adapted_rows(exp, |pair| &c.series[pair].adapted),
     }
 }
 
