@@ -6,16 +6,11 @@
 //! runs it (`-- --ignored`). Run by hand without them, it fails saying what
 //! to install.
 
+mod common;
+use common::manifest_dir;
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-
-/// The package root as cargo gives it when it runs the test (not as it was at
-/// compile time: a shared target directory may hold a build from another clone).
-fn manifest_dir() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR")
-        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
-}
 
 const SMALL: &str = r#"
 description: Two scenarios, three runs, for the recording tests.

@@ -4,18 +4,12 @@
 //! Slurm test says that it is skipped, unless `ESTLAB_REQUIRE_SLURM=1` (set by
 //! `.ci/run`, which starts Slurm with `tools/slurm/start.sh`), when it fails.
 
+mod common;
+use common::manifest_dir;
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
-
-/// This package's directory, from cargo at run time: a test binary reused from
-/// a clone elsewhere (one target directory shared by clones, as `.ci/run` does)
-/// has the other clone's `env!("CARGO_MANIFEST_DIR")` compiled in.
-fn manifest_dir() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR")
-        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
-}
 
 fn estlab(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_estlab"))

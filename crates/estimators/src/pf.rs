@@ -336,7 +336,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
     /// converges superlinearly, where bisection gains one bit per pass of
     /// `N_p` exponentials. The trial weights of the best feasible `λ` are
     /// kept, so none is computed twice.
-    fn largest_feasible_exponent(&mut self, a: f64, ess_a: f64, half: f64) -> f64 {
+    fn stage_exponent(&mut self, a: f64, ess_a: f64, half: f64) -> f64 {
         let ess0 = self.ess();
         let psi = |ess: f64| gaussian_sharpness(ess / ess0);
         let target = psi(half);
@@ -407,7 +407,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
                 self.accept_trial(whole_sum);
                 remaining
             } else {
-                self.largest_feasible_exponent(remaining, whole_ess, half)
+                self.stage_exponent(remaining, whole_ess, half)
             };
             if lambda >= remaining {
                 last = true;
@@ -633,7 +633,7 @@ mod tests {
             assert!(ess_one < half, "case {k}: the whole exponent is feasible");
             f.weights.copy_from_slice(&w);
             f.loglik.copy_from_slice(&l);
-            let lambda = f.largest_feasible_exponent(1.0, ess_one, half);
+            let lambda = f.stage_exponent(1.0, ess_one, half);
             // The independent check: the root by 200 bisections on `ess_at`.
             let (mut lo, mut hi) = (0.0, 1.0);
             for _ in 0..200 {

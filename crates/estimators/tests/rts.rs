@@ -7,19 +7,12 @@
 
 mod common;
 use common::assert_close;
+use common::manifest_dir;
 use estlab_estimators::{
     Ekf, Estimator, ForwardStep, JacobianSource, Rts, Ukf, UkfParams, rts_smooth,
 };
 use estlab_model::LinearModel;
 use nalgebra::{Matrix1, Matrix2, RowVector2, Vector1, Vector2};
-
-/// This package's directory, from cargo at run time: a test binary reused from
-/// a clone elsewhere (one target directory shared by clones, as `.ci/run` does)
-/// has the other clone's `env!("CARGO_MANIFEST_DIR")` compiled in.
-fn manifest_dir() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR")
-        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
-}
 
 struct Row {
     z: f64,

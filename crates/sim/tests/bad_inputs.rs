@@ -1,14 +1,9 @@
 //! The corpus of bad experiment files in `tests/bad-inputs/`: each file says in
 //! `# expect:` lines what its error must contain, and none may load.
 
+mod common;
+use common::manifest_dir;
 use estlab_sim::{Registry, config};
-
-/// The package root as cargo gives it when it runs the test (not as it was at
-/// compile time: a shared target directory may hold a build from another clone).
-fn manifest_dir() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR")
-        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
-}
 
 #[test]
 fn every_bad_file_is_rejected_with_its_expected_message() {

@@ -2,16 +2,11 @@
 //! nothing panics, and every recorded covariance is symmetric positive definite
 //! or the run is marked diverged. And the loader survives arbitrary text.
 
+mod common;
+use common::manifest_dir;
 use estlab_sim::{Outcome, Registry, config, simulate_run};
 use nalgebra::{Cholesky, Matrix2};
 use proptest::prelude::*;
-
-/// The package root as cargo gives it when it runs the test (not as it was at
-/// compile time: a shared target directory may hold a build from another clone).
-fn manifest_dir() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR")
-        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
-}
 
 #[allow(clippy::too_many_arguments)]
 fn yaml(

@@ -2,14 +2,11 @@
 //! to the same estimates bit for bit, and every bad log in `tests/bad-logs/`
 //! is refused with its file, row and column.
 
+mod common;
+use common::manifest_dir;
 use estlab_sim::{Registry, config, simulate_run};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-
-fn manifest_dir() -> PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR")
-        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
-}
 
 fn scratch(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("estlab-replay-{name}-{}", std::process::id()));

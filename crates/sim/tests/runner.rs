@@ -1,13 +1,8 @@
 //! The closed loop against its contract.
 
+mod common;
+use common::manifest_dir;
 use estlab_sim::{Outcome, Registry, config, simulate_run};
-
-/// The package root as cargo gives it when it runs the test (not as it was at
-/// compile time: a shared target directory may hold a build from another clone).
-fn manifest_dir() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR")
-        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
-}
 
 fn experiment(name: &str) -> config::Experiment {
     let path = manifest_dir()

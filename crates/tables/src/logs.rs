@@ -3,7 +3,6 @@
 //! checks with their row).
 
 use polars_core::prelude::*;
-
 use polars_io::prelude::*;
 use std::path::Path;
 

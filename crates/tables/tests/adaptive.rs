@@ -15,16 +15,10 @@
 //!   the average over t ≥ 14 s is within 6 % of 1; the fixed-R EKF's stays
 //!   above the band (about 3×: (H·P·Hᵀ + 4R)/(H·P·Hᵀ + R)).
 
+mod common;
+use common::manifest_dir;
 use estlab_metrics::chi2::chi2_quantile;
 use estlab_sim::{Experiment, Registry, RunOutput, config, simulate_run};
-
-/// This package's directory, from cargo at run time: a test binary reused from
-/// a clone elsewhere (one target directory shared by clones, as `.ci/run` does)
-/// has the other clone's `env!("CARGO_MANIFEST_DIR")` compiled in.
-fn manifest_dir() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR")
-        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
-}
 
 fn experiment(name: &str, edit: impl Fn(String) -> String) -> Experiment {
     let path = manifest_dir().join(format!("../../experiments/{name}.yaml"));

@@ -2,14 +2,11 @@
 //! four estimators run, and on its nominal scenario the filters told the true Q
 //! are consistent.
 
+mod common;
+use common::manifest_dir;
 use estlab_sim::{Outcome, Registry, config, simulate_run};
 use estlab_tables::collect::Collector;
 use estlab_tables::{runs, summary};
-
-fn manifest_dir() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR")
-        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
-}
 
 fn experiment() -> config::Experiment {
     let path = manifest_dir().join("../../experiments/cart-pole-kick.yaml");

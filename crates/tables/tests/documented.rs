@@ -8,16 +8,13 @@
 //! exactly the frames' columns: a column added, renamed or dropped without the
 //! README, or the README naming one that is not there, fails.
 
+mod common;
+use common::manifest_dir;
 use estlab_sim::{Registry, config, simulate_run};
 use estlab_tables::collect::Collector;
 use estlab_tables::summary;
 use polars_core::prelude::*;
 use std::collections::BTreeSet;
-
-fn manifest_dir() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR")
-        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
-}
 
 fn readme() -> String {
     std::fs::read_to_string(manifest_dir().join("../../data/README.md")).unwrap()

@@ -5,17 +5,11 @@
 //! the EKF's. The bootstrap particle filter loses runs there: that is the
 //! impoverishment the regularised scheme avoids (`docs/estimators/pf.md`).
 
+mod common;
+use common::manifest_dir;
 use estlab_sim::{Registry, config, simulate_run};
 use estlab_tables::collect::Collector;
 use estlab_tables::summary::{self, SummaryRow};
-
-/// This package's directory, from cargo at run time: a test binary reused from
-/// a clone elsewhere (one target directory shared by clones, as `.ci/run` does)
-/// has the other clone's `env!("CARGO_MANIFEST_DIR")` compiled in.
-fn manifest_dir() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR")
-        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
-}
 
 fn kick(estimators: &str, runs: u64) -> Vec<SummaryRow> {
     let path = manifest_dir().join("../../experiments/kick.yaml");

@@ -5,17 +5,11 @@
 //! at plotters' "nice" tick positions, ticks printed raw f64s, the band was two
 //! lines, and the EKF lines hid under the UKF's unannounced.)
 
+mod common;
+use common::manifest_dir;
 use estlab_sim::{Registry, config, simulate_run};
 use estlab_tables::collect::Collector;
 use estlab_tables::{plots, summary};
-
-/// This package's directory, from cargo at run time: a test binary reused from
-/// a clone elsewhere (one target directory shared by clones, as `.ci/run` does)
-/// has the other clone's `env!("CARGO_MANIFEST_DIR")` compiled in.
-fn manifest_dir() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR")
-        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
-}
 
 fn texts(svg: &str) -> Vec<(f64, String)> {
     let mut v = Vec::new();

@@ -4,15 +4,12 @@
 //! every bit of the result, does not depend on the thread count or on how polars
 //! partitions a group-by; ARCHITECTURE.md, "Why each dependency is there".)
 
+mod common;
+use common::manifest_dir;
 use estlab_sim::{Registry, config, simulate_run};
 use estlab_tables::collect::Collector;
 use estlab_tables::{runs, summary};
 use polars_core::prelude::*;
-
-fn manifest_dir() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR")
-        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
-}
 
 fn experiment(name: &str, runs: u64) -> config::Experiment {
     let path = manifest_dir().join(format!("../../experiments/{name}.yaml"));

@@ -5,16 +5,10 @@
 //! (naive differencing wins on the DDP swing-up) and every filter is
 //! overconfident there (time-averaged NIS above its band).
 
+mod common;
+use common::manifest_dir;
 use estlab_sim::{Registry, config, simulate_run};
 use estlab_tables::replay::{self, ReplayCollector, RunStats};
-
-/// This package's directory, from cargo at run time: a test binary reused from
-/// a clone elsewhere (one target directory shared by clones, as `.ci/run` does)
-/// has the other clone's `env!("CARGO_MANIFEST_DIR")` compiled in.
-fn manifest_dir() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR")
-        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
-}
 
 fn experiment() -> config::Experiment {
     let path = manifest_dir().join("../../experiments/real-swingup.yaml");

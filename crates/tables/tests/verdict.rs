@@ -4,17 +4,11 @@
 //! costs more velocity error, ekf-fd is identical to ekf-analytic up to
 //! round-off; at q_scale = 1 they are in their band on average.
 
+mod common;
+use common::manifest_dir;
 use estlab_sim::{Registry, config, simulate_run};
 use estlab_tables::collect::Collector;
 use estlab_tables::summary;
-
-/// This package's directory, from cargo at run time: a test binary reused from
-/// a clone elsewhere (one target directory shared by clones, as `.ci/run` does)
-/// has the other clone's `env!("CARGO_MANIFEST_DIR")` compiled in.
-fn manifest_dir() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR")
-        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
-}
 
 fn verdict_of(yaml_edit: impl Fn(String) -> String) -> String {
     let path = manifest_dir().join("../../experiments/kick.yaml");
