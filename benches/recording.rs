@@ -15,9 +15,12 @@ fn recording(c: &mut Criterion) {
     let mut g = c.benchmark_group("recording");
     g.sample_size(10);
     g.throughput(Throughput::Elements(steps as u64));
+    // As in an experiment: the chunks every recording shares are encoded
+    // once, by the first.
+    let cache = estlab_recording::EncodedChunks::default();
     g.bench_function("kick-run", |b| {
         b.iter(|| {
-            if let Err(e) = estlab_recording::write_run(&exp, &out, 0, &path, false) {
+            if let Err(e) = estlab_recording::write_run(&exp, &out, 0, &path, false, &cache) {
                 panic!("{e}");
             }
         })

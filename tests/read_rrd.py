@@ -34,6 +34,11 @@ def canonical(v):
     return v
 
 
+def missing(v):
+    """A value the recording or runs.parquet leaves undefined (canonical NaN, NaN, null)."""
+    return v is None or v == "nan" or (isinstance(v, float) and math.isnan(v))
+
+
 def load(path):
     """entity -> {"static": {component: values}, "rows": {step: {component: values}}}"""
     reader = rrx.RrdReader(path)
@@ -101,8 +106,8 @@ def check_layout(path, ents, estimators):
     if not bounds:
         fail(f"{path}: the phase view has no bounds (it is framed on everything, the run sits in a corner)")
     (x0, x1), (y0, y1) = bounds[0]["x_range"], bounds[0]["y_range"]
-    truth = [pt for e, ent in ents.items() if e.startswith("/phase/truth/")
-             for row in ent["rows"].values() for pt in row["Points2D:positions"]]
+    truth = [pt for row in ents.get("/phase", {}).get("rows", {}).values()
+             for pt in row["Points2D:positions"]]
     xs, ys = [p[0] for p in truth], [p[1] for p in truth]
     if not truth or min(xs) < x0 or max(xs) > x1 or min(ys) < y0 or max(ys) > y1:
         fail(f"{path}: the run's truth leaves the phase view's bounds {bounds}")
@@ -113,7 +118,7 @@ def check_layout(path, ents, estimators):
     if not 1.0 <= (x1 - x0) / (y1 - y0) <= 4.0:
         fail(f"{path}: the phase view's frame is {x1 - x0} by {y1 - y0}: a sliver")
     for e, ent in ents.items():
-        if e.startswith("/plant/") and e != "/plant/key" and any(k.endswith(":labels") for k in ent["static"]):
+        if (e == "/plant" or e.startswith("/plant/")) and e != "/plant/key" and any(k.endswith(":labels") for k in ent["static"]):
             fail(f"{path}: {e} is labelled on the sketch (the labels sit on each other)")
     key = ents.get("/plant/key", {}).get("static", {})
     labels, pos = key.get("Points2D:labels"), key.get("Points2D:positions")
@@ -171,42 +176,60 @@ def check(reports, runs_parquet, experiment, every):
                 fail(f"{path}{name}: timelines {ent['timelines']}, expected {TIMELINES}")
         estimators = sorted({e for (s, sd, e) in by if s == scenario and sd == seed})
         check_layout(path, ents, estimators)
+        # One entity per quantity, a series per estimator: /theta holds the
+        # first loop's truth, then x̂, x̂ − 2σ, x̂ + 2σ of each estimator (NaN
+        # where it has no estimate); /omega the same; /adapted/r_theta a
+        # series per adaptive filter.
+        theta, omega = ents.get("/theta"), ents.get("/omega")
+        if theta is None or omega is None:
+            fail(f"{path}: no /theta or /omega")
+        names = theta["static"].get("SeriesLines:names") or []
+        if not names or names[0] != "truth" or len(names) != 1 + 3 * len(estimators):
+            fail(f"{path}: /theta series names {names}")
+        # The truth shown is that of the first estimator's loop.
+        for i in by[(scenario, seed, names[1])]:
+            got = theta["rows"][runs["step"][i]]["Scalars:scalars"][0]
+            if got != runs["theta_true"][i]:
+                fail(f"{path}: /theta truth step {runs['step'][i]}: {got} != {runs['theta_true'][i]}")
         for est in estimators:
             rows = by[(scenario, seed, est)]
-            theta = ents.get(f"/theta/{est}")
-            if theta is None:
-                fail(f"{path}: no /theta/{est}")
-            if sorted(theta["rows"]) != [runs["step"][i] for i in rows]:
-                fail(f"{path}: /theta/{est} has {len(theta['rows'])} rows, expected one per step ({len(rows)})")
+            if est not in names:
+                fail(f"{path}: /theta has no series {est}: {names}")
+            j = names.index(est)
+            finite = sorted(k for k, r in theta["rows"].items() if not missing(r["Scalars:scalars"][j]))
+            if finite != [runs["step"][i] for i in rows if not missing(runs["theta_hat"][i])]:
+                fail(f"{path}: /theta has {est} on {len(finite)} steps, expected one per step ({len(rows)})")
             for i in rows:
                 k = runs["step"][i]
-                got = theta["rows"][k]["Scalars:scalars"]
                 hat, ptt = runs["theta_hat"][i], runs["p_tt"][i]
+                if missing(hat):
+                    continue
+                got = theta["rows"][k]["Scalars:scalars"][j:j + 3]
                 want = [hat, hat - 2 * math.sqrt(ptt), hat + 2 * math.sqrt(ptt)]
                 if got != want:
-                    fail(f"{path}: /theta/{est} step {k}: {got} != runs.parquet {want}")
+                    fail(f"{path}: /theta {est} step {k}: {got} != runs.parquet {want}")
                 if abs(theta["rows"][k]["sim_time"] - runs["t"][i]) > 1e-9:
-                    fail(f"{path}: /theta/{est} step {k}: sim_time {theta['rows'][k]['sim_time']} != t {runs['t'][i]}")
-                om = ents[f"/omega/{est}"]["rows"][k]["Scalars:scalars"][0]
+                    fail(f"{path}: /theta step {k}: sim_time {theta['rows'][k]['sim_time']} != t {runs['t'][i]}")
+                om = omega["rows"][k]["Scalars:scalars"][j]
                 if om != runs["omega_hat"][i]:
-                    fail(f"{path}: /omega/{est} step {k}: {om} != {runs['omega_hat'][i]}")
-            names = theta["static"].get("SeriesLines:names")
-            if not names or names[0] != est:
-                fail(f"{path}: /theta/{est} series names {names}")
+                    fail(f"{path}: /omega {est} step {k}: {om} != {runs['omega_hat'][i]}")
             # An adaptive filter's R: one point per step where runs.parquet has it.
             if "r_theta" in runs:
                 have = [i for i in rows if runs["r_theta"][i] is not None]
-                ent = ents.get(f"/adapted/r_theta/{est}")
+                ent = ents.get("/adapted/r_theta")
+                series = (ent or {}).get("static", {}).get("SeriesLines:names") or []
+                label = f"{est} r_theta"
                 if not have:
-                    if ent is not None:
-                        fail(f"{path}: /adapted/r_theta/{est} for a filter that does not adapt")
+                    if label in series:
+                        fail(f"{path}: /adapted/r_theta has a series for {est}, which does not adapt")
                     continue
-                if ent is None:
-                    fail(f"{path}: no /adapted/r_theta/{est}")
+                if label not in series:
+                    fail(f"{path}: no /adapted/r_theta series for {est}: {series}")
+                a = series.index(label)
                 for i in have:
-                    got = ent["rows"][runs["step"][i]]["Scalars:scalars"]
-                    if got != [runs["r_theta"][i]]:
-                        fail(f"{path}: /adapted/r_theta/{est} step {runs['step'][i]}: {got} != {runs['r_theta'][i]}")
+                    got = ent["rows"][runs["step"][i]]["Scalars:scalars"][a]
+                    if got != runs["r_theta"][i]:
+                        fail(f"{path}: /adapted/r_theta {est} step {runs['step'][i]}: {got} != {runs['r_theta'][i]}")
         first = by[(scenario, seed, estimators[0])]
         z_steps = sorted(ents["/theta/z"]["rows"])
         want_steps = [runs["step"][i] for i in first if runs["z"][i] is not None]

@@ -89,10 +89,12 @@ impl Sink for ProgressSink {
 /// Time spent per phase, for the closing report.
 #[derive(Debug, Default)]
 struct Timing {
-    simulate_and_record: Duration,
+    simulate: Duration,
     parquet: Duration,
     tables: Duration,
     summary_rrd: Duration,
+    /// Waiting, at the end, for the recordings still being written.
+    recordings: Duration,
 }
 
 /// `estlab experiment`.
@@ -156,7 +158,19 @@ pub(super) fn run(
     }
     let recordings = layout.reports.join("recordings");
     let live_run = args.live.then_some(range.start);
-    let mut recorder = RecordingSink::new(&exp, policy, recordings.clone(), &staging, live_run);
+    let writers = if args.threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        args.threads
+    };
+    let mut recorder = RecordingSink::new(
+        &exp,
+        policy,
+        recordings.clone(),
+        &staging,
+        live_run,
+        writers,
+    );
     let mut parquet_sink = RunsSink::new(&exp, writer);
     let mut metrics = MetricsSink::new(&exp);
     let mut replay = ReplaySink::new(&exp);
@@ -180,7 +194,6 @@ pub(super) fn run(
         ],
     );
     bar.0.finish_and_clear();
-    let (record_cpu, record_bytes) = recorder.cost();
     let (writer, parquet) = parquet_sink.into_writer();
     let collector = metrics.collector;
     match result {
@@ -194,7 +207,7 @@ pub(super) fn run(
         }
         Err(e) => return Err(Failure::Run(anyhow!("{e}"))),
     }
-    timing.simulate_and_record = t0.elapsed().saturating_sub(parquet);
+    timing.simulate = t0.elapsed().saturating_sub(parquet);
     let t = Instant::now();
     let rows = writer.finish(&exp).map_err(|e| Failure::Run(e.into()))?;
     timing.parquet = parquet + t.elapsed();
@@ -206,6 +219,7 @@ pub(super) fn run(
         manifest::Manifest::new(&exp, (i, n), range.clone(), rows, &[(&tmp, "runs.parquet")])
             .and_then(|m| m.write(&staged))
             .map_err(|e| Failure::Run(anyhow!("writing {}: {e}", manifest_path.display())))?;
+        recorder.finish().map_err(|e| Failure::Run(e.into()))?;
         staging
             .commit(&layout.data, &[])
             .map_err(|e| Failure::Run(anyhow!("committing outputs: {e}")))?;
@@ -244,6 +258,9 @@ pub(super) fn run(
             layout.data.display()
         )));
     }
+    let t = Instant::now();
+    let (record_cpu, record_bytes) = recorder.finish().map_err(|e| Failure::Run(e.into()))?;
+    timing.recordings = t.elapsed();
     let stale = stale_outputs(&layout);
     staging
         .commit(&layout.data, &stale)
@@ -251,11 +268,15 @@ pub(super) fn run(
     if !args.quiet {
         println!("{text}");
         println!(
-            "{}: {} runs, {rows} rows in {:.2} s wall: simulation and recording {:.2} s (of which {:.2} s CPU writing {} recordings, {:.1} MB), Parquet {:.2} s, tables and plots {:.2} s, summary.rrd {:.2} s\n→ {}/summary.md, {}/runs.parquet, {}/",
+            "{}: {} runs, {rows} rows in {:.2} s wall: simulation {:.2} s, Parquet {:.2} s, tables and plots {:.2} s, summary.rrd {:.2} s, then {:.2} s waiting for the recordings ({:.2} s CPU writing {} recordings in the background, {:.1} MB)\n→ {}/summary.md, {}/runs.parquet, {}/",
             exp.name,
             exp.runs,
             started.elapsed().as_secs_f64(),
-            timing.simulate_and_record.as_secs_f64(),
+            timing.simulate.as_secs_f64(),
+            timing.parquet.as_secs_f64(),
+            timing.tables.as_secs_f64(),
+            summary_rrd.as_secs_f64(),
+            timing.recordings.as_secs_f64(),
             record_cpu.as_secs_f64(),
             if policy == RecordPolicy::None {
                 0
@@ -268,9 +289,6 @@ pub(super) fn run(
                     }
             },
             record_bytes as f64 / 1e6,
-            timing.parquet.as_secs_f64(),
-            timing.tables.as_secs_f64(),
-            summary_rrd.as_secs_f64(),
             layout.reports.display(),
             layout.data.display(),
             recordings.display()

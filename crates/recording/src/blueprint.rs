@@ -9,13 +9,13 @@
 //! every run.
 
 use crate::rerun;
+use crate::stream::{ChunkError, Rec};
 use crate::{RecordingError, fail};
 use estlab_sim::Experiment;
-use re_log_types::{BlueprintActivationCommand, LogMsg};
 use re_sdk_types::blueprint::archetypes as bp;
 use re_sdk_types::blueprint::components as bc;
 use re_sdk_types::datatypes;
-use rerun::{AsComponents, RecordingStream, RecordingStreamBuilder, SerializedComponentBatch};
+use rerun::{AsComponents, SerializedComponentBatch};
 use std::path::Path;
 
 /// A node of the layout: a view, or a container of nodes.
@@ -123,11 +123,7 @@ impl Node {
 
     /// Logs this node (children first) with ids numbered from `next`;
     /// returns its blueprint path and id.
-    fn log(
-        &self,
-        rec: &RecordingStream,
-        next: &mut u128,
-    ) -> Result<(String, datatypes::Uuid), rerun::RecordingStreamError> {
+    fn log(&self, rec: &Rec, next: &mut u128) -> Result<(String, datatypes::Uuid), ChunkError> {
         *next += 1;
         let id = datatypes::Uuid {
             bytes: next.to_be_bytes(),
@@ -196,20 +192,14 @@ fn uuid_string(id: &datatypes::Uuid) -> String {
 
 /// Sends `root` as the recording's active and default blueprint.
 pub(crate) fn send(
-    rec: &RecordingStream,
+    rec: &Rec,
     path: &Path,
     app: &str,
     id: &str,
     root: &Node,
 ) -> Result<(), RecordingError> {
     let app = rerun::ApplicationId::try_new(app).map_err(|e| fail(path, e))?;
-    let (bp_rec, storage) = RecordingStreamBuilder::new(app)
-        .recording_id(format!("{id}-blueprint"))
-        .blueprint()
-        .memory()
-        .map_err(|e| fail(path, e))?;
-    bp_rec.set_log_time_enabled(false);
-    bp_rec.set_log_tick_enabled(false);
+    let bp_rec = Rec::new(app, format!("{id}-blueprint"), true);
     bp_rec.set_time_sequence("blueprint", 0);
     let mut next = 0u128;
     let (_, root_id) = root.log(&bp_rec, &mut next).map_err(|e| fail(path, e))?;
@@ -233,19 +223,7 @@ pub(crate) fn send(
             &bp::TimePanelBlueprint::new().with_state(bc::PanelState::Collapsed),
         )
         .map_err(|e| fail(path, e))?;
-    bp_rec.flush_blocking().map_err(|e| fail(path, e))?;
-    let msgs: Vec<LogMsg> = storage.take();
-    let Some(blueprint_id) = msgs.first().map(|m| m.store_id().clone()) else {
-        return Err(fail(path, "the blueprint stream wrote nothing"));
-    };
-    rec.send_blueprint(
-        msgs,
-        BlueprintActivationCommand {
-            blueprint_id,
-            make_active: true,
-            make_default: true,
-        },
-    );
+    rec.set_blueprint(bp_rec);
     Ok(())
 }
 

@@ -2,39 +2,48 @@
 //!
 //! One recording per (scenario, seed) with every estimator side by side, and one
 //! `summary.rrd` with the across-run views. Everything is logged column-wise
-//! (`send_columns` with explicit `step` and `sim_time` time columns), the
-//! wall-clock `log_time` timeline is disabled and recording ids are derived from
-//! (experiment, scenario, seed), so the same seed gives the same data.
+//! (explicit `step` and `sim_time` time columns), without the wall-clock
+//! `log_time` timeline, and recording ids are derived from (experiment,
+//! scenario, seed), so the same seed gives the same data.
 //!
-//! Entity layout (one entity per quantity and estimator keeps the count low):
+//! Entity layout: one entity per quantity, with a series (or strip, or
+//! point) per estimator, so that a run is a few large chunks rather than
+//! many small ones. An estimator without an estimate at a step (after it
+//! diverged) has NaN there: the viewer breaks its line.
 //!
 //! | entity | what |
 //! |---|---|
-//! | `<state>/<est>` | x̂, x̂ − 2σ, x̂ + 2σ of each state (three named series), e.g. `theta/ukf` |
-//! | `<state>/truth`, `<state>/z` | the true state; readings of the sensor that measures it (points) |
-//! | `<input>/<est>`, `<input>/limit` | commanded and applied input (`torque`, `force`); ±limit |
-//! | `nees/<est>`, `nees/bound` | NEES; single-run χ²(n) 95 % bound |
-//! | `nis/<est>` | NIS on update steps (points) |
-//! | `plant/<est>`, `plant/truth`, `plant/ground` | the plant drawn in 2D from its sketch (upright is up) |
+//! | `<state>` | the first loop's truth, then each estimator's x̂, x̂ − 2σ, x̂ + 2σ (`1 + 3·estimators` named series), e.g. `theta` |
+//! | `<state>/z`, `<state>/reference` | readings of the sensor that measures the state (points); a replay's held-out reference |
+//! | `<input>`, `<input>/limit` | each estimator's commanded and applied input (`torque`, `force`); ±limit |
+//! | `nees`, `nees/bound` | each estimator's NEES; single-run χ²(n) 95 % bound |
+//! | `nis` (and `nis/bound` for a replay) | each estimator's NIS on update steps (points) |
+//! | `adapted/<entry>` | an adaptive filter's current R entry, a series per filter that adapts it |
+//! | `plant`, `plant/ground` | the first loop's true plant and each estimator's, drawn in 2D from its sketch (upright is up), strips of one entity; the ground |
 //! | `plant/key` (`key` in the summary) | the estimators' colour key: one labelled dot each (static) |
-//! | `phase/<est>`, `phase/<est>/ellipse`, `phase/truth/<est>` | (upright state, focus state), e.g. (θ, ω), each axis in the units the phase view's title gives; the 2σ ellipse is one static circle and a transform per step ([`geometry`]) |
+//! | `phase` | each loop's truth in the phase plane (upright state, focus state), e.g. (θ, ω), each axis in the units the phase view's title gives |
+//! | `phase/<est>` | the estimator's estimate and 2σ ellipse there: a static dot at the origin and unit circle ([`geometry`]), placed by a transform per step |
 //! | `events` | a text entry when a run diverges |
 //! | `about/run`, `about/experiment`, `about/config` | this run's verdict, the experiment file, the resolved config (static markdown) |
 //!
 //! Modules: [`blueprint`] (the viewer layout, written as blueprint archetypes
-//! with numbered ids: hidden legends, framed 2D views), `stream` (opening, closing and
-//! column writers), [`geometry`] (ellipses), `run` and `summary` (what each
-//! recording holds), `sink` (the recording sink the driver calls), `rerun`
-//! (the SDK's names as the `rerun` crate spells them).
+//! with numbered ids: hidden legends, framed 2D views), `stream` (the
+//! recording's chunks, encoded into the file in one pass, and the column
+//! writers), `columns` (the largest component columns built from flat
+//! buffers), [`geometry`] (ellipses), `run` and `summary` (what each
+//! recording holds), `sink` (the recording sink the driver calls, with its
+//! writer threads), `rerun` (the SDK's names as the `rerun` crate spells
+//! them).
 //!
 //! The files are written without the optional RRD footer (`stream.rs`), so
 //! check them with `rerun rrd verify --check-footers false`.
 //!
-//! Not here: running anything, tables. The recording of a file stream is
-//! finished (end-of-stream marker written) when its last handle is dropped; [`write_run`] and
-//! [`write_summary`] drop theirs before returning, on every path.
+//! Not here: running anything, tables. [`write_run`] and [`write_summary`]
+//! write their file completely (end-of-stream marker included) before they
+//! return.
 
 pub mod blueprint;
+mod columns;
 pub mod geometry;
 mod rerun;
 mod run;
@@ -46,7 +55,7 @@ pub use blueprint::run_blueprint;
 pub use geometry::{ELLIPSE_VERTICES, ellipse_transform, two_sigma_circle};
 pub use run::write_run;
 pub use sink::RecordingSink;
-pub use stream::spawn_viewer;
+pub use stream::{EncodedChunks, spawn_viewer};
 pub use summary::{SummarySeries, write_summary};
 
 use estlab_sim::Experiment;

@@ -6,4 +6,3 @@ pub use re_sdk::log::TimeColumn;
 pub use re_sdk::*;
 pub use re_sdk_types::archetypes::*;
 pub use re_sdk_types::components::{Color, Radius, TextLogLevel};
-pub use re_sdk_types::datatypes;

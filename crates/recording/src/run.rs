@@ -12,17 +12,24 @@ use estlab_metrics::stats::{mean, rmse};
 use estlab_sim::Layout;
 use estlab_sim::style::{TRUTH, estimator_color};
 use estlab_sim::{Experiment, Outcome, RunOutput, RunTrace};
-use rerun::{RecordingStream, TimeColumn};
+use rerun::AsComponents;
+
+/// The radius of an estimate's dot in the phase view, in UI points.
+const PHASE_DOT: f32 = 1.5;
+use crate::stream::{EncodedChunks, Rec};
 use std::path::Path;
 
 /// Writes the recording of one (scenario, seed) with all its estimators to `path`,
-/// and streams it to a viewer as well when `live`.
+/// and streams it to a viewer as well when `live`. The recordings of one
+/// experiment share `cache`: the chunks that are the same in each of them
+/// are encoded once ([`EncodedChunks`]).
 pub fn write_run(
     exp: &Experiment,
     out: &RunOutput,
     scenario: usize,
     path: &Path,
     live: bool,
+    cache: &EncodedChunks,
 ) -> Result<(), RecordingError> {
     let sc = &exp.scenarios[scenario];
     let traces: Vec<&RunTrace> = out
@@ -37,7 +44,6 @@ pub fn write_run(
         &application_id(exp),
         &recording_id(exp, &sc.name, out.seed),
         Some(&layout),
-        live,
     )?;
     let result = describe(
         &rec,
@@ -50,7 +56,7 @@ pub fn write_run(
         ],
     )
     .and_then(|()| log_run(&rec, path, exp, &traces, &frame));
-    let closed = close(rec, path, live);
+    let closed = close(rec, path, live, cache);
     result.and(closed)
 }
 
@@ -173,7 +179,7 @@ impl Frame {
 /// resolved configuration, then `extra`: scenario and seed, or the run
 /// count), and the experiment file and resolved configuration as documents.
 pub(crate) fn describe(
-    rec: &RecordingStream,
+    rec: &Rec,
     path: &Path,
     exp: &Experiment,
     name: String,
@@ -213,11 +219,8 @@ fn resolved(exp: &Experiment) -> String {
     format!("{exp:#?}")
 }
 
-/// Strips of a 2D sketch, one batch per step.
-type Sketches = Vec<Vec<Vec<[f32; 2]>>>;
-
 fn log_run(
-    rec: &RecordingStream,
+    rec: &Rec,
     path: &Path,
     exp: &Experiment,
     traces: &[&RunTrace],
@@ -235,18 +238,27 @@ fn log_run(
         shown: layout.shown_states(),
         shown_inputs: layout.shown_inputs(),
         units: frame.units,
+        rows: traces.iter().map(|t| t.len()).max().unwrap_or(0),
     };
-    // Truth and measurements (the same z for every estimator; the truth differs
-    // per estimator in closed loop, so the truth shown is that of the first
-    // estimator's loop, and each estimator's own truth is in its phase view).
-    log.truth_and_readings(first)?;
-    log.scenery(first)?;
+    // The readings are the same for every estimator; the truth differs per
+    // estimator in closed loop, so the truth on the time series is that of
+    // the first estimator's loop, and each loop's own truth is in the phase
+    // view.
+    log.readings(first)?;
+    for &si in &log.shown {
+        log.state(traces, si)?;
+    }
+    for &ui in &log.shown_inputs {
+        log.input(traces, ui)?;
+    }
+    log.consistency(traces)?;
+    log.adapted_noise(traces)?;
+    log.plant(traces)?;
     if let Some((at, spacing)) = frame.key {
         crate::key(&log.w, "plant/key", exp, at, spacing)?;
     }
+    log.phase(traces)?;
     for tr in traces {
-        log.estimator_series(tr)?;
-        log.estimator_views(tr)?;
         log.divergence(tr)?;
     }
     log.verdict(traces, first.seed)
@@ -262,21 +274,44 @@ struct RunLog<'a> {
     shown_inputs: Vec<usize>,
     /// The phase view's units (see [`Frame::units`]).
     units: [f64; 2],
+    /// The longest trace's length: the rows of the per-quantity entities.
+    rows: usize,
+}
+
+/// `col[i]` where the trace has an estimate at row `i`, NaN elsewhere (the
+/// viewer draws no point there and breaks the line).
+fn defined(tr: &RunTrace, col: &[f64], i: usize) -> f64 {
+    if i < tr.len() && tr.has_estimate(i) {
+        col[i]
+    } else {
+        f64::NAN
+    }
+}
+
+/// The rows (steps) at which any of `cols` has a value, and each column's
+/// value there (NaN where it has none).
+fn sparse_rows(cols: &[&[Option<f64>]]) -> (Vec<i64>, Vec<f64>) {
+    let n = cols.iter().map(|c| c.len()).max().unwrap_or(0);
+    let rows: Vec<usize> = (0..n)
+        .filter(|&i| cols.iter().any(|c| c.get(i).copied().flatten().is_some()))
+        .collect();
+    let values = rows
+        .iter()
+        .flat_map(|&i| {
+            cols.iter()
+                .map(move |c| c.get(i).copied().flatten().unwrap_or(f64::NAN))
+        })
+        .collect();
+    (rows.into_iter().map(|i| i as i64).collect(), values)
 }
 
 impl RunLog<'_> {
-    /// The first loop's truth of every shown state, the readings of the shown
-    /// states, the input limits and NEES's single-run χ² bound.
-    fn truth_and_readings(&self, first: &RunTrace) -> Result<(), RecordingError> {
+    /// The readings of the shown states, the input limits, a replay's
+    /// held-out references and the consistency views' χ² bounds.
+    fn readings(&self, first: &RunTrace) -> Result<(), RecordingError> {
         let (w, layout, dt) = (&self.w, self.layout, self.dt);
         let n0 = first.len();
         let steps = steps_of(n0);
-        for &si in &self.shown {
-            let (st, col) = (&layout.states[si], &first.truth[si]);
-            let path = format!("{}/truth", st.name);
-            w.lines_style(&path, &["truth".into()], vec![rgba(TRUTH, 255)], vec![1.5])?;
-            w.scalars(&path, &steps, dt, 1, col.clone())?;
-        }
         for (sensor, col) in layout.sensors.iter().zip(&first.z) {
             // A reading in another unit than its state (a camera's metres for
             // an angle) is not drawn on the state's plot.
@@ -292,7 +327,12 @@ impl RunLog<'_> {
                 .map(|(k, _)| k as i64)
                 .collect();
             let path = format!("{}/z", layout.states[sensor.state].name);
-            w.points_style(&path, "measurement z", rgba([90, 90, 90], 255), 3.0)?;
+            w.points_style(
+                &path,
+                &["measurement z".into()],
+                vec![rgba([90, 90, 90], 255)],
+                vec![3.0],
+            )?;
             w.scalars(
                 &path,
                 &z_steps,
@@ -362,229 +402,268 @@ impl RunLog<'_> {
         w.scalars("nees/bound", &ends, dt, 1, vec![bound; ends.len()])
     }
 
-    /// The plant's sketch at the rows of a trace's state columns, mirrored:
-    /// the 2D view's y axis points down, the sketch's up.
-    fn sketches(&self, cols: &[Vec<f64>], rows: &[usize]) -> Sketches {
-        rows.iter()
-            .map(|&i| {
-                let x: Vec<f64> = cols.iter().map(|c| c[i]).collect();
-                mirror(self.exp.plant.sketch(&x))
-            })
-            .collect()
+    /// One shown state: the first loop's truth, then each estimator's x̂,
+    /// x̂ − 2σ and x̂ + 2σ, as one entity with `1 + 3·estimators` series.
+    fn state(&self, traces: &[&RunTrace], si: usize) -> Result<(), RecordingError> {
+        let (w, layout) = (&self.w, self.layout);
+        let sdef = &layout.states[si];
+        let mut names = vec!["truth".to_string()];
+        let mut colors = vec![rgba(TRUTH, 255)];
+        let mut widths = vec![1.5];
+        for tr in traces {
+            let (label, c) = self.style_of(tr);
+            names.extend([
+                label.clone(),
+                format!("{label} {} −2σ", sdef.symbol),
+                format!("{label} {} +2σ", sdef.symbol),
+            ]);
+            colors.extend([rgba(c, 255), light(c), light(c)]);
+            widths.extend([2.0, 1.0, 1.0]);
+        }
+        w.lines_style(sdef.name, &names, colors, widths)?;
+        let width = 1 + 3 * traces.len();
+        let truth = &traces[0].truth[si];
+        let mut values = Vec::with_capacity(self.rows * width);
+        for i in 0..self.rows {
+            values.push(truth.get(i).copied().unwrap_or(f64::NAN));
+            for tr in traces {
+                let (v, p) = (
+                    defined(tr, &tr.estimate[si], i),
+                    defined(tr, &tr.cov[layout.variance_entry(si)], i),
+                );
+                values.extend([v, v - 2.0 * p.sqrt(), v + 2.0 * p.sqrt()]);
+            }
+        }
+        w.scalars(sdef.name, &steps_of(self.rows), self.dt, width, values)
     }
 
-    fn send_sketch(
-        &self,
-        entity: &str,
-        times: [TimeColumn; 2],
-        batches: Sketches,
-    ) -> Result<(), RecordingError> {
-        let lens: Vec<usize> = batches.iter().map(Vec::len).collect();
-        let flat: Vec<Vec<[f32; 2]>> = batches.into_iter().flatten().collect();
-        let path = self.w.path;
-        self.w
-            .rec
-            .send_columns(
-                entity,
-                times,
-                rerun::LineStrips2D::new(flat)
-                    .columns(lens)
-                    .map_err(|e| fail(path, e))?,
-            )
-            .map_err(|e| fail(path, e))
-    }
-
-    /// The ground and the first loop's true plant, every step.
-    fn scenery(&self, first: &RunTrace) -> Result<(), RecordingError> {
+    /// One shown input, commanded and applied, every estimator's loop in one
+    /// entity.
+    fn input(&self, traces: &[&RunTrace], ui: usize) -> Result<(), RecordingError> {
         let w = &self.w;
+        let name = &self.layout.inputs[ui].name;
+        let (mut names, mut colors, mut widths) = (Vec::new(), Vec::new(), Vec::new());
+        for tr in traces {
+            let (label, c) = self.style_of(tr);
+            names.extend([format!("{label} commanded"), format!("{label} applied")]);
+            colors.extend([light(c), rgba(c, 255)]);
+            widths.extend([1.0, 2.0]);
+        }
+        w.lines_style(name, &names, colors, widths)?;
+        let values = (0..self.rows)
+            .flat_map(|i| {
+                traces
+                    .iter()
+                    .flat_map(move |tr| [defined(tr, &tr.u_cmd[ui], i), defined(tr, &tr.u[ui], i)])
+            })
+            .collect();
+        w.scalars(
+            name,
+            &steps_of(self.rows),
+            self.dt,
+            2 * traces.len(),
+            values,
+        )
+    }
+
+    /// NEES (a line per estimator) and NIS (points on update steps).
+    fn consistency(&self, traces: &[&RunTrace]) -> Result<(), RecordingError> {
+        let w = &self.w;
+        let (labels, colors): (Vec<String>, Vec<rerun::Color>) = traces
+            .iter()
+            .map(|tr| {
+                let (label, c) = self.style_of(tr);
+                (label.clone(), rgba(c, 255))
+            })
+            .unzip();
+        w.lines_style("nees", &labels, colors.clone(), vec![1.5; traces.len()])?;
+        let values = (0..self.rows)
+            .flat_map(|i| traces.iter().map(move |tr| defined(tr, &tr.nees, i)))
+            .collect();
+        w.scalars("nees", &steps_of(self.rows), self.dt, traces.len(), values)?;
+        w.points_style("nis", &labels, colors, vec![3.0; traces.len()])?;
+        let cols: Vec<&[Option<f64>]> = traces.iter().map(|tr| tr.nis.as_slice()).collect();
+        let (rows, values) = sparse_rows(&cols);
+        w.scalars("nis", &rows, self.dt, traces.len(), values)
+    }
+
+    /// The adaptive filters' current R, one entity per entry
+    /// (`adapted/r_<sensor>`) with a series per filter that adapts it.
+    fn adapted_noise(&self, traces: &[&RunTrace]) -> Result<(), RecordingError> {
+        let w = &self.w;
+        for (k, (name, _)) in self.exp.noise_entries().iter().enumerate() {
+            if !name.starts_with("r_") {
+                continue;
+            }
+            let adapters: Vec<(&RunTrace, &[Option<f64>])> = traces
+                .iter()
+                .filter_map(|tr| {
+                    let col = tr.noise.get(k)?;
+                    col.iter()
+                        .any(Option::is_some)
+                        .then_some((*tr, col.as_slice()))
+                })
+                .collect();
+            if adapters.is_empty() {
+                continue;
+            }
+            let entity = format!("adapted/{name}");
+            let (names, colors): (Vec<String>, Vec<rerun::Color>) = adapters
+                .iter()
+                .map(|(tr, _)| {
+                    let (label, c) = self.style_of(tr);
+                    (format!("{label} {name}"), rgba(c, 255))
+                })
+                .unzip();
+            w.lines_style(&entity, &names, colors, vec![1.5; adapters.len()])?;
+            let cols: Vec<&[Option<f64>]> = adapters.iter().map(|(_, c)| *c).collect();
+            let (rows, values) = sparse_rows(&cols);
+            w.scalars(&entity, &rows, self.dt, adapters.len(), values)?;
+        }
+        Ok(())
+    }
+
+    /// An estimator's label and colour.
+    fn style_of(&self, tr: &RunTrace) -> (&String, [u8; 3]) {
+        (
+            &self.exp.estimators[tr.estimator].label,
+            estimator_color(tr.estimator),
+        )
+    }
+
+    /// The plant's sketch of a trace's state columns at row `i` (y up);
+    /// `None` where a value is undefined.
+    fn sketch(&self, cols: &[Vec<f64>], i: usize) -> Option<Vec<Vec<[f32; 2]>>> {
+        let x: Vec<f64> = cols
+            .iter()
+            .map(|c| c.get(i).copied())
+            .collect::<Option<_>>()?;
+        x.iter()
+            .all(|v| v.is_finite())
+            .then(|| self.exp.plant.sketch(&x))
+    }
+
+    /// The plant: the ground (static), and at every step the first loop's
+    /// true plant and each estimator's, drawn from its estimate, as the
+    /// strips of one entity (an estimator without an estimate at a step
+    /// draws empty strips there, so each strip keeps its colour). Mirrored:
+    /// the 2D view's y axis points down, the sketch's up.
+    fn plant(&self, traces: &[&RunTrace]) -> Result<(), RecordingError> {
+        let (w, path) = (&self.w, self.w.path);
         w.style(
             "plant/ground",
             &rerun::LineStrips2D::new(mirror(self.exp.plant.scenery()))
                 .with_colors([rgba([120, 120, 120], 255)])
                 .with_radii([0.01f32]),
         )?;
+        let first = traces[0];
+        let per = self.exp.plant.sketch(&vec![0.0; first.truth.len()]).len();
+        let mut colors = vec![rgba(TRUTH, 255); per];
+        let mut radii = vec![0.02f32; per];
+        for tr in traces {
+            colors.extend(std::iter::repeat_n(rgba(self.style_of(tr).1, 200), per));
+            radii.extend(std::iter::repeat_n(0.012f32, per));
+        }
         w.style(
-            "plant/truth",
+            "plant",
             &rerun::LineStrips2D::update_fields()
-                .with_colors([rgba(TRUTH, 255)])
-                .with_radii([0.02f32]),
+                .with_colors(colors)
+                .with_radii(radii),
         )?;
-        let all: Vec<usize> = (0..first.len()).collect();
-        self.send_sketch(
-            "plant/truth",
-            w.times(&steps_of(first.len()), self.dt),
-            self.sketches(&first.truth, &all),
-        )
-    }
-
-    /// One estimator's time series: each shown state with ±2σ, the shown inputs
-    /// (commanded and applied), NEES and NIS.
-    fn estimator_series(&self, tr: &RunTrace) -> Result<(), RecordingError> {
-        let (w, layout, dt) = (&self.w, self.layout, self.dt);
-        let e = tr.estimator;
-        let label = &self.exp.estimators[e].label;
-        let c = estimator_color(e);
-        // Rows with a defined estimate (a divergence row has none).
-        let rows: Vec<usize> = (0..tr.len()).filter(|&i| tr.has_estimate(i)).collect();
-        let st: Vec<i64> = rows.iter().map(|&i| i as i64).collect();
-        for &si in &self.shown {
-            let sdef = &layout.states[si];
-            let entity = format!("{}/{label}", sdef.name);
-            w.lines_style(
-                &entity,
-                &[
-                    label.clone(),
-                    format!("{label} {} −2σ", sdef.symbol),
-                    format!("{label} {} +2σ", sdef.symbol),
-                ],
-                vec![rgba(c, 255), light(c), light(c)],
-                vec![2.0, 1.0, 1.0],
-            )?;
-            let (v, p) = (&tr.estimate[si], &tr.cov[layout.variance_entry(si)]);
-            let band = rows
-                .iter()
-                .flat_map(|&i| [v[i], v[i] - 2.0 * p[i].sqrt(), v[i] + 2.0 * p[i].sqrt()])
-                .collect();
-            w.scalars(&entity, &st, dt, 3, band)?;
-        }
-        for &ui in &self.shown_inputs {
-            let input = &layout.inputs[ui];
-            let entity = format!("{}/{label}", input.name);
-            w.lines_style(
-                &entity,
-                &[format!("{label} commanded"), format!("{label} applied")],
-                vec![light(c), rgba(c, 255)],
-                vec![1.0, 2.0],
-            )?;
-            w.scalars(
-                &entity,
-                &st,
-                dt,
-                2,
-                rows.iter()
-                    .flat_map(|&i| [tr.u_cmd[ui][i], tr.u[ui][i]])
-                    .collect(),
-            )?;
-        }
-        w.lines_style(
-            &format!("nees/{label}"),
-            std::slice::from_ref(label),
-            vec![rgba(c, 255)],
-            vec![1.5],
-        )?;
-        w.scalars(
-            &format!("nees/{label}"),
-            &st,
-            dt,
-            1,
-            rows.iter().map(|&i| tr.nees[i]).collect(),
-        )?;
-        let nis_rows: Vec<usize> = (0..tr.len()).filter(|&i| tr.nis[i].is_some()).collect();
-        w.points_style(&format!("nis/{label}"), label, rgba(c, 255), 3.0)?;
-        w.scalars(
-            &format!("nis/{label}"),
-            &nis_rows.iter().map(|&i| i as i64).collect::<Vec<_>>(),
-            dt,
-            1,
-            nis_rows.iter().filter_map(|&i| tr.nis[i]).collect(),
-        )?;
-        self.adapted_noise(tr)
-    }
-
-    /// An adaptive filter's current R, one series per entry (`r_<sensor>`),
-    /// under `adapted/<entry>/<label>`; nothing for the other estimators.
-    fn adapted_noise(&self, tr: &RunTrace) -> Result<(), RecordingError> {
-        let (w, dt) = (&self.w, self.dt);
-        let e = tr.estimator;
-        let label = &self.exp.estimators[e].label;
-        let c = estimator_color(e);
-        for ((name, _), col) in self.exp.noise_entries().iter().zip(&tr.noise) {
-            if !name.starts_with("r_") {
-                continue;
+        let strips_per_row = per * (1 + traces.len());
+        let mut points = Vec::with_capacity(self.rows * strips_per_row * 4);
+        let mut lens = Vec::with_capacity(self.rows * strips_per_row);
+        let mut push = |sketch: Option<Vec<Vec<[f32; 2]>>>| {
+            let sketch = sketch.unwrap_or_default();
+            for k in 0..per {
+                let strip = sketch.get(k).map_or(&[][..], Vec::as_slice);
+                points.extend(strip.iter().flat_map(|&[x, y]| [x, -y]));
+                lens.push(strip.len());
             }
-            let rows: Vec<usize> = (0..col.len()).filter(|&i| col[i].is_some()).collect();
-            if rows.is_empty() {
-                continue;
+        };
+        for i in 0..self.rows {
+            push(self.sketch(&first.truth, i));
+            for tr in traces {
+                let has = i < tr.len() && tr.has_estimate(i);
+                push(has.then(|| self.sketch(&tr.estimate, i)).flatten());
             }
-            let entity = format!("adapted/{name}/{label}");
-            w.lines_style(
-                &entity,
-                &[format!("{label} {name}")],
-                vec![rgba(c, 255)],
-                vec![1.5],
-            )?;
-            w.scalars(
-                &entity,
-                &rows.iter().map(|&i| i as i64).collect::<Vec<_>>(),
-                dt,
-                1,
-                rows.iter().filter_map(|&i| col[i]).collect(),
-            )?;
         }
-        Ok(())
+        let column = crate::columns::strips(points, &lens, &vec![strips_per_row; self.rows])
+            .map_err(|e| fail(path, e))?;
+        self.w
+            .rec
+            .send_columns("plant", w.times(&steps_of(self.rows), self.dt), [column])
+            .map_err(|e| fail(path, e))
     }
 
-    /// One estimator's 2D views: the plant drawn from its estimate, and in
-    /// phase space (upright state →, focus state ↓) its estimate with the 2σ
-    /// ellipse and its own loop's truth.
-    fn estimator_views(&self, tr: &RunTrace) -> Result<(), RecordingError> {
+    /// The phase space (upright state →, focus state ↓): each loop's truth
+    /// (points of one entity, `phase`), and per estimator (`phase/<est>`)
+    /// its estimate with the 2σ ellipse. Those two are static, a dot at
+    /// the origin and the unit circle of [`geometry`](crate::geometry),
+    /// placed by the entity's transform at each step: translated to the
+    /// estimate, the circle mapped onto the ellipse. The dot's radius and
+    /// the circle's line width are in UI points, which the transform does
+    /// not scale.
+    fn phase(&self, traces: &[&RunTrace]) -> Result<(), RecordingError> {
         let (w, layout, dt, path) = (&self.w, self.layout, self.dt, self.w.path);
-        let e = tr.estimator;
-        let label = &self.exp.estimators[e].label;
-        let c = estimator_color(e);
-        let rows: Vec<usize> = (0..tr.len()).filter(|&i| tr.has_estimate(i)).collect();
-        let st: Vec<i64> = rows.iter().map(|&i| i as i64).collect();
-        let times = w.times(&st, dt);
-        let plant = format!("plant/{label}");
+        let (up, fo) = (layout.upright, layout.focus);
+        let [a, b] = self.units;
         w.style(
-            &plant,
-            &rerun::LineStrips2D::update_fields()
-                .with_colors([rgba(c, 200)])
+            "phase",
+            &rerun::Points2D::update_fields()
+                .with_colors([rgba(TRUTH, 255)])
                 .with_radii([0.012f32]),
         )?;
-        self.send_sketch(&plant, times.clone(), self.sketches(&tr.estimate, &rows))?;
-        let (up, fo) = (layout.upright, layout.focus);
-        let phase = format!("phase/{label}");
-        w.style(
-            &phase,
-            &rerun::Points2D::update_fields()
-                .with_colors([rgba(c, 255)])
-                .with_radii([0.01f32]),
-        )?;
-        let [a, b] = self.units;
-        let (xu, xf) = (&tr.estimate[up], &tr.estimate[fo]);
+        let truths: Vec<Vec<[f32; 2]>> = (0..self.rows)
+            .map(|i| {
+                traces
+                    .iter()
+                    .filter(|tr| i < tr.len())
+                    .map(|tr| [(tr.truth[up][i] / a) as f32, (tr.truth[fo][i] / b) as f32])
+                    .collect()
+            })
+            .collect();
+        let lens: Vec<usize> = truths.iter().map(Vec::len).collect();
         w.rec
             .send_columns(
-                phase,
-                times.clone(),
-                rerun::Points2D::new(
-                    rows.iter()
-                        .map(|&i| [(xu[i] / a) as f32, (xf[i] / b) as f32]),
-                )
-                .columns_of_unit_batches()
-                .map_err(|e| fail(path, e))?,
+                "phase",
+                w.times(&steps_of(self.rows), dt),
+                rerun::Points2D::new(truths.into_iter().flatten())
+                    .columns(lens)
+                    .map_err(|e| fail(path, e))?,
             )
             .map_err(|e| fail(path, e))?;
-        // The 2σ ellipse: a static circle, mapped onto each step's ellipse by
-        // that step's transform (see `geometry`). Its line width is in UI
-        // points, which the transform does not scale.
-        let ell = format!("phase/{label}/ellipse");
-        w.style(
-            &ell,
-            &rerun::LineStrips2D::new([two_sigma_circle()])
+        for tr in traces {
+            let (label, c) = self.style_of(tr);
+            let entity = format!("phase/{label}");
+            let dot = rerun::Points2D::new([[0.0f32, 0.0]])
+                .with_colors([rgba(c, 255)])
+                .with_radii([rerun::Radius::new_ui_points(PHASE_DOT)]);
+            let ellipse = rerun::LineStrips2D::new([two_sigma_circle()])
                 .with_colors([light(c)])
-                .with_radii([rerun::Radius::new_ui_points(0.7)]),
-        )?;
-        let (puu, pff) = (
-            &tr.cov[layout.variance_entry(up)],
-            &tr.cov[layout.variance_entry(fo)],
-        );
-        // A layout that does not keep P[up, fo] (`cov_block`) gets the
-        // axis-aligned ellipse of the two variances.
-        let puf = layout.cov_entry(up, fo).map(|k| &tr.cov[k]);
-        let (translations, matrices): (Vec<_>, Vec<_>) = rows
-            .iter()
-            .map(|&i| {
+                .with_radii([rerun::Radius::new_ui_points(0.7)]);
+            w.rec
+                .log_serialized_batches(
+                    entity.as_str(),
+                    true,
+                    dot.as_serialized_batches()
+                        .into_iter()
+                        .chain(ellipse.as_serialized_batches()),
+                )
+                .map_err(|e| fail(path, e))?;
+            let rows: Vec<usize> = (0..tr.len()).filter(|&i| tr.has_estimate(i)).collect();
+            let st: Vec<i64> = rows.iter().map(|&i| i as i64).collect();
+            let (xu, xf) = (&tr.estimate[up], &tr.estimate[fo]);
+            let (puu, pff) = (
+                &tr.cov[layout.variance_entry(up)],
+                &tr.cov[layout.variance_entry(fo)],
+            );
+            // A layout that does not keep P[up, fo] (`cov_block`) gets the
+            // axis-aligned ellipse of the two variances.
+            let puf = layout.cov_entry(up, fo).map(|k| &tr.cov[k]);
+            let mut translations = Vec::with_capacity(3 * rows.len());
+            let mut matrices = Vec::with_capacity(9 * rows.len());
+            for &i in &rows {
                 let (t, m) = ellipse_transform(
                     xu[i] / a,
                     xf[i] / b,
@@ -592,41 +671,21 @@ impl RunLog<'_> {
                     puf.map_or(0.0, |c| c[i]) / (a * b),
                     pff[i] / (b * b),
                 );
-                (t, rerun::datatypes::Mat3x3(m))
-            })
-            .unzip();
-        w.rec
-            .send_columns(
-                ell,
-                times,
-                rerun::Transform3D::update_fields()
-                    .with_many_translation(translations)
-                    .with_many_mat3x3(matrices)
-                    .columns_of_unit_batches()
-                    .map_err(|e| fail(path, e))?,
-            )
+                translations.extend(t);
+                matrices.extend(m);
+            }
+            let columns = [
+                crate::columns::translations(translations),
+                crate::columns::matrices(matrices),
+            ]
+            .into_iter()
+            .collect::<Result<Vec<_>, _>>()
             .map_err(|e| fail(path, e))?;
-        let truth = format!("phase/truth/{label}");
-        w.style(
-            &truth,
-            &rerun::Points2D::update_fields()
-                .with_colors([rgba(TRUTH, 255)])
-                .with_radii([0.012f32]),
-        )?;
-        w.rec
-            .send_columns(
-                truth,
-                w.times(&steps_of(tr.len()), dt),
-                rerun::Points2D::new(
-                    tr.truth[up]
-                        .iter()
-                        .zip(&tr.truth[fo])
-                        .map(|(x, y)| [(x / a) as f32, (y / b) as f32]),
-                )
-                .columns_of_unit_batches()
-                .map_err(|e| fail(path, e))?,
-            )
-            .map_err(|e| fail(path, e))
+            w.rec
+                .send_columns(entity, w.times(&st, dt), columns)
+                .map_err(|e| fail(path, e))?;
+        }
+        Ok(())
     }
 
     /// This run's verdict as a text document: the lowest error of the focus

@@ -1,23 +1,77 @@
-//! The recordings as a sink of the driver.
+//! The recordings as a sink of the driver, written in the background.
 
-use crate::{RecordPolicy, run_file_name, write_run};
+use crate::{EncodedChunks, RecordPolicy, RecordingError, run_file_name, write_run};
 use estlab_sim::{Experiment, RunOutput};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread::JoinHandle;
 
-/// The recordings as a sink: each recorded run's `.rrd` files are written on the
-/// workers (staged under `staging`), nothing happens in run order.
+/// How many bytes of run traces may wait for their recordings: past it, a
+/// worker that finished a run waits for the writers before it goes on.
+const QUEUE_BYTES: usize = 256 << 20;
+
+/// The recordings as a sink. Each recorded run is copied into a queue on
+/// its worker and its `.rrd` files (staged under `staging`) are written by
+/// writer threads of this sink's own, so that they go on writing while the
+/// rest of the experiment (the Parquet file, the tables, the plots; mostly
+/// on one core) runs. [`finish`](Self::finish) waits for them.
 pub struct RecordingSink<'a> {
     recorder: Recorder<'a>,
     ordered: estlab_sim::sink::NoAccept,
+    writers: Vec<JoinHandle<()>>,
+    shared: Arc<Shared>,
+}
+
+/// A run to record: its traces and the staged file of each scenario.
+struct Job {
+    out: RunOutput,
+    files: Vec<(usize, PathBuf)>,
+    live: bool,
+    bytes: usize,
+}
+
+/// What the workers and the writers share.
+struct Shared {
+    exp: Experiment,
+    cache: EncodedChunks,
+    /// Bytes of the traces waiting, and the writers' signal that some left.
+    queued: Mutex<usize>,
+    left: Condvar,
+    /// Set when the sink is dropped unfinished: the writers skip the rest.
+    abandon: AtomicBool,
+    nanos: AtomicU64,
+    bytes: AtomicU64,
+    /// The first error, if any.
+    error: Mutex<Option<RecordingError>>,
 }
 
 struct Recorder<'a> {
-    exp: &'a Experiment,
     policy: RecordPolicy,
-    dir: std::path::PathBuf,
+    dir: PathBuf,
     staging: &'a estlab_sim::output::Staging,
     live_run: Option<u64>,
-    nanos: std::sync::atomic::AtomicU64,
-    bytes: std::sync::atomic::AtomicU64,
+    shared: Arc<Shared>,
+    queue: Mutex<Option<Sender<Job>>>,
+}
+
+/// The size of a run's traces, for the queue's budget.
+fn trace_bytes(out: &RunOutput) -> usize {
+    let cols = |c: &[Vec<f64>]| c.iter().map(Vec::len).sum::<usize>();
+    out.traces
+        .iter()
+        .map(|t| {
+            8 * (cols(&t.truth)
+                + cols(&t.estimate)
+                + cols(&t.cov)
+                + cols(&t.u)
+                + cols(&t.u_cmd)
+                + cols(&t.reference)
+                + 3 * t.nees.len())
+                + 16 * t.z.iter().chain(&t.noise).map(Vec::len).sum::<usize>()
+        })
+        .sum()
 }
 
 impl estlab_sim::sink::Prepare for Recorder<'_> {
@@ -25,56 +79,169 @@ impl estlab_sim::sink::Prepare for Recorder<'_> {
         &self,
         out: &RunOutput,
     ) -> Result<estlab_sim::sink::Prepared, estlab_sim::sink::SinkError> {
-        use std::sync::atomic::Ordering;
-        if self.policy.records(out.run) {
-            let t = std::time::Instant::now();
-            for (s, sc) in self.exp.scenarios.iter().enumerate() {
-                let path = self.dir.join(run_file_name(&sc.name, out.seed));
-                let tmp = self.staging.stage(&path)?;
-                write_run(self.exp, out, s, &tmp, self.live_run == Some(out.run))?;
-                self.bytes.fetch_add(
-                    std::fs::metadata(&tmp).map(|m| m.len()).unwrap_or(0),
-                    Ordering::Relaxed,
-                );
+        if !self.policy.records(out.run) {
+            return Ok(Box::new(()));
+        }
+        let mut files = Vec::new();
+        for (s, sc) in self.shared.exp.scenarios.iter().enumerate() {
+            let path = self.dir.join(run_file_name(&sc.name, out.seed));
+            files.push((s, self.staging.stage(&path)?));
+        }
+        let bytes = trace_bytes(out);
+        {
+            let mut queued = self.shared.queued.lock().unwrap_or_else(|p| p.into_inner());
+            while *queued > 0 && *queued + bytes > QUEUE_BYTES {
+                queued = self
+                    .shared
+                    .left
+                    .wait(queued)
+                    .unwrap_or_else(|p| p.into_inner());
             }
-            self.nanos
-                .fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+            *queued += bytes;
+        }
+        let job = Job {
+            out: out.clone(),
+            files,
+            live: self.live_run == Some(out.run),
+            bytes,
+        };
+        let sent = self
+            .queue
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .as_ref()
+            .is_some_and(|q| q.send(job).is_ok());
+        if !sent {
+            return Err("the recording writers have stopped".into());
         }
         Ok(Box::new(()))
     }
 }
 
+/// One writer: records queued runs until the queue closes.
+fn writer(shared: Arc<Shared>, jobs: Arc<Mutex<Receiver<Job>>>) {
+    loop {
+        let job = {
+            let rx = jobs.lock().unwrap_or_else(|p| p.into_inner());
+            rx.recv()
+        };
+        let Ok(job) = job else { return };
+        if !shared.abandon.load(Ordering::Relaxed) {
+            let t = std::time::Instant::now();
+            for (s, tmp) in &job.files {
+                let written = write_run(&shared.exp, &job.out, *s, tmp, job.live, &shared.cache)
+                    .map(|()| std::fs::metadata(tmp).map(|m| m.len()).unwrap_or(0));
+                match written {
+                    Ok(n) => {
+                        shared.bytes.fetch_add(n, Ordering::Relaxed);
+                    }
+                    Err(e) => {
+                        shared
+                            .error
+                            .lock()
+                            .unwrap_or_else(|p| p.into_inner())
+                            .get_or_insert(e);
+                        shared.abandon.store(true, Ordering::Relaxed);
+                        break;
+                    }
+                }
+            }
+            shared
+                .nanos
+                .fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        }
+        *shared.queued.lock().unwrap_or_else(|p| p.into_inner()) -= job.bytes;
+        shared.left.notify_all();
+    }
+}
+
 impl<'a> RecordingSink<'a> {
     /// Records the runs `policy` selects into `dir` (staged), streaming run
-    /// `live_run` to a viewer as well.
+    /// `live_run` to a viewer as well, with `threads` writers.
     pub fn new(
-        exp: &'a Experiment,
+        exp: &Experiment,
         policy: RecordPolicy,
-        dir: std::path::PathBuf,
+        dir: PathBuf,
         staging: &'a estlab_sim::output::Staging,
         live_run: Option<u64>,
+        threads: usize,
     ) -> Self {
+        let shared = Arc::new(Shared {
+            exp: exp.clone(),
+            cache: EncodedChunks::default(),
+            queued: Mutex::new(0),
+            left: Condvar::new(),
+            abandon: AtomicBool::new(false),
+            nanos: AtomicU64::new(0),
+            bytes: AtomicU64::new(0),
+            error: Mutex::new(None),
+        });
+        let (tx, rx) = channel();
+        let rx = Arc::new(Mutex::new(rx));
+        let writers = if policy == RecordPolicy::None {
+            Vec::new()
+        } else {
+            (0..threads.max(1))
+                .map(|_| {
+                    let (shared, rx) = (shared.clone(), rx.clone());
+                    std::thread::spawn(move || writer(shared, rx))
+                })
+                .collect()
+        };
         Self {
             recorder: Recorder {
-                exp,
                 policy,
                 dir,
                 staging,
                 live_run,
-                nanos: Default::default(),
-                bytes: Default::default(),
+                shared: shared.clone(),
+                queue: Mutex::new(Some(tx)),
             },
             ordered: estlab_sim::sink::NoAccept,
+            writers,
+            shared,
         }
     }
 
-    /// CPU time spent writing recordings (summed over the workers) and bytes written.
-    pub fn cost(&self) -> (std::time::Duration, u64) {
-        use std::sync::atomic::Ordering;
-        (
-            std::time::Duration::from_nanos(self.recorder.nanos.load(Ordering::Relaxed)),
-            self.recorder.bytes.load(Ordering::Relaxed),
-        )
+    /// Waits for every queued recording; returns the CPU time spent writing
+    /// recordings (summed over the writers) and the bytes written, or the
+    /// first error.
+    pub fn finish(mut self) -> Result<(std::time::Duration, u64), RecordingError> {
+        self.join();
+        if let Some(e) = self
+            .shared
+            .error
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .take()
+        {
+            return Err(e);
+        }
+        Ok((
+            std::time::Duration::from_nanos(self.shared.nanos.load(Ordering::Relaxed)),
+            self.shared.bytes.load(Ordering::Relaxed),
+        ))
+    }
+
+    fn join(&mut self) {
+        self.recorder
+            .queue
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .take();
+        for w in self.writers.drain(..) {
+            let _ = w.join();
+        }
+    }
+}
+
+impl Drop for RecordingSink<'_> {
+    /// Unfinished (an error or an interrupt elsewhere): the writers skip what
+    /// is queued, and are waited for, so that no file is written after the
+    /// staging area that would remove it is gone.
+    fn drop(&mut self) {
+        self.shared.abandon.store(true, Ordering::Relaxed);
+        self.join();
     }
 }
 

@@ -3,42 +3,383 @@
 use crate::blueprint::{self, Node};
 use crate::rerun;
 use crate::{RecordingError, fail};
-use rerun::{RecordingStream, RecordingStreamBuilder, TimeColumn};
+use re_log_encoding::ToTransport;
+use re_log_types::{BlueprintActivationCommand, SetStoreInfo, StoreInfo, TimeCell, TimePoint};
+use re_sdk::external::re_log_encoding;
+use rerun::log::{Chunk, ChunkId, LogMsg, RowId};
+use rerun::{
+    AsComponents, RecordingStreamBuilder, SerializedComponentBatch, SerializedComponentColumn,
+    TimeColumn,
+};
+use std::cell::RefCell;
+use std::collections::HashMap;
 use std::path::Path;
+use std::sync::Mutex;
+
+/// A recording being written: its chunks, built on the calling thread and
+/// encoded into the file when it is closed ([`close`]).
+///
+/// The SDK's `RecordingStream` sends every chunk through a batcher thread
+/// and a file-writer thread of its own, and each recording starts both (a
+/// blueprint stream a third). For the kick's 100 short recordings that
+/// pipeline, not the data, was most of what recording cost; here a chunk
+/// is an Arrow batch in a vector until the file is written in one pass.
+/// The chunks are the ones the SDK would send: `send_columns` and the
+/// `log*` calls build them as the SDK's methods of the same names do.
+pub(crate) struct Rec {
+    info: StoreInfo,
+    chunks: RefCell<Vec<Chunk>>,
+    /// The time `log` stamps its row with (`set_time_sequence`, …).
+    time: RefCell<TimePoint>,
+    /// The blueprint store and its chunks, sent ahead of the data.
+    blueprint: RefCell<Option<(StoreInfo, Vec<Chunk>)>>,
+}
+
+/// What building a chunk can fail with.
+pub(crate) type ChunkError = re_sdk::log::ChunkError;
+
+impl Rec {
+    /// A recording of application `app` with id `id` (`blueprint`: its
+    /// blueprint store).
+    pub(crate) fn new(app: rerun::ApplicationId, id: String, blueprint: bool) -> Self {
+        let b = RecordingStreamBuilder::new(app).recording_id(id);
+        let b = if blueprint { b.blueprint() } else { b };
+        let (_, info, ..) = b.into_args();
+        Self {
+            info,
+            chunks: RefCell::new(Vec::new()),
+            time: RefCell::new(TimePoint::default()),
+            blueprint: RefCell::new(None),
+        }
+    }
+
+    fn push(&self, chunk: Chunk) {
+        self.chunks.borrow_mut().push(chunk);
+    }
+
+    /// Columns of `entity` at the times of `indexes` (as the SDK's `send_columns`).
+    pub(crate) fn send_columns(
+        &self,
+        entity: impl Into<rerun::EntityPath>,
+        indexes: impl IntoIterator<Item = TimeColumn>,
+        columns: impl IntoIterator<Item = SerializedComponentColumn>,
+    ) -> Result<(), ChunkError> {
+        let indexes = indexes
+            .into_iter()
+            .map(|col| (*col.timeline().name(), col))
+            .collect();
+        let components = columns
+            .into_iter()
+            .map(|c| (c.descriptor, c.list_array))
+            .collect();
+        let chunk = Chunk::from_auto_row_ids(ChunkId::new(), entity.into(), indexes, components)?;
+        self.push(chunk);
+        Ok(())
+    }
+
+    /// One row of `entity`, static or at the current time.
+    pub(crate) fn log_serialized_batches(
+        &self,
+        entity: impl Into<rerun::EntityPath>,
+        static_: bool,
+        batches: impl IntoIterator<Item = SerializedComponentBatch>,
+    ) -> Result<(), ChunkError> {
+        let time = if static_ {
+            TimePoint::default()
+        } else {
+            self.time.borrow().clone()
+        };
+        let chunk = Chunk::builder(entity)
+            .with_serialized_batches(RowId::new(), time, batches)
+            .build()?;
+        self.push(chunk);
+        Ok(())
+    }
+
+    /// A static row of `entity`.
+    pub(crate) fn log_static(
+        &self,
+        entity: impl Into<rerun::EntityPath>,
+        archetype: &(impl AsComponents + ?Sized),
+    ) -> Result<(), ChunkError> {
+        self.log_serialized_batches(entity, true, archetype.as_serialized_batches())
+    }
+
+    /// A row of `entity` at the current time.
+    pub(crate) fn log(
+        &self,
+        entity: impl Into<rerun::EntityPath>,
+        archetype: &(impl AsComponents + ?Sized),
+    ) -> Result<(), ChunkError> {
+        self.log_serialized_batches(entity, false, archetype.as_serialized_batches())
+    }
+
+    /// The name the viewer lists the recording by.
+    pub(crate) fn send_recording_name(&self, name: String) -> Result<(), ChunkError> {
+        self.log_static(
+            rerun::EntityPath::properties(),
+            &rerun::RecordingInfo::update_fields().with_name(name),
+        )
+    }
+
+    /// A recording property (shown in the viewer's recording panel).
+    pub(crate) fn send_property(
+        &self,
+        name: &str,
+        values: &(impl AsComponents + ?Sized),
+    ) -> Result<(), ChunkError> {
+        self.log_static(
+            rerun::EntityPath::properties().join(&rerun::EntityPath::from(name)),
+            values,
+        )
+    }
+
+    pub(crate) fn set_time_sequence(&self, timeline: &'static str, value: i64) {
+        self.time
+            .borrow_mut()
+            .insert_cell(timeline, TimeCell::from_sequence(value));
+    }
+
+    pub(crate) fn set_duration_secs(&self, timeline: &'static str, secs: f64) {
+        if let Ok(d) = std::time::Duration::try_from_secs_f64(secs) {
+            self.time.borrow_mut().insert_cell(timeline, d);
+        }
+    }
+
+    pub(crate) fn reset_time(&self) {
+        *self.time.borrow_mut() = TimePoint::default();
+    }
+
+    /// Makes `blueprint` this recording's active and default blueprint.
+    pub(crate) fn set_blueprint(&self, blueprint: Rec) {
+        *self.blueprint.borrow_mut() = Some((blueprint.info, blueprint.chunks.into_inner()));
+    }
+}
 
 pub(crate) fn open(
     path: &Path,
     app: &str,
     id: &str,
     layout: Option<&Node>,
-    live: bool,
-) -> Result<RecordingStream, RecordingError> {
+) -> Result<Rec, RecordingError> {
     let app_id = rerun::ApplicationId::try_new(app).map_err(|e| fail(path, e))?;
-    let b = RecordingStreamBuilder::new(app_id).recording_id(id.to_string());
-    // No RRD footer: it indexes a file's chunks for random access into large
-    // recordings, and for a run's ~130 chunks it cost a sixth of the file
-    // (about 150 kB) and a third of the CPU time spent writing it (4.7 s
-    // against 3.2 s for the kick's 100 recordings). The viewer reads a
-    // file without one from front to back, and `rerun rrd verify
-    // --check-footers false` checks it.
-    let file = rerun::sink::FileSink::with_options(
-        path,
-        rerun::sink::FileSinkOptions {
-            write_footer: false,
-        },
-    )
-    .map_err(|e| fail(path, e))?;
-    let mut sinks: Vec<Box<dyn rerun::sink::LogSink>> = vec![Box::new(file)];
-    if live && viewer_listening() {
-        sinks.push(Box::new(rerun::sink::GrpcSink::default()));
-    }
-    let rec = b.set_sinks(sinks).map_err(|e| fail(path, e))?;
-    rec.set_log_time_enabled(false);
-    rec.set_log_tick_enabled(false);
+    let rec = Rec::new(app_id, id.to_string(), false);
     if let Some(root) = layout {
         blueprint::send(&rec, path, app, id, root)?;
     }
     Ok(rec)
+}
+
+/// A transport-level (encoded) message of an `.rrd` stream.
+type Encoded = re_protos::log_msg::v1alpha1::log_msg::Msg;
+
+/// The compression of every message in estlab's files (the SDK's file sink's).
+const COMPRESSION: re_log_encoding::rrd::Compression = re_log_encoding::rrd::Compression::LZ4;
+
+/// One-row chunks already encoded, by store kind and entity, with the
+/// chunk they encode.
+///
+/// A run's recording holds some 50 one-row chunks that are the same in
+/// every run of an experiment: the series' styles, the experiment file,
+/// the resolved configuration, most of the blueprint. Encoding a chunk
+/// (its Arrow IPC schema and data, LZ4, and the SDK parsing the batch
+/// back to tell whether it is static) costs about the same whatever its
+/// size, so those chunks were half of what writing a recording cost. A
+/// chunk whose entity, timelines and components equal a cached chunk's
+/// is written as that chunk's encoding, under its own recording's store
+/// id: the same bytes the SDK would write for it but the (time-based)
+/// chunk and row ids, which are then shared by the recordings of one
+/// experiment, each in its own store.
+#[derive(Default)]
+pub struct EncodedChunks(Mutex<HashMap<(bool, rerun::EntityPath), (Chunk, Encoded)>>);
+
+impl EncodedChunks {
+    /// The encoding of `chunk` in store `store` (`blueprint`: a blueprint store).
+    fn encode(
+        &self,
+        store: &re_log_types::StoreId,
+        blueprint: bool,
+        chunk: &Chunk,
+    ) -> Result<Encoded, String> {
+        let fresh = || encode_chunk(store, chunk);
+        if chunk.num_rows() != 1 {
+            return fresh();
+        }
+        let key = (blueprint, chunk.entity_path().clone());
+        let hit = {
+            let cache = self.0.lock().unwrap_or_else(|p| p.into_inner());
+            cache.get(&key).and_then(|(c, m)| {
+                (c.timelines() == chunk.timelines() && c.components() == chunk.components())
+                    .then(|| m.clone())
+            })
+        };
+        let msg = match hit {
+            Some(mut m) => {
+                if let Encoded::ArrowMsg(a) = &mut m {
+                    a.store_id = Some(store.clone().into());
+                }
+                m
+            }
+            None => {
+                let m = fresh()?;
+                self.0
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .insert(key, (chunk.clone(), m.clone()));
+                m
+            }
+        };
+        Ok(msg)
+    }
+}
+
+/// A chunk as the transport message the SDK's encoder would make of it
+/// (`LogMsg::to_transport` with LZ4): its Arrow IPC stream, LZ4-compressed
+/// as one block, with its store, id and whether it is static.
+///
+/// Two steps differ, for speed, not in what they produce. The block is
+/// compressed by the reference C implementation (the `lz4` crate, which
+/// polars builds already) instead of `lz4_flex`'s safe encoder: the same
+/// format, which either decodes, at about half the time. And the chunk is
+/// known to be static or not here, where the SDK parses the batch it just
+/// made back into a chunk to find out. The test below decodes both
+/// encodings of the same chunks and compares them.
+fn encode_chunk(store: &re_log_types::StoreId, chunk: &Chunk) -> Result<Encoded, String> {
+    use re_protos::common::v1alpha1::Compression;
+    use re_protos::log_msg::v1alpha1::{ArrowMsg, Encoding};
+    use re_sdk::external::re_log_types::external::arrow::ipc::writer::StreamWriter;
+    let msg = chunk.to_arrow_msg().map_err(|e| e.to_string())?;
+    let mut ipc = Vec::new();
+    {
+        let mut w = StreamWriter::try_new(&mut ipc, msg.batch.schema_ref().as_ref())
+            .map_err(|e| e.to_string())?;
+        w.write(&msg.batch).map_err(|e| e.to_string())?;
+        w.finish().map_err(|e| e.to_string())?;
+    }
+    let payload = lz4::block::compress(&ipc, None, false).map_err(|e| e.to_string())?;
+    Ok(Encoded::ArrowMsg(ArrowMsg {
+        store_id: Some(store.clone().into()),
+        chunk_id: Some(msg.chunk_id.into()),
+        compression: Compression::Lz4 as i32,
+        uncompressed_size: ipc.len() as u64,
+        encoding: Encoding::ArrowIpc as i32,
+        payload: payload.into(),
+        is_static: Some(chunk.is_static()),
+    }))
+}
+
+/// The messages of a recording in the order the SDK's file sink writes
+/// them: the store, its blueprint (store, chunks, activation), its chunks.
+fn messages(rec: &Rec, cache: &EncodedChunks) -> Result<Vec<Encoded>, String> {
+    let store = |info: &StoreInfo| {
+        LogMsg::SetStoreInfo(SetStoreInfo {
+            row_id: *RowId::new(),
+            info: info.clone(),
+        })
+        .to_transport(COMPRESSION)
+        .map_err(|e| e.to_string())
+    };
+    let mut out = vec![store(&rec.info)?];
+    if let Some((info, chunks)) = &*rec.blueprint.borrow() {
+        out.push(store(info)?);
+        for c in chunks {
+            out.push(cache.encode(&info.store_id, true, c)?);
+        }
+        out.push(
+            LogMsg::BlueprintActivationCommand(BlueprintActivationCommand {
+                blueprint_id: info.store_id.clone(),
+                make_active: true,
+                make_default: true,
+            })
+            .to_transport(COMPRESSION)
+            .map_err(|e| e.to_string())?,
+        );
+    }
+    for c in rec.chunks.borrow().iter() {
+        out.push(cache.encode(&rec.info.store_id, false, c)?);
+    }
+    Ok(out)
+}
+
+/// Writes a recording to `path` (and streams it to a listening viewer when
+/// `live`), reusing the encodings in `cache`. A live stream waits at most
+/// 10 s for the viewer, so a missing viewer never hangs the experiment; the
+/// file is complete either way.
+///
+/// No RRD footer: it indexes a file's chunks for random access into large
+/// recordings, and for a run's ~130 chunks it cost a sixth of the file
+/// (about 150 kB) and a third of the CPU time spent writing it. The viewer
+/// reads a file without one from front to back, and `rerun rrd verify
+/// --check-footers false` checks it.
+pub(crate) fn close(
+    rec: Rec,
+    path: &Path,
+    live: bool,
+    cache: &EncodedChunks,
+) -> Result<(), RecordingError> {
+    use re_log_encoding::{Encoder, EncodingOptions};
+    let t0 = std::time::Instant::now();
+    let msgs = messages(&rec, cache).map_err(|e| fail(path, e))?;
+    if std::env::var("ESTLAB_T").is_ok() {
+        eprintln!("encode {:?}", t0.elapsed());
+    }
+    let file = std::fs::File::create(path).map_err(|e| fail(path, e))?;
+    let mut enc = Encoder::new_eager(
+        re_build_info::CrateVersion::LOCAL,
+        EncodingOptions::PROTOBUF_COMPRESSED,
+        std::io::BufWriter::with_capacity(1 << 16, file),
+    )
+    .map_err(|e| fail(path, e))?;
+    for msg in &msgs {
+        // SAFETY: the contract is that the message respects the encoder's
+        // settings. Every message here was encoded with `COMPRESSION`, the
+        // compression of `PROTOBUF_COMPRESSED`, and this also turns the
+        // footer off (see above).
+        #[allow(unsafe_code)]
+        unsafe { enc.append_transport_without_footer(msg) }.map_err(|e| fail(path, e))?;
+    }
+    enc.finish().map_err(|e| fail(path, e))?;
+    let mut w = enc.into_inner().map_err(|e| fail(path, e))?;
+    std::io::Write::flush(&mut w).map_err(|e| fail(path, e))?;
+    if live && viewer_listening() {
+        stream_live(rec, path)?;
+    }
+    Ok(())
+}
+
+/// Sends a written recording to the viewer listening on the default port.
+fn stream_live(rec: Rec, path: &Path) -> Result<(), RecordingError> {
+    let live = RecordingStreamBuilder::new(rec.info.application_id().clone())
+        .recording_id(rec.info.recording_id().clone())
+        .set_sinks(vec![
+            Box::new(rerun::sink::GrpcSink::default()) as Box<dyn rerun::sink::LogSink>
+        ])
+        .map_err(|e| fail(path, e))?;
+    live.set_log_time_enabled(false);
+    live.set_log_tick_enabled(false);
+    if let Some((info, chunks)) = rec.blueprint.into_inner() {
+        let mut msgs = vec![LogMsg::SetStoreInfo(SetStoreInfo {
+            row_id: *RowId::new(),
+            info: info.clone(),
+        })];
+        for c in &chunks {
+            msgs.push(LogMsg::ArrowMsg(
+                info.store_id.clone(),
+                c.to_arrow_msg().map_err(|e| fail(path, e))?,
+            ));
+        }
+        live.send_blueprint(
+            msgs,
+            BlueprintActivationCommand {
+                blueprint_id: info.store_id,
+                make_active: true,
+                make_default: true,
+            },
+        );
+    }
+    live.send_chunks(rec.chunks.into_inner());
+    let _ = live.flush_with_timeout(std::time::Duration::from_secs(10));
+    Ok(())
 }
 
 /// Whether something listens on the viewer's port (`DEFAULT_SERVER_PORT` on
@@ -48,20 +389,6 @@ pub(crate) fn open(
 pub(crate) fn viewer_listening() -> bool {
     let addr = std::net::SocketAddr::from(([127, 0, 0, 1], rerun::DEFAULT_SERVER_PORT));
     std::net::TcpStream::connect_timeout(&addr, std::time::Duration::from_millis(500)).is_ok()
-}
-
-/// Closes a stream: flush, then drop the last handle (which writes the footer).
-/// A live stream waits at most 10 s for the viewer, so a missing viewer never
-/// hangs the experiment; the file is complete either way.
-pub(crate) fn close(rec: RecordingStream, path: &Path, live: bool) -> Result<(), RecordingError> {
-    let r = if live {
-        let _ = rec.flush_with_timeout(std::time::Duration::from_secs(10));
-        Ok(())
-    } else {
-        rec.flush_blocking().map_err(|e| fail(path, e))
-    };
-    drop(rec);
-    r
 }
 
 /// Starts a Rerun viewer for `--live` if the `rerun` binary is on PATH (one that
@@ -85,7 +412,7 @@ pub fn spawn_viewer() -> String {
 }
 
 pub(crate) struct Writer<'a> {
-    pub(crate) rec: &'a RecordingStream,
+    pub(crate) rec: &'a Rec,
     pub(crate) path: &'a Path,
 }
 
@@ -145,17 +472,17 @@ impl Writer<'_> {
     pub(crate) fn points_style(
         &self,
         entity: &str,
-        name: &str,
-        color: rerun::Color,
-        size: f32,
+        names: &[String],
+        colors: Vec<rerun::Color>,
+        sizes: Vec<f32>,
     ) -> Result<(), RecordingError> {
         self.rec
             .log_static(
                 entity,
                 &rerun::SeriesPoints::new()
-                    .with_names([name])
-                    .with_colors([color])
-                    .with_marker_sizes([size]),
+                    .with_names(names.iter().map(String::as_str))
+                    .with_colors(colors)
+                    .with_marker_sizes(sizes),
             )
             .map_err(|e| fail(self.path, e))
     }

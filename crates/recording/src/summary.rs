@@ -72,7 +72,6 @@ pub fn write_summary(
         &application_id(exp),
         &format!("{}-summary", exp.name),
         Some(&layout),
-        live,
     )?;
     let result = (|| {
         let w = Writer { rec: &rec, path };
@@ -146,7 +145,12 @@ pub fn write_summary(
                     .filter(|(_, v)| v.is_some())
                     .map(|(k, _)| k as i64)
                     .collect();
-                w.points_style(&format!("{name}/anis/{label}"), label, c, 3.0)?;
+                w.points_style(
+                    &format!("{name}/anis/{label}"),
+                    std::slice::from_ref(label),
+                    vec![c],
+                    vec![3.0],
+                )?;
                 w.scalars(
                     &format!("{name}/anis/{label}"),
                     &nis_steps,
@@ -193,6 +197,6 @@ pub fn write_summary(
         }
         Ok(())
     })();
-    let closed = close(rec, path, live);
+    let closed = close(rec, path, live, &Default::default());
     result.and(closed)
 }
