@@ -9,11 +9,11 @@
 //! buffer of floats; the read-back test checks the values they hold.
 
 use crate::rerun;
-use arrow::array::{ArrayRef, FixedSizeListArray, Float32Array, ListArray};
+use arrow::array::{ArrayRef, FixedSizeListArray, Float32Array, Float64Array, ListArray};
 use arrow::buffer::OffsetBuffer;
 use arrow::datatypes::DataType;
 use re_sdk::external::re_log_types::external::arrow;
-use re_sdk_types::components::{LineStrip2D, TransformMat3x3, Translation3D};
+use re_sdk_types::components::{LineStrip2D, Position2D, Scalar, TransformMat3x3, Translation3D};
 use rerun::{ComponentDescriptor, Loggable, SerializedComponentBatch, SerializedComponentColumn};
 use std::sync::Arc;
 
@@ -34,6 +34,32 @@ fn unit_rows<C: Loggable>(
     let array: ArrayRef = Arc::new(fixed(C::arrow_datatype(), values)?);
     SerializedComponentBatch::new(array, descriptor)
         .column_of_unit_batches()
+        .map_err(|e| e.to_string())
+}
+
+/// `Scalars`: `width` values per row, `rows` rows.
+pub(crate) fn scalars(
+    values: Vec<f64>,
+    width: usize,
+    rows: usize,
+) -> Result<SerializedComponentColumn, String> {
+    if Scalar::arrow_datatype() != DataType::Float64 {
+        return Err(format!("Scalar is {}", Scalar::arrow_datatype()));
+    }
+    let array: ArrayRef = Arc::new(Float64Array::from(values));
+    SerializedComponentBatch::new(array, rerun::Scalars::descriptor_scalars())
+        .partitioned(std::iter::repeat_n(width, rows))
+        .map_err(|e| e.to_string())
+}
+
+/// `Points2D`'s positions: `xy` as x, y pairs, `row_lens[r]` points in row `r`.
+pub(crate) fn positions(
+    xy: Vec<f32>,
+    row_lens: &[usize],
+) -> Result<SerializedComponentColumn, String> {
+    let array: ArrayRef = Arc::new(fixed(Position2D::arrow_datatype(), xy)?);
+    SerializedComponentBatch::new(array, rerun::Points2D::descriptor_positions())
+        .partitioned(row_lens.iter().copied())
         .map_err(|e| e.to_string())
 }
 
@@ -109,5 +135,23 @@ mod tests {
             let s = sdk.iter().find(|s| s.descriptor == o.descriptor).unwrap();
             assert_eq!(&o.list_array, &s.list_array);
         }
+        let v = vec![1.0, f64::NAN, -2.5, 3.0, 4.0, 5.0];
+        let sdk = rerun::Scalars::new(v.clone())
+            .columns([3, 3])
+            .unwrap()
+            .next()
+            .unwrap();
+        let ours = scalars(v, 3, 2).unwrap();
+        assert_eq!(ours.descriptor, sdk.descriptor);
+        // Arrow's equality treats NaN as a value (bitwise), as the file does.
+        assert_eq!(&ours.list_array, &sdk.list_array);
+        let pts = [[0.5f32, 1.0], [2.0, -3.0], [4.0, 5.0]];
+        let sdk = rerun::Points2D::new(pts)
+            .columns([1, 2])
+            .unwrap()
+            .find(|c| c.descriptor == rerun::Points2D::descriptor_positions())
+            .unwrap();
+        let ours = positions(pts.iter().flatten().copied().collect(), &[1, 2]).unwrap();
+        assert_eq!(&ours.list_array, &sdk.list_array);
     }
 }

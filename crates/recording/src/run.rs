@@ -614,24 +614,20 @@ impl RunLog<'_> {
                 .with_colors([rgba(TRUTH, 255)])
                 .with_radii([0.012f32]),
         )?;
-        let truths: Vec<Vec<[f32; 2]>> = (0..self.rows)
-            .map(|i| {
-                traces
-                    .iter()
-                    .filter(|tr| i < tr.len())
-                    .map(|tr| [(tr.truth[up][i] / a) as f32, (tr.truth[fo][i] / b) as f32])
-                    .collect()
-            })
-            .collect();
-        let lens: Vec<usize> = truths.iter().map(Vec::len).collect();
+        let mut xy = Vec::with_capacity(2 * self.rows * traces.len());
+        let lens: Vec<usize> =
+            (0..self.rows)
+                .map(|i| {
+                    let here = traces.iter().filter(|tr| i < tr.len());
+                    xy.extend(here.clone().flat_map(|tr| {
+                        [(tr.truth[up][i] / a) as f32, (tr.truth[fo][i] / b) as f32]
+                    }));
+                    here.count()
+                })
+                .collect();
+        let column = crate::columns::positions(xy, &lens).map_err(|e| fail(path, e))?;
         w.rec
-            .send_columns(
-                "phase",
-                w.times(&steps_of(self.rows), dt),
-                rerun::Points2D::new(truths.into_iter().flatten())
-                    .columns(lens)
-                    .map_err(|e| fail(path, e))?,
-            )
+            .send_columns("phase", w.times(&steps_of(self.rows), dt), [column])
             .map_err(|e| fail(path, e))?;
         for tr in traces {
             let (label, c) = self.style_of(tr);

@@ -433,11 +433,10 @@ impl Writer<'_> {
         width: usize,
         values: Vec<f64>,
     ) -> Result<(), RecordingError> {
-        let cols = rerun::Scalars::new(values)
-            .columns(std::iter::repeat_n(width, steps.len()))
-            .map_err(|e| fail(self.path, e))?;
+        let col =
+            crate::columns::scalars(values, width, steps.len()).map_err(|e| fail(self.path, e))?;
         self.rec
-            .send_columns(entity, self.times(steps, dt), cols)
+            .send_columns(entity, self.times(steps, dt), [col])
             .map_err(|e| fail(self.path, e))
     }
 
