@@ -240,9 +240,10 @@ impl EncodedChunks {
 /// Two steps differ, for speed, not in what they produce. The block is
 /// compressed by the reference C implementation (the `lz4` crate, which
 /// polars builds already) instead of `lz4_flex`'s safe encoder: the same
-/// format, which either decodes, at about half the time. And the chunk is
-/// known to be static or not here, where the SDK parses the batch it just
-/// made back into a chunk to find out. The test below decodes both
+/// format, which either decodes, in about a quarter fewer instructions
+/// (callgrind, a kick run's recording: 9.6 M against 12.5 M). And the
+/// chunk is known to be static or not here, where the SDK parses the batch
+/// it just made back into a chunk to find out. The test below decodes both
 /// encodings of the same chunks and compares them.
 fn encode_chunk(store: &re_log_types::StoreId, chunk: &Chunk) -> Result<Encoded, String> {
     use re_protos::common::v1alpha1::Compression;
@@ -489,4 +490,80 @@ impl Writer<'_> {
 
 pub(crate) fn steps_of(n: usize) -> Vec<i64> {
     (0..n as i64).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use re_log_encoding::external::lz4_flex;
+
+    /// A chunk's encoding here and the SDK's hold the same Arrow IPC bytes
+    /// and the same fields.
+    #[test]
+    fn chunks_encode_as_the_sdk_encodes_them() {
+        let app = rerun::ApplicationId::try_new("estlab-test").unwrap();
+        let rec = Rec::new(app, "test-run".into(), false);
+        rec.send_columns(
+            "theta",
+            [TimeColumn::new_sequence("step", 0..4)],
+            [
+                crate::columns::scalars(vec![1.0, 2.0, f64::NAN, 4.0, 5.0, 6.0, 7.0, 8.0], 2, 4)
+                    .unwrap(),
+            ],
+        )
+        .unwrap();
+        rec.log_static(
+            "about/run",
+            &rerun::TextDocument::from_markdown("**seed 1**"),
+        )
+        .unwrap();
+        let store = rec.info.store_id.clone();
+        for chunk in rec.chunks.borrow().iter() {
+            let ours = encode_chunk(&store, chunk).unwrap();
+            let sdk = LogMsg::ArrowMsg(store.clone(), chunk.to_arrow_msg().unwrap())
+                .to_transport(COMPRESSION)
+                .unwrap();
+            let (Encoded::ArrowMsg(ours), Encoded::ArrowMsg(sdk)) = (ours, sdk) else {
+                panic!("not Arrow messages");
+            };
+            let ipc = |m: &re_protos::log_msg::v1alpha1::ArrowMsg| {
+                lz4_flex::block::decompress(&m.payload, m.uncompressed_size as usize).unwrap()
+            };
+            assert_eq!(ipc(&ours), ipc(&sdk));
+            assert_eq!(ours.is_static, Some(chunk.is_static()));
+            let blank = |mut m: re_protos::log_msg::v1alpha1::ArrowMsg| {
+                m.payload = Default::default();
+                m
+            };
+            assert_eq!(blank(ours), blank(sdk));
+        }
+    }
+
+    /// A one-row chunk equal to one already encoded reuses its encoding
+    /// under the new store; a different one is encoded afresh.
+    #[test]
+    fn shared_chunks_are_encoded_once_per_content() {
+        let cache = EncodedChunks::default();
+        let app = rerun::ApplicationId::try_new("estlab-test").unwrap();
+        let doc = |text: &str, run: &str| {
+            let rec = Rec::new(app.clone(), run.into(), false);
+            rec.log_static("about/config", &rerun::TextDocument::new(text))
+                .unwrap();
+            let chunk = rec.chunks.borrow()[0].clone();
+            (rec.info.store_id.clone(), chunk)
+        };
+        let payload = |m: &Encoded| match m {
+            Encoded::ArrowMsg(a) => (a.payload.clone(), a.store_id.clone()),
+            _ => panic!("not an Arrow message"),
+        };
+        let (s1, c1) = doc("same", "run-1");
+        let (s2, c2) = doc("same", "run-2");
+        let (s3, c3) = doc("other", "run-3");
+        let (p1, id1) = payload(&cache.encode(&s1, false, &c1).unwrap());
+        let (p2, id2) = payload(&cache.encode(&s2, false, &c2).unwrap());
+        let (p3, _) = payload(&cache.encode(&s3, false, &c3).unwrap());
+        assert_eq!(p1, p2, "equal content: the first encoding reused");
+        assert_eq!((id1, id2), (Some(s1.into()), Some(s2.into())));
+        assert_ne!(p1, p3, "other content: encoded afresh");
+    }
 }
