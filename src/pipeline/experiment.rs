@@ -259,7 +259,7 @@ pub(super) fn run(
         )));
     }
     let t = Instant::now();
-    let (record_cpu, record_bytes) = recorder.finish().map_err(|e| Failure::Run(e.into()))?;
+    let (record_busy, record_bytes) = recorder.finish().map_err(|e| Failure::Run(e.into()))?;
     timing.recordings = t.elapsed();
     let stale = stale_outputs(&layout);
     staging
@@ -268,7 +268,7 @@ pub(super) fn run(
     if !args.quiet {
         println!("{text}");
         println!(
-            "{}: {} runs, {rows} rows in {:.2} s wall: simulation {:.2} s, Parquet {:.2} s, tables and plots {:.2} s, summary.rrd {:.2} s, then {:.2} s waiting for the recordings ({:.2} s CPU writing {} recordings in the background, {:.1} MB)\n→ {}/summary.md, {}/runs.parquet, {}/",
+            "{}: {} runs, {rows} rows in {:.2} s wall: simulation {:.2} s, Parquet {:.2} s, tables and plots {:.2} s, summary.rrd {:.2} s, then {:.2} s waiting for the recordings ({} recordings, {:.1} MB, written in the background by writers busy for {:.2} s in all)\n→ {}/summary.md, {}/runs.parquet, {}/",
             exp.name,
             exp.runs,
             started.elapsed().as_secs_f64(),
@@ -277,7 +277,6 @@ pub(super) fn run(
             timing.tables.as_secs_f64(),
             summary_rrd.as_secs_f64(),
             timing.recordings.as_secs_f64(),
-            record_cpu.as_secs_f64(),
             if policy == RecordPolicy::None {
                 0
             } else {
@@ -289,6 +288,7 @@ pub(super) fn run(
                     }
             },
             record_bytes as f64 / 1e6,
+            record_busy.as_secs_f64(),
             layout.reports.display(),
             layout.data.display(),
             recordings.display()

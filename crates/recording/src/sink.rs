@@ -203,9 +203,10 @@ impl<'a> RecordingSink<'a> {
         }
     }
 
-    /// Waits for every queued recording; returns the CPU time spent writing
-    /// recordings (summed over the writers) and the bytes written, or the
-    /// first error.
+    /// Waits for every queued recording; returns how long the writers were
+    /// busy writing (summed over them: the wall time of each recording,
+    /// which on a loaded machine is more than its CPU time) and the bytes
+    /// written, or the first error.
     pub fn finish(mut self) -> Result<(std::time::Duration, u64), RecordingError> {
         self.join();
         if let Some(e) = self
