@@ -82,6 +82,10 @@ impl estlab_sim::sink::Prepare for Recorder<'_> {
         if !self.policy.records(out.run) {
             return Ok(Box::new(()));
         }
+        // A writer failed: stop the experiment with its error.
+        if let Some(e) = &*self.shared.error.lock().unwrap_or_else(|p| p.into_inner()) {
+            return Err(e.to_string().into());
+        }
         let mut files = Vec::new();
         for (s, sc) in self.shared.exp.scenarios.iter().enumerate() {
             let path = self.dir.join(run_file_name(&sc.name, out.seed));
@@ -118,6 +122,56 @@ impl estlab_sim::sink::Prepare for Recorder<'_> {
     }
 }
 
+/// Gives a job's bytes back to the queue's budget when dropped, also if
+/// writing it panicked, so that no worker waits for them forever.
+struct Budget<'a>(&'a Shared, usize);
+
+impl Drop for Budget<'_> {
+    fn drop(&mut self) {
+        *self.0.queued.lock().unwrap_or_else(|p| p.into_inner()) -= self.1;
+        self.0.left.notify_all();
+    }
+}
+
+impl Shared {
+    /// Keeps the first error and stops the rest of the writing.
+    fn fail(&self, e: RecordingError) {
+        self.error
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get_or_insert(e);
+        self.abandon.store(true, Ordering::Relaxed);
+    }
+
+    /// Writes one run's files.
+    fn record(&self, job: &Job) {
+        let t = std::time::Instant::now();
+        for (s, tmp) in &job.files {
+            let written = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                write_run(&self.exp, &job.out, *s, tmp, job.live, &self.cache)
+            }))
+            .unwrap_or_else(|_| {
+                Err(RecordingError {
+                    path: tmp.display().to_string(),
+                    message: "the recording writer panicked (a bug: please report it)".into(),
+                })
+            });
+            match written {
+                Ok(()) => {
+                    let n = std::fs::metadata(tmp).map(|m| m.len()).unwrap_or(0);
+                    self.bytes.fetch_add(n, Ordering::Relaxed);
+                }
+                Err(e) => {
+                    self.fail(e);
+                    break;
+                }
+            }
+        }
+        self.nanos
+            .fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+    }
+}
+
 /// One writer: records queued runs until the queue closes.
 fn writer(shared: Arc<Shared>, jobs: Arc<Mutex<Receiver<Job>>>) {
     loop {
@@ -126,32 +180,10 @@ fn writer(shared: Arc<Shared>, jobs: Arc<Mutex<Receiver<Job>>>) {
             rx.recv()
         };
         let Ok(job) = job else { return };
+        let _budget = Budget(&shared, job.bytes);
         if !shared.abandon.load(Ordering::Relaxed) {
-            let t = std::time::Instant::now();
-            for (s, tmp) in &job.files {
-                let written = write_run(&shared.exp, &job.out, *s, tmp, job.live, &shared.cache)
-                    .map(|()| std::fs::metadata(tmp).map(|m| m.len()).unwrap_or(0));
-                match written {
-                    Ok(n) => {
-                        shared.bytes.fetch_add(n, Ordering::Relaxed);
-                    }
-                    Err(e) => {
-                        shared
-                            .error
-                            .lock()
-                            .unwrap_or_else(|p| p.into_inner())
-                            .get_or_insert(e);
-                        shared.abandon.store(true, Ordering::Relaxed);
-                        break;
-                    }
-                }
-            }
-            shared
-                .nanos
-                .fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+            shared.record(&job);
         }
-        *shared.queued.lock().unwrap_or_else(|p| p.into_inner()) -= job.bytes;
-        shared.left.notify_all();
     }
 }
 

@@ -308,8 +308,9 @@ fn messages(rec: &Rec, cache: &EncodedChunks) -> Result<Vec<Encoded>, String> {
 /// file is complete either way.
 ///
 /// No RRD footer: it indexes a file's chunks for random access into large
-/// recordings, and for a run's ~130 chunks it cost a sixth of the file
-/// (about 150 kB) and a third of the CPU time spent writing it. The viewer
+/// recordings, and when a run was ~130 chunks it cost a sixth of the file
+/// (about 150 kB) and a third of the CPU time spent writing it (the
+/// encoder builds it by parsing every chunk back). The viewer
 /// reads a file without one from front to back, and `rerun rrd verify
 /// --check-footers false` checks it.
 pub(crate) fn close(
