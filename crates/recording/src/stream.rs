@@ -320,11 +320,7 @@ pub(crate) fn close(
     cache: &EncodedChunks,
 ) -> Result<(), RecordingError> {
     use re_log_encoding::{Encoder, EncodingOptions};
-    let t0 = std::time::Instant::now();
     let msgs = messages(&rec, cache).map_err(|e| fail(path, e))?;
-    if std::env::var("ESTLAB_T").is_ok() {
-        eprintln!("encode {:?}", t0.elapsed());
-    }
     let file = std::fs::File::create(path).map_err(|e| fail(path, e))?;
     let mut enc = Encoder::new_eager(
         re_build_info::CrateVersion::LOCAL,
