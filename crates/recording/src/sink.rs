@@ -116,6 +116,7 @@ impl estlab_sim::sink::Prepare for Recorder<'_> {
             .as_ref()
             .is_some_and(|q| q.send(job).is_ok());
         if !sent {
+            drop(Budget(&self.shared, bytes));
             return Err("the recording writers have stopped".into());
         }
         Ok(Box::new(()))
