@@ -10,8 +10,9 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-/// A laboratory for state estimation: EKF (analytic and finite-difference
-/// Jacobian), UKF and naive differencing on a noisy inverted pendulum.
+/// A laboratory for state estimation: EKFs, UKF, CKF, IEKF, EnKF, particle
+/// filters, adaptive filters, RTS smoothers and naive differencing, compared on
+/// seeded scenarios of the shipped plants and on replayed logs.
 #[derive(Debug, Parser)]
 #[command(name = "estlab", version, about, long_about = None)]
 struct Cli {

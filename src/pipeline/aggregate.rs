@@ -43,8 +43,15 @@ pub fn aggregate(args: &AggregateArgs) -> Result<(), Failure> {
         vec![whole]
     } else {
         let (sources, total) = check_shards(&exp, &found, &shards_root, args)?;
-        exp.runs = total.0;
-        exp.seed = total.1;
+        exp = exp
+            .with_runs(total.0)
+            .map_err(|e| {
+                Failure::BadInput(anyhow!(
+                    "{}: the shards hold no runs: {e}",
+                    shards_root.display()
+                ))
+            })?
+            .with_seed(total.1);
         sources
     };
     let mut collector = Collector::new(&exp);
@@ -80,7 +87,12 @@ pub fn aggregate(args: &AggregateArgs) -> Result<(), Failure> {
             }
         })?;
     }
-    exp.runs = total_runs;
+    exp = exp.with_runs(total_runs).map_err(|e| {
+        Failure::BadInput(anyhow!(
+            "{}: no runs to aggregate: {e}",
+            layout.data.display()
+        ))
+    })?;
     if let Some(w) = writer {
         w.finish(&exp).map_err(|e| Failure::Run(e.into()))?;
     }
@@ -187,8 +199,11 @@ fn check_shards(
             )));
         }
         // The file named now must be the one the shards ran (with their runs and seed).
-        let mut now = exp.clone();
-        (now.runs, now.seed) = (m0.runs_total, m0.base_seed);
+        let now = exp
+            .clone()
+            .with_runs(m0.runs_total)
+            .map_err(|e| Failure::BadInput(anyhow!("{}: {e}", d0.join(manifest::FILE).display())))?
+            .with_seed(m0.base_seed);
         if manifest::config_hash(&now) != m0.config_sha256 {
             return Err(Failure::BadInput(anyhow!(
                 "{}: the shards were run from another version of this experiment ({}), not from `{}` as it is now; run the shards again or restore the file",

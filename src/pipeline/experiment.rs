@@ -112,15 +112,12 @@ pub(super) fn run(
 ) -> Result<(), Failure> {
     let started = Instant::now();
     if let Some(r) = args.runs {
-        if r == 0 {
-            return Err(Failure::BadInput(anyhow!(
-                "--runs 0: at least one run is required"
-            )));
-        }
-        exp.runs = r;
+        exp = exp
+            .with_runs(r)
+            .map_err(|e| Failure::BadInput(anyhow!("--runs {r}: {e}")))?;
     }
     if let Some(s) = args.seed {
-        exp.seed = s;
+        exp = exp.with_seed(s);
     }
     if exp.rows() > config::MAX_ROWS {
         return Err(Failure::BadInput(anyhow!(
@@ -130,8 +127,19 @@ pub(super) fn run(
             config::MAX_ROWS
         )));
     }
+    // A replayed input beyond the plant's limits is used as logged, and said
+    // (here and in summary.md), even with --quiet.
+    for sc in &exp.scenarios {
+        for b in sc.log.iter().flat_map(|l| &l.beyond_limits) {
+            let file = sc
+                .log
+                .as_ref()
+                .map_or_else(String::new, |l| l.file.display().to_string());
+            eprintln!("warning: scenario `{}`, {file}: {b}", sc.name);
+        }
+    }
     let layout = Layout::new(&args.out, &exp);
-    let cancel = install_interrupt();
+    let cancel = install_interrupt()?;
     let shard = args
         .shard
         .map(shard::resolve)

@@ -31,8 +31,8 @@ use estlab_tables::runs::{RunsSink, RunsWriter};
 use estlab_tables::{plots, runs, summary};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
 /// Where an experiment's files go.
@@ -106,13 +106,22 @@ fn load(name: &str) -> Result<Experiment, Failure> {
     config::load(&path, &Registry::builtin()).map_err(|e| Failure::BadInput(anyhow!("{e}")))
 }
 
-fn install_interrupt() -> Arc<AtomicBool> {
-    let flag = Arc::new(AtomicBool::new(false));
-    let f = flag.clone();
-    // A handler may already be installed (a second pipeline in one process); the
-    // first one's flag then serves.
-    let _ = ctrlc::set_handler(move || f.store(true, Ordering::SeqCst));
-    flag
+/// The process's one interrupt flag, set by Ctrl-C (or SIGTERM). The handler
+/// is installed by the first pipeline that asks; every later one (a second
+/// pipeline in one process) gets the same flag, which that handler sets.
+/// Failing to install it is an error: a run that cannot be interrupted
+/// cleanly would leave staged files behind.
+fn install_interrupt() -> Result<Arc<AtomicBool>, Failure> {
+    static FLAG: OnceLock<Result<Arc<AtomicBool>, String>> = OnceLock::new();
+    FLAG.get_or_init(|| {
+        let flag = Arc::new(AtomicBool::new(false));
+        let f = flag.clone();
+        ctrlc::set_handler(move || f.store(true, Ordering::SeqCst))
+            .map(|()| flag)
+            .map_err(|e| format!("could not install the Ctrl-C handler: {e}"))
+    })
+    .clone()
+    .map_err(|e| Failure::Run(anyhow!(e)))
 }
 
 /// Files of an earlier full run that this one replaces (plots and recordings of
@@ -263,4 +272,19 @@ fn write_replay_tables(
     );
     std::fs::write(stage(layout.reports.join("summary.md"))?, &md).context("writing summary.md")?;
     Ok(text)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The handler is installed once per process: a second pipeline gets the
+    /// first one's flag, the one the handler sets (before, it got a fresh
+    /// flag that nothing ever set).
+    #[test]
+    fn every_pipeline_in_a_process_shares_the_flag_the_handler_sets() {
+        let a = install_interrupt().expect("the handler installs");
+        let b = install_interrupt().expect("a second call is no error");
+        assert!(Arc::ptr_eq(&a, &b));
+    }
 }

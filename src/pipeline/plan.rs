@@ -96,10 +96,12 @@ pub fn plan(args: &PlanArgs) -> Result<(), Failure> {
     let path = resolve(&args.experiment)?;
     let mut exp = load(&args.experiment)?;
     if let Some(r) = args.runs {
-        exp.runs = r;
+        exp = exp
+            .with_runs(r)
+            .map_err(|e| bad(format!("--runs {r}: {e}")))?;
     }
     if let Some(s) = args.seed {
-        exp.seed = s;
+        exp = exp.with_seed(s);
     }
     if args.shards > exp.runs {
         return Err(bad(format!(

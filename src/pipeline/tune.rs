@@ -148,15 +148,12 @@ pub fn tune(args: &TuneArgs) -> Result<(), Failure> {
     let started = Instant::now();
     let mut exp = load(&args.experiment)?;
     if let Some(r) = args.runs {
-        if r == 0 {
-            return Err(Failure::BadInput(anyhow!(
-                "--runs 0: tune needs at least one run"
-            )));
-        }
-        exp.runs = r;
+        exp = exp
+            .with_runs(r)
+            .map_err(|e| Failure::BadInput(anyhow!("--runs {r}: tune needs {e}")))?;
     }
     if let Some(s) = args.seed {
-        exp.seed = s;
+        exp = exp.with_seed(s);
     }
     let objective = match args.objective {
         ObjectiveArg::Likelihood => Objective::Likelihood,
@@ -188,7 +185,7 @@ pub fn tune(args: &TuneArgs) -> Result<(), Failure> {
         .num_threads(args.threads)
         .build()
         .map_err(|e| Failure::Run(anyhow!("threads: {e}")))?;
-    let cancel = install_interrupt();
+    let cancel = install_interrupt()?;
     let layout = Layout::new(&args.out, &exp);
     let bar = if args.quiet {
         ProgressBar::hidden()
@@ -317,10 +314,14 @@ pub fn tune(args: &TuneArgs) -> Result<(), Failure> {
                         warnings.push(not_identified(label, f));
                     }
                     let _ = write!(line, ", {}: {}", f.parameter, num(f.value));
-                    match f.parameter {
-                        "r_scale" => tuned_exp.estimators[*e].r_scale = f.value,
-                        _ => tuned_exp.estimators[*e].q_scale = f.value,
-                    }
+                    let s = &tuned_exp.estimators[*e];
+                    let (q, r) = match f.parameter {
+                        "r_scale" => (s.q_scale, f.value),
+                        _ => (f.value, s.r_scale),
+                    };
+                    tuned_exp = tuned_exp.with_scales(*e, q, r).map_err(|m| {
+                        Failure::Run(anyhow!("{label}: the tuned {}: {m}", f.parameter))
+                    })?;
                     let stem = format!("tuning_{label}_{}", f.parameter);
                     let plot = plots::ProfilePlot {
                         title: format!(
@@ -397,10 +398,8 @@ pub fn tune(args: &TuneArgs) -> Result<(), Failure> {
             }
         }
     } else {
-        let mut fresh = exp.clone();
-        fresh.seed = exp.seed + exp.runs;
-        let mut fresh_tuned = tuned_exp.clone();
-        fresh_tuned.seed = fresh.seed;
+        let fresh = exp.clone().with_seed(exp.seed.wrapping_add(exp.runs));
+        let fresh_tuned = tuned_exp.clone().with_seed(fresh.seed);
         let (before, after) = pool.install(|| (simulate_all(&fresh), simulate_all(&fresh_tuned)));
         let _ = writeln!(
             md,

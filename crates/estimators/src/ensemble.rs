@@ -32,7 +32,7 @@ fn fnv1a(bytes: &[u8]) -> u64 {
 /// the lower Cholesky factor when `A` is positive definite, otherwise
 /// `V·√max(Λ, 0)` from its eigen-decomposition (so `Q = 0`, no process noise,
 /// is allowed). `None` when `A` is not finite.
-pub(crate) fn sqrt_psd<const N: usize>(a: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N, N>> {
+pub fn sqrt_psd<const N: usize>(a: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N, N>> {
     if !a.iter().all(|v| v.is_finite()) {
         return None;
     }

@@ -20,7 +20,8 @@
 //! | `rts-ekf`, `rts-ukf` | [`Rts`] | Rauch–Tung–Striebel smoother over the EKF / UKF (offline) |
 //!
 //! The first four use nalgebra's fixed-size types; the faer ones allocate their
-//! buffers once, at construction. No step of any of them allocates. Numerical
+//! buffers once, at construction. No filter step allocates (tests/no_alloc.rs);
+//! the smoothers (`rts-*`) push each forward step onto their history. Numerical
 //! failure (non-finite values, a covariance that is not positive definite, a failed
 //! Cholesky) is an [`EstimatorError`]; nothing here panics on numbers. What a
 //! failure *means* (a divergence that ends a run) is the caller's decision.
@@ -56,7 +57,7 @@ pub use ckf::{Ckf, CkfDef};
 pub use ekf::{Ekf, EkfAnalytic, EkfFd, JacobianSource};
 pub use ekf_faer::{EkfFaerDef, FaerEkf};
 pub use enkf::{Enkf, EnkfDef, EnkfParams};
-pub use ensemble::estimator_rng;
+pub use ensemble::{estimator_rng, sqrt_psd};
 pub use iekf::{Iekf, IekfDef, IekfParams};
 pub use jacobian::{FdScheme, fd_jacobian, fd_jacobian_with_step};
 pub use naive::{NaiveDiff, NaiveDiffDef, RatePair};

@@ -22,8 +22,9 @@
 //!
 //! Not here: the noise draws (`estlab-sim`), the filters (`estlab-estimators`).
 //!
-//! Inputs are vectors of `U` entries (`U = 1`, a torque or a force, for every
-//! shipped plant).
+//! Inputs are vectors of `U` entries: one torque or force (`U = 1`) for the
+//! pendulum, the cart-pole and the rig; one motor per pendulum for the chain
+//! (`U = 10` or `32`), or its first pendulum's only (`U = 1`).
 //!
 //! [docs/plants/pendulum.md]: ../../../docs/plants/pendulum.md
 //! [docs/plants/cart-pole.md]: ../../../docs/plants/cart-pole.md

@@ -28,4 +28,4 @@ pub mod style;
 pub use config::{ConfigError, Experiment, Problem, Scenario, load, parse};
 pub use estlab_model::Layout;
 pub use registry::Registry;
-pub use runner::{Outcome, RunOutput, RunTrace, drive, simulate, simulate_run};
+pub use runner::{Cause, Outcome, RunOutput, RunTrace, drive, simulate, simulate_run};

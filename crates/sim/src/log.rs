@@ -90,6 +90,8 @@ pub struct Log {
     pub quantum: f64,
     /// Start the prior at the first reading.
     pub start_at_first_reading: bool,
+    /// The logged inputs outside the plant's limits, one entry per such input.
+    pub beyond_limits: Vec<BeyondLimits>,
 }
 
 impl Log {
@@ -150,8 +152,46 @@ pub struct Needs<'a> {
     pub inputs: usize,
     /// State names (for the reference keys).
     pub states: &'a [&'a str],
-    /// The index of the `omega` state, for the default reference.
+    /// The longest sensor period (s): a log must span at least one.
     pub sensor_period: f64,
+    /// The plant's actuator limits `|u_i| ≤ limit_i`, one per input: logged
+    /// inputs beyond them are counted ([`Log::beyond_limits`]).
+    pub limits: &'a [f64],
+}
+
+/// A logged input outside the plant's actuator limits: the replay applies the
+/// logged values as they are (they are what the rig applied), and the
+/// experiment reports this on stderr and in `summary.md`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BeyondLimits {
+    /// The input's column in the log.
+    pub column: String,
+    /// The limit `|u| ≤ limit` of the plant.
+    pub limit: f64,
+    /// Rows beyond it.
+    pub rows: usize,
+    /// The first such row's line in the file (the header being line 1; for a
+    /// Parquet log, the row index + 2) and its value.
+    pub first_line: usize,
+    /// The first such value.
+    pub first_value: f64,
+}
+
+impl std::fmt::Display for BeyondLimits {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "column `{}`: {} row(s) outside the plant's limit |u| ≤ {}, the first at line {} ({}); replayed as logged",
+            self.column,
+            self.rows,
+            self.limit,
+            self.first_line,
+            // Six decimals, trailing zeros dropped: 1.507692, 20.
+            format!("{:.6}", self.first_value)
+                .trim_end_matches('0')
+                .trim_end_matches('.')
+        )
+    }
 }
 
 /// Reads and checks a log; the problems found, each with the YAML field it
@@ -234,6 +274,9 @@ pub fn load(cfg: &LogCfg, base: &Path, needs: &Needs<'_>) -> Result<Log, Vec<(St
     } else {
         std::fs::read_to_string(&file).map_err(|e| fail(format!("cannot read the log: {e}")))?
     };
+    // A UTF-8 byte-order mark, as spreadsheet exports write it, is not part of
+    // the first column's name.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
     let mut lines = text
         .lines()
         .enumerate()
@@ -440,6 +483,22 @@ pub fn load(cfg: &LogCfg, base: &Path, needs: &Needs<'_>) -> Result<Log, Vec<(St
         .zip(it)
         .map(|((state, _, column), v)| (state, column, v))
         .collect();
+    let beyond_limits = input
+        .iter()
+        .zip(&cfg.input)
+        .zip(needs.limits)
+        .filter_map(|((values, column), &limit)| {
+            let mut beyond = values.iter().enumerate().filter(|(_, u)| u.abs() > limit);
+            let (first, &first_value) = beyond.next()?;
+            Some(BeyondLimits {
+                column: column.clone(),
+                limit,
+                rows: 1 + beyond.count(),
+                first_line: line_of(first),
+                first_value,
+            })
+        })
+        .collect();
     Ok(Log {
         file,
         t,
@@ -449,6 +508,7 @@ pub fn load(cfg: &LogCfg, base: &Path, needs: &Needs<'_>) -> Result<Log, Vec<(St
         emulate_noise,
         quantum: cfg.quantum,
         start_at_first_reading,
+        beyond_limits,
     })
 }
 
@@ -466,6 +526,7 @@ mod tests {
             emulate_noise: false,
             quantum: 0.0,
             start_at_first_reading: false,
+            beyond_limits: Vec::new(),
         }
     }
 

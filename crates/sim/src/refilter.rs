@@ -109,6 +109,7 @@ where
         trace.seed,
         q_scale,
         r_scale,
+        &first_readings(trace),
     )
     .map_err(|e| format!("the estimator could not start: {e}"))?;
     let mut s = Scores::default();
@@ -178,4 +179,14 @@ where
         }
     }
     Ok(s)
+}
+
+/// The readings of `trace`'s first step, one per sensor: what a replay's prior
+/// started from (`runner::prior_mean`).
+fn first_readings(trace: &RunTrace) -> Vec<Option<f64>> {
+    trace
+        .z
+        .iter()
+        .map(|c| c.first().copied().flatten())
+        .collect()
 }

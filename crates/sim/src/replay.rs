@@ -14,7 +14,7 @@ use crate::config::{Experiment, NoiseEntry, Scenario};
 use crate::log::Log;
 use crate::noise::NoiseTape;
 use crate::plants::Plant;
-use crate::runner::{Outcome, RunTrace, build_estimator};
+use crate::runner::{Cause, Outcome, RunTrace, SETUP_PREFIX, build_scaled};
 use nalgebra::SVector;
 
 /// Replays `log`, the log of scenario `scenario`, through estimator
@@ -48,10 +48,17 @@ where
         .collect();
     (trace.scenario, trace.estimator, trace.run, trace.seed) =
         (scenario, estimator, run, exp.run_seed(run));
+    // A log has no truth, so nothing but the estimator ends a replay early.
     let diverge = |trace: &mut RunTrace, k: u64, reason: String| {
+        let cause = if reason.starts_with(SETUP_PREFIX) {
+            Cause::Setup
+        } else {
+            Cause::Estimator
+        };
         trace.outcome = Outcome::Diverged {
             step: k,
             t: exp.time(k),
+            cause,
             reason,
         };
     };
@@ -73,22 +80,10 @@ where
             c.push(v);
         }
     };
-    let none = [None; M];
-    let mut est = match build_estimator(exp, plant, scenario, estimator, trace.seed) {
-        Ok(e) => e,
-        Err(e) => {
-            trace.push_undefined(&logged(log.time(0, dt)), &none);
-            push_refs(&mut trace, log.time(0, dt));
-            trace.innovation.push(None);
-            diverge(&mut trace, 0, format!("estimator could not start: {e}"));
-            return trace;
-        }
-    };
-    for k in 0..steps {
+    // The readings of step k from the logged channel `x`: the scenario's
+    // sensors, their bias and (emulated) noise, quantised.
+    let readings = |k: u64, x: &SVector<f64, N>| {
         let i = k as usize;
-        let t = log.time(k, dt);
-        let x = logged(t);
-        // 1. readings and update
         let mut z = [None; M];
         let mut present = [false; M];
         let mut zv = SVector::<f64, M>::zeros();
@@ -108,6 +103,36 @@ where
             zv[j] = reading;
             present[j] = true;
         }
+        (z, present, zv)
+    };
+    // The prior may start from the first readings (`start: first-reading`):
+    // those of step 0, as the filters get them.
+    let (z0, _, _) = readings(0, &logged(log.time(0, dt)));
+    let built = build_scaled(
+        exp,
+        plant,
+        scenario,
+        estimator,
+        trace.seed,
+        spec.q_scale,
+        spec.r_scale,
+        &z0,
+    );
+    let mut est = match built {
+        Ok(e) => e,
+        Err(e) => {
+            trace.push_undefined(&logged(log.time(0, dt)), &[None; M]);
+            push_refs(&mut trace, log.time(0, dt));
+            trace.innovation.push(None);
+            diverge(&mut trace, 0, format!("{SETUP_PREFIX}estimator: {e}"));
+            return trace;
+        }
+    };
+    for k in 0..steps {
+        let t = log.time(k, dt);
+        let x = logged(t);
+        // 1. readings and update
+        let (z, present, zv) = readings(k, &x);
         let mut nis = None;
         let mut innovation = None;
         if present.iter().any(|p| *p) {

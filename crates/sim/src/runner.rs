@@ -19,9 +19,9 @@ use crate::noise::NoiseTape;
 use crate::plants::{Plant, PlantEntry};
 use crate::with_plant;
 use estlab_estimators::registry::{Boxed, BuildContext};
-use estlab_estimators::{EstimatorError, RatePair, mahalanobis_sq};
+use estlab_estimators::{EstimatorError, RatePair, mahalanobis_sq, sqrt_psd};
 use estlab_model::rk4;
-use nalgebra::{Cholesky, SMatrix, SVector};
+use nalgebra::{SMatrix, SVector};
 use std::collections::BTreeMap;
 use std::ops::Range;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -42,10 +42,46 @@ pub enum Outcome {
         step: u64,
         /// Its time (s).
         t: f64,
+        /// What ended it.
+        cause: Cause,
         /// Why, in words.
         reason: String,
     },
 }
+
+/// What ended a run early: the tables count the plant's failures (the pendulum
+/// fell) apart from the estimator's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Cause {
+    /// The truth left the plant's operating region ([`Plant::failure`]).
+    PlantFailure,
+    /// The estimator failed numerically, or its estimate or NEES became
+    /// non-finite or exceeded [`NEES_DIVERGENCE`], or its smoother failed.
+    Estimator,
+    /// The run could not start: the estimator could not be built, or the
+    /// scenario's truth or noise was undefined.
+    Setup,
+}
+
+impl Cause {
+    /// The cause of a divergence read back from a `runs.parquet`, which keeps
+    /// only the reason's text: the inverse of how the runner words them (a
+    /// plant's failure is `"<what> fell: <detail>"`, [`Plant::failure`]; a run
+    /// that could not start begins with [`SETUP_PREFIX`]). Tested round trip
+    /// on every cause in `tests/runner.rs`.
+    pub fn from_logged(reason: &str) -> Self {
+        if reason.starts_with(SETUP_PREFIX) {
+            Cause::Setup
+        } else if reason.contains(" fell: ") {
+            Cause::PlantFailure
+        } else {
+            Cause::Estimator
+        }
+    }
+}
+
+/// How the reason of a run that could not start begins.
+pub const SETUP_PREFIX: &str = "could not start: ";
 
 impl Outcome {
     /// `completed` or `diverged`.
@@ -326,15 +362,26 @@ where
     let spec = &exp.estimators[estimator];
     let dt = exp.dt;
     let q_true = plant.q_true();
-    // Q_true is PD for q > 0; q = 0 means no process noise.
-    let q_chol = Cholesky::new(q_true)
-        .map(|c| c.unpack())
-        .unwrap_or_else(SMatrix::<f64, N, N>::zeros);
+    // The truth's noise and initial state are drawn through square roots
+    // `L·Lᵀ = Q_true`, `L·Lᵀ = P₀`: the Cholesky factor where the matrix is
+    // positive definite (every shipped plant's Q_true with q > 0), otherwise a
+    // PSD square root, so a singular Q_true (noise on some states only, or none)
+    // still drives the states it covers. Validation guarantees both are finite.
     let prior_mean = SVector::<f64, N>::from_column_slice(&sc.prior.mean);
     let prior_cov = SMatrix::<f64, N, N>::from_row_slice(&sc.prior.cov);
-    let p0_chol = Cholesky::new(prior_cov)
-        .map(|c| c.unpack())
-        .unwrap_or_else(SMatrix::<f64, N, N>::zeros);
+    let (Some(q_chol), Some(p0_chol)) = (sqrt_psd(&q_true), sqrt_psd(&prior_cov)) else {
+        let mut trace = RunTrace::with_capacity(0, N, M, U, plant.layout().cov_entries().len());
+        (trace.scenario, trace.estimator, trace.run, trace.seed) =
+            (scenario, estimator, run, exp.run_seed(run));
+        trace.push_undefined(&prior_mean, &[None; M]);
+        trace.outcome = Outcome::Diverged {
+            step: 0,
+            t: exp.time(0),
+            cause: Cause::Setup,
+            reason: format!("{SETUP_PREFIX}Q_true or the prior covariance is not finite"),
+        };
+        return trace;
+    };
     let layout = plant.layout();
     let cov_entries = layout.cov_entries();
     let noise_entries: Vec<NoiseEntry> = exp.noise_entries().into_iter().map(|e| e.1).collect();
@@ -342,11 +389,11 @@ where
         .with_noise(noise_entries.len(), exp.steps as usize);
     (trace.scenario, trace.estimator, trace.run, trace.seed) =
         (scenario, estimator, run, exp.run_seed(run));
-    let truth = plant.truth(&sc.truth);
-    let diverge = |trace: &mut RunTrace, k: u64, reason: String| {
+    let diverge = |trace: &mut RunTrace, k: u64, cause: Cause, reason: String| {
         trace.outcome = Outcome::Diverged {
             step: k,
             t: exp.time(k),
+            cause,
             reason,
         };
     };
@@ -357,7 +404,20 @@ where
         Ok(e) => e,
         Err(e) => {
             trace.push_undefined(&x, &none);
-            diverge(&mut trace, 0, format!("estimator could not start: {e}"));
+            diverge(
+                &mut trace,
+                0,
+                Cause::Setup,
+                format!("{SETUP_PREFIX}estimator: {e}"),
+            );
+            return trace;
+        }
+    };
+    let truth = match plant.truth(&sc.truth) {
+        Ok(t) => t,
+        Err(e) => {
+            trace.push_undefined(&x, &none);
+            diverge(&mut trace, 0, Cause::Setup, format!("{SETUP_PREFIX}{e}"));
             return trace;
         }
     };
@@ -388,7 +448,7 @@ where
         }
         if let Some(reason) = pending.take() {
             trace.push_undefined(&x, &z);
-            diverge(&mut trace, k, reason);
+            diverge(&mut trace, k, Cause::Estimator, reason);
             return trace;
         }
         let mut nis = None;
@@ -397,7 +457,12 @@ where
                 Ok(innov) => nis = innov.nis(),
                 Err(e) => {
                     trace.push_undefined(&x, &z);
-                    diverge(&mut trace, k, format!("{}: {e}", spec.label));
+                    diverge(
+                        &mut trace,
+                        k,
+                        Cause::Estimator,
+                        format!("{}: {e}", spec.label),
+                    );
                     return trace;
                 }
             }
@@ -414,6 +479,7 @@ where
             diverge(
                 &mut trace,
                 k,
+                Cause::Estimator,
                 format!("{}: non-finite estimate or NEES", spec.label),
             );
             return trace;
@@ -422,6 +488,7 @@ where
             diverge(
                 &mut trace,
                 k,
+                Cause::Estimator,
                 format!(
                     "{}: NEES {nees:.3e} exceeds {NEES_DIVERGENCE:e}",
                     spec.label
@@ -430,7 +497,7 @@ where
             return trace;
         }
         if let Some(reason) = plant.failure(&x) {
-            diverge(&mut trace, k, reason);
+            diverge(&mut trace, k, Cause::PlantFailure, reason);
             return trace;
         }
         if k + 1 == exp.steps {
@@ -455,6 +522,7 @@ where
         diverge(
             &mut trace,
             exp.steps.saturating_sub(1),
+            Cause::Estimator,
             format!("{}: {reason}", spec.label),
         );
     }
@@ -518,11 +586,37 @@ where
         seed,
         spec.q_scale,
         spec.r_scale,
+        &[],
     )
 }
 
+/// The filters' prior mean in scenario `sc`: the prior as configured, except on
+/// a log with `start: first-reading` (docs/replay.md), where each measured
+/// state's mean is the first reading the filters get of it, `z0[j]`, the
+/// reading of sensor `j` at step 0 (emulated noise, bias and quantisation
+/// included: only what the filters see). A sensor without a reading at step 0
+/// leaves its state's configured mean: a later reading would be look-ahead.
+pub fn prior_mean<const N: usize>(
+    sc: &Scenario,
+    sensors: &[estlab_model::layout::SensorDef],
+    z0: &[Option<f64>],
+) -> SVector<f64, N> {
+    let mut mean = SVector::<f64, N>::from_column_slice(&sc.prior.mean);
+    if sc.log.as_ref().is_some_and(|l| l.start_at_first_reading) {
+        for (sensor, z) in sensors.iter().zip(z0) {
+            if let Some(z) = z {
+                mean[sensor.state] = *z;
+            }
+        }
+    }
+    mean
+}
+
 /// [`build_estimator`] with the noise scales given instead of the spec's
-/// (what `estlab tune` scores).
+/// (what `estlab tune` scores), and the readings at step 0 (`z0`, one per
+/// sensor; empty for a simulation) that a replay's prior may start from
+/// ([`prior_mean`]).
+#[allow(clippy::too_many_arguments)]
 pub fn build_scaled<P, const N: usize, const M: usize, const U: usize>(
     exp: &Experiment,
     plant: &P,
@@ -531,6 +625,7 @@ pub fn build_scaled<P, const N: usize, const M: usize, const U: usize>(
     seed: u64,
     q_scale: f64,
     r_scale: f64,
+    z0: &[Option<f64>],
 ) -> Result<Boxed<N, M, U>, EstimatorError>
 where
     P: Plant<N, M, U>,
@@ -552,7 +647,7 @@ where
         model: &model,
         q: plant.q_true() * q_scale,
         r: plant.r() * r_scale,
-        prior_mean: SVector::<f64, N>::from_column_slice(&sc.prior.mean),
+        prior_mean: prior_mean(sc, &layout.sensors, z0),
         prior_cov: SMatrix::<f64, N, N>::from_row_slice(&sc.prior.cov),
         rate_pairs: &pairs,
         seed,

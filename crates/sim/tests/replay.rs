@@ -179,3 +179,171 @@ fn every_bad_log_is_refused_with_file_row_and_column() {
         "every file of the corpus is a case above"
     );
 }
+
+/// One kick run's `ekf-analytic` loop written as a CSV log (as in the
+/// bit-for-bit test): the header, then `time,position,torque` rows.
+fn kick_log_rows() -> (String, Vec<String>) {
+    let kick = config::load(
+        &manifest_dir().join("../../experiments/kick.yaml"),
+        &Registry::builtin(),
+    )
+    .unwrap();
+    let out = simulate_run(&kick, 0);
+    let tr = &out.traces[0];
+    let mut last = f64::NAN;
+    let rows = (0..tr.len())
+        .map(|k| {
+            if let Some(z) = tr.z[0][k] {
+                last = z;
+            }
+            format!("{:?},{:?},{:?}", kick.time(k as u64), last, tr.u[0][k])
+        })
+        .collect();
+    ("time,position,torque".to_string(), rows)
+}
+
+fn replay_text(log: &Path, extra: &str) -> String {
+    format!(
+        "description: replay\nruns: 2\nestimators: [ekf-analytic]\nscenarios:\n  - name: log\n    log: {{ file: {}{extra} }}\n",
+        log.display()
+    )
+}
+
+#[test]
+fn crlf_whitespace_and_a_byte_order_mark_read_as_the_plain_log() {
+    let (header, rows) = kick_log_rows();
+    let dir = scratch("spellings");
+    let plain = format!("{header}\n{}\n", rows.join("\n"));
+    let variants = [
+        ("plain", plain.clone()),
+        ("crlf", plain.replace('\n', "\r\n")),
+        ("bom", format!("\u{feff}{plain}")),
+        (
+            "bom-crlf",
+            format!("\u{feff}{}", plain.replace('\n', "\r\n")),
+        ),
+        (
+            "spaces",
+            format!(
+                " time , position,torque \n{}\n",
+                rows.iter()
+                    .map(|r| r.replace(',', " ,\t"))
+                    .collect::<Vec<_>>()
+                    .join("\n")
+            ),
+        ),
+        (
+            "blank-lines",
+            format!("{header}\n\n{}\n\n", rows.join("\n")),
+        ),
+    ];
+    let mut want = None;
+    for (name, text) in variants {
+        let log = dir.join(format!("{name}.csv"));
+        std::fs::write(&log, text).unwrap();
+        let exp = config::parse_in(
+            "spelling",
+            &replay_text(&log, ", noise: as-logged"),
+            &Registry::builtin(),
+            Path::new("."),
+        )
+        .unwrap_or_else(|p| panic!("{name}: {p:?}"));
+        let tr = simulate_run(&exp, 0).traces.remove(0);
+        let got = (tr.estimate, tr.cov, tr.nis, tr.z);
+        match &want {
+            None => want = Some(got),
+            Some(w) => assert_eq!(&got, w, "{name} replays differently from the plain log"),
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `start: first-reading` starts the measured state's prior mean at the first
+/// reading the filters get, noise included (docs/replay.md): the update at
+/// step 0 then has a zero innovation, whatever the seed; `start: prior` keeps
+/// the prior as written. (Before, the mean was the log's raw position: with
+/// emulated noise the first innovation was the noise itself.)
+#[test]
+fn the_prior_starts_from_the_first_reading_the_filters_see() {
+    let (header, rows) = kick_log_rows();
+    let dir = scratch("first-reading");
+    let log = dir.join("log.csv");
+    std::fs::write(&log, format!("{header}\n{}\n", rows.join("\n"))).unwrap();
+    let load = |extra: &str| {
+        config::parse_in(
+            "start",
+            &replay_text(&log, extra),
+            &Registry::builtin(),
+            Path::new("."),
+        )
+        .unwrap_or_else(|p| panic!("{p:?}"))
+    };
+    for extra in ["", ", start: first-reading", ", quantum: 0.01"] {
+        let exp = load(extra);
+        for run in 0..exp.runs {
+            let tr = &simulate_run(&exp, run).traces[0];
+            let z0 = tr.z[0][0].expect("a reading at step 0");
+            let raw: f64 = rows[0].split(',').nth(1).unwrap().parse().unwrap();
+            assert_ne!(z0, raw, "{extra}: emulated noise moves the first reading");
+            assert_eq!(
+                tr.estimate[0][0], z0,
+                "{extra} run {run}: x̂(0) is the first reading"
+            );
+            assert_eq!(
+                tr.nis[0],
+                Some(0.0),
+                "{extra} run {run}: a zero first innovation"
+            );
+        }
+    }
+    let exp = load(", start: prior");
+    let tr = &simulate_run(&exp, 0).traces[0];
+    assert_ne!(tr.nis[0], Some(0.0), "start: prior keeps the prior's mean");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A logged input beyond the plant's actuator limits is counted, with its
+/// first row, and replayed as logged.
+#[test]
+fn a_logged_input_beyond_the_limits_is_reported() {
+    let (header, mut rows) = kick_log_rows();
+    // The pendulum's motor gives ±15 N·m: rows 10 and 30 (file lines 12 and
+    // 32) ask for more.
+    for (i, u) in [(10, 20.0), (30, -16.5)] {
+        let mut f: Vec<String> = rows[i].split(',').map(str::to_string).collect();
+        f[2] = format!("{u:?}");
+        rows[i] = f.join(",");
+    }
+    let dir = scratch("limits");
+    let log = dir.join("log.csv");
+    std::fs::write(&log, format!("{header}\n{}\n", rows.join("\n"))).unwrap();
+    let exp = config::parse_in(
+        "limits",
+        &replay_text(&log, ""),
+        &Registry::builtin(),
+        Path::new("."),
+    )
+    .unwrap_or_else(|p| panic!("{p:?}"));
+    let l = exp.scenarios[0].log.as_ref().unwrap();
+    assert_eq!(l.beyond_limits.len(), 1);
+    let b = &l.beyond_limits[0];
+    assert_eq!(
+        (
+            b.column.as_str(),
+            b.limit,
+            b.rows,
+            b.first_line,
+            b.first_value
+        ),
+        ("torque", 15.0, 2, 12, 20.0)
+    );
+    assert!(
+        b.to_string()
+            .contains("2 row(s) outside the plant's limit |u| ≤ 15, the first at line 12 (20)"),
+        "{b}"
+    );
+    // Replayed as logged: the filters' input on row 10 is the logged 20 N·m.
+    let tr = &simulate_run(&exp, 0).traces[0];
+    assert_eq!(tr.u[0][10], 20.0);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -199,3 +199,42 @@ fn the_controller_is_the_documented_pd_law_on_the_estimate() {
         }
     }
 }
+
+/// The cause of a divergence is typed in a run and read back from a
+/// `runs.parquet`'s reason by `Cause::from_logged`: every plant's failure
+/// wording reads back as a plant failure, a run that could not start as a
+/// setup failure, and the estimator's wordings as the estimator's.
+#[test]
+fn every_divergence_wording_reads_back_as_its_cause() {
+    use estlab_sim::Cause;
+    use estlab_sim::plants::Plant;
+    use estlab_sim::runner::SETUP_PREFIX;
+    let mut plants = 0;
+    for name in [
+        "kick",
+        "cart-pole-kick",
+        "chain-20",
+        "chain-64",
+        "tip-camera",
+    ] {
+        let exp = experiment(name);
+        let reason = estlab_sim::with_plant!(&exp.plant, p => p.failure(&nalgebra::SVector::from_element(3.0)));
+        let reason = reason.unwrap_or_else(|| panic!("{name}: every angle at 3 rad is a fall"));
+        assert_eq!(
+            Cause::from_logged(&reason),
+            Cause::PlantFailure,
+            "{name}: {reason}"
+        );
+        plants += 1;
+    }
+    assert_eq!(plants, 5);
+    for reason in [
+        "ekf-analytic: NEES 1.234e7 exceeds 1e6",
+        "ukf: non-finite estimate or NEES",
+        "ukf: update: S is not positive definite (Cholesky failed)",
+    ] {
+        assert_eq!(Cause::from_logged(reason), Cause::Estimator, "{reason}");
+    }
+    let setup = format!("{SETUP_PREFIX}estimator: invalid estimator parameter: n + λ ≤ 0");
+    assert_eq!(Cause::from_logged(&setup), Cause::Setup);
+}

@@ -2,8 +2,7 @@
 
 use estlab_metrics::consistency::{Consistency, ConsistencyAcc};
 use estlab_metrics::run::{RunMetrics, TraceRef};
-use estlab_sim::plants::PlantSpec;
-use estlab_sim::{Experiment, Outcome, RunOutput, RunTrace};
+use estlab_sim::{Cause, Experiment, Outcome, RunOutput, RunTrace};
 
 /// One row of `metrics.parquet`.
 #[derive(Debug, Clone, PartialEq)]
@@ -70,8 +69,13 @@ pub fn trace_ref<'a>(exp: &Experiment, limits: &'a [f64], tr: &'a RunTrace) -> T
         }
         _ => tr.len(),
     };
-    let fell =
-        matches!(&tr.outcome, Outcome::Diverged { reason, .. } if PlantSpec::is_fall(reason));
+    let fell = matches!(
+        &tr.outcome,
+        Outcome::Diverged {
+            cause: Cause::PlantFailure,
+            ..
+        }
+    );
     let cut = |v: &'a Vec<f64>| &v[..n];
     TraceRef {
         dt: exp.dt,

@@ -249,6 +249,8 @@ pub struct LogFacts {
     /// Per reference: state name, column, and its own noise estimated from
     /// second differences of the raw rows, `std(x_{i+1} − 2x_i + x_{i−1})/√6`.
     pub reference_noise: Vec<(String, String, f64)>,
+    /// The logged inputs outside the plant's actuator limits.
+    pub beyond_limits: Vec<estlab_sim::log::BeyondLimits>,
 }
 
 /// The summary rows, in scenario then estimator order.
@@ -341,6 +343,7 @@ pub fn log_facts(exp: &Experiment) -> Vec<LogFacts> {
                 ),
                 model_fit: fit,
                 reference_noise,
+                beyond_limits: log.beyond_limits.clone(),
             })
         })
         .collect()
@@ -651,6 +654,9 @@ pub fn markdown(exp: &Experiment, rows: &[ReplayRow], facts: &[LogFacts]) -> Str
                     "\nReference for {state}: the log's `{column}` column, which no estimator sees; it is noisy itself, σ at most about {} {unit} (from its second differences, which also hold the signal's own curvature).",
                     num(*noise)
                 );
+            }
+            for b in &f.beyond_limits {
+                let _ = writeln!(out, "\n**Input beyond the actuator's limits:** {b}.");
             }
             if let Some((rms, n)) = f.model_fit {
                 let st = &layout.states[layout.sensors[0].state];

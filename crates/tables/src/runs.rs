@@ -8,7 +8,7 @@
 //! and NEES are null on a `diverged` row; `reason` is null except on that row.
 
 use crate::{Context, TableError, finite};
-use estlab_sim::{Experiment, Outcome, RunOutput, RunTrace};
+use estlab_sim::{Cause, Experiment, Outcome, RunOutput, RunTrace};
 use polars_core::prelude::*;
 use polars_io::prelude::*;
 use std::fs::File;
@@ -352,11 +352,22 @@ fn decode(
         let c = df
             .column(name)
             .ctx(|| format!("{}: column {name}", path.display()))?;
-        Ok(c.u64()
+        // The keys of a row are never null in a file estlab wrote: a null is a
+        // damaged or foreign file, refused rather than read as run 0 / step 0.
+        c.u64()
             .ctx(|| format!("{}: column {name}", path.display()))?
             .iter()
-            .map(|v| v.unwrap_or(0))
-            .collect())
+            .enumerate()
+            .map(|(i, v)| {
+                v.ok_or_else(|| {
+                    TableError::Mismatch(format!(
+                        "{}: row {}: column {name} is null (expected an unsigned integer)",
+                        path.display(),
+                        first_row + i
+                    ))
+                })
+            })
+            .collect()
     };
     let f = |name: &str| -> Result<Vec<Option<f64>>, TableError> {
         let c = df
@@ -382,7 +393,6 @@ fn decode(
     }
     let l = exp.layout();
     let (n_states, n_z, n_u) = (l.n(), l.m(), l.inputs.len());
-    let n_cov = n_states * (n_states + 1) / 2;
     let n_noise = exp.noise_entries().len();
     let first_noise = v.len() - n_noise;
     let nan = |x: Option<f64>| x.unwrap_or(f64::NAN);
@@ -450,7 +460,6 @@ fn decode(
                 col.push(nan(v[c][i]));
                 c += 1;
             }
-            debug_assert_eq!(tr.cov.len(), n_cov);
             for col in &mut tr.cov {
                 col.push(nan(v[c][i]));
                 c += 1;
@@ -461,10 +470,17 @@ fn decode(
                 col.push(v[first_noise + k][i]);
             }
             if status[i].as_deref() == Some("diverged") {
+                let reason = reason[i].clone().ok_or_else(|| {
+                    bad(format!(
+                        "row {}: a diverged row with a null reason",
+                        first_row + i
+                    ))
+                })?;
                 tr.outcome = Outcome::Diverged {
                     step: step[i],
                     t: exp.time(step[i]),
-                    reason: reason[i].clone().unwrap_or_default(),
+                    cause: Cause::from_logged(&reason),
+                    reason,
                 };
             }
             i += 1;

@@ -9,7 +9,7 @@ use estlab_estimators::{
 };
 use estlab_model::Model;
 use estlab_sim::registry::Registry;
-use estlab_sim::{Outcome, config, simulate_run};
+use estlab_sim::{Cause, Outcome, config, simulate_run};
 use estlab_tables::collect::Collector;
 use estlab_tables::summary;
 use nalgebra::{SMatrix, SVector};
@@ -166,11 +166,14 @@ fn divergences_are_recorded_counted_and_left_out_of_the_means() {
                     let Outcome::Diverged {
                         step,
                         t: time,
+                        cause,
                         reason,
                     } = &t.outcome
                     else {
                         panic!("fails did not diverge")
                     };
+                    assert_eq!(*cause, Cause::Estimator);
+                    assert_eq!(Cause::from_logged(reason), Cause::Estimator);
                     assert_eq!(*step, 100);
                     assert!((time - 2.0).abs() < 1e-12);
                     assert!(
@@ -182,9 +185,16 @@ fn divergences_are_recorded_counted_and_left_out_of_the_means() {
                     assert!(t.estimate[0][100].is_nan());
                 }
                 "indefinite" => {
-                    let Outcome::Diverged { step, reason, .. } = &t.outcome else {
+                    let Outcome::Diverged {
+                        step,
+                        reason,
+                        cause,
+                        ..
+                    } = &t.outcome
+                    else {
                         panic!("indefinite did not diverge")
                     };
+                    assert_eq!(*cause, Cause::Estimator);
                     assert_eq!(*step, 0);
                     assert!(reason.contains("non-finite estimate or NEES"), "{reason}");
                 }

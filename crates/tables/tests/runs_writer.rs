@@ -73,3 +73,67 @@ fn row_groups_have_the_configured_height_and_rows_round_trip() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A pendulum kicked hard enough to fall: the runner records the plant's
+/// failure as its cause, and `runs.parquet` gives back the same outcome,
+/// cause included, for every trace (the estimators' divergences too).
+#[test]
+fn causes_of_divergence_survive_the_round_trip() {
+    use estlab_sim::{Cause, Outcome};
+    let text = FILE.replace("delta_omega: 1.0", "delta_omega: 40.0");
+    let exp = config::parse("falls", &text, &Registry::builtin()).unwrap();
+    let outs: Vec<_> = (0..exp.runs).map(|r| simulate_run(&exp, r)).collect();
+    let falls = outs
+        .iter()
+        .flat_map(|o| &o.traces)
+        .filter(|t| {
+            matches!(&t.outcome, Outcome::Diverged { cause: Cause::PlantFailure, reason, .. }
+                if reason.contains("pendulum fell: "))
+        })
+        .count();
+    assert!(falls > 0, "a 40 rad/s kick fells the pendulum in some run");
+    let dir = std::env::temp_dir().join(format!("estlab-causes-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("runs.parquet");
+    let mut w = RunsWriter::create(&path).unwrap();
+    for o in &outs {
+        w.write(&exp, o).unwrap();
+    }
+    w.finish(&exp).unwrap();
+    let back = runs::read(&exp, &path).unwrap();
+    for (b, o) in back.iter().zip(&outs) {
+        for (tb, to) in b.traces.iter().zip(&o.traces) {
+            assert_eq!(tb.outcome, to.outcome, "run {}", o.run);
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A null in a key column (`run`, `step`, `seed`) is a damaged file: reading
+/// it back is an error naming the column and row, not run 0 or step 0.
+#[test]
+fn a_null_key_is_refused_on_read_back() {
+    let exp = config::parse("nulls", FILE, &Registry::builtin()).unwrap();
+    let out = simulate_run(&exp, 0);
+    let dir = std::env::temp_dir().join(format!("estlab-null-keys-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for key in ["run", "step", "seed"] {
+        let mut df = runs::frame(&exp, &out).unwrap();
+        let col = df.column(key).unwrap().u64().unwrap().clone();
+        let mut values: Vec<Option<u64>> = col.iter().collect();
+        values[5] = None;
+        let nulled = polars_core::prelude::Column::new(key.into(), values);
+        df.with_column(nulled).unwrap();
+        let path = dir.join(format!("null-{key}.parquet"));
+        ParquetWriter::new(File::create(&path).unwrap())
+            .finish(&mut df)
+            .unwrap();
+        let err = runs::read(&exp, &path).expect_err("a null key must not read back");
+        let msg = err.to_string();
+        assert!(
+            msg.contains(&format!("row 5: column {key} is null")),
+            "{key}: {msg}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -95,6 +95,17 @@ pub enum TuneError {
     Refused(String),
     #[error("the optimiser failed: {0}")]
     Optimiser(String),
+    /// The filter fails on some run at the parameters the optimiser found, so
+    /// there are no scores to report there (never reported as zeros).
+    #[error(
+        "the filter fails at the optimum q_scale = {q_scale:.6e}, r_scale = {r_scale:.6e} on run {run}: {reason}"
+    )]
+    FailsAtOptimum {
+        q_scale: f64,
+        r_scale: f64,
+        run: u64,
+        reason: String,
+    },
 }
 
 /// The data and what is tuned: the traces of one estimator (its own loop's
@@ -128,6 +139,23 @@ impl Problem<'_> {
             total.add(&s?);
         }
         Some(total)
+    }
+
+    /// [`Problem::scores`] at the optimum: a failing run is an error naming the
+    /// run and why, not a row of zeros.
+    fn scores_at_best(&self, lq: f64, lr: f64) -> Result<Scores, TuneError> {
+        let (q, r) = (lq.exp(), lr.exp());
+        let mut total = Scores::default();
+        for (t, &until) in self.traces.iter().zip(&self.until) {
+            let s = refilter(self.exp, t, q, r, until).map_err(|e| TuneError::FailsAtOptimum {
+                q_scale: q,
+                r_scale: r,
+                run: t.run,
+                reason: e,
+            })?;
+            total.add(&s);
+        }
+        Ok(total)
     }
 
     fn log_likelihood(&self, lq: f64, lr: f64) -> f64 {
@@ -262,7 +290,7 @@ pub fn by_likelihood(p: &Problem<'_>, both: bool) -> Result<Tuned, TuneError> {
             }],
             profiles: vec![profile],
             thresholds: vec![CHI2_1_95],
-            at_best: p.scores(x, lr0).unwrap_or_default(),
+            at_best: p.scores_at_best(x, lr0)?,
         });
     }
     // Both: Nelder–Mead from the configured point, then each parameter's
@@ -333,7 +361,7 @@ pub fn by_likelihood(p: &Problem<'_>, both: bool) -> Result<Tuned, TuneError> {
         fits,
         profiles,
         thresholds: vec![CHI2_1_95],
-        at_best: p.scores(lq, lr).unwrap_or_default(),
+        at_best: p.scores_at_best(lq, lr)?,
     })
 }
 
@@ -398,6 +426,6 @@ pub fn by_consistency(
         }],
         profiles: vec![profile],
         thresholds: vec![band_lo / dof, band_hi / dof],
-        at_best: p.scores(centre, lr0).unwrap_or_default(),
+        at_best: p.scores_at_best(centre, lr0)?,
     })
 }

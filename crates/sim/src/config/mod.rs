@@ -568,7 +568,40 @@ impl Experiment {
         v
     }
 
-    /// Rows this experiment writes to `runs.parquet`.
+    /// This experiment with `runs` Monte-Carlo runs (what `--runs` and a merge
+    /// of shards set): refused when `runs` is 0.
+    pub fn with_runs(mut self, runs: u64) -> Result<Self, String> {
+        if runs == 0 {
+            return Err("at least one run is required".into());
+        }
+        self.runs = runs;
+        Ok(self)
+    }
+
+    /// This experiment from base seed `seed` (run `r` uses `seed + r`,
+    /// wrapping): every `u64` is a valid seed.
+    pub fn with_seed(mut self, seed: u64) -> Self {
+        self.seed = seed;
+        self
+    }
+
+    /// This experiment with estimator `e`'s filters told `q_scale·Q_true` and
+    /// `r_scale·R`: refused unless both are positive and finite, and `e` exists.
+    pub fn with_scales(mut self, e: usize, q_scale: f64, r_scale: f64) -> Result<Self, String> {
+        for (name, v) in [("q_scale", q_scale), ("r_scale", r_scale)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} = {v}: must be positive and finite"));
+            }
+        }
+        let spec = self
+            .estimators
+            .get_mut(e)
+            .ok_or_else(|| format!("no estimator {e}"))?;
+        (spec.q_scale, spec.r_scale) = (q_scale, r_scale);
+        Ok(self)
+    }
+
+    /// Rows of `runs.parquet`: runs × scenarios × estimators × steps.
     pub fn rows(&self) -> u64 {
         self.runs
             .saturating_mul(self.scenarios.len() as u64)

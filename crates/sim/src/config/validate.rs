@@ -283,7 +283,16 @@ impl Validator<'_> {
                 log: None,
             };
             if let Some(lc) = &s.log {
-                self.log(&format!("{path}.log"), lc, base, layout, dt, &mut sc);
+                let limits = plant.limits();
+                self.log(
+                    &format!("{path}.log"),
+                    lc,
+                    base,
+                    layout,
+                    &limits,
+                    dt,
+                    &mut sc,
+                );
             }
             let sc_steps = sc.steps;
             self.events(&path, &s.events, &f, &plant, dt, sc_steps, &mut sc);
@@ -503,15 +512,15 @@ impl Validator<'_> {
         out
     }
 
-    /// Reads and checks a scenario's log; sets its steps and, unless
-    /// `start: prior`, the prior's mean of the measured states to the first
-    /// reading.
+    /// Reads and checks a scenario's log and sets its steps.
+    #[allow(clippy::too_many_arguments)]
     fn log(
         &mut self,
         path: &str,
         cfg: &crate::log::LogCfg,
         base: &std::path::Path,
         layout: &estlab_model::Layout,
+        limits: &[f64],
         dt: f64,
         sc: &mut Scenario,
     ) {
@@ -525,15 +534,14 @@ impl Validator<'_> {
             inputs: layout.inputs.len(),
             states: &names,
             sensor_period: period,
+            limits,
         };
         match crate::log::load(cfg, base, &needs) {
             Ok(log) => {
+                // With `start: first-reading` the measured states' prior means
+                // are each run's first readings (`runner::prior_mean`), set when
+                // its filters are built, not here from the raw log.
                 sc.steps = log.steps(dt);
-                if log.start_at_first_reading {
-                    for (j, sensor) in layout.sensors.iter().enumerate() {
-                        sc.prior.mean[sensor.state] = log.measured[j][0];
-                    }
-                }
                 sc.log = Some(std::sync::Arc::new(log));
             }
             Err(problems) => {

@@ -153,7 +153,7 @@ impl Plant<2, 2, 1> for CameraPlant {
         }
     }
 
-    fn truth(&self, truth: &Truth) -> PendulumParams {
+    fn truth(&self, truth: &Truth) -> Result<PendulumParams, String> {
         Plant::<2, 1, 1>::truth(&self.pendulum, truth)
     }
 

@@ -295,7 +295,10 @@ impl CartPolePlant {
         m: &MismatchCfg,
         truth: &mut Truth,
     ) {
-        let Truth::CartPole(t) = truth else { return };
+        let Truth::CartPole(t) = truth else {
+            v.problem(path, truth.mismatched("cart-pole"));
+            return;
+        };
         if let Some(x) = m.cart_mass {
             v.positive(&format!("{path}.cart_mass"), x, " kg");
             t.cart_mass = x;
@@ -362,12 +365,10 @@ impl Plant<4, 2, 1> for CartPolePlant {
         self.model_of()
     }
 
-    fn truth(&self, truth: &Truth) -> CartPole {
+    fn truth(&self, truth: &Truth) -> Result<CartPole, String> {
         match *truth {
-            Truth::CartPole(p) => CartPole { params: p },
-            _ => CartPole {
-                params: self.params,
-            },
+            Truth::CartPole(p) => Ok(CartPole { params: p }),
+            _ => Err(truth.mismatched("cart-pole")),
         }
     }
 

@@ -281,7 +281,10 @@ impl<const M: usize> ChainPlant<M> {
         m: &MismatchCfg,
         truth: &mut Truth,
     ) {
-        let Truth::Chain(t) = truth else { return };
+        let Truth::Chain(t) = truth else {
+            v.problem(path, truth.mismatched("chain"));
+            return;
+        };
         if let Some(x) = m.coupling {
             v.non_negative(&format!("{path}.coupling"), x, " 1/s²");
             t.coupling = x;
@@ -349,10 +352,10 @@ macro_rules! chain_plant {
                 )
             }
 
-            fn truth(&self, truth: &Truth) -> ChainOde {
+            fn truth(&self, truth: &Truth) -> Result<ChainOde, String> {
                 match *truth {
-                    Truth::Chain(t) => t,
-                    _ => self.ode,
+                    Truth::Chain(t) => Ok(t),
+                    _ => Err(truth.mismatched("chain")),
                 }
             }
 

@@ -232,8 +232,12 @@ impl Plant<2, 1, 1> for DfkiPlant {
         Discretised::new(self.params, self.dt, self.scheme, [0])
     }
 
-    fn truth(&self, _truth: &Truth) -> DfkiParams {
-        self.params
+    fn truth(&self, truth: &Truth) -> Result<DfkiParams, String> {
+        // The rig takes no model mismatch: its truth is its parameters.
+        match *truth {
+            Truth::Dfki(p) => Ok(p),
+            _ => Err(truth.mismatched("DFKI rig")),
+        }
     }
 
     fn truth_substeps(&self) -> u32 {

@@ -43,8 +43,11 @@ pub trait Plant<const N: usize, const M: usize, const U: usize>: Sync {
     fn layout(&self) -> &'static Layout;
     /// The filters' model (their belief about the plant).
     fn model(&self) -> Self::Model;
-    /// The truth of a scenario (its model mismatch applied).
-    fn truth(&self, truth: &Truth) -> Self::Truth;
+    /// The truth of a scenario (its model mismatch applied); an error when
+    /// `truth` holds another plant's parameters (a checked experiment never
+    /// does: the run then ends naming it, instead of silently simulating the
+    /// nominal plant).
+    fn truth(&self, truth: &Truth) -> Result<Self::Truth, String>;
     /// RK4 substeps of the truth per filter step.
     fn truth_substeps(&self) -> u32;
     /// Process noise of the truth over one filter step, `Q_true`.
@@ -97,6 +100,13 @@ pub enum Truth {
     Chain(estlab_model::ChainOde),
     /// The DFKI rig's model.
     Dfki(estlab_model::DfkiParams),
+}
+
+impl Truth {
+    /// The error of a plant handed another plant's truth.
+    pub(crate) fn mismatched(&self, plant: &str) -> String {
+        format!("the scenario's truth holds {self:?}, which is not the {plant}'s")
+    }
 }
 
 /// Calls `$body` with `$p` bound to the concrete plant and `N`, `M`, `U` as
@@ -184,11 +194,6 @@ impl PlantSpec {
             PlantSpec::Chain32(p) => p.scenery(),
             PlantSpec::Dfki(p) => p.scenery(),
         }
-    }
-
-    /// Whether a divergence reason says that the plant fell.
-    pub fn is_fall(reason: &str) -> bool {
-        reason.contains(" fell: ")
     }
 
     /// One line describing the plant and the filters' discretisation.

@@ -223,7 +223,10 @@ impl PendulumPlant {
         m: &MismatchCfg,
         truth: &mut Truth,
     ) {
-        let Truth::Pendulum(t) = truth else { return };
+        let Truth::Pendulum(t) = truth else {
+            v.problem(path, truth.mismatched("pendulum"));
+            return;
+        };
         if let Some(x) = m.length {
             v.positive(&format!("{path}.length"), x, " m");
             t.length = x;
@@ -269,10 +272,10 @@ impl Plant<2, 1, 1> for PendulumPlant {
         Discretised::new(self.params, self.dt, self.scheme, [0])
     }
 
-    fn truth(&self, truth: &Truth) -> PendulumParams {
+    fn truth(&self, truth: &Truth) -> Result<PendulumParams, String> {
         match *truth {
-            Truth::Pendulum(p) => p,
-            _ => self.params,
+            Truth::Pendulum(p) => Ok(p),
+            _ => Err(truth.mismatched("pendulum")),
         }
     }
 
