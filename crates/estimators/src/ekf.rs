@@ -98,6 +98,17 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Ekf<Md
         self.innovation = Some(innovation);
     }
 
+    /// The current `(x̂, P)`, by reference (the IMM's mixing reads them).
+    pub(crate) fn moments(&self) -> (&SVector<f64, N>, &SMatrix<f64, N, N>) {
+        (&self.x, &self.p)
+    }
+
+    /// Replaces `(x̂, P)` (the IMM's mixed initial condition before a predict).
+    pub(crate) fn set_moments(&mut self, x: SVector<f64, N>, p: SMatrix<f64, N, N>) {
+        self.x = x;
+        self.p = p;
+    }
+
     /// The transition Jacobian this filter would use at `(x, u)`.
     pub fn jacobian_at(&self, x: &SVector<f64, N>, u: &SVector<f64, U>) -> SMatrix<f64, N, N> {
         match self.jacobian {

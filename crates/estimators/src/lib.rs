@@ -18,6 +18,10 @@
 //! | `ekf-sage-husa` | [`AdaptiveEkf`] | EKF adapting `Q` and `R`: Sage–Husa, forgetting factor |
 //! | `ekf-akhlaghi` | [`AdaptiveEkf`] | EKF adapting `Q` and `R`: Akhlaghi et al. 2017 |
 //! | `rts-ekf`, `rts-ukf` | [`Rts`] | Rauch–Tung–Striebel smoother over the EKF / UKF (offline) |
+//! | `sr-ukf` | [`SrUkf`] | square-root UKF (van der Merwe & Wan 2001): propagates `S`, `S·Sᵀ = P`, by QR and Cholesky rank-one updates |
+//! | `sr-ckf` | [`SrCkf`] | square-root CKF (Arasaratnam & Haykin 2009): QR of the weighted-centred points |
+//! | `sr-ekf` | [`SrEkf`] | square-root covariance EKF, analytical Jacobian, QR array form (Morf–Kailath) |
+//! | `imm` | [`Imm`] | interacting multiple model: EKF or UKF modes differing in `Q`, Markov switching |
 //!
 //! The first four use nalgebra's fixed-size types; the faer ones allocate their
 //! buffers once, at construction. No filter step allocates (tests/no_alloc.rs);
@@ -44,11 +48,16 @@ mod ekf_faer;
 mod enkf;
 mod ensemble;
 mod iekf;
+mod imm;
 mod jacobian;
 mod naive;
 mod pf;
 pub mod registry;
 mod rts;
+mod square_root;
+mod sr_ckf;
+mod sr_ekf;
+mod sr_ukf;
 mod ukf;
 mod ukf_faer;
 
@@ -59,6 +68,10 @@ pub use ekf_faer::{EkfFaerDef, FaerEkf};
 pub use enkf::{Enkf, EnkfDef, EnkfParams};
 pub use ensemble::{estimator_rng, sqrt_psd};
 pub use iekf::{Iekf, IekfDef, IekfParams};
+pub use imm::{
+    DEFAULT_Q_SCALES, DEFAULT_TRANSITION, Imm, ImmDef, ImmFilter, ImmMode, ImmParams,
+    stationary_distribution,
+};
 pub use jacobian::{FdScheme, fd_jacobian, fd_jacobian_with_step};
 pub use naive::{NaiveDiff, NaiveDiffDef, RatePair};
 pub use pf::{Pf, PfDef, PfParams, PfScheme};
@@ -66,6 +79,10 @@ pub use registry::{
     BuildContext, EstimatorDef, ParamError, ParamReader, ParamValue, Params, Registry, builtin,
 };
 pub use rts::{ForwardStep, Rts, RtsEkfDef, RtsUkfDef, SmoothableFilter, rts_smooth};
+pub use square_root::{RankOne, cholesky_rank_one, lower_triangularise};
+pub use sr_ckf::{SrCkf, SrCkfDef};
+pub use sr_ekf::{SrEkf, SrEkfDef};
+pub use sr_ukf::{SrUkf, SrUkfDef};
 pub use ukf::{SigmaWeights, Ukf, UkfDef, UkfParams, unscented_transform};
 pub use ukf_faer::{FaerUkf, UkfFaerDef};
 
@@ -243,6 +260,12 @@ pub trait Estimator<const N: usize, const M: usize, const U: usize = 1>: Send {
     /// For a smoother: the smoothed `(x̂_{k|T}, P_{k|T})` of every step so far,
     /// the last one the current estimate (`None`: a causal filter).
     fn smoothed(&self) -> Option<Result<Smoothed<N>, EstimatorError>> {
+        None
+    }
+    /// For a multiple-model estimator ([`Imm`]): the current mode probabilities,
+    /// in mode order, summing to 1 (posterior after an update, Markov-predicted
+    /// after a predict). `None`: a single-model estimator.
+    fn mode_probabilities(&self) -> Option<&[f64]> {
         None
     }
 }

@@ -53,7 +53,8 @@
 
 use crate::{
     AkhlaghiDef, CkfDef, EkfAnalytic, EkfFaerDef, EkfFd, EnkfDef, Estimator, EstimatorError,
-    IekfDef, NaiveDiffDef, PfDef, RatePair, RtsEkfDef, RtsUkfDef, SageHusaDef, UkfDef, UkfFaerDef,
+    IekfDef, ImmDef, NaiveDiffDef, PfDef, RatePair, RtsEkfDef, RtsUkfDef, SageHusaDef, SrCkfDef,
+    SrEkfDef, SrUkfDef, UkfDef, UkfFaerDef,
 };
 use estlab_model::Model;
 use nalgebra::{SMatrix, SVector};
@@ -81,6 +82,10 @@ where
         .with::<AkhlaghiDef>()
         .with::<RtsEkfDef>()
         .with::<RtsUkfDef>()
+        .with::<SrUkfDef>()
+        .with::<SrCkfDef>()
+        .with::<SrEkfDef>()
+        .with::<ImmDef>()
 }
 
 /// A built estimator.
@@ -117,7 +122,12 @@ pub enum ParamValue {
     Text(String),
     /// A boolean.
     Bool(bool),
-    /// Anything else (a list, a map, null), described for the error message.
+    /// A list (`modes: [ … ]`, a matrix as a list of rows).
+    List(Vec<ParamValue>),
+    /// A map with string keys, in the file's order.
+    Map(Vec<(String, ParamValue)>),
+    /// Anything else (null, a map with a non-string key), described for the
+    /// error message.
     Other(String),
 }
 
@@ -155,6 +165,12 @@ impl<'a> ParamReader<'a> {
 
     fn get(&self, key: &str) -> Option<&ParamValue> {
         self.given.iter().find(|(k, _)| k == key).map(|(_, v)| v)
+    }
+
+    /// A parameter's value as given, `None` if absent (lists and maps arrive as
+    /// [`ParamValue::Other`], for the estimator to read).
+    pub fn value(&self, key: &str) -> Option<&ParamValue> {
+        self.get(key)
     }
 
     /// A number parameter, `None` if absent.
@@ -219,6 +235,8 @@ fn describe(v: &ParamValue) -> String {
         ParamValue::Number(x) => format!("{x}"),
         ParamValue::Text(s) => format!("\"{s}\""),
         ParamValue::Bool(b) => format!("{b}"),
+        ParamValue::List(_) => "a list".to_string(),
+        ParamValue::Map(_) => "a map".to_string(),
         ParamValue::Other(s) => s.clone(),
     }
 }

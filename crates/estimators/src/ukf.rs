@@ -220,6 +220,17 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Ukf<Md
     pub fn model(&self) -> &Mdl {
         &self.model
     }
+
+    /// The current `(x̂, P)`, by reference (the IMM's mixing reads them).
+    pub(crate) fn moments(&self) -> (&SVector<f64, N>, &SMatrix<f64, N, N>) {
+        (&self.x, &self.p)
+    }
+
+    /// Replaces `(x̂, P)` (the IMM's mixed initial condition before a predict).
+    pub(crate) fn set_moments(&mut self, x: SVector<f64, N>, p: SMatrix<f64, N, N>) {
+        self.x = x;
+        self.p = p;
+    }
 }
 
 impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estimator<N, M, U>

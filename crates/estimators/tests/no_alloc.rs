@@ -5,7 +5,7 @@
 
 mod common;
 use common::{DT, model_based, naive};
-use estlab_estimators::{Estimator, FaerEkf, FaerUkf, UkfParams};
+use estlab_estimators::{Estimator, FaerEkf, FaerUkf, SrCkf, SrEkf, SrUkf, UkfParams};
 use estlab_model::{Pendulum, PendulumChain, PendulumParams, white_accel_q};
 use nalgebra::{SMatrix, SVector, Vector1};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -65,9 +65,39 @@ fn faer_filters<const N: usize, const M: usize>() -> Vec<Box<dyn Estimator<N, M>
     ]
 }
 
+/// The square-root filters (nalgebra, one pre-array buffer allocated at
+/// construction) on the chain.
+fn sr_filters<const N: usize, const M: usize>() -> Vec<Box<dyn Estimator<N, M>>> {
+    let chain = PendulumChain::<N, M>::new(PendulumParams::default(), 2.0, DT).unwrap();
+    let q = SMatrix::<f64, N, N>::identity() * 1e-4;
+    let r = SMatrix::<f64, M, M>::identity() * 0.0036;
+    let (x0, p0) = (
+        SVector::<f64, N>::zeros(),
+        SMatrix::<f64, N, N>::identity() * 0.01,
+    );
+    let ukf = UkfParams {
+        kappa: Some(0.0),
+        ..UkfParams::default()
+    };
+    vec![
+        Box::new(SrUkf::new(chain, ukf, q, r, x0, p0).unwrap()),
+        Box::new(SrCkf::new(chain, q, r, x0, p0).unwrap()),
+        Box::new(SrEkf::new(chain, q, r, x0, p0).unwrap()),
+    ]
+}
+
 #[test]
 fn predict_and_update_do_not_allocate() {
     for est in faer_filters::<20, 10>().iter_mut() {
+        let n = chain_allocations(est.as_mut());
+        assert_eq!(
+            n,
+            0,
+            "{} (20 states) allocated {n} times in 200 steps",
+            est.name()
+        );
+    }
+    for est in sr_filters::<20, 10>().iter_mut() {
         let n = chain_allocations(est.as_mut());
         assert_eq!(
             n,
@@ -88,6 +118,13 @@ fn predict_and_update_do_not_allocate() {
     let model = Pendulum::new(PendulumParams::default(), DT);
     let mut all = model_based(model, white_accel_q(0.2, DT), 0.0036);
     all.push(naive(0.0036));
+    let (q, r) = (white_accel_q(0.2, DT), nalgebra::Matrix1::new(0.0036));
+    let (x0, p0) = common::prior();
+    all.push(Box::new(
+        SrUkf::new(model, UkfParams::default(), q, r, x0, p0).unwrap(),
+    ));
+    all.push(Box::new(SrCkf::new(model, q, r, x0, p0).unwrap()));
+    all.push(Box::new(SrEkf::new(model, q, r, x0, p0).unwrap()));
     for est in all.iter_mut() {
         // Warm up (first calls may touch lazily initialised state elsewhere).
         est.update(&Vector1::new(0.1)).unwrap();

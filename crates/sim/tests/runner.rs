@@ -238,3 +238,30 @@ fn every_divergence_wording_reads_back_as_its_cause() {
     let setup = format!("{SETUP_PREFIX}estimator: invalid estimator parameter: n + λ ≤ 0");
     assert_eq!(Cause::from_logged(&setup), Cause::Setup);
 }
+
+/// `imm`'s list and map parameters reach it structured from an experiment
+/// file (the contract's example), and a bad one is refused with its field.
+#[test]
+fn imm_reads_its_modes_and_transition_from_the_experiment_file() {
+    use estlab_estimators::ImmParams;
+    let text = "description: imm\nruns: 1\nduration_s: 2\nestimators:\n  - { name: imm, modes: [ { q_scale: 1 }, { q_scale: 100, r_scale: 2 } ], transition: [[0.98, 0.02], [0.10, 0.90]], filter: ekf-analytic }\nscenarios:\n  - name: kick\n    events: [ { kick: { t: 1.0, delta_omega: 2.2 } } ]\n";
+    let exp = config::parse("imm", text, &Registry::builtin()).unwrap_or_else(|p| panic!("{p:?}"));
+    let p = exp.estimators[0]
+        .params
+        .get::<ImmParams>()
+        .expect("imm's parameters");
+    assert_eq!(
+        p.modes
+            .iter()
+            .map(|m| (m.q_scale, m.r_scale))
+            .collect::<Vec<_>>(),
+        vec![(1.0, 1.0), (100.0, 2.0)]
+    );
+    assert_eq!(p.transition, vec![vec![0.98, 0.02], vec![0.1, 0.9]]);
+    let out = simulate_run(&exp, 0);
+    assert_eq!(out.traces[0].outcome, Outcome::Completed);
+    let bad = text.replace("[0.10, 0.90]", "[0.10, 0.80]");
+    let err = config::parse("imm", &bad, &Registry::builtin()).expect_err("rows must sum to 1");
+    let msg = format!("{err:?}");
+    assert!(msg.contains("transition[1]"), "{msg}");
+}

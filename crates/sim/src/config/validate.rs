@@ -855,17 +855,29 @@ fn param_values(map: &serde_yaml::Mapping) -> Vec<(String, ParamValue)> {
     map.iter()
         .map(|(k, v)| {
             let key = k.as_str().map_or_else(|| format!("{k:?}"), str::to_string);
-            let value = match v {
-                serde_yaml::Value::Number(n) => n
-                    .as_f64()
-                    .map_or_else(|| ParamValue::Other(format!("{n}")), ParamValue::Number),
-                serde_yaml::Value::String(s) => ParamValue::Text(s.clone()),
-                serde_yaml::Value::Bool(b) => ParamValue::Bool(*b),
-                other => ParamValue::Other(format!("{other:?}")),
-            };
-            (key, value)
+            (key, param_value(v))
         })
         .collect()
+}
+
+/// An estimator parameter's YAML value as the registry reads it: lists and
+/// string-keyed maps stay structured (`imm`'s `modes` and `transition`).
+fn param_value(v: &serde_yaml::Value) -> ParamValue {
+    use serde_yaml::Value;
+    match v {
+        Value::Number(n) => n
+            .as_f64()
+            .map_or_else(|| ParamValue::Other(format!("{n}")), ParamValue::Number),
+        Value::String(s) => ParamValue::Text(s.clone()),
+        Value::Bool(b) => ParamValue::Bool(*b),
+        Value::Sequence(items) => ParamValue::List(items.iter().map(param_value).collect()),
+        Value::Mapping(m) if m.keys().all(|k| k.is_string()) => ParamValue::Map(param_values(m)),
+        Value::Tagged(t) => {
+            ParamValue::Other(format!("a value tagged !{} (tags are not read)", t.tag))
+        }
+        Value::Null => ParamValue::Other("null (no value)".into()),
+        Value::Mapping(_) => ParamValue::Other("a map whose keys are not all strings".into()),
+    }
 }
 
 fn divisors_hint(filter_hz: f64) -> String {

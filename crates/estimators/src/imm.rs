@@ -1,0 +1,770 @@
+//! The interacting multiple model filter (Bar-Shalom, Li & Kirubarajan 2001,
+//! §11.6.6): a bank of EKFs or UKFs of the same model that differ in `Q` (and
+//! optionally `R`), switching between them by a Markov chain.
+//!
+//! The maths and the defaults: `docs/estimators.md`, "imm".
+
+use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader, ParamValue};
+use crate::{
+    Ekf, Estimator, EstimatorError, Innovation, JacobianSource, Stage, Ukf, UkfParams, all_present,
+    innovation_cholesky,
+};
+use estlab_model::Model;
+use nalgebra::{DMatrix, DVector, SMatrix, SVector};
+use std::fmt;
+
+/// Which filter every mode of an [`Imm`] runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImmFilter {
+    /// [`Ekf`] with the analytical Jacobian (`ekf-analytic`).
+    EkfAnalytic,
+    /// [`Ukf`] with the default Merwe parameters (`ukf`).
+    Ukf,
+}
+
+/// One mode: its filter's `Q = q_scale · Q` and `R = r_scale · R` of the run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImmMode {
+    /// Multiplies the run's filter `Q` (itself `q_scale · Q_true` of the entry).
+    pub q_scale: f64,
+    /// Multiplies the run's filter `R`.
+    pub r_scale: f64,
+}
+
+impl ImmMode {
+    /// A mode with `Q = q_scale · Q`, the run's `R`.
+    pub fn q(q_scale: f64) -> Self {
+        Self {
+            q_scale,
+            r_scale: 1.0,
+        }
+    }
+}
+
+/// The parameters of `imm`, validated ([`ImmParams::new`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImmParams {
+    /// The filter every mode runs.
+    pub filter: ImmFilter,
+    /// The modes (at least one).
+    pub modes: Vec<ImmMode>,
+    /// The Markov transition matrix, `transition[i][j] = P(mode j now | mode i
+    /// one step before)`: square, one row and column per mode, rows sum to 1.
+    pub transition: Vec<Vec<f64>>,
+    /// The mode probabilities at the start (sum to 1).
+    pub initial: Vec<f64>,
+}
+
+/// Default modes: `q_scale` 1 (quiet) and 400 (manoeuvre).
+pub const DEFAULT_Q_SCALES: [f64; 2] = [1.0, 400.0];
+/// Default transition matrix for the default modes.
+pub const DEFAULT_TRANSITION: [[f64; 2]; 2] = [[0.998, 0.002], [0.1, 0.9]];
+
+/// How far a row of the transition matrix (and the initial probabilities) may
+/// sum from 1.
+const SUM_TOLERANCE: f64 = 1e-9;
+
+impl Default for ImmParams {
+    /// Two `ekf-analytic` modes, `q_scale` 1 and 400, transition
+    /// `[[0.998, 0.002], [0.1, 0.9]]`, starting at its stationary distribution.
+    fn default() -> Self {
+        Self::new(
+            ImmFilter::EkfAnalytic,
+            DEFAULT_Q_SCALES.iter().map(|q| ImmMode::q(*q)).collect(),
+            DEFAULT_TRANSITION.iter().map(|r| r.to_vec()).collect(),
+            None,
+        )
+        .expect("the default IMM parameters are valid")
+    }
+}
+
+impl ImmParams {
+    /// Validated parameters: at least one mode, every `q_scale`, `r_scale`
+    /// finite and > 0; `transition` square with one row per mode, entries
+    /// finite and ≥ 0, rows summing to 1 within 1e-9; `initial` (default: the
+    /// transition matrix's stationary distribution, uniform if it has none or
+    /// several) one entry per mode, ≥ 0, summing to 1 within 1e-9. The error
+    /// names the offending field (`modes[1].q_scale`, `transition[0]`, …).
+    pub fn new(
+        filter: ImmFilter,
+        modes: Vec<ImmMode>,
+        transition: Vec<Vec<f64>>,
+        initial: Option<Vec<f64>>,
+    ) -> Result<Self, ParamError> {
+        let k = modes.len();
+        if k == 0 {
+            return Err(ParamError::new(
+                "modes",
+                "is empty: at least one mode is required, e.g. [{ q_scale: 1 }, { q_scale: 100 }]",
+            ));
+        }
+        for (i, m) in modes.iter().enumerate() {
+            for (key, v) in [("q_scale", m.q_scale), ("r_scale", m.r_scale)] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(ParamError::new(
+                        format!("modes[{i}].{key}"),
+                        format!("{v} is not allowed: a finite number > 0"),
+                    ));
+                }
+            }
+        }
+        if transition.len() != k {
+            return Err(ParamError::new(
+                "transition",
+                format!(
+                    "has {} rows but there {}: a {k} × {k} matrix is required",
+                    transition.len(),
+                    modes_phrase(k)
+                ),
+            ));
+        }
+        for (i, row) in transition.iter().enumerate() {
+            if row.len() != k {
+                return Err(ParamError::new(
+                    format!("transition[{i}]"),
+                    format!(
+                        "has {} entries but there {}: each row has one per mode",
+                        row.len(),
+                        modes_phrase(k)
+                    ),
+                ));
+            }
+            for (j, v) in row.iter().enumerate() {
+                if !(v.is_finite() && *v >= 0.0) {
+                    return Err(ParamError::new(
+                        format!("transition[{i}][{j}]"),
+                        format!("{v} is not allowed: a probability, finite and ≥ 0"),
+                    ));
+                }
+            }
+            let sum: f64 = row.iter().sum();
+            if (sum - 1.0).abs() > SUM_TOLERANCE {
+                return Err(ParamError::new(
+                    format!("transition[{i}]"),
+                    format!(
+                        "sums to {sum}, not 1: row i holds P(next mode | mode i), which must \
+                         sum to 1 (within {SUM_TOLERANCE:e})"
+                    ),
+                ));
+            }
+        }
+        let initial = match initial {
+            Some(p) => {
+                if p.len() != k {
+                    return Err(ParamError::new(
+                        "initial",
+                        format!(
+                            "has {} entries but there {}: one probability per mode",
+                            p.len(),
+                            modes_phrase(k)
+                        ),
+                    ));
+                }
+                for (i, v) in p.iter().enumerate() {
+                    if !(v.is_finite() && *v >= 0.0) {
+                        return Err(ParamError::new(
+                            format!("initial[{i}]"),
+                            format!("{v} is not allowed: a probability, finite and ≥ 0"),
+                        ));
+                    }
+                }
+                let sum: f64 = p.iter().sum();
+                if (sum - 1.0).abs() > SUM_TOLERANCE {
+                    return Err(ParamError::new(
+                        "initial",
+                        format!(
+                            "sums to {sum}, not 1: the initial mode probabilities must sum \
+                             to 1 (within {SUM_TOLERANCE:e})"
+                        ),
+                    ));
+                }
+                p
+            }
+            None => stationary_distribution(&transition).unwrap_or_else(|| vec![1.0 / k as f64; k]),
+        };
+        Ok(Self {
+            filter,
+            modes,
+            transition,
+            initial,
+        })
+    }
+}
+
+fn modes_phrase(k: usize) -> String {
+    if k == 1 {
+        "is 1 mode".to_string()
+    } else {
+        format!("are {k} modes")
+    }
+}
+
+/// The stationary distribution `π = Πᵀπ`, `Σπ = 1` of a row-stochastic matrix
+/// `Π`, or `None` if it is not unique (the linear system is singular) or the
+/// solution is not a probability vector (residual > 1e-12, an entry < −1e-12).
+/// Tiny negative entries are set to 0 and the rest renormalised.
+pub fn stationary_distribution(transition: &[Vec<f64>]) -> Option<Vec<f64>> {
+    let k = transition.len();
+    if k == 0 || transition.iter().any(|r| r.len() != k) {
+        return None;
+    }
+    let pt = DMatrix::from_fn(k, k, |r, c| transition[c][r]);
+    // (Πᵀ − I)·π = 0 with the last equation replaced by Σπ = 1.
+    let mut a = &pt - DMatrix::identity(k, k);
+    a.row_mut(k - 1).fill(1.0);
+    let mut b = DVector::zeros(k);
+    b[k - 1] = 1.0;
+    let pi = a.lu().solve(&b)?;
+    if !pi.iter().all(|v| v.is_finite() && *v >= -1e-12) {
+        return None;
+    }
+    let mut pi = pi.map(|v| v.max(0.0));
+    let total = pi.sum();
+    if total <= 0.0 {
+        return None;
+    }
+    pi /= total;
+    let residual = (&pt * &pi - &pi).amax();
+    (residual <= 1e-12).then(|| pi.iter().copied().collect())
+}
+
+/// What the IMM needs of a mode's filter besides [`Estimator`]: its moments by
+/// reference, and setting them to the mixed initial condition.
+pub(crate) trait ModeFilter<const N: usize, const M: usize, const U: usize>:
+    Estimator<N, M, U>
+{
+    fn moments(&self) -> (&SVector<f64, N>, &SMatrix<f64, N, N>);
+    fn set_moments(&mut self, x: SVector<f64, N>, p: SMatrix<f64, N, N>);
+}
+
+impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> ModeFilter<N, M, U>
+    for Ekf<Mdl, N, M, U>
+{
+    fn moments(&self) -> (&SVector<f64, N>, &SMatrix<f64, N, N>) {
+        Ekf::moments(self)
+    }
+    fn set_moments(&mut self, x: SVector<f64, N>, p: SMatrix<f64, N, N>) {
+        Ekf::set_moments(self, x, p);
+    }
+}
+
+impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> ModeFilter<N, M, U>
+    for Ukf<Mdl, N, M, U>
+{
+    fn moments(&self) -> (&SVector<f64, N>, &SMatrix<f64, N, N>) {
+        Ukf::moments(self)
+    }
+    fn set_moments(&mut self, x: SVector<f64, N>, p: SMatrix<f64, N, N>) {
+        Ukf::set_moments(self, x, p);
+    }
+}
+
+/// Interacting multiple model filter.
+///
+/// `r` modes, each a full [`Ekf`] or [`Ukf`] of the same model with its own
+/// `Q_j` (and `R_j`), and a Markov chain `π_ij = P(mode j | mode i before)`.
+/// The runner calls `update` (if a reading came), then `predict`; one IMM
+/// cycle is therefore split as
+///
+/// **predict** (with `μ_i` the current mode probabilities, `x̂_i, P_i` the
+/// modes' posteriors):
+/// ```text
+/// c̄_j = Σ_i π_ij μ_i                                  (Markov prediction)
+/// μ_{i|j} = π_ij μ_i / c̄_j                             (mixing probabilities)
+/// x̂0_j = Σ_i μ_{i|j} x̂_i
+/// P0_j = Σ_i μ_{i|j} (P_i + (x̂_i − x̂0_j)(x̂_i − x̂0_j)ᵀ)   (mixed initial conditions)
+/// mode j predicts from (x̂0_j, P0_j);  μ_j ← c̄_j
+/// ```
+/// **update** (with the components that arrived):
+/// ```text
+/// each mode updates: ν_j, S_j
+/// Λ_j = N(ν_j; 0, S_j),   μ_j ← Λ_j μ_j / Σ_i Λ_i μ_i   (in the log domain)
+/// ```
+/// After either, the reported estimate is the combination
+/// `x̂ = Σ μ_j x̂_j`, `P = Σ μ_j (P_j + (x̂_j − x̂)(x̂_j − x̂)ᵀ)`. The reported
+/// innovation is that of the predicted-measurement mixture, with the
+/// probabilities before the update: `ν = Σ μ_j ν_j = z − Σ μ_j ẑ_j`,
+/// `S = Σ μ_j (S_j + (ν_j − ν)(ν_j − ν)ᵀ)`.
+///
+/// The buffers are allocated once, at construction: no step allocates.
+pub struct Imm<const N: usize, const M: usize, const U: usize = 1> {
+    modes: Vec<Box<dyn ModeFilter<N, M, U>>>,
+    /// Row-major `π_ij`.
+    transition: Vec<f64>,
+    /// Current mode probabilities.
+    mu: Vec<f64>,
+    /// `μ_{i|j}` at `[i·r + j]`.
+    mixing: Vec<f64>,
+    /// `c̄_j`.
+    c_bar: Vec<f64>,
+    x_mixed: Vec<SVector<f64, N>>,
+    p_mixed: Vec<SMatrix<f64, N, N>>,
+    innovations: Vec<Innovation<M>>,
+    log_weights: Vec<f64>,
+    x: SVector<f64, N>,
+    p: SMatrix<f64, N, N>,
+    innovation: Option<Innovation<M>>,
+}
+
+impl<const N: usize, const M: usize, const U: usize> fmt::Debug for Imm<N, M, U> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Imm")
+            .field("modes", &self.modes.len())
+            .field("mode_probabilities", &self.mu)
+            .field("x", &self.x)
+            .field("p", &self.p)
+            .finish()
+    }
+}
+
+impl<const N: usize, const M: usize, const U: usize> Imm<N, M, U> {
+    /// Registry name.
+    pub const NAME: &'static str = "imm";
+
+    /// An IMM whose modes all start from the prior `(x0, p0)`; mode `j` runs
+    /// `params.filter` with `Q_j = q_scale_j · q` and `R_j = r_scale_j · r`.
+    /// Fails as the modes' filters do (a prior or noise that is not usable).
+    pub fn new<Mdl>(
+        model: Mdl,
+        params: &ImmParams,
+        q: SMatrix<f64, N, N>,
+        r: SMatrix<f64, M, M>,
+        x0: SVector<f64, N>,
+        p0: SMatrix<f64, N, N>,
+    ) -> Result<Self, EstimatorError>
+    where
+        Mdl: Model<N, M, U> + Clone + 'static,
+    {
+        let k = params.modes.len();
+        if k == 0
+            || params.transition.len() != k
+            || params.transition.iter().any(|row| row.len() != k)
+            || params.initial.len() != k
+        {
+            return Err(EstimatorError::InvalidParameter(format!(
+                "IMM with {k} modes needs a {k} × {k} transition matrix and {k} initial \
+                 probabilities"
+            )));
+        }
+        let mut modes: Vec<Box<dyn ModeFilter<N, M, U>>> = Vec::with_capacity(k);
+        for mode in &params.modes {
+            let (qj, rj) = (q * mode.q_scale, r * mode.r_scale);
+            modes.push(match params.filter {
+                ImmFilter::EkfAnalytic => Box::new(Ekf::new(
+                    "ekf-analytic",
+                    model.clone(),
+                    JacobianSource::Analytic,
+                    qj,
+                    rj,
+                    x0,
+                    p0,
+                )?),
+                ImmFilter::Ukf => Box::new(Ukf::new(
+                    model.clone(),
+                    UkfParams::default(),
+                    qj,
+                    rj,
+                    x0,
+                    p0,
+                )?),
+            });
+        }
+        let zero_innovation = Innovation {
+            nu: SVector::zeros(),
+            s: SMatrix::identity(),
+            present: [true; M],
+        };
+        Ok(Self {
+            modes,
+            transition: params.transition.iter().flatten().copied().collect(),
+            mu: params.initial.clone(),
+            mixing: vec![0.0; k * k],
+            c_bar: vec![0.0; k],
+            x_mixed: vec![SVector::zeros(); k],
+            p_mixed: vec![SMatrix::zeros(); k],
+            innovations: vec![zero_innovation; k],
+            log_weights: vec![0.0; k],
+            // Every mode starts at the prior, so their combination is the prior.
+            x: x0,
+            p: p0,
+            innovation: None,
+        })
+    }
+
+    /// The current mode probabilities `μ_j` (after an update the posterior
+    /// ones, after a predict the Markov-predicted `c̄_j`), in mode order.
+    pub fn mode_probabilities(&self) -> &[f64] {
+        &self.mu
+    }
+
+    /// The number of modes.
+    pub fn mode_count(&self) -> usize {
+        self.modes.len()
+    }
+
+    /// Mode `j`'s own estimate `(x̂_j, P_j)`.
+    pub fn mode_estimate(&self, j: usize) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+        let (x, p) = self.modes[j].moments();
+        (*x, *p)
+    }
+
+    /// `x̂ = Σ μ_j x̂_j`, `P = Σ μ_j (P_j + (x̂_j − x̂)(x̂_j − x̂)ᵀ)`.
+    fn combine(&mut self) {
+        let mut x = SVector::<f64, N>::zeros();
+        for (mode, mu) in self.modes.iter().zip(&self.mu) {
+            x += mode.moments().0 * *mu;
+        }
+        let mut p = SMatrix::<f64, N, N>::zeros();
+        for (mode, mu) in self.modes.iter().zip(&self.mu) {
+            let (xj, pj) = mode.moments();
+            let d = xj - x;
+            p += (pj + d * d.transpose()) * *mu;
+        }
+        self.x = x;
+        self.p = p;
+    }
+}
+
+/// `ln N(ν; 0, S)` over the components present (the missing ones have `ν_i = 0`
+/// and identity rows of `S`, so they add nothing).
+fn log_likelihood<const M: usize>(innovation: &Innovation<M>) -> Result<f64, EstimatorError> {
+    let chol = innovation_cholesky(&innovation.s)?;
+    let quad = innovation.nu.dot(&chol.solve(&innovation.nu));
+    let l = chol.l_dirty();
+    let log_det: f64 = (0..M).map(|i| 2.0 * l[(i, i)].ln()).sum();
+    let dof = innovation.dof() as f64;
+    Ok(-0.5 * (quad + log_det + dof * std::f64::consts::TAU.ln()))
+}
+
+impl<const N: usize, const M: usize, const U: usize> Estimator<N, M, U> for Imm<N, M, U> {
+    fn name(&self) -> &str {
+        Self::NAME
+    }
+
+    fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
+        let k = self.modes.len();
+        // Markov prediction c̄_j and mixing probabilities μ_{i|j}.
+        for j in 0..k {
+            let mut c = 0.0;
+            for i in 0..k {
+                c += self.transition[i * k + j] * self.mu[i];
+            }
+            self.c_bar[j] = c;
+            for i in 0..k {
+                // A mode nothing can reach (c̄_j = 0) gets weight 0 below; its
+                // mixed start is then the current mixture (any would do).
+                self.mixing[i * k + j] = if c > 0.0 {
+                    self.transition[i * k + j] * self.mu[i] / c
+                } else {
+                    self.mu[i]
+                };
+            }
+        }
+        // Mixed initial conditions, from every mode's posterior before any moves.
+        for j in 0..k {
+            let mut x0 = SVector::<f64, N>::zeros();
+            for i in 0..k {
+                x0 += self.modes[i].moments().0 * self.mixing[i * k + j];
+            }
+            let mut p0 = SMatrix::<f64, N, N>::zeros();
+            for i in 0..k {
+                let (xi, pi) = self.modes[i].moments();
+                let d = xi - x0;
+                p0 += (pi + d * d.transpose()) * self.mixing[i * k + j];
+            }
+            self.x_mixed[j] = x0;
+            self.p_mixed[j] = p0;
+        }
+        // Mode-matched prediction.
+        for (j, mode) in self.modes.iter_mut().enumerate() {
+            mode.set_moments(self.x_mixed[j], self.p_mixed[j]);
+            mode.predict(u)?;
+        }
+        self.mu.copy_from_slice(&self.c_bar);
+        self.combine();
+        self.innovation = None;
+        Ok(())
+    }
+
+    fn update_masked(
+        &mut self,
+        z: &SVector<f64, M>,
+        present: &[bool; M],
+    ) -> Result<Innovation<M>, EstimatorError> {
+        // Mode-matched updates and their log-likelihoods.
+        for (j, mode) in self.modes.iter_mut().enumerate() {
+            let innovation = mode.update_masked(z, present)?;
+            self.log_weights[j] = log_likelihood(&innovation)?;
+            self.innovations[j] = innovation;
+        }
+        // The predicted-measurement mixture's innovation, with the prior μ.
+        let mut nu = SVector::<f64, M>::zeros();
+        for (innovation, mu) in self.innovations.iter().zip(&self.mu) {
+            nu += innovation.nu * *mu;
+        }
+        let mut s = SMatrix::<f64, M, M>::zeros();
+        for (innovation, mu) in self.innovations.iter().zip(&self.mu) {
+            let d = innovation.nu - nu;
+            s += (innovation.s + d * d.transpose()) * *mu;
+        }
+        if !all_present(present) {
+            for (i, &here) in present.iter().enumerate() {
+                if !here {
+                    s.row_mut(i).fill(0.0);
+                    s.column_mut(i).fill(0.0);
+                    s[(i, i)] = 1.0;
+                }
+            }
+        }
+        // μ_j ∝ Λ_j c̄_j, normalised in the log domain.
+        let mut top = f64::NEG_INFINITY;
+        for (w, mu) in self.log_weights.iter_mut().zip(&self.mu) {
+            *w += mu.ln();
+            top = top.max(*w);
+        }
+        if !top.is_finite() {
+            return Err(EstimatorError::NonFinite {
+                stage: Stage::Update,
+                what: "IMM mode likelihoods",
+            });
+        }
+        let mut total = 0.0;
+        for (w, mu) in self.log_weights.iter().zip(self.mu.iter_mut()) {
+            *mu = (w - top).exp();
+            total += *mu;
+        }
+        for mu in &mut self.mu {
+            *mu /= total;
+        }
+        self.combine();
+        let innovation = Innovation {
+            nu,
+            s,
+            present: *present,
+        };
+        self.innovation = Some(innovation);
+        Ok(innovation)
+    }
+
+    fn state(&self) -> SVector<f64, N> {
+        self.x
+    }
+
+    fn covariance(&self) -> SMatrix<f64, N, N> {
+        self.p
+    }
+
+    fn last_innovation(&self) -> Option<Innovation<M>> {
+        self.innovation
+    }
+
+    fn mode_probabilities(&self) -> Option<&[f64]> {
+        Some(&self.mu)
+    }
+}
+
+/// A list or map parameter as the experiment file wrote it.
+#[derive(Debug, Clone, PartialEq)]
+enum Tree {
+    Number(f64),
+    Text(String),
+    List(Vec<Tree>),
+    Map(Vec<(String, Tree)>),
+}
+
+impl Tree {
+    fn describe(&self) -> String {
+        match self {
+            Tree::Number(v) => format!("{v}"),
+            Tree::Text(s) => format!("\"{s}\""),
+            Tree::List(_) => "a list".to_string(),
+            Tree::Map(_) => "a map".to_string(),
+        }
+    }
+}
+
+/// The parameter `key` as a tree, `None` if absent.
+fn tree(p: &ParamReader<'_>, key: &str) -> Result<Option<Tree>, ParamError> {
+    p.value(key).map(|v| to_tree(key, v)).transpose()
+}
+
+/// The experiment loader's structured value as a [`Tree`] (lists and maps
+/// arrive as [`ParamValue::List`] and [`ParamValue::Map`]).
+fn to_tree(field: &str, v: &ParamValue) -> Result<Tree, ParamError> {
+    Ok(match v {
+        ParamValue::Number(x) => Tree::Number(*x),
+        ParamValue::Text(s) => Tree::Text(s.clone()),
+        ParamValue::List(items) => Tree::List(
+            items
+                .iter()
+                .enumerate()
+                .map(|(i, x)| to_tree(&format!("{field}[{i}]"), x))
+                .collect::<Result<_, _>>()?,
+        ),
+        ParamValue::Map(entries) => Tree::Map(
+            entries
+                .iter()
+                .map(|(k, x)| Ok((k.clone(), to_tree(&format!("{field}.{k}"), x)?)))
+                .collect::<Result<_, ParamError>>()?,
+        ),
+        ParamValue::Bool(b) => {
+            return Err(ParamError::new(
+                field,
+                format!("{b} is not a number, list or map"),
+            ));
+        }
+        ParamValue::Other(s) => {
+            return Err(ParamError::new(field, format!("{s} is not allowed here")));
+        }
+    })
+}
+
+fn number(t: &Tree, field: impl FnOnce() -> String) -> Result<f64, ParamError> {
+    match t {
+        Tree::Number(v) => Ok(*v),
+        other => Err(ParamError::new(
+            field(),
+            format!("{} is not a number", other.describe()),
+        )),
+    }
+}
+
+fn numbers(t: &Tree, field: &str) -> Result<Vec<f64>, ParamError> {
+    match t {
+        Tree::List(items) => items
+            .iter()
+            .enumerate()
+            .map(|(i, v)| number(v, || format!("{field}[{i}]")))
+            .collect(),
+        other => Err(ParamError::new(
+            field,
+            format!("{} is not a list of numbers", other.describe()),
+        )),
+    }
+}
+
+fn parse_modes(t: &Tree) -> Result<Vec<ImmMode>, ParamError> {
+    let Tree::List(items) = t else {
+        return Err(ParamError::new(
+            "modes",
+            format!(
+                "{} is not a list of modes, e.g. [{{ q_scale: 1 }}, {{ q_scale: 100 }}]",
+                t.describe()
+            ),
+        ));
+    };
+    let mut modes = Vec::with_capacity(items.len());
+    for (i, item) in items.iter().enumerate() {
+        let Tree::Map(entries) = item else {
+            return Err(ParamError::new(
+                format!("modes[{i}]"),
+                format!(
+                    "{} is not a mode: a map {{ q_scale: …, r_scale: … }} (both optional, default 1)",
+                    item.describe()
+                ),
+            ));
+        };
+        let mut mode = ImmMode::q(1.0);
+        for (key, v) in entries {
+            let field = || format!("modes[{i}].{key}");
+            match key.as_str() {
+                "q_scale" => mode.q_scale = number(v, field)?,
+                "r_scale" => mode.r_scale = number(v, field)?,
+                _ => {
+                    return Err(ParamError::new(
+                        field(),
+                        "a mode takes no such parameter (its parameters: q_scale, r_scale)",
+                    ));
+                }
+            }
+        }
+        modes.push(mode);
+    }
+    Ok(modes)
+}
+
+fn parse_transition(t: &Tree) -> Result<Vec<Vec<f64>>, ParamError> {
+    match t {
+        Tree::List(rows) => rows
+            .iter()
+            .enumerate()
+            .map(|(i, row)| numbers(row, &format!("transition[{i}]")))
+            .collect(),
+        other => Err(ParamError::new(
+            "transition",
+            format!(
+                "{} is not a matrix: a list of rows, e.g. [[0.98, 0.02], [0.1, 0.9]]",
+                other.describe()
+            ),
+        )),
+    }
+}
+
+/// `imm`: the interacting multiple model filter. Parameters `modes` (a list of
+/// `{ q_scale, r_scale }`, default `q_scale` 1 and 400), `transition` (the
+/// Markov matrix, default `[[0.998, 0.002], [0.1, 0.9]]`), `filter`
+/// (`ekf-analytic`, the default, or `ukf`) and `initial` (the start's mode
+/// probabilities, default the stationary distribution of `transition`).
+#[derive(Debug, Clone, Copy)]
+pub struct ImmDef;
+
+impl EstimatorDef for ImmDef {
+    const NAME: &'static str = "imm";
+    const SUMMARY: &'static str =
+        "interacting multiple model, EKF/UKF modes differing in Q (modes, transition, filter)";
+    const PARAMS: &'static [&'static str] = &["modes", "transition", "filter", "initial"];
+    type Params = ImmParams;
+
+    fn parse(p: &mut ParamReader<'_>, _n: usize) -> Result<ImmParams, ParamError> {
+        let filter = match p.string("filter")?.as_deref() {
+            None | Some("ekf-analytic") => ImmFilter::EkfAnalytic,
+            Some("ukf") => ImmFilter::Ukf,
+            Some(other) => {
+                return Err(ParamError::new(
+                    "filter",
+                    format!("\"{other}\" is not allowed: ekf-analytic or ukf"),
+                ));
+            }
+        };
+        let modes = match tree(p, "modes")? {
+            Some(t) => parse_modes(&t)?,
+            None => DEFAULT_Q_SCALES.iter().map(|q| ImmMode::q(*q)).collect(),
+        };
+        let transition = match tree(p, "transition")? {
+            Some(t) => parse_transition(&t)?,
+            // (No modes: `ImmParams::new` says so.)
+            None if modes.len() <= 1 => vec![vec![1.0]],
+            None if modes.len() == 2 => DEFAULT_TRANSITION.iter().map(|r| r.to_vec()).collect(),
+            None => {
+                return Err(ParamError::new(
+                    "transition",
+                    format!(
+                        "is required with {} modes (the default is for two)",
+                        modes.len()
+                    ),
+                ));
+            }
+        };
+        let initial = tree(p, "initial")?
+            .map(|t| numbers(&t, "initial"))
+            .transpose()?;
+        ImmParams::new(filter, modes, transition, initial)
+    }
+
+    fn build<Mdl, const N: usize, const M: usize, const U: usize>(
+        params: &ImmParams,
+        ctx: &BuildContext<'_, Mdl, N, M, U>,
+    ) -> Result<Boxed<N, M, U>, EstimatorError>
+    where
+        Mdl: Model<N, M, U> + Clone + 'static,
+    {
+        Ok(Box::new(Imm::<N, M, U>::new(
+            ctx.model.clone(),
+            params,
+            ctx.q,
+            ctx.r,
+            ctx.prior_mean,
+            ctx.prior_cov,
+        )?))
+    }
+}

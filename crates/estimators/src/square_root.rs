@@ -1,0 +1,361 @@
+//! Kernels shared by the square-root filters (`sr-ukf`, `sr-ckf`, `sr-ekf`):
+//! Householder triangularisation of a wide pre-array, the Cholesky rank-one
+//! update and downdate, and the checks on a propagated factor.
+//!
+//! **Sign convention.** Every factor these kernels produce is lower triangular
+//! with a non-negative diagonal (positive whenever `S·Sᵀ` is positive definite),
+//! so it *is* the Cholesky factor of `S·Sᵀ`: the sigma points drawn from it are
+//! those the full-covariance filters draw from `chol(P)`.
+//!
+//! The pre-arrays have `N + M` rows and up to `3N + M` columns, sizes that
+//! stable Rust cannot write as const-generic sums, so they live in a row-major
+//! buffer ([`Tria`]) allocated once, when the filter is built, and reused by every
+//! step: no step allocates.
+
+use crate::{EstimatorError, Stage, all_present};
+use nalgebra::{Cholesky, SMatrix, SVector};
+
+/// Whether [`cholesky_rank_one`] adds or removes `v·vᵀ`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RankOne {
+    /// `S·Sᵀ + v·vᵀ` (Givens rotations; cannot fail on finite input).
+    Update,
+    /// `S·Sᵀ − v·vᵀ` (hyperbolic rotations; fails when the result would not be
+    /// positive definite).
+    Downdate,
+}
+
+/// Replaces the lower-triangular `s` (non-negative diagonal) by the lower
+/// Cholesky factor of `s·sᵀ ± v·vᵀ`, in place, in `O(N²)`:
+///
+/// ```text
+/// for k = 0…N−1:
+///   update:   r = √(s_kk² + v_k²),  c = s_kk/r,  σ = v_k/r
+///             s_ik ← c·s_ik + σ·v_i,   v_i ← c·v_i − σ·s_ik     (i > k, old s_ik)
+///   downdate: r = √((s_kk − v_k)(s_kk + v_k)),  c = r/s_kk,  σ = v_k/s_kk
+///             s_ik ← (s_ik − σ·v_i)/c, v_i ← c·v_i − σ·s_ik     (i > k, new s_ik)
+///   s_kk ← r
+/// ```
+///
+/// A downdate with `s_kk² − v_k² ≤ 0` at some `k` would lose positive
+/// definiteness: that is [`EstimatorError::NotPositiveDefinite`] with the given
+/// `stage` and `what`, before anything non-finite is computed (`s` is then
+/// partly updated and must not be used). A non-finite `v` is
+/// [`EstimatorError::NonFinite`].
+pub fn cholesky_rank_one<const N: usize>(
+    s: &mut SMatrix<f64, N, N>,
+    v: &SVector<f64, N>,
+    kind: RankOne,
+    stage: Stage,
+    what: &'static str,
+) -> Result<(), EstimatorError> {
+    if !v.iter().all(|e| e.is_finite()) {
+        return Err(EstimatorError::NonFinite { stage, what });
+    }
+    let mut x = *v;
+    for k in 0..N {
+        let xk = x[k];
+        if xk == 0.0 {
+            // The identity rotation: column k and x unchanged.
+            continue;
+        }
+        let skk = s[(k, k)];
+        match kind {
+            RankOne::Update => {
+                let r = skk.hypot(xk);
+                let (c, sn) = (skk / r, xk / r);
+                s[(k, k)] = r;
+                for i in k + 1..N {
+                    let (sik, xi) = (s[(i, k)], x[i]);
+                    s[(i, k)] = c * sik + sn * xi;
+                    x[i] = c * xi - sn * sik;
+                }
+            }
+            RankOne::Downdate => {
+                let r2 = (skk - xk) * (skk + xk);
+                // `!(a > 0)` also rejects NaN.
+                if !(skk > 0.0 && r2 > 0.0) {
+                    return Err(EstimatorError::NotPositiveDefinite { stage, what });
+                }
+                let r = r2.sqrt();
+                let (c, sn) = (r / skk, xk / skk);
+                s[(k, k)] = r;
+                for i in k + 1..N {
+                    let sik = (s[(i, k)] - sn * x[i]) / c;
+                    s[(i, k)] = sik;
+                    x[i] = c * x[i] - sn * sik;
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Lower-triangularises the row-major `rows × cols` matrix `a` (`cols ≥ rows`)
+/// in place by Householder reflections applied from the right: `a ← a·Θ` with
+/// `Θ` orthogonal, so `a·aᵀ` is unchanged, and afterwards `a = [L, 0]` with `L`
+/// lower triangular, `L_ii ≥ 0`. This is the `R` of a QR factorisation of `aᵀ`,
+/// transposed (`tria(A)` of the square-root filtering literature).
+///
+/// Each reflection maps the tail `x = a[i, i..]` of row `i` to `‖x‖·e₁` with
+/// `v = x − ‖x‖e₁`, whose first entry is computed as `−σ/(x₀ + ‖x‖)` when
+/// `x₀ > 0` (`σ = ‖x[1..]‖²`; Golub & Van Loan, Algorithm 5.1.1) so that it does
+/// not cancel. Non-finite input propagates to the output (which the filters'
+/// factor checks report).
+///
+/// # Panics
+/// If `cols < rows` or `a` is shorter than `rows·cols` (a programming error).
+pub fn lower_triangularise(a: &mut [f64], rows: usize, cols: usize) {
+    assert!(
+        cols >= rows && a.len() >= rows * cols,
+        "lower_triangularise: {rows} × {cols} in {} entries",
+        a.len()
+    );
+    for i in 0..rows {
+        let (head, below) = a[..rows * cols].split_at_mut((i + 1) * cols);
+        let row = &mut head[i * cols..];
+        let x0 = row[i];
+        let sigma: f64 = row[i + 1..].iter().map(|e| e * e).sum();
+        if sigma == 0.0 {
+            // Already [x0, 0, …]: at most a sign flip of column i.
+            if x0 < 0.0 {
+                row[i] = -x0;
+                for r in below.chunks_exact_mut(cols) {
+                    r[i] = -r[i];
+                }
+            }
+            continue;
+        }
+        let norm = (x0 * x0 + sigma).sqrt();
+        let v0 = if x0 <= 0.0 {
+            x0 - norm
+        } else {
+            -sigma / (x0 + norm)
+        };
+        let beta = 2.0 / (v0 * v0 + sigma);
+        let v_tail = &row[i + 1..];
+        for r in below.chunks_exact_mut(cols) {
+            let (r_head, r_tail) = r[i..].split_at_mut(1);
+            let dot = r_head[0] * v0 + r_tail.iter().zip(v_tail).map(|(a, b)| a * b).sum::<f64>();
+            let f = beta * dot;
+            if f != 0.0 {
+                r_head[0] -= f * v0;
+                for (e, vj) in r_tail.iter_mut().zip(v_tail) {
+                    *e -= f * vj;
+                }
+            }
+        }
+        row[i] = norm;
+        row[i + 1..].fill(0.0);
+    }
+}
+
+/// A pre-array workspace: a row-major buffer allocated once, filled block by
+/// block, lower-triangularised in place ([`lower_triangularise`]), and read back
+/// block by block into fixed-size matrices.
+#[derive(Debug, Clone)]
+pub(crate) struct Tria {
+    buf: Vec<f64>,
+    rows: usize,
+    cols: usize,
+}
+
+impl Tria {
+    /// A workspace for pre-arrays of up to `capacity` entries.
+    pub(crate) fn with_capacity(capacity: usize) -> Self {
+        Self {
+            buf: vec![0.0; capacity],
+            rows: 0,
+            cols: 0,
+        }
+    }
+
+    /// Starts a `rows × cols` pre-array of zeros.
+    ///
+    /// # Panics
+    /// If it does not fit the capacity (a programming error).
+    pub(crate) fn start(&mut self, rows: usize, cols: usize) {
+        assert!(rows * cols <= self.buf.len(), "Tria capacity exceeded");
+        self.rows = rows;
+        self.cols = cols;
+        self.buf[..rows * cols].fill(0.0);
+    }
+
+    /// Writes `m` with its top-left entry at `(r0, c0)`.
+    pub(crate) fn put<const R: usize, const C: usize>(
+        &mut self,
+        r0: usize,
+        c0: usize,
+        m: &SMatrix<f64, R, C>,
+    ) {
+        debug_assert!(r0 + R <= self.rows && c0 + C <= self.cols);
+        for i in 0..R {
+            let base = (r0 + i) * self.cols + c0;
+            for j in 0..C {
+                self.buf[base + j] = m[(i, j)];
+            }
+        }
+    }
+
+    /// Writes `scale·v` as column `c` from row `r0` down.
+    pub(crate) fn put_column<const R: usize>(
+        &mut self,
+        r0: usize,
+        c: usize,
+        v: &SVector<f64, R>,
+        scale: f64,
+    ) {
+        debug_assert!(r0 + R <= self.rows && c < self.cols);
+        for i in 0..R {
+            self.buf[(r0 + i) * self.cols + c] = v[i] * scale;
+        }
+    }
+
+    /// Lower-triangularises the pre-array.
+    pub(crate) fn triangularise(&mut self) {
+        lower_triangularise(&mut self.buf, self.rows, self.cols);
+    }
+
+    /// The `R × C` block at `(r0, c0)`.
+    pub(crate) fn block<const R: usize, const C: usize>(
+        &self,
+        r0: usize,
+        c0: usize,
+    ) -> SMatrix<f64, R, C> {
+        debug_assert!(r0 + R <= self.rows && c0 + C <= self.cols);
+        SMatrix::<f64, R, C>::from_fn(|i, j| self.buf[(r0 + i) * self.cols + c0 + j])
+    }
+}
+
+/// The lower-triangular square root of `R` with the missing components' rows
+/// and columns those of the identity: `r_sqrt` (of the full `R`) when every
+/// component is present, else the Cholesky factor of `r_masked` (`R` masked
+/// as [`crate::mask_measurement`] does), whose missing rows and columns are
+/// exactly those of the identity.
+#[inline]
+pub(crate) fn masked_r_sqrt<const M: usize>(
+    present: &[bool; M],
+    r_masked: &SMatrix<f64, M, M>,
+    r_sqrt: &SMatrix<f64, M, M>,
+) -> Result<SMatrix<f64, M, M>, EstimatorError> {
+    if all_present(present) {
+        return Ok(*r_sqrt);
+    }
+    Cholesky::new(*r_masked)
+        .map(Cholesky::unpack)
+        .ok_or(EstimatorError::NotPositiveDefinite {
+            stage: Stage::Update,
+            what: "measurement noise R (present components)",
+        })
+}
+
+/// Checks a lower-triangular factor: finite, with a positive diagonal (so
+/// `S·Sᵀ` is positive definite); `what` names it in the error.
+#[inline]
+pub(crate) fn check_triangular<const K: usize>(
+    stage: Stage,
+    s: &SMatrix<f64, K, K>,
+    what: &'static str,
+) -> Result<(), EstimatorError> {
+    if !s.iter().all(|v| v.is_finite()) {
+        return Err(EstimatorError::NonFinite { stage, what });
+    }
+    if !(0..K).all(|i| s[(i, i)] > 0.0) {
+        return Err(EstimatorError::NotPositiveDefinite { stage, what });
+    }
+    Ok(())
+}
+
+/// The checks after a square-root step: `x` finite and the covariance factor
+/// `S` finite with a positive diagonal.
+#[inline]
+pub(crate) fn check_factor<const N: usize>(
+    stage: Stage,
+    x: &SVector<f64, N>,
+    s: &SMatrix<f64, N, N>,
+) -> Result<(), EstimatorError> {
+    if !x.iter().all(|v| v.is_finite()) {
+        return Err(EstimatorError::NonFinite {
+            stage,
+            what: "state",
+        });
+    }
+    check_triangular(stage, s, "covariance factor S")
+}
+
+/// The lower Cholesky factor of the prior `P₀` and the square roots of `Q`
+/// (any `√Q` with `√Q·√Qᵀ = Q`; `Q` may be singular) and `R` (lower
+/// triangular; `R` is positive definite), after [`crate::check_start`].
+#[allow(clippy::type_complexity)]
+pub(crate) fn start_factors<const N: usize, const M: usize>(
+    x0: &SVector<f64, N>,
+    p0: &SMatrix<f64, N, N>,
+    q: &SMatrix<f64, N, N>,
+    r: &SMatrix<f64, M, M>,
+) -> Result<(SMatrix<f64, N, N>, SMatrix<f64, N, N>, SMatrix<f64, M, M>), EstimatorError> {
+    crate::check_start(x0, p0, q, r)?;
+    let s0 = Cholesky::new(*p0)
+        .ok_or(EstimatorError::NotPositiveDefinite {
+            stage: Stage::Init,
+            what: "prior covariance",
+        })?
+        .unpack();
+    let q_sqrt = crate::ensemble::sqrt_psd(q).ok_or(EstimatorError::NotPositiveDefinite {
+        stage: Stage::Init,
+        what: "process noise Q (no square root)",
+    })?;
+    let r_sqrt = Cholesky::new(*r)
+        .ok_or(EstimatorError::NotPositiveDefinite {
+            stage: Stage::Init,
+            what: "measurement noise R",
+        })?
+        .unpack();
+    Ok((s0, q_sqrt, r_sqrt))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix3, Vector3};
+
+    #[test]
+    fn triangularisation_keeps_a_at_and_is_lower_with_a_non_negative_diagonal() {
+        // 3 × 7, a negative leading entry and a row that is already reduced.
+        let a: [f64; 21] = [
+            -1.0, 2.0, 0.5, 0.0, 3.0, -1.0, 0.2, //
+            0.3, -0.7, 1.1, 2.0, 0.0, 0.4, -0.9, //
+            2.0, 0.1, -0.3, 0.8, 1.5, -2.0, 0.6,
+        ];
+        let aat = |m: &[f64]| {
+            Matrix3::from_fn(|i, j| (0..7).map(|k| m[i * 7 + k] * m[j * 7 + k]).sum::<f64>())
+        };
+        let before = aat(&a);
+        let mut b = a;
+        lower_triangularise(&mut b, 3, 7);
+        let after = aat(&b);
+        assert!((after - before).abs().max() < 1e-13, "{after} vs {before}");
+        for i in 0..3 {
+            assert!(b[i * 7 + i] >= 0.0);
+            for j in i + 1..7 {
+                assert_eq!(b[i * 7 + j], 0.0);
+            }
+        }
+        // It is the Cholesky factor of A·Aᵀ.
+        let l = Cholesky::new(before).unwrap().unpack();
+        let got = Matrix3::from_fn(|i, j| b[i * 7 + j]);
+        assert!((got - l).abs().max() < 1e-13);
+    }
+
+    #[test]
+    fn rank_one_update_and_downdate_are_exact_inverses() {
+        let l = Matrix3::new(2.0, 0.0, 0.0, 0.5, 1.5, 0.0, -0.3, 0.2, 1.0);
+        let v = Vector3::new(0.4, -1.0, 0.7);
+        let mut s = l;
+        cholesky_rank_one(&mut s, &v, RankOne::Update, Stage::Predict, "t").unwrap();
+        let want = l * l.transpose() + v * v.transpose();
+        assert!((s * s.transpose() - want).abs().max() < 1e-13);
+        assert!((s - Cholesky::new(want).unwrap().unpack()).abs().max() < 1e-13);
+        cholesky_rank_one(&mut s, &v, RankOne::Downdate, Stage::Predict, "t").unwrap();
+        assert!((s - l).abs().max() < 1e-13);
+    }
+}

@@ -1,0 +1,173 @@
+//! `sr-ekf`: the square-root covariance EKF in array form (Morf & Kailath 1975).
+
+use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
+use crate::square_root::{Tria, check_factor, check_triangular, masked_r_sqrt, start_factors};
+use crate::{Estimator, EstimatorError, Innovation, Stage, mask_measurement};
+use estlab_model::Model;
+use nalgebra::{SMatrix, SVector};
+
+/// Square-root covariance EKF: the `ekf-analytic` equations (the model's
+/// analytical Jacobians) propagating the lower Cholesky factor `S` of `P`,
+/// every factor from a Householder triangularisation (`tria`):
+///
+/// ```text
+/// predict:  F = ∂f/∂x(x, u),  x⁻ = f(x, u),  S⁻ = tria([F·S, √Q])           (N × 2N)
+/// update:   H = ∂h/∂x(x⁻),  ν = z − h(x⁻)
+///           tria([[√R, H·S⁻], [0, S⁻]]) = [[S_y, 0], [K̄, S⁺]]               ((M+N) × (M+N))
+///           K = K̄·S_y⁻¹,  x⁺ = x⁻ + K̄·(S_y⁻¹·ν)
+/// ```
+///
+/// The pre-array's `A·Aᵀ` is `[[H·P⁻·Hᵀ + R, H·P⁻], [P⁻·Hᵀ, P⁻]]`; an orthogonal
+/// `Θ` leaves it unchanged, so `S_y·S_yᵀ = S`, `K̄ = P⁻·Hᵀ·S_y⁻ᵀ` and
+/// `S⁺·S⁺ᵀ = P⁻ − K̄·K̄ᵀ = P⁻ − P⁻Hᵀ·S⁻¹·H·P⁻`. For the optimal gain this is the
+/// Joseph form's `P⁺` too, and it is positive semi-definite by construction.
+/// Missing components are masked as in the EKF ([`crate::mask_measurement`]).
+#[derive(Debug, Clone)]
+pub struct SrEkf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
+    model: Mdl,
+    q_sqrt: SMatrix<f64, N, N>,
+    r: SMatrix<f64, M, M>,
+    r_sqrt: SMatrix<f64, M, M>,
+    x: SVector<f64, N>,
+    s: SMatrix<f64, N, N>,
+    innovation: Option<Innovation<M>>,
+    work: Tria,
+    _input: std::marker::PhantomData<[f64; U]>,
+}
+
+impl<Mdl, const N: usize, const M: usize, const U: usize> SrEkf<Mdl, N, M, U> {
+    /// Registry name.
+    pub const NAME: &'static str = "sr-ekf";
+
+    /// An SR-EKF from the prior `(x0, p0)`; the checks of [`crate::Ekf::new`].
+    pub fn new(
+        model: Mdl,
+        q: SMatrix<f64, N, N>,
+        r: SMatrix<f64, M, M>,
+        x0: SVector<f64, N>,
+        p0: SMatrix<f64, N, N>,
+    ) -> Result<Self, EstimatorError> {
+        let (s0, q_sqrt, r_sqrt) = start_factors(&x0, &p0, &q, &r)?;
+        Ok(Self {
+            model,
+            q_sqrt,
+            r,
+            r_sqrt,
+            x: x0,
+            s: s0,
+            innovation: None,
+            work: Tria::with_capacity((2 * N * N).max((M + N) * (M + N))),
+            _input: std::marker::PhantomData,
+        })
+    }
+
+    /// The lower-triangular factor `S` (non-negative diagonal), `S·Sᵀ = P`.
+    pub fn factor(&self) -> SMatrix<f64, N, N> {
+        self.s
+    }
+}
+
+impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estimator<N, M, U>
+    for SrEkf<Mdl, N, M, U>
+{
+    fn name(&self) -> &str {
+        Self::NAME
+    }
+
+    fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
+        let f = self.model.transition_jacobian(&self.x, u);
+        let x_pred = self.model.transition(&self.x, u);
+        self.work.start(N, 2 * N);
+        self.work.put(0, 0, &(f * self.s));
+        self.work.put(0, N, &self.q_sqrt);
+        self.work.triangularise();
+        let s = self.work.block::<N, N>(0, 0);
+        check_factor(Stage::Predict, &x_pred, &s)?;
+        self.x = x_pred;
+        self.s = s;
+        self.innovation = None;
+        Ok(())
+    }
+
+    fn update_masked(
+        &mut self,
+        z: &SVector<f64, M>,
+        present: &[bool; M],
+    ) -> Result<Innovation<M>, EstimatorError> {
+        let mut h = self.model.measurement_jacobian(&self.x);
+        let mut nu = z - self.model.measure(&self.x);
+        let mut r = self.r;
+        mask_measurement(present, &mut h, &mut nu, &mut r);
+        let r_sqrt = masked_r_sqrt(present, &r, &self.r_sqrt)?;
+        self.work.start(M + N, M + N);
+        self.work.put(0, 0, &r_sqrt);
+        self.work.put(0, M, &(h * self.s));
+        self.work.put(M, M, &self.s);
+        self.work.triangularise();
+        let s_y = self.work.block::<M, M>(0, 0);
+        check_triangular(Stage::Update, &s_y, "innovation covariance S")?;
+        let k_bar = self.work.block::<N, M>(M, 0);
+        let s_post = self.work.block::<N, N>(M, M);
+        let w = s_y
+            .solve_lower_triangular(&nu)
+            .ok_or(EstimatorError::NotPositiveDefinite {
+                stage: Stage::Update,
+                what: "innovation covariance S",
+            })?;
+        let x_post = self.x + k_bar * w;
+        check_factor(Stage::Update, &x_post, &s_post)?;
+        self.x = x_post;
+        self.s = s_post;
+        let innovation = Innovation {
+            nu,
+            s: s_y * s_y.transpose(),
+            present: *present,
+        };
+        self.innovation = Some(innovation);
+        Ok(innovation)
+    }
+
+    fn state(&self) -> SVector<f64, N> {
+        self.x
+    }
+
+    fn covariance(&self) -> SMatrix<f64, N, N> {
+        self.s * self.s.transpose()
+    }
+
+    fn last_innovation(&self) -> Option<Innovation<M>> {
+        self.innovation
+    }
+}
+
+/// `sr-ekf`: [`SrEkf`]. No parameters.
+#[derive(Debug, Clone, Copy)]
+pub struct SrEkfDef;
+
+impl EstimatorDef for SrEkfDef {
+    const NAME: &'static str = "sr-ekf";
+    const SUMMARY: &'static str =
+        "square-root covariance EKF, analytical Jacobian, QR array form (Morf-Kailath)";
+    const PARAMS: &'static [&'static str] = &[];
+    type Params = ();
+
+    fn parse(_: &mut ParamReader<'_>, _n: usize) -> Result<(), ParamError> {
+        Ok(())
+    }
+
+    fn build<Mdl, const N: usize, const M: usize, const U: usize>(
+        _: &(),
+        ctx: &BuildContext<'_, Mdl, N, M, U>,
+    ) -> Result<Boxed<N, M, U>, EstimatorError>
+    where
+        Mdl: Model<N, M, U> + Clone + 'static,
+    {
+        Ok(Box::new(SrEkf::new(
+            ctx.model.clone(),
+            ctx.q,
+            ctx.r,
+            ctx.prior_mean,
+            ctx.prior_cov,
+        )?))
+    }
+}
