@@ -15,10 +15,44 @@ fn fresh() -> Vec<Box<dyn Estimator<2, 1>>> {
     all
 }
 
+/// The most errors each estimator may report in the 10,000 extreme steps below,
+/// by name.
+///
+/// Measured on 2026-12-20 (at 21ab70a): no estimator reports a single error;
+/// the seeded steps are the same on every machine. A filter may still refuse
+/// a step its arithmetic cannot represent (the contract allows it), so each
+/// model-based filter gets 10, one step in 1,000: room for a new guard that
+/// trips on a handful of these extreme steps, while a filter that refuses
+/// extreme-but-finite input routinely (a check made too strict, a
+/// factorisation that fails at large scale) exceeds it by far — such a bug
+/// hits a share of the 3,334 updates or 6,666 predicts, not a few of them.
+/// naive-diff gets 0: it has no matrix to factorise and finite readings give
+/// finite differences.
+const MAX_ERRORS: [(&str, usize); 8] = [
+    ("ekf-analytic", 10),
+    ("ekf-fd", 10),
+    ("ukf", 10),
+    ("ekf-faer", 10),
+    ("ukf-faer", 10),
+    ("ckf", 10),
+    ("iekf", 10),
+    ("naive-diff", 0),
+];
+
 #[test]
 fn ten_thousand_extreme_steps_keep_covariances_valid_or_error() {
     let mut rng = rng(10_000);
     let mut estimators = fresh();
+    // Looked up by name, not by position: `fresh` grows as filters are added.
+    let names: Vec<String> = estimators.iter().map(|e| e.name().to_string()).collect();
+    let mut sorted = names.clone();
+    sorted.sort();
+    let mut bounded: Vec<String> = MAX_ERRORS.iter().map(|(n, _)| n.to_string()).collect();
+    bounded.sort();
+    assert_eq!(
+        sorted, bounded,
+        "every estimator of `fresh()` needs a stated bound in MAX_ERRORS, and only those"
+    );
     let mut errors = vec![0usize; estimators.len()];
     for step in 0..10_000 {
         let scale = 10f64.powi(rng.random_range(-3..=6));
@@ -58,8 +92,18 @@ fn ten_thousand_extreme_steps_keep_covariances_valid_or_error() {
             estimators = fresh();
         }
     }
-    // Errors are allowed, but the model-free baseline never has a reason for one.
-    assert_eq!(errors[3], 0, "naive-diff errored on finite input");
+    let count = |name: &str| errors[names.iter().position(|n| n == name).unwrap()];
+    let counts: Vec<(&str, usize)> = MAX_ERRORS.iter().map(|&(n, _)| (n, count(n))).collect();
+    println!("errors in 10,000 extreme steps: {counts:?}");
+    // The model-free baseline never has a reason for an error.
+    assert_eq!(count("naive-diff"), 0, "naive-diff errored on finite input");
+    for (name, max) in MAX_ERRORS {
+        assert!(
+            count(name) <= max,
+            "{name}: {} errors in 10,000 extreme steps, more than the {max} allowed (all: {counts:?})",
+            count(name)
+        );
+    }
 }
 
 #[test]

@@ -73,3 +73,328 @@ fn with_the_true_q_the_filters_leave_the_conservative_group() {
         "- **Consistent:** none; in the band on average only: `ekf-analytic`, `ekf-fd`, `ukf`; overconfident: `naive-diff`."
     );
 }
+
+// The verdict's rules on small synthetic tables: an experiment parsed from a
+// few lines, no run simulated, and summary rows written by hand, so that each
+// test sets exactly the numbers a rule reads.
+
+use estlab_metrics::run::Windows;
+use estlab_metrics::stats::MeanCi;
+use estlab_sim::Experiment;
+use estlab_tables::summary::{CONSISTENT_SHARE, SummaryRow, Tables, metric_defs};
+
+fn synthetic(yaml: &str) -> Experiment {
+    config::parse("synthetic", yaml, &Registry::builtin()).unwrap_or_else(|p| panic!("{p:?}"))
+}
+
+/// A summary row of `label` in `exp`'s first scenario: `completed` of `runs`
+/// runs completed, every RMSE `rmse` (the others NaN), the ANEES band `band`,
+/// and the per-window (`[all, pre, post, rest]`) share of steps in band and
+/// time-averaged ANEES.
+fn row(
+    exp: &Experiment,
+    label: &str,
+    (runs, completed): (usize, usize),
+    rmse: f64,
+    band: (f64, f64),
+    in_band: [f64; 4],
+    anees: [f64; 4],
+) -> SummaryRow {
+    let names: Vec<String> = metric_defs(exp).into_iter().map(|d| d.name).collect();
+    let metrics = names
+        .iter()
+        .map(|n| MeanCi {
+            n: completed,
+            mean: if n.starts_with("rmse_") && completed > 0 {
+                rmse
+            } else {
+                f64::NAN
+            },
+            half_width: f64::NAN,
+        })
+        .collect();
+    SummaryRow {
+        scenario: exp.scenarios[0].name.clone(),
+        estimator: label.into(),
+        runs,
+        completed,
+        diverged: runs - completed,
+        names: std::sync::Arc::new(names),
+        metrics,
+        anees: anees[0],
+        anees_band: band,
+        anees_in_band: in_band,
+        anees_windows: anees,
+        anis: f64::NAN,
+        anis_band: (f64::NAN, f64::NAN),
+        anis_in_band: [f64::NAN; 4],
+    }
+}
+
+/// The verdict of `rows` (no per-run rows: the paired differences are empty).
+fn verdict_of_rows(exp: &Experiment, rows: Vec<SummaryRow>) -> String {
+    let t = Tables {
+        summary: rows,
+        paired: Vec::new(),
+        baseline: exp.baseline,
+        adapted: Vec::new(),
+    };
+    summary::verdict(exp, &Collector::new(exp), &t)
+}
+
+fn line<'a>(v: &'a str, head: &str) -> &'a str {
+    v.lines()
+        .find(|l| l.starts_with(head))
+        .unwrap_or_else(|| panic!("no line `{head}…` in:\n{v}"))
+}
+
+const KICKED: &str = "description: synthetic\nruns: 20\nestimators: [ekf-analytic, ukf, ckf, iekf, naive-diff]\nscenarios:\n  - name: kick\n    events:\n      - kick: { t: 6.0, delta_omega: 2.2 }\n";
+
+const BAND: (f64, f64) = (1.63, 2.41);
+
+/// Outside the disturbance the pre and rest windows count by their lengths
+/// (here 300 and 150 steps): neither the whole run, nor the first second after
+/// the kick, nor an unweighted mean of the two windows decides.
+#[test]
+fn the_quiet_window_weights_pre_and_rest_by_their_lengths() {
+    let exp = synthetic(KICKED);
+    let w = Windows::new(
+        exp.steps as usize,
+        exp.dt,
+        exp.scenarios[0].disturbance_step().map(|d| d as usize),
+    );
+    let (pre, rest) = (w.pre.unwrap().len(), w.rest.unwrap().len());
+    assert_eq!((pre, rest, exp.steps), (300, 150, 500));
+    let n = (20, 20);
+    let v = verdict_of_rows(
+        &exp,
+        vec![
+            // (0.96·300 + 0.80·150)/450 = 0.907: consistent; the unweighted
+            // mean (0.88), the whole run (0) and the post window (0) are not.
+            row(
+                &exp,
+                "ekf-analytic",
+                n,
+                0.1,
+                BAND,
+                [0.0, 0.96, 0.0, 0.80],
+                [2.0; 4],
+            ),
+            // (0.84·300 + 1.0·150)/450 = 0.893: not consistent, though the
+            // unweighted mean (0.92) and the whole run (1.0) are; its quiet
+            // ANEES (1.0·300 + 1.3·150)/450 = 1.1 is below the band.
+            row(
+                &exp,
+                "ukf",
+                n,
+                0.1,
+                BAND,
+                [1.0, 0.84, 1.0, 1.0],
+                [2.0, 1.0, 2.0, 1.3],
+            ),
+            // Quiet ANEES (1.2·300 + 2.2·150)/450 = 1.533: conservative, where
+            // the unweighted mean (1.7) and the whole run (2.0) are in band.
+            row(
+                &exp,
+                "ckf",
+                n,
+                0.1,
+                BAND,
+                [0.95, 0.5, 0.0, 0.5],
+                [2.0, 1.2, 50.0, 2.2],
+            ),
+            // A window without a value leaves the other alone: 0.95.
+            row(
+                &exp,
+                "iekf",
+                n,
+                0.1,
+                BAND,
+                [0.0, f64::NAN, 0.0, 0.95],
+                [2.0, f64::NAN, 9.0, 2.0],
+            ),
+            // (5·300 + 6·150)/450 = 5.333: above the band.
+            row(
+                &exp,
+                "naive-diff",
+                n,
+                0.3,
+                BAND,
+                [0.1; 4],
+                [1.8, 5.0, 2.0, 6.0],
+            ),
+        ],
+    );
+    assert_eq!(
+        line(&v, "- **Consistent:**"),
+        "- **Consistent:** `ekf-analytic`, `iekf`; overconfident: `naive-diff`; conservative: `ukf`, `ckf`."
+    );
+    // The details give the weighted numbers (num() and pct() formats), and the
+    // one band every estimator shares.
+    for part in [
+        "Consistency (ANEES in its 95 % band [1.630, 2.410] on ≥ 90 % of steps outside the first second after the disturbance): ",
+        "consistent: `ekf-analytic` (ANEES 2.000, 91 % of steps in band), `iekf` (ANEES 2.000, 95 % of steps in band)",
+        "conservative (ANEES below the band): `ukf` (ANEES 1.100, 89 % of steps in band), `ckf` (ANEES 1.533, 50 % of steps in band)",
+        "overconfident or biased (above it): `naive-diff` (ANEES 5.333, 10 % of steps in band)",
+    ] {
+        assert!(v.contains(part), "expected `{part}` in:\n{v}");
+    }
+}
+
+/// When the estimators completed different numbers of runs, each is judged
+/// against the band of its own count and the details say so per estimator;
+/// one that completed none is not judged, and the divergences are counted.
+#[test]
+fn different_run_counts_give_each_estimator_its_own_band() {
+    let exp = synthetic(KICKED);
+    let v = verdict_of_rows(
+        &exp,
+        vec![
+            row(
+                &exp,
+                "ekf-analytic",
+                (20, 20),
+                0.1,
+                (1.63, 2.41),
+                [0.95; 4],
+                [2.0; 4],
+            ),
+            // ANEES 1.62 is below the 20-run band but inside this 12-run one.
+            row(
+                &exp,
+                "ukf",
+                (20, 12),
+                0.2,
+                (1.55, 2.52),
+                [0.5; 4],
+                [1.62; 4],
+            ),
+            row(
+                &exp,
+                "ckf",
+                (20, 0),
+                f64::NAN,
+                BAND,
+                [f64::NAN; 4],
+                [f64::NAN; 4],
+            ),
+            row(
+                &exp,
+                "iekf",
+                (20, 19),
+                0.1,
+                (1.62, 2.43),
+                [0.95; 4],
+                [2.0; 4],
+            ),
+            row(&exp, "naive-diff", (20, 20), 0.3, BAND, [0.1; 4], [6.0; 4]),
+        ],
+    );
+    assert_eq!(
+        line(&v, "- **Consistent:**"),
+        "- **Consistent:** `ekf-analytic`, `iekf`; in the band on average only: `ukf`; overconfident: `naive-diff`."
+    );
+    for part in [
+        // No shared band in the heading.
+        "Consistency (ANEES in its 95 % band on ≥ 90 % of steps outside",
+        "`ekf-analytic` (ANEES 2.000, 95 % of steps in band, band [1.630, 2.410] for its 20 completed runs)",
+        "`ukf` (ANEES 1.620, 50 % of steps in band, band [1.550, 2.520] for its 12 completed runs)",
+        "`iekf` (ANEES 2.000, 95 % of steps in band, band [1.620, 2.430] for its 19 completed runs)",
+        "no completed run to judge: `ckf`",
+        "(`ckf` completed no run)",
+    ] {
+        assert!(v.contains(part), "expected `{part}` in:\n{v}");
+    }
+    assert_eq!(
+        line(&v, "- **Diverged:**"),
+        "- **Diverged:** `ukf` 8 of 20, `ckf` 20 of 20, `iekf` 1 of 20 (their metrics are left out of the means)."
+    );
+}
+
+/// The rule is `share ≥ 0.9` on the value itself: exactly 90 % is consistent,
+/// a hair below is not, though both print as "90 %". Without a disturbance
+/// the whole run is the quiet window.
+#[test]
+fn ninety_percent_of_steps_in_band_is_the_boundary() {
+    assert_eq!(CONSISTENT_SHARE, 0.9);
+    let exp = synthetic(
+        "description: synthetic\nruns: 20\nestimators: [ekf-analytic, ukf, ckf]\nscenarios:\n  - name: quiet\n",
+    );
+    let below = 0.9 - 1e-12;
+    let n = (20, 20);
+    let v = verdict_of_rows(
+        &exp,
+        vec![
+            row(
+                &exp,
+                "ekf-analytic",
+                n,
+                0.1,
+                BAND,
+                [0.9, 0.0, 0.0, 0.0],
+                [2.0; 4],
+            ),
+            row(&exp, "ukf", n, 0.1, BAND, [below, 1.0, 1.0, 1.0], [2.0; 4]),
+            row(&exp, "ckf", n, 0.1, BAND, [1.0, 0.0, 0.0, 0.0], [2.0; 4]),
+        ],
+    );
+    assert_eq!(
+        line(&v, "- **Consistent:**"),
+        "- **Consistent:** `ekf-analytic`, `ckf`; in the band on average only: `ukf`."
+    );
+    assert!(
+        v.contains("on ≥ 90 % of steps over the run): consistent: `ekf-analytic` (ANEES 2.000, 90 % of steps in band)"),
+        "{v}"
+    );
+    assert!(
+        v.contains("`ukf` (ANEES 2.000, 90 % of steps in band)"),
+        "{v}"
+    );
+    // No naive-diff and no reference named: no cost line.
+    assert!(!v.contains("costs:**"), "{v}");
+}
+
+/// The cost line names the reference the experiment chose (`reference:`), not
+/// naive-diff, and compares it with the best of the others, never itself.
+#[test]
+fn a_reference_that_is_not_naive_diff_is_named_and_left_out_of_the_best() {
+    let exp = synthetic(
+        "description: synthetic\nruns: 20\nestimators: [ekf-analytic, ukf, naive-diff]\nreference: ukf\nscenarios:\n  - name: quiet\n",
+    );
+    assert_eq!(exp.reference, Some(1));
+    let n = (20, 20);
+    let rows = |ukf: f64| {
+        vec![
+            row(&exp, "ekf-analytic", n, 0.10, BAND, [0.95; 4], [2.0; 4]),
+            row(&exp, "ukf", n, ukf, BAND, [0.95; 4], [2.0; 4]),
+            row(&exp, "naive-diff", n, 0.40, BAND, [0.1; 4], [6.0; 4]),
+        ]
+    };
+    let v = verdict_of_rows(&exp, rows(0.25));
+    assert_eq!(
+        line(&v, "- **What "),
+        "- **What `ukf` costs:** 2.500× the velocity error of `ekf-analytic` (0.250 vs 0.100 rad/s)."
+    );
+    assert!(!v.contains("naive differencing"), "{v}");
+    // The reference is never its own comparison, even when it is the best.
+    let v = verdict_of_rows(&exp, rows(0.05));
+    assert_eq!(
+        line(&v, "- **What "),
+        "- **What `ukf` costs:** 0.500× the velocity error of `ekf-analytic` (0.0500 vs 0.100 rad/s)."
+    );
+    // The default reference is the first naive-diff, whatever its label.
+    let exp = synthetic(
+        "description: synthetic\nruns: 20\nestimators: [ekf-analytic, { name: naive-diff, label: diff }]\nscenarios:\n  - name: quiet\n",
+    );
+    let v = verdict_of_rows(
+        &exp,
+        vec![
+            row(&exp, "ekf-analytic", n, 0.10, BAND, [0.95; 4], [2.0; 4]),
+            row(&exp, "diff", n, 0.30, BAND, [0.1; 4], [6.0; 4]),
+        ],
+    );
+    assert_eq!(
+        line(&v, "- **What "),
+        "- **What naive differencing costs:** 3.000× the velocity error of `ekf-analytic` (0.300 vs 0.100 rad/s)."
+    );
+}
