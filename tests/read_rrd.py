@@ -10,12 +10,15 @@ ids are time-based and are ignored). Exits non-zero with a message on failure.
 
 import math
 import sys
+import warnings
 from pathlib import Path
 
 import pyarrow.parquet as pq
 import rerun.experimental as rrx
 
 TIMELINES = {"step", "sim_time"}
+# The estimators that adapt R (their runs carry r_theta), by registry name.
+ADAPTIVE = {"ekf-sage-husa", "ekf-akhlaghi"}
 
 
 def fail(msg):
@@ -41,6 +44,14 @@ def missing(v):
 
 def load(path):
     """entity -> {"static": {component: values}, "rows": {step: {component: values}}}"""
+    # A standard file (with its footer's manifests) loads as a store; a legacy
+    # one warns and refuses store().
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            rrx.RrdReader(path).store()
+        except Exception as e:  # noqa: BLE001 - any failure is the file's
+            fail(f"{path}: RrdReader(path).store() failed: {e}")
     reader = rrx.RrdReader(path)
     recs = reader.recordings()
     if len(recs) != 1:
@@ -214,6 +225,8 @@ def check(reports, runs_parquet, experiment, every):
                 if om != runs["omega_hat"][i]:
                     fail(f"{path}: /omega {est} step {k}: {om} != {runs['omega_hat'][i]}")
             # An adaptive filter's R: one point per step where runs.parquet has it.
+            if est in ADAPTIVE and "r_theta" not in runs:
+                fail(f"{runs_parquet}: {est} adapts R, but runs.parquet has no r_theta column")
             if "r_theta" in runs:
                 have = [i for i in rows if runs["r_theta"][i] is not None]
                 ent = ents.get("/adapted/r_theta")

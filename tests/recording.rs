@@ -115,10 +115,7 @@ fn recordings_read_back_match_the_parquet_data_and_are_reproducible() {
     let verify = Command::new("rerun")
         .arg("rrd")
         .arg("verify")
-        // The recordings are written without the optional RRD footer (an
-        // index for random access, a sixth of a run's file; `stream.rs`).
-        .arg("--check-footers")
-        .arg("false")
+        // With its defaults: the footer and its manifests are checked too.
         .args(&files)
         .env("RERUN_ANALYTICS", "false")
         .output()

@@ -19,6 +19,7 @@
 //! | `nees`, `nees/bound` | each estimator's NEES; single-run χ²(n) 95 % bound |
 //! | `nis` (and `nis/bound` for a replay) | each estimator's NIS on update steps (points) |
 //! | `adapted/<entry>` | an adaptive filter's current R entry, a series per filter that adapts it |
+//! | `imm/mode_p` | each multiple-model filter's mode probabilities, a series per (filter, mode) |
 //! | `plant`, `plant/ground` | the first loop's true plant and each estimator's, drawn in 2D from its sketch (upright is up), strips of one entity; the ground |
 //! | `plant/key` (`key` in the summary) | the estimators' colour key: one labelled dot each (static) |
 //! | `phase` | each loop's truth in the phase plane (upright state, focus state), e.g. (θ, ω), each axis in the units the phase view's title gives |
@@ -35,8 +36,8 @@
 //! writer threads), `rerun` (the SDK's names as the `rerun` crate spells
 //! them).
 //!
-//! The files are written without the optional RRD footer (`stream.rs`), so
-//! check them with `rerun rrd verify --check-footers false`.
+//! The files are standard `.rrd` files with the RRD footer and its manifests
+//! (`stream.rs`): `rerun rrd verify` passes with its defaults.
 //!
 //! Not here: running anything, tables. [`write_run`] and [`write_summary`]
 //! write their file completely (end-of-stream marker included) before they

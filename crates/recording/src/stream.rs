@@ -191,42 +191,54 @@ const COMPRESSION: re_log_encoding::rrd::Compression = re_log_encoding::rrd::Com
 /// chunk and row ids, which are then shared by the recordings of one
 /// experiment, each in its own store.
 #[derive(Default)]
-pub struct EncodedChunks(Mutex<HashMap<(bool, rerun::EntityPath), (Chunk, Encoded)>>);
+pub struct EncodedChunks(Mutex<HashMap<(bool, rerun::EntityPath), Cached>>);
+
+/// A cached chunk, its encoding, and the batch its manifest entry is made of.
+type Cached = (Chunk, Encoded, Batch);
+
+/// A chunk as the RRD manifest reads it (the Sorbet batch of its columns).
+type Batch = re_sorbet::ChunkBatch;
 
 impl EncodedChunks {
-    /// The encoding of `chunk` in store `store` (`blueprint`: a blueprint store).
+    /// The encoding of `chunk` in store `store` (`blueprint`: a blueprint store),
+    /// and the batch of the chunk those bytes encode, for the file's manifest:
+    /// `chunk` itself, or the cached chunk equal to it but for its
+    /// (time-based) chunk and row ids, which the manifest must name.
     fn encode(
         &self,
         store: &re_log_types::StoreId,
         blueprint: bool,
         chunk: &Chunk,
-    ) -> Result<Encoded, String> {
-        let fresh = || encode_chunk(store, chunk);
+    ) -> Result<(Encoded, Batch), String> {
+        let fresh = || {
+            let batch = chunk.to_chunk_batch().map_err(|e| e.to_string())?;
+            Ok((encode_chunk(store, chunk)?, batch))
+        };
         if chunk.num_rows() != 1 {
             return fresh();
         }
         let key = (blueprint, chunk.entity_path().clone());
         let hit = {
             let cache = self.0.lock().unwrap_or_else(|p| p.into_inner());
-            cache.get(&key).and_then(|(c, m)| {
+            cache.get(&key).and_then(|(c, m, b)| {
                 (c.timelines() == chunk.timelines() && c.components() == chunk.components())
-                    .then(|| m.clone())
+                    .then(|| (m.clone(), b.clone()))
             })
         };
         let msg = match hit {
-            Some(mut m) => {
+            Some((mut m, b)) => {
                 if let Encoded::ArrowMsg(a) = &mut m {
                     a.store_id = Some(store.clone().into());
                 }
-                m
+                (m, b)
             }
             None => {
-                let m = fresh()?;
+                let (m, b) = fresh()?;
                 self.0
                     .lock()
                     .unwrap_or_else(|p| p.into_inner())
-                    .insert(key, (chunk.clone(), m.clone()));
-                m
+                    .insert(key, (chunk.clone(), m.clone(), b.clone()));
+                (m, b)
             }
         };
         Ok(msg)
@@ -271,22 +283,32 @@ fn encode_chunk(store: &re_log_types::StoreId, chunk: &Chunk) -> Result<Encoded,
 
 /// The messages of a recording in the order the SDK's file sink writes
 /// them: the store, its blueprint (store, chunks, activation), its chunks.
-fn messages(rec: &Rec, cache: &EncodedChunks) -> Result<Vec<Encoded>, String> {
+/// Each data message comes with its store and the chunk it encodes, which the
+/// RRD footer's manifest indexes.
+type Message = (Encoded, Option<(re_log_types::StoreId, Batch)>);
+
+fn messages(rec: &Rec, cache: &EncodedChunks) -> Result<Vec<Message>, String> {
     let store = |info: &StoreInfo| {
         LogMsg::SetStoreInfo(SetStoreInfo {
             row_id: *RowId::new(),
             info: info.clone(),
         })
         .to_transport(COMPRESSION)
+        .map(|m| (m, None))
         .map_err(|e| e.to_string())
+    };
+    let chunk = |store: &re_log_types::StoreId, blueprint: bool, c: &Chunk| {
+        cache
+            .encode(store, blueprint, c)
+            .map(|(m, c)| (m, Some((store.clone(), c))))
     };
     let mut out = vec![store(&rec.info)?];
     if let Some((info, chunks)) = &*rec.blueprint.borrow() {
         out.push(store(info)?);
         for c in chunks {
-            out.push(cache.encode(&info.store_id, true, c)?);
+            out.push(chunk(&info.store_id, true, c)?);
         }
-        out.push(
+        out.push((
             LogMsg::BlueprintActivationCommand(BlueprintActivationCommand {
                 blueprint_id: info.store_id.clone(),
                 make_active: true,
@@ -294,10 +316,11 @@ fn messages(rec: &Rec, cache: &EncodedChunks) -> Result<Vec<Encoded>, String> {
             })
             .to_transport(COMPRESSION)
             .map_err(|e| e.to_string())?,
-        );
+            None,
+        ));
     }
     for c in rec.chunks.borrow().iter() {
-        out.push(cache.encode(&rec.info.store_id, false, c)?);
+        out.push(chunk(&rec.info.store_id, false, c)?);
     }
     Ok(out)
 }
@@ -307,12 +330,12 @@ fn messages(rec: &Rec, cache: &EncodedChunks) -> Result<Vec<Encoded>, String> {
 /// 10 s for the viewer, so a missing viewer never hangs the experiment; the
 /// file is complete either way.
 ///
-/// No RRD footer: it indexes a file's chunks for random access into large
-/// recordings, and when a run was ~130 chunks it cost a sixth of the file
-/// (about 150 kB) and a third of the CPU time spent writing it (the
-/// encoder builds it by parsing every chunk back). The viewer
-/// reads a file without one from front to back, and `rerun rrd verify
-/// --check-footers false` checks it.
+/// The file is a standard `.rrd`: it ends with the RRD footer, one manifest
+/// per store indexing its chunks (what `rerun rrd verify` checks and
+/// `RrdReader(path).store()` needs). The messages are the cached encodings
+/// (`EncodedChunks`), so the encoder's own footer, which it can only build
+/// from messages it encodes itself, is replaced by the same manifests built
+/// here from the chunks those encodings stand for.
 pub(crate) fn close(
     rec: Rec,
     path: &Path,
@@ -328,15 +351,37 @@ pub(crate) fn close(
         std::io::BufWriter::with_capacity(1 << 16, file),
     )
     .map_err(|e| fail(path, e))?;
-    for msg in &msgs {
+    let mut manifests: HashMap<re_log_types::StoreId, re_log_encoding::RrdManifestBuilder> =
+        HashMap::new();
+    for (msg, chunk) in &msgs {
         // SAFETY: the contract is that the message respects the encoder's
         // settings. Every message here was encoded with `COMPRESSION`, the
-        // compression of `PROTOBUF_COMPRESSED`, and this also turns the
-        // footer off (see above).
+        // compression of `PROTOBUF_COMPRESSED`. This turns the encoder's own
+        // footer off; the manifests are built here instead, from the chunks
+        // the messages encode, with the spans the encoder reports.
         #[allow(unsafe_code)]
-        unsafe { enc.append_transport_without_footer(msg) }.map_err(|e| fail(path, e))?;
+        let (span, uncompressed) =
+            unsafe { enc.append_transport_without_footer(msg) }.map_err(|e| fail(path, e))?;
+        if let Some((store, batch)) = chunk {
+            manifests
+                .entry(store.clone())
+                .or_default()
+                .append(batch, span, uncompressed)
+                .map_err(|e| fail(path, e))?;
+        }
     }
-    enc.finish().map_err(|e| fail(path, e))?;
+    let footer = re_log_encoding::RrdFooter {
+        manifests: manifests
+            .into_iter()
+            .map(|(store, m)| m.build(store.clone()).map(|m| (store, m)))
+            .collect::<Result<_, _>>()
+            .map_err(|e| fail(path, e))?,
+    };
+    // SAFETY: the footer holds one manifest per store, of exactly the chunks
+    // written above at the spans the encoder returned, as the encoder's own
+    // `finish` would build it (`rerun rrd verify` checks it; tests/recording.rs).
+    #[allow(unsafe_code)]
+    unsafe { enc.finish_with_custom_footer(&footer) }.map_err(|e| fail(path, e))?;
     let mut w = enc.into_inner().map_err(|e| fail(path, e))?;
     std::io::Write::flush(&mut w).map_err(|e| fail(path, e))?;
     if live && viewer_listening() {
@@ -556,10 +601,17 @@ mod tests {
         let (s1, c1) = doc("same", "run-1");
         let (s2, c2) = doc("same", "run-2");
         let (s3, c3) = doc("other", "run-3");
-        let (p1, id1) = payload(&cache.encode(&s1, false, &c1).unwrap());
-        let (p2, id2) = payload(&cache.encode(&s2, false, &c2).unwrap());
-        let (p3, _) = payload(&cache.encode(&s3, false, &c3).unwrap());
+        let (m1, e1) = cache.encode(&s1, false, &c1).unwrap();
+        let (m2, e2) = cache.encode(&s2, false, &c2).unwrap();
+        let (m3, e3) = cache.encode(&s3, false, &c3).unwrap();
+        let ((p1, id1), (p2, id2), (p3, _)) = (payload(&m1), payload(&m2), payload(&m3));
         assert_eq!(p1, p2, "equal content: the first encoding reused");
+        // The chunk a reused encoding stands for, which the footer's manifest
+        // names, is the one that was encoded, not the new one with its own ids.
+        assert_eq!(
+            (e1.chunk_id(), e2.chunk_id(), e3.chunk_id()),
+            (c1.id(), c1.id(), c3.id())
+        );
         assert_eq!((id1, id2), (Some(s1.into()), Some(s2.into())));
         assert_ne!(p1, p3, "other content: encoded afresh");
     }
