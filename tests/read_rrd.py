@@ -150,7 +150,7 @@ def check_layout(path, ents, estimators):
     if "description:" not in yaml or "scenarios:" not in yaml:
         fail(f"{path}: the experiment file is missing: {yaml[:200]}")
     config = ents.get("/__properties/config", {}).get("static", {}).get("TextDocument:text", [""])[0]
-    if not config.startswith("Experiment {") or "scenarios:" not in config:
+    if not config.startswith(f"experiment: ") or "\nscenarios:" not in config or "\nestimators:" not in config:
         fail(f"{path}: the resolved-config property is {config[:80]}")
 
 

@@ -192,7 +192,7 @@ pub(crate) fn describe(
         ("estimators", labels.join(", ")),
         ("plant", exp.plant.describe()),
         ("estlab", env!("CARGO_PKG_VERSION").to_string()),
-        ("config", format!("{exp:?}")),
+        ("config", resolved(exp)),
     ];
     for (key, value) in common.into_iter().chain(extra) {
         rec.send_property(key, &rerun::TextDocument::new(value))
@@ -205,7 +205,7 @@ pub(crate) fn describe(
     };
     for (entity, text) in [
         ("about/experiment", file),
-        ("about/config", format!("```text\n{}\n```", resolved(exp))),
+        ("about/config", format!("```yaml\n{}```", resolved(exp))),
     ] {
         rec.log_static(entity, &rerun::TextDocument::from_markdown(text))
             .map_err(|e| fail(path, e))?;
@@ -216,7 +216,7 @@ pub(crate) fn describe(
 /// Every resolved field of the experiment (its defaults filled in), as the
 /// shards' config fingerprint reads it.
 fn resolved(exp: &Experiment) -> String {
-    format!("{exp:#?}")
+    exp.resolved_yaml()
 }
 
 fn log_run(

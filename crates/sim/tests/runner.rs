@@ -265,3 +265,33 @@ fn imm_reads_its_modes_and_transition_from_the_experiment_file() {
     let msg = format!("{err:?}");
     assert!(msg.contains("transition[1]"), "{msg}");
 }
+
+/// The resolved configuration the recordings show is YAML holding what a run
+/// uses: the kick in steps, the resolved runs and seed, the noise scales.
+#[test]
+fn the_resolved_configuration_is_yaml_with_the_values_a_run_uses() {
+    let exp = experiment("kick").with_runs(7).unwrap().with_seed(11);
+    let doc: serde_yaml::Value = serde_yaml::from_str(&exp.resolved_yaml()).unwrap();
+    assert_eq!(doc["runs"].as_u64(), Some(7));
+    assert_eq!(doc["seed"].as_u64(), Some(11));
+    assert_eq!(doc["steps"].as_u64(), Some(exp.steps));
+    let kick = &doc["scenarios"][0]["kicks"][0];
+    assert_eq!(kick["step"].as_u64(), Some(exp.scenarios[0].kicks[0].step));
+    assert_eq!(kick["state"].as_str(), Some("omega"));
+    assert_eq!(
+        kick["delta"].as_f64(),
+        Some(exp.scenarios[0].kicks[0].delta)
+    );
+    let labels: Vec<&str> = doc["estimators"]
+        .as_sequence()
+        .unwrap()
+        .iter()
+        .map(|e| e["label"].as_str().unwrap())
+        .collect();
+    let want: Vec<&str> = exp.estimators.iter().map(|e| e.label.as_str()).collect();
+    assert_eq!(labels, want);
+    assert_eq!(
+        doc["estimators"][0]["q_scale"].as_f64(),
+        Some(exp.estimators[0].q_scale)
+    );
+}

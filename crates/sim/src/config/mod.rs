@@ -751,3 +751,168 @@ fn strip_location(msg: &str) -> String {
     let m = digits(after);
     format!("{}{}", &msg[..i], &after[m..])
 }
+
+impl Experiment {
+    /// The checked experiment as YAML: every value a run uses, defaults
+    /// resolved and times in steps, for people to read (the recordings'
+    /// "config"). The plant is its one-line description and its noise
+    /// matrices; each estimator its label, registry name and noise scales, with
+    /// its own parameters as the experiment file wrote them (the rest are the
+    /// estimator's documented defaults).
+    pub fn resolved_yaml(&self) -> String {
+        use serde_yaml::{Mapping, Value};
+        fn map(entries: Vec<(&str, Value)>) -> Value {
+            Value::Mapping(
+                entries
+                    .into_iter()
+                    .map(|(k, v)| (Value::from(k), v))
+                    .collect::<Mapping>(),
+            )
+        }
+        fn floats(v: &[f64]) -> Value {
+            Value::Sequence(v.iter().map(|x| Value::from(*x)).collect())
+        }
+        let layout = self.layout();
+        let state = |i: usize| Value::from(layout.states[i].name);
+        let (q, r) = self.plant.nominal_noise();
+        let written: Vec<Value> = serde_yaml::from_str::<Value>(&self.source.0)
+            .ok()
+            .and_then(|d| d.get("estimators").and_then(Value::as_sequence).cloned())
+            .unwrap_or_default();
+        let estimators = self
+            .estimators
+            .iter()
+            .map(|e| {
+                // The file's entry for it: by label, else by name (a sweep's
+                // copies keep their entry's parameters).
+                let text =
+                    |w: &Value, key: &str| w.get(key).and_then(Value::as_str).map(str::to_string);
+                let entry = written
+                    .iter()
+                    .find(|w| text(w, "label").as_deref() == Some(e.label.as_str()))
+                    .or_else(|| {
+                        written.iter().find(|w| {
+                            text(w, "label").is_none() && text(w, "name").as_deref() == Some(e.name)
+                        })
+                    });
+                let mut own: Vec<(String, Value)> = entry
+                    .and_then(Value::as_mapping)
+                    .map(|m| {
+                        m.iter()
+                            .filter_map(|(k, v)| Some((k.as_str()?.to_string(), v.clone())))
+                            .filter(|(k, _)| {
+                                !matches!(k.as_str(), "name" | "label" | "q_scale" | "r_scale")
+                            })
+                            .collect()
+                    })
+                    .unwrap_or_default();
+                own.sort_by(|a, b| a.0.cmp(&b.0));
+                let mut m = vec![
+                    ("label", Value::from(e.label.as_str())),
+                    ("name", Value::from(e.name)),
+                    ("q_scale", Value::from(e.q_scale)),
+                    ("r_scale", Value::from(e.r_scale)),
+                ];
+                let params =
+                    Value::Mapping(own.into_iter().map(|(k, v)| (Value::from(k), v)).collect());
+                m.push(("parameters", params));
+                map(m)
+            })
+            .collect();
+        let scenarios = self
+            .scenarios
+            .iter()
+            .map(|s| {
+                let sensor = |x: &Sensor| {
+                    map(vec![
+                        ("every_steps", Value::from(x.every)),
+                        ("sigma", Value::from(x.sigma)),
+                        ("bias", Value::from(x.bias)),
+                        ("outlier_prob", Value::from(x.outlier_prob)),
+                        ("outlier_sigma", Value::from(x.outlier_sigma)),
+                    ])
+                };
+                let mut m = vec![
+                    ("name", Value::from(s.name.as_str())),
+                    ("steps", Value::from(s.steps)),
+                    ("prior_mean", floats(&s.prior.mean)),
+                    ("prior_cov", floats(&s.prior.cov)),
+                    ("truth", Value::from(s.truth.describe())),
+                    (
+                        "sensors",
+                        Value::Sequence(s.sensors.iter().map(sensor).collect()),
+                    ),
+                ];
+                if !s.kicks.is_empty() {
+                    let kicks = s
+                        .kicks
+                        .iter()
+                        .map(|k| {
+                            map(vec![
+                                ("step", Value::from(k.step)),
+                                ("state", state(k.state)),
+                                ("delta", Value::from(k.delta)),
+                            ])
+                        })
+                        .collect();
+                    m.push(("kicks", Value::Sequence(kicks)));
+                }
+                if !s.sensor_changes.is_empty() {
+                    let changes = s
+                        .sensor_changes
+                        .iter()
+                        .map(|(k, j, x)| {
+                            map(vec![
+                                ("from_step", Value::from(*k)),
+                                ("sensor", Value::from(*j as u64)),
+                                ("to", sensor(x)),
+                            ])
+                        })
+                        .collect();
+                    m.push(("sensor_changes", Value::Sequence(changes)));
+                }
+                if !s.dropouts.is_empty() {
+                    let d = s
+                        .dropouts
+                        .iter()
+                        .map(|(a, b)| Value::Sequence(vec![Value::from(*a), Value::from(*b)]))
+                        .collect();
+                    m.push(("dropouts_steps", Value::Sequence(d)));
+                }
+                if let Some(log) = &s.log {
+                    m.push(("log", Value::from(log.file.display().to_string())));
+                }
+                map(m)
+            })
+            .collect();
+        let doc = map(vec![
+            ("experiment", Value::from(self.name.as_str())),
+            ("description", Value::from(self.description.as_str())),
+            ("runs", Value::from(self.runs)),
+            ("seed", Value::from(self.seed)),
+            ("steps", Value::from(self.steps)),
+            ("dt_s", Value::from(self.dt)),
+            (
+                "plant",
+                map(vec![
+                    ("description", Value::from(self.plant.describe())),
+                    ("q_true", floats(&q)),
+                    ("r", floats(&r)),
+                ]),
+            ),
+            ("estimators", Value::Sequence(estimators)),
+            (
+                "baseline",
+                Value::from(self.estimators[self.baseline].label.as_str()),
+            ),
+            (
+                "reference",
+                self.reference.map_or(Value::Null, |i| {
+                    Value::from(self.estimators[i].label.as_str())
+                }),
+            ),
+            ("scenarios", Value::Sequence(scenarios)),
+        ]);
+        serde_yaml::to_string(&doc).unwrap_or_else(|e| format!("# could not be written: {e}\n"))
+    }
+}

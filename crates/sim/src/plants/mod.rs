@@ -103,6 +103,28 @@ pub enum Truth {
 }
 
 impl Truth {
+    /// The truth's parameters in one line (for the resolved configuration).
+    pub fn describe(&self) -> String {
+        match self {
+            Truth::Pendulum(p) => format!(
+                "pendulum: g = {}, length = {}, mass = {}, damping = {}",
+                p.g, p.length, p.mass, p.damping
+            ),
+            Truth::CartPole(p) => format!(
+                "cart-pole: g = {}, cart_mass = {}, pole_mass = {}, half_length = {}",
+                p.g, p.cart_mass, p.pole_mass, p.half_length
+            ),
+            Truth::Chain(c) => format!(
+                "chain: g = {}, length = {}, mass = {}, damping = {}, coupling = {}",
+                c.params.g, c.params.length, c.params.mass, c.params.damping, c.coupling
+            ),
+            Truth::Dfki(p) => format!(
+                "DFKI rig: inertia = {}, mass_offset = {}, viscous = {}, coulomb = {}, coulomb_slope = {}, offset = {}, g = {}",
+                p.inertia, p.mass_offset, p.viscous, p.coulomb, p.coulomb_slope, p.offset, p.g
+            ),
+        }
+    }
+
     /// The error of a plant handed another plant's truth.
     pub(crate) fn mismatched(&self, plant: &str) -> String {
         format!("the scenario's truth holds {self:?}, which is not the {plant}'s")
