@@ -139,12 +139,14 @@ def main():
                   "overlap; the cycle is a chain of dependent steps, as in a running filter, and is what `× floor` compares.", "",
                   "| estimator | predict | update | per step in a cycle | × floor |", "|---|---:|---:|---:|---:|"]
         floors = {"ekf-analytic": "floor-ekf", "ekf-fd": "floor-ekf", "ukf": "floor-ukf"}
-        for name in ["ekf-analytic", "ekf-fd", "ukf", "naive-diff", "floor-ekf", "floor-ukf"]:
+        for name in ["ekf-analytic", "ekf-fd", "ukf", "naive-diff", "floor-ekf", "floor-ukf",
+                     "sr-ekf", "sr-ukf", "sr-ckf", "imm"]:
             get = lambda what: step.get((f"{name}/{what}", ""), (math.nan,))[0]
             cycle = get("cycle") / 5
             floor = floors.get(name)
             ratio = f"{cycle / (step[(f'{floor}/cycle', '')][0] / 5):.2f}" if floor and (f"{floor}/cycle", "") in step else ""
-            lines.append(f"| `{name}` | {ns(get('predict'))} | {ns(get('update'))} | {ns(cycle)} | {ratio} |")
+            if cycle == cycle:  # measured (NaN otherwise)
+                lines.append(f"| `{name}` | {ns(get('predict'))} | {ns(get('update'))} | {ns(cycle)} | {ratio} |")
         if ("ekf-fd/predict", "") in step and ("ekf-analytic/predict", "") in step:
             d = step[("ekf-fd/predict", "")][0] - step[("ekf-analytic/predict", "")][0]
             j = lambda k: e.get(("jacobian", k, ""), (math.nan,))[0]

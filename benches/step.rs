@@ -2,6 +2,11 @@
 //! update alone, and a full 50 Hz cycle (five predicts and one update), against
 //! hand-unrolled scalar implementations of the same EKF and UKF steps (the floor).
 //!
+//! The estimators are kick.yaml's four and those added after them (`imm` with its
+//! default two modes, `sr-ukf`, `sr-ckf`, `sr-ekf`), each built with kick.yaml's
+//! settings. The IMM holds its modes as boxed trait objects and cannot be cloned,
+//! so its state cannot be saved: it has `imm/cycle` only.
+//!
 //! Predict and update alone start from the filter's own states along the recorded
 //! closed-loop run (saved before every step of it), not from wherever repeated
 //! calls would take it: a filter that only predicts drifts within thousands of
@@ -13,15 +18,32 @@ mod common;
 
 use criterion::measurement::WallTime;
 use criterion::{BatchSize, BenchmarkGroup, Criterion, Throughput, criterion_group};
-use estlab_estimators::{Ekf, Estimator, FdScheme, JacobianSource, NaiveDiff, Ukf, UkfParams};
+use estlab_estimators::{
+    Ekf, Estimator, FdScheme, Imm, ImmParams, JacobianSource, NaiveDiff, SrCkf, SrEkf, SrUkf, Ukf,
+    UkfParams,
+};
 use estlab_model::white_accel_q;
 use estlab_sim::plants::pendulum::PendulumModel;
 use estlab_sim::plants::{Plant, PlantSpec};
+use estlab_sim::{Experiment, Registry, config};
 use nalgebra::{Matrix1, Matrix2, Vector1, Vector2};
 use std::hint::black_box;
 
 const DT: f64 = 0.02;
 const R: f64 = 0.0036;
+
+/// The estimators benchmarked, by registry name: kick.yaml's default four first
+/// (so their builds are the ones kick.yaml makes), then those added after them.
+const ESTIMATORS: &str = "[ekf-analytic, ekf-fd, ukf, naive-diff, imm, sr-ukf, sr-ckf, sr-ekf]";
+
+/// kick.yaml with `estimators` set to [`ESTIMATORS`].
+fn kick() -> Experiment {
+    let path = common::manifest_dir().join("experiments/kick.yaml");
+    let text = std::fs::read_to_string(path)
+        .expect("experiments/kick.yaml")
+        .replace("runs: 100", &format!("runs: 1\nestimators: {ESTIMATORS}"));
+    config::parse("kick", &text, &Registry::builtin()).unwrap_or_else(|e| panic!("{e:?}"))
+}
 
 /// What kick.yaml's estimator `name` is built from, as the runner builds it.
 struct BuildContext {
@@ -35,7 +57,7 @@ struct BuildContext {
 
 /// Calls `make` with the context of kick.yaml's estimator `name`.
 fn with_context<T>(name: &str, make: impl FnOnce(&BuildContext) -> T) -> T {
-    let exp = common::kick();
+    let exp = kick();
     let spec = exp
         .estimators
         .iter()
@@ -57,7 +79,7 @@ fn with_context<T>(name: &str, make: impl FnOnce(&BuildContext) -> T) -> T {
 
 /// kick.yaml's estimator `name` as the registry builds it.
 fn build(name: &str) -> Box<dyn Estimator<2, 1>> {
-    let exp = common::kick();
+    let exp = kick();
     let PlantSpec::Pendulum(plant) = &exp.plant else {
         panic!("kick.yaml is a pendulum experiment")
     };
@@ -253,8 +275,9 @@ fn check_floors(zs: &[f64], us: &[f64]) {
     }
 }
 
-/// One filter, as the benchmark drives it: a step taken from a saved state.
-trait Step: Clone {
+/// One filter, as the benchmark drives it: a step taken from a saved state (when
+/// it is `Clone`), or the loop run continuously.
+trait Step {
     fn predict(&mut self, u: f64);
     fn update(&mut self, z: f64);
     /// The state and covariance `[x0, x1, p00, p01, p11]`.
@@ -267,14 +290,14 @@ trait Step: Clone {
 #[derive(Clone)]
 struct Est<E>(E);
 
-impl<E: Estimator<2, 1> + Clone> Est<E> {
+impl<E: Estimator<2, 1>> Est<E> {
     #[inline]
     fn dyn_mut(&mut self) -> &mut dyn Estimator<2, 1> {
         black_box(&mut self.0 as &mut dyn Estimator<2, 1>)
     }
 }
 
-impl<E: Estimator<2, 1> + Clone> Step for Est<E> {
+impl<E: Estimator<2, 1>> Step for Est<E> {
     #[inline]
     fn predict(&mut self, u: f64) {
         black_box(self.dyn_mut().predict(&nalgebra::Vector1::new(u)).is_ok());
@@ -326,7 +349,7 @@ fn input(us: &[f64], k: usize, s: usize) -> f64 {
 /// taken from it: `(before every update, before every predict)`.
 type Saved<S> = (Vec<(S, f64)>, Vec<(S, f64)>);
 
-fn saved_states<S: Step>(mut f: S, zs: &[f64], us: &[f64]) -> Saved<S> {
+fn saved_states<S: Step + Clone>(mut f: S, zs: &[f64], us: &[f64]) -> Saved<S> {
     let (mut before_update, mut before_predict) = (Vec::new(), Vec::new());
     for (k, &z) in zs.iter().enumerate() {
         before_update.push((f.clone(), z));
@@ -342,7 +365,7 @@ fn saved_states<S: Step>(mut f: S, zs: &[f64], us: &[f64]) -> Saved<S> {
 
 /// `name/predict`, `name/update` (each from the saved states in turn) and
 /// `name/cycle` (the loop run continuously, reported per step).
-fn bench_filter<S: Step>(
+fn bench_filter<S: Step + Clone>(
     group: &mut BenchmarkGroup<'_, WallTime>,
     name: &str,
     f: S,
@@ -378,8 +401,19 @@ fn bench_filter<S: Step>(
             BatchSize::SmallInput,
         )
     });
+    bench_cycle(group, name, f, zs, us);
+}
+
+/// `name/cycle` alone (the last of [`bench_filter`]'s three), for a filter whose
+/// state cannot be saved.
+fn bench_cycle<S: Step>(
+    group: &mut BenchmarkGroup<'_, WallTime>,
+    name: &str,
+    mut f: S,
+    zs: &[f64],
+    us: &[f64],
+) {
     group.throughput(Throughput::Elements(5));
-    let mut f = f;
     let mut k = 0usize;
     group.bench_function(format!("{name}/cycle"), |b| {
         b.iter(|| {
@@ -403,7 +437,14 @@ fn concrete<E: Estimator<2, 1> + Clone>(
     us: &[f64],
 ) -> Est<E> {
     let est = Est(with_context(name, make));
-    let (mut a, mut b) = (est.clone(), build(name));
+    check_registry(name, est.clone(), zs, us);
+    est
+}
+
+/// Checks that `a` computes exactly what the registry's build of `name`
+/// computes over the first 50 sensor periods of the recorded loop.
+fn check_registry<S: Step>(name: &str, mut a: S, zs: &[f64], us: &[f64]) {
+    let mut b = build(name);
     for (k, &z) in zs.iter().take(50).enumerate() {
         a.update(z);
         b.update(&Vector1::new(z)).ok();
@@ -418,7 +459,6 @@ fn concrete<E: Estimator<2, 1> + Clone>(
         [x[0], x[1], p[(0, 0)], p[(0, 1)], p[(1, 1)]],
         "the benchmarked {name} differs from the registry's"
     );
-    est
 }
 
 fn step_benchmarks(c: &mut Criterion) {
@@ -447,6 +487,30 @@ fn step_benchmarks(c: &mut Criterion) {
         Ukf::new(ctx.model, params, ctx.q, r(ctx), ctx.mean, ctx.cov).expect("builds")
     };
     bench_filter(&mut group, "ukf", concrete("ukf", ukf, &zs, &us), &zs, &us);
+    // The IMM (not `Clone`): checked against the registry on one build, timed
+    // on another.
+    let imm = |ctx: &BuildContext| {
+        let params = ctx.params.get::<ImmParams>().cloned().unwrap_or_default();
+        Imm::new(ctx.model, &params, ctx.q, r(ctx), ctx.mean, ctx.cov).expect("builds")
+    };
+    check_registry("imm", Est(with_context("imm", imm)), &zs, &us);
+    bench_cycle(&mut group, "imm", Est(with_context("imm", imm)), &zs, &us);
+    let sr_ukf = |ctx: &BuildContext| {
+        let params = ctx.params.get::<UkfParams>().copied().unwrap_or_default();
+        SrUkf::new(ctx.model, params, ctx.q, r(ctx), ctx.mean, ctx.cov).expect("builds")
+    };
+    let e = concrete("sr-ukf", sr_ukf, &zs, &us);
+    bench_filter(&mut group, "sr-ukf", e, &zs, &us);
+    let sr_ckf = |ctx: &BuildContext| {
+        SrCkf::new(ctx.model, ctx.q, r(ctx), ctx.mean, ctx.cov).expect("builds")
+    };
+    let e = concrete("sr-ckf", sr_ckf, &zs, &us);
+    bench_filter(&mut group, "sr-ckf", e, &zs, &us);
+    let sr_ekf = |ctx: &BuildContext| {
+        SrEkf::new(ctx.model, ctx.q, r(ctx), ctx.mean, ctx.cov).expect("builds")
+    };
+    let e = concrete("sr-ekf", sr_ekf, &zs, &us);
+    bench_filter(&mut group, "sr-ekf", e, &zs, &us);
     let naive = |ctx: &BuildContext| {
         NaiveDiff::pendulum(ctx.model.dt, ctx.r, ctx.mean, ctx.cov).expect("builds")
     };

@@ -55,18 +55,19 @@ pub struct ImmParams {
     pub initial: Vec<f64>,
 }
 
-/// Default modes: `q_scale` 1 (quiet) and 400 (manoeuvre).
-pub const DEFAULT_Q_SCALES: [f64; 2] = [1.0, 400.0];
+/// Default modes: `q_scale` 0.5 (quiet) and 100 (manoeuvre), chosen on the
+/// kick (`docs/estimators.md`, "imm"; `tools/imm_tradeoff.py`).
+pub const DEFAULT_Q_SCALES: [f64; 2] = [0.5, 100.0];
 /// Default transition matrix for the default modes.
-pub const DEFAULT_TRANSITION: [[f64; 2]; 2] = [[0.998, 0.002], [0.1, 0.9]];
+pub const DEFAULT_TRANSITION: [[f64; 2]; 2] = [[0.9985, 0.0015], [0.1, 0.9]];
 
 /// How far a row of the transition matrix (and the initial probabilities) may
 /// sum from 1.
 const SUM_TOLERANCE: f64 = 1e-9;
 
 impl Default for ImmParams {
-    /// Two `ekf-analytic` modes, `q_scale` 1 and 400, transition
-    /// `[[0.998, 0.002], [0.1, 0.9]]`, starting at its stationary distribution.
+    /// Two `ekf-analytic` modes, `q_scale` 0.5 and 100, transition
+    /// `[[0.9985, 0.0015], [0.1, 0.9]]`, starting at its stationary distribution.
     fn default() -> Self {
         Self::new(
             ImmFilter::EkfAnalytic,
@@ -701,8 +702,8 @@ fn parse_transition(t: &Tree) -> Result<Vec<Vec<f64>>, ParamError> {
 }
 
 /// `imm`: the interacting multiple model filter. Parameters `modes` (a list of
-/// `{ q_scale, r_scale }`, default `q_scale` 1 and 400), `transition` (the
-/// Markov matrix, default `[[0.998, 0.002], [0.1, 0.9]]`), `filter`
+/// `{ q_scale, r_scale }`, default `q_scale` 0.5 and 100), `transition` (the
+/// Markov matrix, default `[[0.9985, 0.0015], [0.1, 0.9]]`), `filter`
 /// (`ekf-analytic`, the default, or `ukf`) and `initial` (the start's mode
 /// probabilities, default the stationary distribution of `transition`).
 #[derive(Debug, Clone, Copy)]

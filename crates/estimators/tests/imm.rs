@@ -457,16 +457,17 @@ fn refused(given: &[(&str, ParamValue)], field: &str, message: &str) {
 
 #[test]
 fn parameters_are_read_and_bad_ones_refused() {
-    // Defaults: q_scale 1 and 400, [[0.998, 0.002], [0.1, 0.9]], its stationary π.
+    // Defaults (calibrated on the kick, docs/estimators.md): q_scale 0.5 and
+    // 100, [[0.9985, 0.0015], [0.1, 0.9]], its stationary π.
     let d = parse(&[]).unwrap();
     assert_eq!(d, ImmParams::default());
     assert_eq!(d.filter, ImmFilter::EkfAnalytic);
-    assert_eq!(d.modes, vec![ImmMode::q(1.0), ImmMode::q(400.0)]);
-    assert_eq!(d.transition, vec![vec![0.998, 0.002], vec![0.1, 0.9]]);
+    assert_eq!(d.modes, vec![ImmMode::q(0.5), ImmMode::q(100.0)]);
+    assert_eq!(d.transition, vec![vec![0.9985, 0.0015], vec![0.1, 0.9]]);
     assert_close(
         &d.initial,
-        &[0.1 / 0.102, 0.002 / 0.102],
-        1e-15,
+        &[0.1 / 0.1015, 0.0015 / 0.1015],
+        1e-14,
         "default π",
     );
 

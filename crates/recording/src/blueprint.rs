@@ -237,7 +237,7 @@ pub fn two_digits(v: f64) -> String {
 }
 
 /// The layout every run recording opens on: the states, the input, NEES (or
-/// NIS) and any adapted R stacked on the left; on the right the phase space
+/// NIS), any adapted R and any IMM's mode probabilities stacked on the left; on the right the phase space
 /// framed on the run (`phase_bounds`, in `units` of the two states), the plant with the estimators' colour
 /// key (framed on `plant_bounds`), and the run's verdict and experiment file.
 pub fn run_blueprint(
@@ -273,6 +273,10 @@ pub fn run_blueprint(
     // Adaptive filters: the R they use now (Q is in runs.parquet).
     if exp.adapts_noise() {
         left.push(Node::time_series("adapted R", "/adapted"));
+    }
+    // Multiple-model filters: their mode probabilities.
+    if exp.mode_count() > 0 {
+        left.push(Node::time_series("IMM mode probabilities", "/imm"));
     }
     let (up, fo) = (&l.states[l.upright], &l.states[l.focus]);
     Node::horizontal(vec![

@@ -253,6 +253,7 @@ fn log_run(
     }
     log.consistency(traces)?;
     log.adapted_noise(traces)?;
+    log.mode_probabilities(traces)?;
     log.plant(traces)?;
     if let Some((at, spacing)) = frame.key {
         crate::key(&log.w, "plant/key", exp, at, spacing)?;
@@ -521,6 +522,33 @@ impl RunLog<'_> {
             w.scalars(&entity, &rows, self.dt, adapters.len(), values)?;
         }
         Ok(())
+    }
+
+    /// A multiple-model filter's mode probabilities: one entity
+    /// (`imm/mode_p`) with a series per (filter, mode), only when the run has
+    /// such a filter.
+    fn mode_probabilities(&self, traces: &[&RunTrace]) -> Result<(), RecordingError> {
+        let w = &self.w;
+        let (mut names, mut colors, mut cols) = (Vec::new(), Vec::new(), Vec::new());
+        for tr in traces {
+            let (label, c) = self.style_of(tr);
+            for (i, col) in tr.modes.iter().enumerate() {
+                if col.iter().all(Option::is_none) {
+                    continue;
+                }
+                names.push(format!("{label} μ{i}"));
+                // The first (quiet) mode in the estimator's colour, the others lighter.
+                colors.push(if i == 0 { rgba(c, 255) } else { light(c) });
+                cols.push(col.as_slice());
+            }
+        }
+        if cols.is_empty() {
+            return Ok(());
+        }
+        let entity = "imm/mode_p";
+        w.lines_style(entity, &names, colors, vec![1.5; cols.len()])?;
+        let (rows, values) = sparse_rows(&cols);
+        w.scalars(entity, &rows, self.dt, cols.len(), values)
     }
 
     /// An estimator's label and colour.

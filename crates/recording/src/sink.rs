@@ -69,7 +69,13 @@ fn trace_bytes(out: &RunOutput) -> usize {
                 + cols(&t.u_cmd)
                 + cols(&t.reference)
                 + 3 * t.nees.len())
-                + 16 * t.z.iter().chain(&t.noise).map(Vec::len).sum::<usize>()
+                + 16 * t
+                    .z
+                    .iter()
+                    .chain(&t.noise)
+                    .chain(&t.modes)
+                    .map(Vec::len)
+                    .sum::<usize>()
         })
         .sum()
 }

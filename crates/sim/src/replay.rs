@@ -41,7 +41,8 @@ where
     let steps = sc.steps;
     let noise_entries: Vec<NoiseEntry> = exp.noise_entries().into_iter().map(|e| e.1).collect();
     let mut trace = RunTrace::with_capacity(steps as usize, N, M, U, cov_entries.len())
-        .with_noise(noise_entries.len(), steps as usize);
+        .with_noise(noise_entries.len(), steps as usize)
+        .with_modes(exp.mode_count(), steps as usize);
     trace.reference = refs
         .iter()
         .map(|_| Vec::with_capacity(steps as usize))
@@ -159,6 +160,7 @@ where
         // 3. record
         trace.push(&x, &z, &u, &u, &xh, &p, &cov_entries, f64::NAN, nis);
         trace.push_noise(&noise_entries, est.noise());
+        trace.push_modes(est.mode_probabilities());
         push_refs(&mut trace, t);
         trace.innovation.push(innovation);
         if !xh.iter().all(|v| v.is_finite()) {

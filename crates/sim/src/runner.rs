@@ -132,6 +132,11 @@ pub struct RunTrace {
     /// `Experiment::noise_entries` (empty unless the experiment has an adaptive
     /// filter; null for the estimators that do not adapt and where undefined).
     pub noise: Vec<Vec<Option<f64>>>,
+    /// A multiple-model filter's mode probabilities after each step, one column
+    /// per mode up to `Experiment::mode_count` (empty unless the experiment has
+    /// such a filter; null for the estimators without modes, for the modes an
+    /// estimator does not have, and where undefined).
+    pub modes: Vec<Vec<Option<f64>>>,
     /// How the run ended.
     pub outcome: Outcome,
 }
@@ -212,7 +217,7 @@ impl RunTrace {
         }
         self.nees.push(nan);
         self.nis.push(None);
-        for c in self.noise.iter_mut() {
+        for c in self.noise.iter_mut().chain(&mut self.modes) {
             c.push(None);
         }
     }
@@ -221,6 +226,20 @@ impl RunTrace {
     pub fn with_noise(mut self, entries: usize, steps: usize) -> Self {
         self.noise = (0..entries).map(|_| Vec::with_capacity(steps)).collect();
         self
+    }
+
+    /// With `modes` mode-probability columns (`Experiment::mode_count`).
+    pub fn with_modes(mut self, modes: usize, steps: usize) -> Self {
+        self.modes = (0..modes).map(|_| Vec::with_capacity(steps)).collect();
+        self
+    }
+
+    /// The mode probabilities an estimator reported after a step (`None`: it
+    /// has no modes); columns past its modes get null.
+    pub(crate) fn push_modes(&mut self, probabilities: Option<&[f64]>) {
+        for (i, c) in self.modes.iter_mut().enumerate() {
+            c.push(probabilities.and_then(|p| p.get(i).copied()));
+        }
     }
 
     /// The noise covariances an estimator reported after a step (`None`: it
@@ -303,6 +322,9 @@ impl RunTrace {
         for (x, y) in self.noise.iter_mut().zip(more.noise) {
             x.extend(y);
         }
+        for (x, y) in self.modes.iter_mut().zip(more.modes) {
+            x.extend(y);
+        }
         self.outcome = more.outcome;
     }
 }
@@ -370,7 +392,9 @@ where
     let prior_mean = SVector::<f64, N>::from_column_slice(&sc.prior.mean);
     let prior_cov = SMatrix::<f64, N, N>::from_row_slice(&sc.prior.cov);
     let (Some(q_chol), Some(p0_chol)) = (sqrt_psd(&q_true), sqrt_psd(&prior_cov)) else {
-        let mut trace = RunTrace::with_capacity(0, N, M, U, plant.layout().cov_entries().len());
+        let mut trace = RunTrace::with_capacity(0, N, M, U, plant.layout().cov_entries().len())
+            .with_noise(exp.noise_entries().len(), 0)
+            .with_modes(exp.mode_count(), 0);
         (trace.scenario, trace.estimator, trace.run, trace.seed) =
             (scenario, estimator, run, exp.run_seed(run));
         trace.push_undefined(&prior_mean, &[None; M]);
@@ -386,7 +410,8 @@ where
     let cov_entries = layout.cov_entries();
     let noise_entries: Vec<NoiseEntry> = exp.noise_entries().into_iter().map(|e| e.1).collect();
     let mut trace = RunTrace::with_capacity(exp.steps as usize, N, M, U, cov_entries.len())
-        .with_noise(noise_entries.len(), exp.steps as usize);
+        .with_noise(noise_entries.len(), exp.steps as usize)
+        .with_modes(exp.mode_count(), exp.steps as usize);
     (trace.scenario, trace.estimator, trace.run, trace.seed) =
         (scenario, estimator, run, exp.run_seed(run));
     let diverge = |trace: &mut RunTrace, k: u64, cause: Cause, reason: String| {
@@ -475,6 +500,7 @@ where
         let nees = mahalanobis_sq(&(x - xh), &p).unwrap_or(f64::NAN);
         trace.push(&x, &z, &u_cmd, &u, &xh, &p, &cov_entries, nees, nis);
         trace.push_noise(&noise_entries, est.noise());
+        trace.push_modes(est.mode_probabilities());
         if !u.iter().all(|v| v.is_finite()) || !nees.is_finite() {
             diverge(
                 &mut trace,

@@ -3,9 +3,12 @@
 //!
 //! Columns ([`columns`]): `experiment, scenario, estimator, seed, step, t`, then
 //! the plant's truth, readings, inputs, estimate and covariance named from its
-//! layout (`data/README.md`), then `nees, nis, status, run, reason`. Readings and
-//! `nis` are null off measurement/update steps; the estimate, covariance, inputs
-//! and NEES are null on a `diverged` row; `reason` is null except on that row.
+//! layout (`data/README.md`), then `nees, nis`, a replay's references, any
+//! adapted noise (`q_*`, `r_*`) and mode probabilities (`mode_p_<i>`), then
+//! `status, run, reason`. Readings and `nis` are null off measurement/update
+//! steps; the estimate, covariance, inputs and NEES are null on a `diverged`
+//! row; `reason` is null except on that row; the noise and mode columns are
+//! null for the estimators that do not report them.
 
 use crate::{Context, TableError, finite};
 use estlab_sim::{Cause, Experiment, Outcome, RunOutput, RunTrace};
@@ -48,6 +51,8 @@ fn float_columns(exp: &Experiment) -> Vec<String> {
     }
     // An adaptive filter's Q and R (null for the others).
     c.extend(exp.noise_entries().into_iter().map(|e| e.0));
+    // A multiple-model filter's mode probabilities (null for the others).
+    c.extend(exp.mode_columns());
     c
 }
 
@@ -63,6 +68,7 @@ pub fn frame(exp: &Experiment, out: &RunOutput) -> Result<DataFrame, TableError>
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (mut seed, mut run, mut step, mut t) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let names = float_columns(exp);
+    let n_modes = exp.mode_count();
     // Float columns in file order; the truth is never null, the readings and
     // NIS are null where absent, everything else where undefined.
     let mut floats: Vec<Vec<Option<f64>>> = vec![Vec::with_capacity(rows); names.len()];
@@ -113,9 +119,16 @@ pub fn frame(exp: &Experiment, out: &RunOutput) -> Result<DataFrame, TableError>
             }
             floats[k].extend_from_slice(&tr.innovation);
         }
-        let first_noise = names.len() - tr.noise.len();
+        let first_mode = names.len() - n_modes;
+        let first_noise = first_mode - tr.noise.len();
         for (i, src) in tr.noise.iter().enumerate() {
             floats[first_noise + i].extend(src.iter().map(|v| v.and_then(finite)));
+        }
+        for (i, dst) in floats[first_mode..].iter_mut().enumerate() {
+            match tr.modes.get(i) {
+                Some(src) => dst.extend(src.iter().map(|v| v.and_then(finite))),
+                None => dst.extend(std::iter::repeat_n(None, n)),
+            }
         }
     }
     let mut columns = vec![
@@ -394,7 +407,9 @@ fn decode(
     let l = exp.layout();
     let (n_states, n_z, n_u) = (l.n(), l.m(), l.inputs.len());
     let n_noise = exp.noise_entries().len();
-    let first_noise = v.len() - n_noise;
+    let n_modes = exp.mode_count();
+    let first_mode = v.len() - n_modes;
+    let first_noise = first_mode - n_noise;
     let nan = |x: Option<f64>| x.unwrap_or(f64::NAN);
     let mut i = 0;
     let height = df.height();
@@ -439,6 +454,7 @@ fn decode(
             seed: seed[i],
             ..RunTrace::with_capacity(0, n_states, n_z, n_u, l.cov_entries().len())
                 .with_noise(n_noise, 0)
+                .with_modes(n_modes, 0)
         };
         let start = i;
         while i < height
@@ -468,6 +484,9 @@ fn decode(
             tr.nis.push(v[c + 1][i]);
             for (k, col) in tr.noise.iter_mut().enumerate() {
                 col.push(v[first_noise + k][i]);
+            }
+            for (k, col) in tr.modes.iter_mut().enumerate() {
+                col.push(v[first_mode + k][i]);
             }
             if status[i].as_deref() == Some("diverged") {
                 let reason = reason[i].clone().ok_or_else(|| {

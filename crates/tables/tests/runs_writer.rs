@@ -137,3 +137,67 @@ fn a_null_key_is_refused_on_read_back() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// An experiment with IMMs has `mode_p_<i>` columns up to its most modes (an
+/// experiment without one has none): the mode probabilities sum to 1 on every
+/// row of an IMM, are null for the EKF and for the modes a two-mode IMM lacks,
+/// and read back trace for trace, also across row groups.
+#[test]
+fn imm_mode_probabilities_round_trip() {
+    let text = FILE.replace(
+        "estimators: [ekf-analytic, naive-diff]",
+        "estimators:\n  - ekf-analytic\n  - imm\n  - name: imm\n    label: imm3\n    \
+         modes: [{ q_scale: 1 }, { q_scale: 10 }, { q_scale: 100 }]\n    \
+         transition: [[0.98, 0.01, 0.01], [0.05, 0.9, 0.05], [0.05, 0.05, 0.9]]",
+    );
+    let exp = config::parse("modes", &text, &Registry::builtin()).unwrap();
+    let plain = config::parse("groups", FILE, &Registry::builtin()).unwrap();
+    assert!(
+        !runs::columns(&plain)
+            .iter()
+            .any(|c| c.starts_with("mode_p"))
+    );
+    let cols = runs::columns(&exp);
+    let at = cols.iter().position(|c| c == "mode_p_0").unwrap();
+    assert_eq!(
+        cols[at..at + 4],
+        ["mode_p_0", "mode_p_1", "mode_p_2", "status"]
+    );
+    let outs: Vec<_> = (0..3).map(|r| simulate_run(&exp, r)).collect();
+    for tr in outs.iter().flat_map(|o| &o.traces) {
+        assert_eq!(tr.modes.len(), 3);
+        for i in 0..tr.len() {
+            let row: Vec<Option<f64>> = tr.modes.iter().map(|c| c[i]).collect();
+            match tr.estimator {
+                0 => assert_eq!(row, [None, None, None]),
+                1 => {
+                    assert!(row[2].is_none());
+                    let sum = row[0].unwrap() + row[1].unwrap();
+                    assert!((sum - 1.0).abs() < 1e-12, "{row:?}");
+                }
+                _ => {
+                    let sum: f64 = row.iter().map(|v| v.unwrap()).sum();
+                    assert!((sum - 1.0).abs() < 1e-12, "{row:?}");
+                }
+            }
+        }
+    }
+    let dir = std::env::temp_dir().join(format!("estlab-modes-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for group in [250, 100_000] {
+        let path = dir.join(format!("runs-{group}.parquet"));
+        let mut w = RunsWriter::with_group_rows(&path, group).unwrap();
+        for o in &outs {
+            w.write(&exp, o).unwrap();
+        }
+        w.finish(&exp).unwrap();
+        let back = runs::read(&exp, &path).unwrap();
+        assert_eq!(back.len(), outs.len());
+        for (b, o) in back.iter().zip(&outs) {
+            for (tb, to) in b.traces.iter().zip(&o.traces) {
+                assert_eq!(tb.modes, to.modes, "run {} group {group}", o.run);
+            }
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -549,6 +549,26 @@ impl Experiment {
         v
     }
 
+    /// The most modes of any multiple-model estimator (`imm`'s
+    /// `ImmParams::modes`), 0 without one: every trace then carries that many
+    /// mode-probability columns, `mode_p_0 …` (null for the estimators with
+    /// fewer modes or none).
+    pub fn mode_count(&self) -> usize {
+        self.estimators
+            .iter()
+            .filter_map(|e| e.params.get::<estlab_estimators::ImmParams>())
+            .map(|p| p.modes.len())
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// The mode-probability columns, `mode_p_<i>` for `i < mode_count()`.
+    pub fn mode_columns(&self) -> Vec<String> {
+        (0..self.mode_count())
+            .map(|i| format!("mode_p_{i}"))
+            .collect()
+    }
+
     /// Whether its scenarios replay logs (then every one does).
     pub fn is_replay(&self) -> bool {
         self.scenarios.iter().any(|s| s.log.is_some())
