@@ -313,6 +313,38 @@ pub(crate) fn start_factors<const N: usize, const M: usize>(
     Ok((s0, q_sqrt, r_sqrt))
 }
 
+/// The end of an array-form measurement update (`sr-ckf`, `sr-ekf`): once
+/// `work`'s pre-array [[√R, ·], [·, ·]] of `M + N` rows is triangularised, its
+/// blocks are S_y (`M × M`, top left), the gain factor K̄ (`N × M`, below it)
+/// and S⁺ (`N × N`, bottom right), and x⁺ = x + K̄·S_y⁻¹·ν. Returns (x⁺, S⁺)
+/// and the innovation (ν, S_y·S_yᵀ), or the typed error of a factor that is
+/// not positive definite or not finite.
+pub(crate) fn array_update<const N: usize, const M: usize>(
+    work: &Tria,
+    x: &SVector<f64, N>,
+    nu: SVector<f64, M>,
+    present: &[bool; M],
+) -> Result<(SVector<f64, N>, SMatrix<f64, N, N>, crate::Innovation<M>), EstimatorError> {
+    let s_y = work.block::<M, M>(0, 0);
+    check_triangular(Stage::Update, &s_y, "innovation covariance S")?;
+    let gain = work.block::<N, M>(M, 0);
+    let s_post = work.block::<N, N>(M, M);
+    let w = s_y
+        .solve_lower_triangular(&nu)
+        .ok_or(EstimatorError::NotPositiveDefinite {
+            stage: Stage::Update,
+            what: "innovation covariance S",
+        })?;
+    let x_post = x + gain * w;
+    check_factor(Stage::Update, &x_post, &s_post)?;
+    let innovation = crate::Innovation {
+        nu,
+        s: s_y * s_y.transpose(),
+        present: *present,
+    };
+    Ok((x_post, s_post, innovation))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,7 +1,7 @@
 //! `sr-ckf`: the square-root cubature Kalman filter (Arasaratnam & Haykin 2009).
 
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
-use crate::square_root::{Tria, check_factor, check_triangular, masked_r_sqrt, start_factors};
+use crate::square_root::{Tria, array_update, check_factor, masked_r_sqrt, start_factors};
 use crate::{Estimator, EstimatorError, Innovation, Stage, mask_innovation, zero_missing};
 use estlab_model::Model;
 use nalgebra::{SMatrix, SVector};
@@ -156,25 +156,9 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         }
         self.work.put(0, 2 * N, &r_sqrt);
         self.work.triangularise();
-        let s_zz = self.work.block::<M, M>(0, 0);
-        check_triangular(Stage::Update, &s_zz, "innovation covariance S")?;
-        let t21 = self.work.block::<N, M>(M, 0);
-        let s_post = self.work.block::<N, N>(M, M);
-        let w = s_zz
-            .solve_lower_triangular(&nu)
-            .ok_or(EstimatorError::NotPositiveDefinite {
-                stage: Stage::Update,
-                what: "innovation covariance S",
-            })?;
-        let x_post = self.x + t21 * w;
-        check_factor(Stage::Update, &x_post, &s_post)?;
+        let (x_post, s_post, innovation) = array_update(&self.work, &self.x, nu, present)?;
         self.x = x_post;
         self.s = s_post;
-        let innovation = Innovation {
-            nu,
-            s: s_zz * s_zz.transpose(),
-            present: *present,
-        };
         self.innovation = Some(innovation);
         Ok(innovation)
     }
