@@ -113,10 +113,20 @@ impl fmt::Display for Stage {
 pub enum EstimatorError {
     /// A state, covariance or innovation contains NaN or ±∞.
     #[error("{stage}: {what} is not finite")]
-    NonFinite { stage: Stage, what: &'static str },
+    NonFinite {
+        /// The half of the step that failed.
+        stage: Stage,
+        /// The quantity that is not finite.
+        what: &'static str,
+    },
     /// A covariance that must be positive definite is not (its Cholesky failed).
     #[error("{stage}: {what} is not positive definite (Cholesky failed)")]
-    NotPositiveDefinite { stage: Stage, what: &'static str },
+    NotPositiveDefinite {
+        /// The half of the step that failed.
+        stage: Stage,
+        /// The matrix (or factor) that lost definiteness.
+        what: &'static str,
+    },
     /// A parameter makes the estimator undefined (e.g. UKF `n + λ ≤ 0`).
     #[error("invalid estimator parameter: {0}")]
     InvalidParameter(String),

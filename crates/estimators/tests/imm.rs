@@ -2,6 +2,9 @@
 //! identical modes, it is its filter; a short linear case computed here
 //! independently fixes the mixing, the probability update and the combination;
 //! bad parameters are refused with the field they concern; no step allocates.
+// A counting global allocator needs `unsafe` (GlobalAlloc); it only forwards
+// to the system allocator.
+#![allow(unsafe_code)]
 
 mod common;
 use common::{DT, SIGMA_Z, assert_close, prior, rng};

@@ -2,6 +2,9 @@
 //! estimator on the 2-state pendulum and for the faer filters on the 20- and
 //! 64-state chains too (where faer's products are blocked). One test function,
 //! so no other test thread allocates while it counts.
+// A counting global allocator needs `unsafe` (GlobalAlloc); it only forwards
+// to the system allocator.
+#![allow(unsafe_code)]
 
 mod common;
 use common::{DT, model_based, naive};

@@ -23,16 +23,23 @@ pub enum Node {
     /// A view of `class` (`TimeSeries`, `2D`, `TextDocument`) showing
     /// `origin/**`, with its properties (archetype name, components).
     View {
+        /// The view class.
         class: &'static str,
+        /// The name shown on its tab.
         name: String,
+        /// The entity subtree it shows.
         origin: String,
+        /// Its blueprint properties, by archetype.
         properties: Vec<(&'static str, Vec<SerializedComponentBatch>)>,
     },
     /// Children side by side, stacked, or as tabs; a side-by-side
     /// container's column widths in proportion to `shares` (empty: equal).
     Container {
+        /// Horizontal, vertical or tabs.
         kind: bc::ContainerKind,
+        /// The nodes inside, in order.
         children: Vec<Node>,
+        /// The columns' relative widths (empty: equal).
         shares: Vec<f32>,
     },
 }
@@ -88,6 +95,7 @@ impl Node {
         }
     }
 
+    /// Side by side, equally wide.
     pub fn horizontal(children: Vec<Node>) -> Self {
         Node::Container {
             kind: bc::ContainerKind::Horizontal,
@@ -105,6 +113,7 @@ impl Node {
         }
     }
 
+    /// Stacked, equally tall.
     pub fn vertical(children: Vec<Node>) -> Self {
         Node::Container {
             kind: bc::ContainerKind::Vertical,
@@ -113,6 +122,7 @@ impl Node {
         }
     }
 
+    /// As tabs.
     pub fn tabs(children: Vec<Node>) -> Self {
         Node::Container {
             kind: bc::ContainerKind::Tabs,

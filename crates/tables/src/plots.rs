@@ -771,12 +771,19 @@ fn both(
 /// the threshold lines (`χ²₁(0.95)` for the likelihood, the band's ends for
 /// NIS/NEES), the chosen value and the interval shaded.
 pub struct ProfilePlot {
+    /// The plot's title.
     pub title: String,
+    /// The x axis' label (the scale).
     pub x_label: String,
+    /// The y axis' label (the objective).
     pub y_label: String,
+    /// `(scale, objective)` along the curve.
     pub points: Vec<(f64, f64)>,
+    /// Horizontal threshold lines.
     pub thresholds: Vec<f64>,
+    /// The chosen scale, marked.
     pub value: f64,
+    /// The interval's ends, shaded (`None`: unbounded on that side).
     pub interval: (Option<f64>, Option<f64>),
 }
 

@@ -59,8 +59,9 @@ pub struct Fit {
     pub parameter: &'static str,
     /// The chosen scale.
     pub value: f64,
-    /// The 95 % interval's ends; `None` where the data do not bound it.
+    /// The 95 % interval's lower end; `None` where the data do not bound it.
     pub lo: Option<f64>,
+    /// Its upper end; `None` where the data do not bound it.
     pub hi: Option<f64>,
 }
 
@@ -78,6 +79,7 @@ pub type Profile = Vec<(f64, f64)>;
 /// The result for one estimator.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Tuned {
+    /// The tuned parameters, `q_scale` first.
     pub fits: Vec<Fit>,
     /// One profile per fit, in the same order.
     pub profiles: Vec<Profile>,
@@ -91,8 +93,10 @@ pub struct Tuned {
 /// Why tuning could not be done.
 #[derive(Debug, thiserror::Error)]
 pub enum TuneError {
+    /// The data cannot be tuned on (said why, for the user).
     #[error("{0}")]
     Refused(String),
+    /// argmin reported an error.
     #[error("the optimiser failed: {0}")]
     Optimiser(String),
     /// The filter fails on some run at the parameters the optimiser found, so
@@ -101,9 +105,13 @@ pub enum TuneError {
         "the filter fails at the optimum q_scale = {q_scale:.6e}, r_scale = {r_scale:.6e} on run {run}: {reason}"
     )]
     FailsAtOptimum {
+        /// The `q_scale` found.
         q_scale: f64,
+        /// The `r_scale` found (or the configured one).
         r_scale: f64,
+        /// The first run whose filter fails there.
         run: u64,
+        /// How it fails.
         reason: String,
     },
 }
@@ -112,7 +120,9 @@ pub enum TuneError {
 /// inputs and readings) and the steps scored (the quiet window before the
 /// first disturbance, or all).
 pub struct Problem<'a> {
+    /// The experiment the traces are of.
     pub exp: &'a Experiment,
+    /// The estimator's traces, one per run.
     pub traces: Vec<&'a RunTrace>,
     /// Steps scored per trace: `[0, until)`.
     pub until: Vec<usize>,
