@@ -564,65 +564,23 @@ impl<const N: usize, const M: usize, const U: usize> Estimator<N, M, U> for Imm<
     }
 }
 
-/// A list or map parameter as the experiment file wrote it.
-#[derive(Debug, Clone, PartialEq)]
-enum Tree {
-    Number(f64),
-    Text(String),
-    List(Vec<Tree>),
-    Map(Vec<(String, Tree)>),
-}
-
-impl Tree {
-    fn describe(&self) -> String {
-        match self {
-            Tree::Number(v) => format!("{v}"),
-            Tree::Text(s) => format!("\"{s}\""),
-            Tree::List(_) => "a list".to_string(),
-            Tree::Map(_) => "a map".to_string(),
-        }
+/// The parameter `key` as the experiment file wrote it (lists and maps arrive
+/// structured, as [`ParamValue::List`] and [`ParamValue::Map`]), `None` if
+/// absent; a boolean or an unreadable value is refused here.
+fn tree<'a>(p: &'a ParamReader<'_>, key: &str) -> Result<Option<&'a ParamValue>, ParamError> {
+    match p.value(key) {
+        Some(ParamValue::Bool(b)) => Err(ParamError::new(
+            key,
+            format!("{b} is not a number, list or map"),
+        )),
+        Some(ParamValue::Other(s)) => Err(ParamError::new(key, format!("{s} is not allowed here"))),
+        v => Ok(v),
     }
 }
 
-/// The parameter `key` as a tree, `None` if absent.
-fn tree(p: &ParamReader<'_>, key: &str) -> Result<Option<Tree>, ParamError> {
-    p.value(key).map(|v| to_tree(key, v)).transpose()
-}
-
-/// The experiment loader's structured value as a [`Tree`] (lists and maps
-/// arrive as [`ParamValue::List`] and [`ParamValue::Map`]).
-fn to_tree(field: &str, v: &ParamValue) -> Result<Tree, ParamError> {
-    Ok(match v {
-        ParamValue::Number(x) => Tree::Number(*x),
-        ParamValue::Text(s) => Tree::Text(s.clone()),
-        ParamValue::List(items) => Tree::List(
-            items
-                .iter()
-                .enumerate()
-                .map(|(i, x)| to_tree(&format!("{field}[{i}]"), x))
-                .collect::<Result<_, _>>()?,
-        ),
-        ParamValue::Map(entries) => Tree::Map(
-            entries
-                .iter()
-                .map(|(k, x)| Ok((k.clone(), to_tree(&format!("{field}.{k}"), x)?)))
-                .collect::<Result<_, ParamError>>()?,
-        ),
-        ParamValue::Bool(b) => {
-            return Err(ParamError::new(
-                field,
-                format!("{b} is not a number, list or map"),
-            ));
-        }
-        ParamValue::Other(s) => {
-            return Err(ParamError::new(field, format!("{s} is not allowed here")));
-        }
-    })
-}
-
-fn number(t: &Tree, field: impl FnOnce() -> String) -> Result<f64, ParamError> {
+fn number(t: &ParamValue, field: impl FnOnce() -> String) -> Result<f64, ParamError> {
     match t {
-        Tree::Number(v) => Ok(*v),
+        ParamValue::Number(v) => Ok(*v),
         other => Err(ParamError::new(
             field(),
             format!("{} is not a number", other.describe()),
@@ -630,9 +588,9 @@ fn number(t: &Tree, field: impl FnOnce() -> String) -> Result<f64, ParamError> {
     }
 }
 
-fn numbers(t: &Tree, field: &str) -> Result<Vec<f64>, ParamError> {
+fn numbers(t: &ParamValue, field: &str) -> Result<Vec<f64>, ParamError> {
     match t {
-        Tree::List(items) => items
+        ParamValue::List(items) => items
             .iter()
             .enumerate()
             .map(|(i, v)| number(v, || format!("{field}[{i}]")))
@@ -644,8 +602,8 @@ fn numbers(t: &Tree, field: &str) -> Result<Vec<f64>, ParamError> {
     }
 }
 
-fn parse_modes(t: &Tree) -> Result<Vec<ImmMode>, ParamError> {
-    let Tree::List(items) = t else {
+fn parse_modes(t: &ParamValue) -> Result<Vec<ImmMode>, ParamError> {
+    let ParamValue::List(items) = t else {
         return Err(ParamError::new(
             "modes",
             format!(
@@ -656,7 +614,7 @@ fn parse_modes(t: &Tree) -> Result<Vec<ImmMode>, ParamError> {
     };
     let mut modes = Vec::with_capacity(items.len());
     for (i, item) in items.iter().enumerate() {
-        let Tree::Map(entries) = item else {
+        let ParamValue::Map(entries) = item else {
             return Err(ParamError::new(
                 format!("modes[{i}]"),
                 format!(
@@ -684,9 +642,9 @@ fn parse_modes(t: &Tree) -> Result<Vec<ImmMode>, ParamError> {
     Ok(modes)
 }
 
-fn parse_transition(t: &Tree) -> Result<Vec<Vec<f64>>, ParamError> {
+fn parse_transition(t: &ParamValue) -> Result<Vec<Vec<f64>>, ParamError> {
     match t {
-        Tree::List(rows) => rows
+        ParamValue::List(rows) => rows
             .iter()
             .enumerate()
             .map(|(i, row)| numbers(row, &format!("transition[{i}]")))
@@ -728,11 +686,11 @@ impl EstimatorDef for ImmDef {
             }
         };
         let modes = match tree(p, "modes")? {
-            Some(t) => parse_modes(&t)?,
+            Some(t) => parse_modes(t)?,
             None => DEFAULT_Q_SCALES.iter().map(|q| ImmMode::q(*q)).collect(),
         };
         let transition = match tree(p, "transition")? {
-            Some(t) => parse_transition(&t)?,
+            Some(t) => parse_transition(t)?,
             // (No modes: `ImmParams::new` says so.)
             None if modes.len() <= 1 => vec![vec![1.0]],
             None if modes.len() == 2 => DEFAULT_TRANSITION.iter().map(|r| r.to_vec()).collect(),
@@ -747,7 +705,7 @@ impl EstimatorDef for ImmDef {
             }
         };
         let initial = tree(p, "initial")?
-            .map(|t| numbers(&t, "initial"))
+            .map(|t| numbers(t, "initial"))
             .transpose()?;
         ImmParams::new(filter, modes, transition, initial)
     }

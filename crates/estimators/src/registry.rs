@@ -230,6 +230,14 @@ impl<'a> ParamReader<'a> {
     }
 }
 
+impl ParamValue {
+    /// The value as an error message shows it: a number, a quoted string, a
+    /// boolean, or "a list" / "a map".
+    pub fn describe(&self) -> String {
+        describe(self)
+    }
+}
+
 fn describe(v: &ParamValue) -> String {
     match v {
         ParamValue::Number(x) => format!("{x}"),

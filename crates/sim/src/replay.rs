@@ -49,13 +49,9 @@ where
         .collect();
     (trace.scenario, trace.estimator, trace.run, trace.seed) =
         (scenario, estimator, run, exp.run_seed(run));
-    // A log has no truth, so nothing but the estimator ends a replay early.
-    let diverge = |trace: &mut RunTrace, k: u64, reason: String| {
-        let cause = if reason.starts_with(SETUP_PREFIX) {
-            Cause::Setup
-        } else {
-            Cause::Estimator
-        };
+    // A log has no truth: only the estimator, or its construction, ends a
+    // replay early.
+    let diverge = |trace: &mut RunTrace, k: u64, cause: Cause, reason: String| {
         trace.outcome = Outcome::Diverged {
             step: k,
             t: exp.time(k),
@@ -125,7 +121,12 @@ where
             trace.push_undefined(&logged(log.time(0, dt)), &[None; M]);
             push_refs(&mut trace, log.time(0, dt));
             trace.innovation.push(None);
-            diverge(&mut trace, 0, format!("{SETUP_PREFIX}estimator: {e}"));
+            diverge(
+                &mut trace,
+                0,
+                Cause::Setup,
+                format!("{SETUP_PREFIX}estimator: {e}"),
+            );
             return trace;
         }
     };
@@ -148,7 +149,12 @@ where
                     trace.push_undefined(&x, &z);
                     push_refs(&mut trace, t);
                     trace.innovation.push(None);
-                    diverge(&mut trace, k, format!("{}: {e}", spec.label));
+                    diverge(
+                        &mut trace,
+                        k,
+                        Cause::Estimator,
+                        format!("{}: {e}", spec.label),
+                    );
                     return trace;
                 }
             }
@@ -167,6 +173,7 @@ where
             diverge(
                 &mut trace,
                 k,
+                Cause::Estimator,
                 format!("{}: non-finite estimate", spec.label),
             );
             return trace;
@@ -176,7 +183,12 @@ where
         }
         // 5. predict
         if let Err(e) = est.predict(&u) {
-            diverge(&mut trace, k + 1, format!("{}: {e}", spec.label));
+            diverge(
+                &mut trace,
+                k + 1,
+                Cause::Estimator,
+                format!("{}: {e}", spec.label),
+            );
             return trace;
         }
     }
@@ -187,6 +199,7 @@ where
         diverge(
             &mut trace,
             steps.saturating_sub(1),
+            Cause::Estimator,
             format!("{}: {reason}", spec.label),
         );
     }

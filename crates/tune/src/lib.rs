@@ -137,31 +137,27 @@ impl Problem<'_> {
     /// The pooled scores at `(ln q_scale, ln r_scale)`; `None` if any run's
     /// filter fails there.
     pub fn scores(&self, lq: f64, lr: f64) -> Option<Scores> {
+        self.scores_at_best(lq, lr).ok()
+    }
+
+    /// [`Problem::scores`], with a failing run as an error naming the run and
+    /// why (at the optimum, never reported as a row of zeros). The runs are
+    /// scored in parallel and summed in run order.
+    fn scores_at_best(&self, lq: f64, lr: f64) -> Result<Scores, TuneError> {
         let (q, r) = (lq.exp(), lr.exp());
-        let each: Vec<Option<Scores>> = self
+        let each: Vec<Result<Scores, String>> = self
             .traces
             .par_iter()
             .zip(self.until.par_iter())
-            .map(|(t, &until)| refilter(self.exp, t, q, r, until).ok())
+            .map(|(t, &until)| refilter(self.exp, t, q, r, until))
             .collect();
         let mut total = Scores::default();
-        for s in each {
-            total.add(&s?);
-        }
-        Some(total)
-    }
-
-    /// [`Problem::scores`] at the optimum: a failing run is an error naming the
-    /// run and why, not a row of zeros.
-    fn scores_at_best(&self, lq: f64, lr: f64) -> Result<Scores, TuneError> {
-        let (q, r) = (lq.exp(), lr.exp());
-        let mut total = Scores::default();
-        for (t, &until) in self.traces.iter().zip(&self.until) {
-            let s = refilter(self.exp, t, q, r, until).map_err(|e| TuneError::FailsAtOptimum {
+        for (s, t) in each.into_iter().zip(&self.traces) {
+            let s = s.map_err(|reason| TuneError::FailsAtOptimum {
                 q_scale: q,
                 r_scale: r,
                 run: t.run,
-                reason: e,
+                reason,
             })?;
             total.add(&s);
         }
