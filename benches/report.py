@@ -183,6 +183,22 @@ def main():
             lines.append(f"| `{name}` | " + " | ".join(ns(per[name][n] / (5 * n)) if n in per[name] else "" for n in sizes) + " |")
         lines.append("")
 
+    mf = {f: t for (g, f, v), t in e.items() if g == "model_file"}
+    if mf:
+        lines += [
+            "## A model file against the built-in plant (`benches/model_file.rs`, #26)",
+            "",
+            "One second of the recorded kick run (50 predicts, 10 updates) with kick.yaml's settings, on the built-in pendulum and on `plants/pendulum.yaml`, which computes the same numbers (crates/sim/tests/model_file.rs); the budget is 3×.",
+            "",
+            "| estimator | built-in | model file | × built-in |",
+            "|---|---:|---:|---:|",
+        ]
+        for name in ["ekf-analytic", "ukf"]:
+            b, m = mf.get(f"{name}/builtin/50-steps"), mf.get(f"{name}/file/50-steps")
+            if b and m:
+                lines.append(f"| `{name}` | {ns(b[0] / 50)} per step | {ns(m[0] / 50)} per step | {m[0] / b[0]:.2f} |")
+        lines.append("")
+
     jac = {f: t for (g, f, v), t in e.items() if g == "jacobian"}
     if jac:
         lines += ["## Jacobian alone (`benches/jacobian.rs`)", "", "| method | time |", "|---|---:|"]

@@ -30,10 +30,15 @@ enum Command {
         #[arg(long, default_value = "experiments")]
         dir: PathBuf,
     },
-    /// Check an experiment file without running anything.
+    /// Check an experiment file, or a model file alone, without running anything.
     Validate {
-        /// Experiment name (experiments/<name>.yaml) or path.
+        /// Experiment name (experiments/<name>.yaml) or path, or a model file (plants/<name>.yaml).
         experiment: String,
+    },
+    /// Print a model file's states, readings, inputs, parameters and symbolic Jacobians.
+    Plant {
+        /// The model file (plants/<name>.yaml).
+        file: String,
     },
     /// Merge the shards of an experiment (or re-aggregate its runs.parquet) into
     /// the full tables and reports.
@@ -67,6 +72,7 @@ fn main() -> ExitCode {
         Command::Experiment(args) => pipeline::experiment(&args),
         Command::List { dir } => pipeline::list(&dir),
         Command::Validate { experiment } => pipeline::validate(&experiment),
+        Command::Plant { file } => pipeline::plant(&file),
         Command::Aggregate(args) => pipeline::aggregate(&args),
         Command::Plan(args) => pipeline::plan(&args),
         Command::Replay(args) => pipeline::replay(&args),

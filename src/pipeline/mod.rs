@@ -13,7 +13,7 @@ mod shard;
 mod tune;
 
 pub use aggregate::{AggregateArgs, aggregate};
-pub use catalog::{list, validate};
+pub use catalog::{list, plant, validate};
 pub use experiment::{ExperimentArgs, experiment};
 pub use plan::{PlanArgs, plan};
 pub use replay::{ReplayArgs, replay};

@@ -26,8 +26,14 @@ pub struct StateDef {
 pub struct SensorDef {
     /// Identifier (`theta`, `pos`); the column is `z_<name>` unless overridden.
     pub name: &'static str,
-    /// The state it measures directly (plus noise).
+    /// The state it measures directly (plus noise) where [`direct`](Self::direct);
+    /// otherwise the state it is shown with.
     pub state: usize,
+    /// Whether the reading is `x[state]` plus noise. A model file's sensor
+    /// that measures an expression (a range, a bearing) is not: naive
+    /// differencing, a replay's first-reading prior and the recordings'
+    /// overlay of readings on states skip it.
+    pub direct: bool,
     /// Unit of a reading.
     pub unit: &'static str,
 }
@@ -196,6 +202,7 @@ impl Layout {
         self.sensors
             .iter()
             .enumerate()
+            .filter(|(_, s)| s.direct)
             .filter_map(|(j, s)| self.states[s.state].rate.map(|r| (j, s.state, r)))
             .collect()
     }
@@ -225,11 +232,13 @@ mod tests {
                 SensorDef {
                     name: "a",
                     state: 0,
+                    direct: true,
                     unit: "",
                 },
                 SensorDef {
                     name: "c",
                     state: 2,
+                    direct: true,
                     unit: "",
                 },
             ],

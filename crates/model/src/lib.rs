@@ -34,8 +34,10 @@ use nalgebra::{Matrix2, SMatrix, SVector, Vector1, Vector2};
 
 mod cart_pole;
 mod chain;
+pub mod compiled;
 mod dfki;
 mod discretise;
+pub mod expr;
 pub mod layout;
 mod linear;
 pub use cart_pole::{CartPole, CartPoleParams, dlqr};

@@ -316,7 +316,8 @@ impl RunLog<'_> {
         for (sensor, col) in layout.sensors.iter().zip(&first.z) {
             // A reading in another unit than its state (a camera's metres for
             // an angle) is not drawn on the state's plot.
-            if !self.shown.contains(&sensor.state)
+            if !sensor.direct
+                || !self.shown.contains(&sensor.state)
                 || sensor.unit != layout.states[sensor.state].unit
             {
                 continue;

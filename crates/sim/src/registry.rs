@@ -12,6 +12,7 @@ use crate::plants::dfki::DfkiModel;
 use crate::plants::pendulum::PendulumModel;
 use estlab_estimators::registry::Registry as EstimatorRegistry;
 use estlab_estimators::{EstimatorDef, builtin};
+use estlab_model::compiled::CompiledModel;
 
 /// The estimators an experiment may name, for every plant.
 #[derive(Debug, Clone)]
@@ -28,6 +29,10 @@ pub struct Registry {
     pub dfki: EstimatorRegistry<DfkiModel, 2, 1, 1>,
     /// For the pendulum read by a tip camera.
     pub camera: EstimatorRegistry<CameraModel, 2, 2, 1>,
+    /// For model files with 2 states, 1 reading, 1 input.
+    pub model_2x1x1: EstimatorRegistry<CompiledModel<2, 1, 1>, 2, 1, 1>,
+    /// For model files with 3 states, 2 readings, 2 inputs.
+    pub model_3x2x2: EstimatorRegistry<CompiledModel<3, 2, 2>, 3, 2, 2>,
 }
 
 impl Default for Registry {
@@ -46,6 +51,8 @@ impl Registry {
             chain32: builtin(),
             dfki: builtin(),
             camera: builtin(),
+            model_2x1x1: builtin(),
+            model_3x2x2: builtin(),
         }
     }
 
@@ -58,6 +65,8 @@ impl Registry {
             chain32: self.chain32.with::<E>(),
             dfki: self.dfki.with::<E>(),
             camera: self.camera.with::<E>(),
+            model_2x1x1: self.model_2x1x1.with::<E>(),
+            model_3x2x2: self.model_3x2x2.with::<E>(),
         }
     }
 

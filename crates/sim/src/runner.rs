@@ -494,7 +494,7 @@ where
         }
         let (xh, p) = (est.state(), est.covariance());
         // 2. control
-        let u_cmd = plant.control(&xh);
+        let u_cmd = plant.control(&xh, exp.time(k));
         let u = SVector::<f64, U>::from_fn(|r, _| u_cmd[r].clamp(-limits[r], limits[r]));
         // 3. record
         let nees = mahalanobis_sq(&(x - xh), &p).unwrap_or(f64::NAN);
@@ -630,7 +630,7 @@ pub fn prior_mean<const N: usize>(
     let mut mean = SVector::<f64, N>::from_column_slice(&sc.prior.mean);
     if sc.log.as_ref().is_some_and(|l| l.start_at_first_reading) {
         for (sensor, z) in sensors.iter().zip(z0) {
-            if let Some(z) = z {
+            if let (Some(z), true) = (z, sensor.direct) {
                 mean[sensor.state] = *z;
             }
         }

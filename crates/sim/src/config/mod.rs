@@ -17,7 +17,7 @@ pub mod sweep;
 mod validate;
 
 pub use crate::problems::{Problem, locate};
-pub use validate::is_safe_name;
+pub use validate::{check_model_text, is_safe_name};
 
 use crate::plants::{PlantSpec, Truth};
 use crate::registry::Registry;
@@ -128,17 +128,12 @@ pub struct PriorCfg {
 }
 
 /// Shared filter settings.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct FilterCfg {
-    /// Filter `Q = q_scale · Q_true` (default 4).
-    pub q_scale: f64,
-}
-
-impl Default for FilterCfg {
-    fn default() -> Self {
-        Self { q_scale: 4.0 }
-    }
+    /// Filter `Q = q_scale · Q_true` (default: 4 for the built-in plants, a
+    /// model file's own `q_scale`, else 1).
+    pub q_scale: Option<f64>,
 }
 
 /// One estimator entry: a registry name and the parameters it takes. Written
@@ -730,6 +725,7 @@ pub fn parse_in(
         .unwrap_or_default();
     let mut v = crate::problems::Validator::new(text);
     let mut experiment = v.experiment(name, file, registry, base, &raw_scenarios);
+    v.muted = false;
     experiment.source = Source(text.into());
     if v.problems.is_empty() {
         Ok(experiment)
@@ -739,7 +735,7 @@ pub fn parse_in(
     }
 }
 
-fn yaml_problem(e: &serde_yaml::Error) -> Problem {
+pub(crate) fn yaml_problem(e: &serde_yaml::Error) -> Problem {
     let loc = e.location();
     // serde_yaml's message reads "path: message at line L column C"; the location is
     // reported separately, so strip the suffix.

@@ -6,9 +6,10 @@ use super::{
     Prior, PriorCfg, Scenario, ScenarioCfg, Sensor, SensorCfg,
 };
 use crate::plants::{
-    CameraPlant, CartPolePlant, DfkiPlant, PendulumPlant, PlantSpec, Truth, camera, cart_pole,
-    chain, dfki, pendulum,
+    CameraPlant, CartPolePlant, DfkiPlant, ModelPlant, ModelSpec, PendulumPlant, PlantSpec, Truth,
+    camera, cart_pole, chain, dfki, pendulum,
 };
+use crate::problems::Problem;
 use crate::problems::Validator;
 use crate::registry::Registry;
 use estlab_estimators::ParamValue;
@@ -120,7 +121,36 @@ impl Validator<'_> {
     }
 
     /// The plant, from `plant.kind` and the plant's own sections.
-    fn plant(&mut self, f: &ExperimentFile, dt: f64) -> PlantSpec {
+    fn plant(&mut self, f: &ExperimentFile, dt: f64, base: &std::path::Path) -> PlantSpec {
+        if let Some(value) = f.plant.as_ref().filter(|p| {
+            p.get("file").is_some() || p.get("kind").and_then(|k| k.as_str()) == Some("model")
+        }) {
+            for (section, what) in [(&f.noise, "noise"), (&f.controller, "controller")] {
+                if section.is_some() {
+                    self.problem(
+                        what,
+                        format!("a model file sets its own {what}: remove `{what}:` from the experiment (or edit the model file)"),
+                    );
+                }
+            }
+            let spec = match value.get("file") {
+                Some(file) => self.model_file(value, file, base, dt),
+                None => {
+                    let text = self.text();
+                    ModelSpec::check(self, text, "plant.", value, "inline", dt)
+                }
+            };
+            return match spec {
+                Some(spec) => self.model_plant(spec),
+                None => {
+                    // The rest of the experiment names the model's states and
+                    // parameters: it is checked once the model file loads.
+                    self.muted = true;
+                    let (p, n, c) = Default::default();
+                    PlantSpec::Pendulum(PendulumPlant::check(self, &p, &n, &c, dt))
+                }
+            };
+        }
         let kind = f
             .plant
             .as_ref()
@@ -167,13 +197,93 @@ impl Validator<'_> {
                 self.problem(
                     "plant.kind",
                     format!(
-                        "unknown plant `{other}` (known: pendulum, pendulum-camera, cart-pole, chain, dfki-pendulum)"
+                        "unknown plant `{other}` (known: pendulum, pendulum-camera, cart-pole, chain, dfki-pendulum, model; or `file: <model file>`)"
                     ),
                 );
                 // Go on with the default pendulum so that the rest of the file
                 // is still checked and every problem reported at once.
                 let (p, n, c) = Default::default();
                 PlantSpec::Pendulum(PendulumPlant::check(self, &p, &n, &c, dt))
+            }
+        }
+    }
+
+    /// `plant: { file: … }`: reads and checks the model file; its problems are
+    /// reported at `plant.file`, each with the model file's own line and column.
+    fn model_file(
+        &mut self,
+        value: &serde_yaml::Value,
+        file: &serde_yaml::Value,
+        base: &std::path::Path,
+        dt: f64,
+    ) -> Option<ModelSpec> {
+        if let Some(map) = value.as_mapping() {
+            for k in map.keys() {
+                let key = k.as_str().unwrap_or("?");
+                if key != "file" {
+                    self.problem(
+                        &format!("plant.{key}"),
+                        format!("`{key}` next to `file`: a model file's values are set in the file (parameters in `model_mismatch` events change the truth's)"),
+                    );
+                }
+            }
+        }
+        let Some(rel) = file.as_str() else {
+            self.problem("plant.file", "is not a path to a model file");
+            return None;
+        };
+        let path = base.join(rel);
+        let text = match std::fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) => {
+                self.problem(
+                    "plant.file",
+                    format!("cannot read the model file {}: {e}", path.display()),
+                );
+                return None;
+            }
+        };
+        let (spec, problems) = check_model_text(&text, &path.display().to_string(), dt);
+        for p in problems {
+            let at = match (p.line, p.column) {
+                (Some(l), Some(c)) => format!(":{l}:{c}"),
+                (Some(l), None) => format!(":{l}"),
+                _ => String::new(),
+            };
+            let field = if p.path.is_empty() {
+                String::new()
+            } else {
+                format!(" {}:", p.path)
+            };
+            self.problem(
+                "plant.file",
+                format!("{}{at}:{field} {}", path.display(), p.message),
+            );
+        }
+        spec
+    }
+
+    /// The plant of a checked model file, by its shape.
+    fn model_plant(&mut self, spec: ModelSpec) -> PlantSpec {
+        let spec = Arc::new(spec);
+        match spec.shape() {
+            (2, 1, 1) => PlantSpec::Model2x1x1(ModelPlant { spec }),
+            (3, 2, 2) => PlantSpec::Model3x2x2(ModelPlant { spec }),
+            (n, m, u) => {
+                self.problem(
+                    "plant",
+                    format!(
+                        "the model {} has {n} states, {m} readings and {u} inputs; this build of estlab compiles the estimators for the shapes {} only: add ({n}, {m}, {u}) to `MODEL_SHAPES` in crates/sim/src/plants/mod.rs (one variant and its arms) and rebuild",
+                        spec.name,
+                        crate::plants::MODEL_SHAPES
+                            .iter()
+                            .map(|s| format!("{s:?}"))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                );
+                let (p, n, c) = Default::default();
+                PlantSpec::Pendulum(PendulumPlant::check(self, &p, &n, &c, spec.dt))
             }
         }
     }
@@ -211,9 +321,17 @@ impl Validator<'_> {
         } else {
             1
         };
-        let plant = self.plant(&f, dt);
+        let plant = self.plant(&f, dt, base);
         let layout = plant.layout();
-        self.positive("filter.q_scale", f.filter.q_scale, "");
+        let mut f = f;
+        if let Some(q) = f.filter.q_scale {
+            self.positive("filter.q_scale", q, "");
+        }
+        f.filter.q_scale = Some(
+            f.filter
+                .q_scale
+                .unwrap_or_else(|| plant.model_spec().map_or(4.0, |m| m.q_scale)),
+        );
         let (mean0, std0) = default_prior(&plant);
         let base_prior = Prior {
             mean: mean0,
@@ -227,6 +345,8 @@ impl Validator<'_> {
             PlantSpec::Chain32(_) => self.estimators(&f, &registry.chain32, layout),
             PlantSpec::Dfki(_) => self.estimators(&f, &registry.dfki, layout),
             PlantSpec::Camera(_) => self.estimators(&f, &registry.camera, layout),
+            PlantSpec::Model2x1x1(_) => self.estimators(&f, &registry.model_2x1x1, layout),
+            PlantSpec::Model3x2x2(_) => self.estimators(&f, &registry.model_3x2x2, layout),
         };
         if f.scenarios.is_empty() {
             self.problem(
@@ -242,6 +362,10 @@ impl Validator<'_> {
             PlantSpec::Chain32(p) => Truth::Chain(p.ode),
             PlantSpec::Dfki(p) => Truth::Dfki(p.params),
             PlantSpec::Camera(p) => Truth::Pendulum(p.pendulum.params),
+            PlantSpec::Model2x1x1(ModelPlant { spec })
+            | PlantSpec::Model3x2x2(ModelPlant { spec }) => {
+                Truth::Model(spec.parameters.clone().into())
+            }
         };
         let mut scenarios = Vec::new();
         let mut seen = Vec::<String>::new();
@@ -273,7 +397,7 @@ impl Validator<'_> {
             let mut sc = Scenario {
                 name: s.name.clone(),
                 description: s.description.clone().unwrap_or_default(),
-                truth,
+                truth: truth.clone(),
                 prior: prior.clone(),
                 sensors: nominal.clone(),
                 kicks: Vec::new(),
@@ -390,6 +514,17 @@ impl Validator<'_> {
                 outlier_sigma: 0.0,
             })
             .collect();
+        if let Some(spec) = plant.model_spec() {
+            for (j, hz) in spec.rates.iter().enumerate() {
+                if let Some(hz) = hz {
+                    let path = format!(
+                        "plant: the model's sensors.{}.rate_hz",
+                        layout.sensors[j].name
+                    );
+                    sensors[j].every = self.sensor_every(&path, f.rates.filter_hz, *hz);
+                }
+            }
+        }
         if let Some(map) = &f.rates.sensors {
             for (k, v) in map {
                 let key = k.as_str().unwrap_or("?").to_string();
@@ -442,7 +577,7 @@ impl Validator<'_> {
                 );
                 continue;
             };
-            let q_scale = e.q_scale.unwrap_or(f.filter.q_scale);
+            let q_scale = e.q_scale.unwrap_or(f.filter.q_scale.unwrap_or(4.0));
             if e.q_scale.is_some() {
                 self.positive(&format!("{path}.q_scale"), q_scale, "");
             }
@@ -650,6 +785,10 @@ impl Validator<'_> {
                             &p,
                             "the DFKI rig has no model_mismatch: replay one of its logs instead",
                         ),
+                        PlantSpec::Model2x1x1(ModelPlant { spec })
+                        | PlantSpec::Model3x2x2(ModelPlant { spec }) => {
+                            spec.mismatch(self, &p, value, &mut sc.truth);
+                        }
                     }
                 }
                 EventCfg::Initial(i) => {
@@ -836,6 +975,9 @@ fn default_prior(plant: &PlantSpec) -> (Vec<f64>, Vec<f64>) {
         }
         // A replay starts at its first reading; ω unknown: 0 ± 1 rad/s.
         PlantSpec::Dfki(_) => (vec![0.0, 0.0], vec![0.06, 1.0]),
+        PlantSpec::Model2x1x1(ModelPlant { spec }) | PlantSpec::Model3x2x2(ModelPlant { spec }) => {
+            (spec.prior_mean.clone(), spec.prior_std.clone())
+        }
     }
 }
 
@@ -848,6 +990,9 @@ pub(crate) fn sensor_sigmas(plant: &PlantSpec) -> Vec<f64> {
         PlantSpec::Chain32(p) => vec![p.sigma_z; 32],
         PlantSpec::Dfki(p) => vec![p.sigma_z],
         PlantSpec::Camera(p) => vec![p.sigma_c; 2],
+        PlantSpec::Model2x1x1(ModelPlant { spec }) | PlantSpec::Model3x2x2(ModelPlant { spec }) => {
+            spec.sigmas.clone()
+        }
     }
 }
 
@@ -892,4 +1037,22 @@ fn divisors_hint(filter_hz: f64) -> String {
         }
     }
     v.join(", ")
+}
+
+/// Checks a model file's text alone (`estlab validate plants/x.yaml`, and
+/// `plant: { file: … }`): the compiled model, or every problem with its line
+/// and column in `text`. `dt` is the filter step the noise is discretised over.
+pub fn check_model_text(text: &str, origin: &str, dt: f64) -> (Option<ModelSpec>, Vec<Problem>) {
+    let value: serde_yaml::Value = match serde_yaml::from_str(text) {
+        Ok(v) => v,
+        Err(e) => return (None, vec![super::yaml_problem(&e)]),
+    };
+    let mut v = Validator::new(text);
+    let spec = ModelSpec::check(&mut v, text, "", &value, origin, dt);
+    v.problems.sort_by_key(|p| p.line.unwrap_or(usize::MAX));
+    if v.problems.is_empty() {
+        (spec, Vec::new())
+    } else {
+        (None, v.problems)
+    }
 }

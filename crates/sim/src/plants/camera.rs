@@ -33,11 +33,13 @@ pub static LAYOUT: LazyLock<Layout> = LazyLock::new(|| Layout {
         SensorDef {
             name: "tip_x",
             state: 0,
+            direct: true,
             unit: "m",
         },
         SensorDef {
             name: "tip_y",
             state: 0,
+            direct: true,
             unit: "m",
         },
     ],
@@ -170,8 +172,8 @@ impl Plant<2, 2, 1> for CameraPlant {
     }
 
     #[inline]
-    fn control(&self, xh: &Vector2<f64>) -> Vector1<f64> {
-        Plant::<2, 1, 1>::control(&self.pendulum, xh)
+    fn control(&self, xh: &Vector2<f64>, t: f64) -> Vector1<f64> {
+        Plant::<2, 1, 1>::control(&self.pendulum, xh, t)
     }
 
     fn limits(&self) -> Vector1<f64> {

@@ -64,11 +64,13 @@ pub static LAYOUT: LazyLock<Layout> = LazyLock::new(|| Layout {
         SensorDef {
             name: "pos",
             state: 0,
+            direct: true,
             unit: "m",
         },
         SensorDef {
             name: "theta",
             state: 2,
+            direct: true,
             unit: "rad",
         },
     ],
@@ -390,7 +392,7 @@ impl Plant<4, 2, 1> for CartPolePlant {
     }
 
     #[inline]
-    fn control(&self, xh: &SVector<f64, 4>) -> Vector1<f64> {
+    fn control(&self, xh: &SVector<f64, 4>, _t: f64) -> Vector1<f64> {
         -(self.gain * xh)
     }
 

@@ -239,6 +239,7 @@ pub fn layout(pendulums: usize) -> &'static Layout {
             .map(|i| SensorDef {
                 name: states[2 * i].name,
                 state: 2 * i,
+                direct: true,
                 unit: "rad",
             })
             .collect(),
@@ -374,7 +375,7 @@ macro_rules! chain_plant {
             }
 
             #[inline]
-            fn control(&self, xh: &SVector<f64, $n>) -> SVector<f64, $m> {
+            fn control(&self, xh: &SVector<f64, $n>, _t: f64) -> SVector<f64, $m> {
                 SVector::<f64, $m>::from_fn(|i, _| -self.kp * xh[2 * i] - self.kd * xh[2 * i + 1])
             }
 

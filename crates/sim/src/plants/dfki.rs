@@ -253,7 +253,7 @@ impl Plant<2, 1, 1> for DfkiPlant {
     }
 
     #[inline]
-    fn control(&self, xh: &Vector2<f64>) -> Vector1<f64> {
+    fn control(&self, xh: &Vector2<f64>, _t: f64) -> Vector1<f64> {
         Vector1::new(-self.kp * xh[0] - self.kd * xh[1])
     }
 

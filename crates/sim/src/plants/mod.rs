@@ -20,6 +20,7 @@ pub mod camera;
 pub mod cart_pole;
 pub mod chain;
 pub mod dfki;
+pub mod model_file;
 pub mod pendulum;
 
 use estlab_estimators::registry::Entry;
@@ -30,6 +31,7 @@ pub use camera::CameraPlant;
 pub use cart_pole::CartPolePlant;
 pub use chain::ChainPlant;
 pub use dfki::DfkiPlant;
+pub use model_file::{ModelPlant, ModelSpec};
 pub use pendulum::PendulumPlant;
 
 /// A plant as the runner drives it, with `N` states, `M` measurement components
@@ -54,8 +56,8 @@ pub trait Plant<const N: usize, const M: usize, const U: usize>: Sync {
     fn q_true(&self) -> SMatrix<f64, N, N>;
     /// The measurement noise the filters assume, `R`.
     fn r(&self) -> SMatrix<f64, M, M>;
-    /// The commanded input for an estimate.
-    fn control(&self, x_hat: &SVector<f64, N>) -> SVector<f64, U>;
+    /// The commanded input for an estimate at time `t` (s).
+    fn control(&self, x_hat: &SVector<f64, N>, t: f64) -> SVector<f64, U>;
     /// The actuator limits `|u_i| ≤ limit_i`.
     fn limits(&self) -> SVector<f64, U>;
     /// Why the truth `x` ends the run, if it does (the plant fell).
@@ -87,10 +89,19 @@ pub enum PlantSpec {
     Dfki(DfkiPlant),
     /// The pendulum read by a camera at its tip.
     Camera(CameraPlant),
+    /// A model file with 2 states, 1 reading and 1 input.
+    Model2x1x1(ModelPlant<2, 1, 1>),
+    /// A model file with 3 states, 2 readings and 2 inputs.
+    Model3x2x2(ModelPlant<3, 2, 2>),
 }
 
+/// The shapes `(states, readings, inputs)` a model file may have: every
+/// estimator is compiled for each (`PlantSpec::Model<n>x<m>x<u>`), so a new
+/// shape is one variant here, its arms, and one field in [`crate::Registry`].
+pub const MODEL_SHAPES: &[(usize, usize, usize)] = &[(2, 1, 1), (3, 2, 2)];
+
 /// The truth's parameters in one scenario (the filters keep the plant's).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum Truth {
     /// Pendulum parameters.
     Pendulum(estlab_model::PendulumParams),
@@ -100,6 +111,8 @@ pub enum Truth {
     Chain(estlab_model::ChainOde),
     /// The DFKI rig's model.
     Dfki(estlab_model::DfkiParams),
+    /// A model file's parameters, in its order.
+    Model(std::sync::Arc<[f64]>),
 }
 
 impl Truth {
@@ -122,6 +135,7 @@ impl Truth {
                 "DFKI rig: inertia = {}, mass_offset = {}, viscous = {}, coulomb = {}, coulomb_slope = {}, offset = {}, g = {}",
                 p.inertia, p.mass_offset, p.viscous, p.coulomb, p.coulomb_slope, p.offset, p.g
             ),
+            Truth::Model(p) => format!("model file: parameters {p:?}"),
         }
     }
 
@@ -143,6 +157,8 @@ macro_rules! with_plant {
             $crate::plants::PlantSpec::Chain32($p) => $body,
             $crate::plants::PlantSpec::Dfki($p) => $body,
             $crate::plants::PlantSpec::Camera($p) => $body,
+            $crate::plants::PlantSpec::Model2x1x1($p) => $body,
+            $crate::plants::PlantSpec::Model3x2x2($p) => $body,
         }
     };
 }
@@ -174,6 +190,8 @@ impl PlantSpec {
             PlantSpec::Chain32(p) => Plant::<64, 32, 32>::layout(p),
             PlantSpec::Dfki(p) => Plant::<2, 1, 1>::layout(p),
             PlantSpec::Camera(p) => Plant::<2, 2, 1>::layout(p),
+            PlantSpec::Model2x1x1(p) => p.spec.layout,
+            PlantSpec::Model3x2x2(p) => p.spec.layout,
         }
     }
 
@@ -186,6 +204,8 @@ impl PlantSpec {
             PlantSpec::Chain32(p) => Plant::<64, 32, 32>::limits(p).as_slice().to_vec(),
             PlantSpec::Dfki(p) => Plant::<2, 1, 1>::limits(p).as_slice().to_vec(),
             PlantSpec::Camera(p) => Plant::<2, 2, 1>::limits(p).as_slice().to_vec(),
+            PlantSpec::Model2x1x1(p) => p.spec.limits.clone(),
+            PlantSpec::Model3x2x2(p) => p.spec.limits.clone(),
         }
     }
 
@@ -199,6 +219,8 @@ impl PlantSpec {
             PlantSpec::Chain32(p) => p.sketch(x),
             PlantSpec::Dfki(p) => p.sketch(x),
             PlantSpec::Camera(p) => p.sketch(x),
+            PlantSpec::Model2x1x1(p) => p.spec.sketch(x),
+            PlantSpec::Model3x2x2(p) => p.spec.sketch(x),
         }
     }
 
@@ -215,6 +237,7 @@ impl PlantSpec {
             PlantSpec::Chain10(p) => p.scenery(),
             PlantSpec::Chain32(p) => p.scenery(),
             PlantSpec::Dfki(p) => p.scenery(),
+            PlantSpec::Model2x1x1(_) | PlantSpec::Model3x2x2(_) => Vec::new(),
         }
     }
 
@@ -227,6 +250,17 @@ impl PlantSpec {
             PlantSpec::Chain32(p) => p.describe(),
             PlantSpec::Dfki(p) => p.describe(),
             PlantSpec::Camera(p) => p.describe(),
+            PlantSpec::Model2x1x1(p) => p.spec.describe(),
+            PlantSpec::Model3x2x2(p) => p.spec.describe(),
+        }
+    }
+
+    /// The model file, for a plant written as one.
+    pub fn model_spec(&self) -> Option<&ModelSpec> {
+        match self {
+            PlantSpec::Model2x1x1(p) => Some(&p.spec),
+            PlantSpec::Model3x2x2(p) => Some(&p.spec),
+            _ => None,
         }
     }
 }

@@ -45,6 +45,7 @@ pub static LAYOUT: LazyLock<Layout> = LazyLock::new(|| Layout {
     sensors: vec![SensorDef {
         name: "theta",
         state: 0,
+        direct: true,
         unit: "rad",
     }],
     inputs: vec![InputDef {
@@ -292,7 +293,7 @@ impl Plant<2, 1, 1> for PendulumPlant {
     }
 
     #[inline]
-    fn control(&self, xh: &Vector2<f64>) -> Vector1<f64> {
+    fn control(&self, xh: &Vector2<f64>, _t: f64) -> Vector1<f64> {
         Vector1::new(-self.kp * xh[0] - self.kd * xh[1])
     }
 

@@ -27,6 +27,9 @@ pub struct Problem {
 pub(crate) struct Validator<'a> {
     text: &'a str,
     pub(crate) problems: Vec<Problem>,
+    /// While set, problems are dropped: the rest of an experiment whose model
+    /// file failed would be checked against a stand-in plant.
+    pub(crate) muted: bool,
 }
 
 impl<'a> Validator<'a> {
@@ -34,10 +37,19 @@ impl<'a> Validator<'a> {
         Self {
             text,
             problems: Vec::new(),
+            muted: false,
         }
     }
 
+    /// The text the problems' lines refer to.
+    pub(crate) fn text(&self) -> &'a str {
+        self.text
+    }
+
     pub(crate) fn problem(&mut self, path: &str, message: impl Into<String>) {
+        if self.muted {
+            return;
+        }
         let (line, column) =
             locate(self.text, path).map_or((None, None), |(l, c)| (Some(l), Some(c)));
         self.problems.push(Problem {

@@ -1,0 +1,156 @@
+//! A flat program compiled once from a [`Graph`]'s output nodes: one
+//! instruction per node the outputs need, in dependency order, each writing
+//! its own register. Evaluating it is a loop over the instructions, with no
+//! tree walk and no allocation.
+//!
+//! The instructions that depend only on *static* inputs (the parameters) and
+//! constants come first; [`Program::bind`] runs them once per parameter set
+//! (the filters' nominal one, a mismatched truth's), and [`Program::run`]
+//! runs only the rest per call.
+
+use super::graph::{Bi, Graph, Id, Node, Un};
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Ins {
+    Const(f64),
+    Copy(u32),
+    Un(Un, u32),
+    Bin(Bi, u32, u32),
+}
+
+/// A compiled program.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Program {
+    slots: usize,
+    code: Vec<Ins>,
+    statics: usize,
+    outputs: Vec<u32>,
+}
+
+impl Program {
+    /// Compiles the nodes `outputs` of `graph`, whose inputs are the slots
+    /// `0..slots`; a slot for which `is_static` holds is fixed by
+    /// [`bind`](Self::bind).
+    pub fn compile(
+        graph: &Graph,
+        outputs: &[Id],
+        slots: usize,
+        is_static: &dyn Fn(u32) -> bool,
+    ) -> Self {
+        let n = graph.len();
+        let mut needed = vec![false; n];
+        for &o in outputs {
+            needed[o as usize] = true;
+        }
+        // Node ids are a topological order (a node is built after its
+        // operands), so one backward sweep marks every operand.
+        for id in (0..n).rev() {
+            if !needed[id] {
+                continue;
+            }
+            match graph.node(id as Id) {
+                Node::Un(_, a) => needed[a as usize] = true,
+                Node::Bin(_, a, b) => {
+                    needed[a as usize] = true;
+                    needed[b as usize] = true;
+                }
+                _ => {}
+            }
+        }
+        let mut dynamic = vec![false; n];
+        for id in 0..n {
+            dynamic[id] = match graph.node(id as Id) {
+                Node::Const(_) => false,
+                Node::Var(v) => !is_static(v),
+                Node::Un(_, a) => dynamic[a as usize],
+                Node::Bin(_, a, b) => dynamic[a as usize] || dynamic[b as usize],
+            };
+        }
+        let mut reg = vec![u32::MAX; n];
+        let mut code = Vec::new();
+        let order: Vec<usize> = (0..n)
+            .filter(|&i| needed[i] && !dynamic[i])
+            .chain((0..n).filter(|&i| needed[i] && dynamic[i]))
+            .collect();
+        let mut statics = 0;
+        for id in order {
+            let ins = match graph.node(id as Id) {
+                Node::Var(v) => {
+                    // A slot is its own register; an output that is a slot is copied.
+                    reg[id] = v;
+                    if outputs.contains(&(id as Id)) {
+                        Ins::Copy(v)
+                    } else {
+                        continue;
+                    }
+                }
+                Node::Const(c) => Ins::Const(c),
+                Node::Un(op, a) => Ins::Un(op, reg[a as usize]),
+                Node::Bin(op, a, b) => Ins::Bin(op, reg[a as usize], reg[b as usize]),
+            };
+            reg[id] = (slots + code.len()) as u32;
+            code.push(ins);
+            if !dynamic[id] {
+                statics = code.len();
+            }
+        }
+        let outputs = outputs.iter().map(|&o| reg[o as usize]).collect();
+        Self {
+            slots,
+            code,
+            statics,
+            outputs,
+        }
+    }
+
+    /// Registers a call needs (slots and one per instruction).
+    pub fn registers(&self) -> usize {
+        self.slots + self.code.len()
+    }
+
+    /// The instructions run per call (after [`bind`](Self::bind)).
+    pub fn dynamic_len(&self) -> usize {
+        self.code.len() - self.statics
+    }
+
+    /// A register file with the static slots set from `slots` (the others
+    /// are ignored) and the static instructions run: what [`run`](Self::run)
+    /// starts from.
+    pub fn bind(&self, slots: &[f64]) -> Vec<f64> {
+        let mut regs = vec![0.0; self.registers()];
+        regs[..self.slots].copy_from_slice(&slots[..self.slots]);
+        Self::exec(&self.code[..self.statics], &mut regs, self.slots);
+        regs
+    }
+
+    /// Runs the dynamic instructions on `regs` (a [`bind`](Self::bind)
+    /// result whose dynamic slots the caller has set).
+    #[inline]
+    pub fn run(&self, regs: &mut [f64]) {
+        Self::exec(&self.code[self.statics..], regs, self.slots + self.statics);
+    }
+
+    #[inline]
+    fn exec(code: &[Ins], regs: &mut [f64], first: usize) {
+        for (i, ins) in code.iter().enumerate() {
+            let v = match *ins {
+                Ins::Const(c) => c,
+                Ins::Copy(a) => regs[a as usize],
+                Ins::Un(op, a) => op.apply(regs[a as usize]),
+                Ins::Bin(op, a, b) => op.apply(regs[a as usize], regs[b as usize]),
+            };
+            regs[first + i] = v;
+        }
+    }
+
+    /// Output `k` after [`run`](Self::run).
+    #[inline]
+    pub fn output(&self, regs: &[f64], k: usize) -> f64 {
+        regs[self.outputs[k] as usize]
+    }
+
+    /// The number of outputs.
+    pub fn outputs(&self) -> usize {
+        self.outputs.len()
+    }
+}

@@ -1,0 +1,233 @@
+//! Model files (docs/plants/model-files.md): the shipped files reproduce the
+//! built-in plants for every estimator, and a system with no built-in plant
+//! is checked against an independent EKF written out by hand.
+
+use estlab_sim::{Outcome, Registry, RunTrace, config, simulate_run};
+
+fn plants_dir() -> String {
+    format!("{}/../../plants", env!("CARGO_MANIFEST_DIR"))
+}
+
+fn every_estimator() -> String {
+    Registry::builtin()
+        .names()
+        .iter()
+        .map(|n| format!("  - {n}\n"))
+        .collect()
+}
+
+/// `a` and `b` agree to `tol` relative (absolute below 1).
+fn close(a: f64, b: f64, tol: f64) -> bool {
+    (a.is_nan() && b.is_nan()) || (a - b).abs() <= tol * a.abs().max(b.abs()).max(1.0)
+}
+
+fn assert_same(a: &RunTrace, b: &RunTrace, tol: f64, what: &str) {
+    assert_eq!(a.len(), b.len(), "{what}: rows");
+    assert_eq!(a.outcome.status(), b.outcome.status(), "{what}: outcome");
+    let cols = |t: &RunTrace| {
+        let mut c: Vec<(String, Vec<f64>)> = Vec::new();
+        for (i, x) in t.truth.iter().enumerate() {
+            c.push((format!("truth[{i}]"), x.clone()));
+        }
+        for (i, x) in t.estimate.iter().enumerate() {
+            c.push((format!("estimate[{i}]"), x.clone()));
+        }
+        for (i, x) in t.cov.iter().enumerate() {
+            c.push((format!("cov[{i}]"), x.clone()));
+        }
+        for (i, x) in t.u.iter().enumerate() {
+            c.push((format!("u[{i}]"), x.clone()));
+        }
+        for (i, x) in t.z.iter().enumerate() {
+            c.push((
+                format!("z[{i}]"),
+                x.iter().map(|v| v.unwrap_or(f64::NAN)).collect(),
+            ));
+        }
+        c.push(("nees".into(), t.nees.clone()));
+        c
+    };
+    for ((name, x), (_, y)) in cols(a).iter().zip(cols(b).iter()) {
+        for (k, (p, q)) in x.iter().zip(y).enumerate() {
+            assert!(close(*p, *q, tol), "{what}: {name} at step {k}: {p} vs {q}");
+        }
+    }
+}
+
+#[test]
+fn pendulum_file_is_the_builtin_pendulum_for_every_estimator() {
+    let scenario =
+        "scenarios:\n  - name: kick\n    events:\n      - kick: { t: 6.0, delta_omega: 2.2 }\n";
+    let builtin = format!(
+        "description: built-in\nruns: 3\nestimators:\n{}{scenario}",
+        every_estimator()
+    );
+    let file = format!(
+        "description: file\nruns: 3\nplant: {{ file: {}/pendulum.yaml }}\nestimators:\n{}{scenario}",
+        plants_dir(),
+        every_estimator()
+    );
+    let reg = Registry::builtin();
+    let a = config::parse("a", &builtin, &reg).unwrap();
+    let b = config::parse("b", &file, &reg).unwrap_or_else(|e| panic!("{e:#?}"));
+    assert_eq!(a.estimators.len(), b.estimators.len());
+    assert!(b.plant.model_spec().is_some());
+    for run in 0..3 {
+        let (ta, tb) = (simulate_run(&a, run), simulate_run(&b, run));
+        for (x, y) in ta.traces.iter().zip(&tb.traces) {
+            let what = format!("run {run}, {}", a.estimators[x.estimator].label);
+            assert_same(x, y, 1e-9, &what);
+        }
+    }
+}
+
+#[test]
+fn a_mismatched_parameter_changes_the_truth_only() {
+    // model_mismatch on a model file: the truth's length is 1.2 m, the filters
+    // keep 1.0 m. Equal to the built-in pendulum's mismatch of the same value.
+    let ev = "      - model_mismatch: { parameters: { length: 1.2 } }\n";
+    let ev_builtin = "      - model_mismatch: { length: 1.2 }\n";
+    let text = |plant: &str, ev: &str| {
+        format!(
+            "description: m\nruns: 2\n{plant}estimators: [ekf-analytic, ukf, pf]\nscenarios:\n  - name: long\n    events:\n{ev}"
+        )
+    };
+    let reg = Registry::builtin();
+    let a = config::parse("a", &text("", ev_builtin), &reg).unwrap();
+    let b = config::parse(
+        "b",
+        &text(
+            &format!("plant: {{ file: {}/pendulum.yaml }}\n", plants_dir()),
+            ev,
+        ),
+        &reg,
+    )
+    .unwrap_or_else(|e| panic!("{e:#?}"));
+    for run in 0..2 {
+        let (ta, tb) = (simulate_run(&a, run), simulate_run(&b, run));
+        for (x, y) in ta.traces.iter().zip(&tb.traces) {
+            assert_same(x, y, 1e-9, &format!("mismatch run {run}"));
+        }
+    }
+    // And it is a mismatch: the truth differs from the nominal file's.
+    let nominal = config::parse(
+        "n",
+        &text(
+            &format!("plant: {{ file: {}/pendulum.yaml }}\n", plants_dir()),
+            "      - kick: { t: 9.0, delta_omega: 0.0 }\n",
+        ),
+        &reg,
+    )
+    .unwrap();
+    let (tn, tb) = (simulate_run(&nominal, 0), simulate_run(&b, 0));
+    let diff = tn.traces[0].truth[0]
+        .iter()
+        .zip(&tb.traces[0].truth[0])
+        .map(|(p, q)| (p - q).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        diff > 1e-3,
+        "the mismatch did not change the truth ({diff})"
+    );
+    assert!(matches!(tb.traces[0].outcome, Outcome::Completed));
+}
+
+/// The unicycle of `plants/unicycle.yaml`, its EKF written out by hand with
+/// the Jacobians derived on paper (not through the compiled model):
+///
+/// ```text
+/// f(x, u) = x + dt·[v cos h, v sin h, ω]     F = I + dt·[[0, 0, −v sin h], [0, 0, v cos h], [0, 0, 0]]
+/// r = √((x−lx)² + (y−ly)²)                   ∂r = [(x−lx)/r, (y−ly)/r, 0]
+/// b = atan2(ly−y, lx−x) − h                  ∂b = [(ly−y)/r², −(lx−x)/r², −1]
+/// ```
+#[test]
+fn unicycle_ekf_equals_an_ekf_written_by_hand() {
+    use nalgebra::{Matrix2, Matrix2x3, Matrix3, Vector2, Vector3};
+    let text = format!(
+        "description: u\nruns: 2\nplant: {{ file: {}/unicycle.yaml }}\nestimators: [ekf-analytic]\nscenarios:\n  - name: n\n  - name: kicked\n    events:\n      - kick: {{ t: 5.0, delta_heading: 0.3 }}\n",
+        plants_dir()
+    );
+    let exp = config::parse("u", &text, &Registry::builtin()).unwrap_or_else(|e| panic!("{e:#?}"));
+    let (lx, ly, dt) = (6.0_f64, 4.0_f64, 0.02_f64);
+    let q = Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-4, 1e-5)) * dt;
+    let r = Matrix2::new(0.05 * 0.05, 0.0, 0.0, 0.02 * 0.02);
+    let mut checked = 0;
+    for run in 0..2 {
+        for t in &simulate_run(&exp, run).traces {
+            assert!(matches!(t.outcome, Outcome::Completed));
+            let mut x = Vector3::new(0.0, 0.0, 0.0);
+            let mut p = Matrix3::from_diagonal(&Vector3::new(0.01, 0.01, 0.0025));
+            for k in 0..t.len() {
+                if let (Some(zr), Some(zb)) = (t.z[0][k], t.z[1][k]) {
+                    let (dx, dy) = (x[0] - lx, x[1] - ly);
+                    let r2 = dx * dx + dy * dy;
+                    let range = r2.sqrt();
+                    let h = Vector2::new(range, (ly - x[1]).atan2(lx - x[0]) - x[2]);
+                    let hj = Matrix2x3::new(dx / range, dy / range, 0.0, -dy / r2, dx / r2, -1.0);
+                    let s = hj * p * hj.transpose() + r;
+                    let gain = p * hj.transpose() * s.try_inverse().unwrap();
+                    x += gain * (Vector2::new(zr, zb) - h);
+                    let ikh = Matrix3::identity() - gain * hj;
+                    p = ikh * p * ikh.transpose() + gain * r * gain.transpose();
+                    p = (p + p.transpose()) * 0.5;
+                }
+                for i in 0..3 {
+                    let got = t.estimate[i][k];
+                    assert!(
+                        close(got, x[i], 1e-9),
+                        "run {run} step {k} x[{i}]: {got} vs {}",
+                        x[i]
+                    );
+                }
+                for (c, (a, b)) in [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
+                    .iter()
+                    .enumerate()
+                {
+                    let got = t.cov[c][k];
+                    assert!(
+                        close(got, p[(*a, *b)], 1e-9),
+                        "run {run} step {k} P[{a},{b}]: {got} vs {}",
+                        p[(*a, *b)]
+                    );
+                }
+                checked += 1;
+                let (v, w) = (t.u[0][k], t.u[1][k]);
+                let f = Matrix3::new(
+                    1.0,
+                    0.0,
+                    -dt * v * x[2].sin(),
+                    0.0,
+                    1.0,
+                    dt * v * x[2].cos(),
+                    0.0,
+                    0.0,
+                    1.0,
+                );
+                x = Vector3::new(
+                    x[0] + dt * v * x[2].cos(),
+                    x[1] + dt * v * x[2].sin(),
+                    x[2] + dt * w,
+                );
+                p = f * p * f.transpose() + q;
+                p = (p + p.transpose()) * 0.5;
+            }
+        }
+    }
+    assert_eq!(checked, 2 * 2 * 500);
+}
+
+#[test]
+fn unicycle_open_loop_is_its_formula_of_t() {
+    // u_cmd(t) = [0.5 + 0.2 sin(0.5 t), 0.3 cos(0.2 t)] at t = k·dt, inside the limits.
+    let text = format!(
+        "description: u\nruns: 1\nplant: {{ file: {}/unicycle.yaml }}\nestimators: [ukf]\nscenarios:\n  - name: n\n",
+        plants_dir()
+    );
+    let exp = config::parse("u", &text, &Registry::builtin()).unwrap();
+    let t = &simulate_run(&exp, 0).traces[0];
+    for k in 0..t.len() {
+        let time = k as f64 * 0.02;
+        assert!((t.u_cmd[0][k] - (0.5 + 0.2 * (0.5 * time).sin())).abs() < 1e-12);
+        assert!((t.u_cmd[1][k] - 0.3 * (0.2 * time).cos()).abs() < 1e-12);
+    }
+}
