@@ -37,6 +37,12 @@ build-timings:
 bench-report:
     python3 benches/report.py
 
+# A model file against the built-in pendulum: per filter step (criterion) and the kick's wall time
+bench-model-file:
+    cargo bench --bench model_file
+    cargo build --release
+    python3 tools/model_file_wall.py
+
 # Measure what recording costs (kick --record all against none) into reports/bench/README.md
 bench-recording:
     python3 benches/report.py --recording

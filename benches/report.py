@@ -198,6 +198,8 @@ def main():
             if b and m:
                 lines.append(f"| `{name}` | {ns(b[0] / 50)} per step | {ns(m[0] / 50)} per step | {m[0] / b[0]:.2f} |")
         lines.append("")
+        lines.append("The kick's wall time on the file against the built-in (budget 1.5×): `python3 tools/model_file_wall.py` (in `just bench-model-file`).")
+        lines.append("")
 
     jac = {f: t for (g, f, v), t in e.items() if g == "jacobian"}
     if jac:

@@ -524,3 +524,80 @@ fn tune_writes_its_tables_reproducibly_and_refuses_bad_combinations() {
     assert!(!bad.exists(), "a refused tune wrote files");
     fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The repository root, as cargo gives it when it runs the test.
+fn root() -> PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), Into::into)
+}
+
+#[test]
+fn model_files_validate_print_and_replay_through_the_cli() {
+    let root = root();
+    let plant = |p: &str| root.join("plants").join(p).display().to_string();
+    // `estlab plant`: the symbolic Jacobians, in the language itself.
+    let out = estlab(&["plant", &plant("unicycle.yaml")]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    for want in [
+        "states (3): x [m], y [m], heading [rad]",
+        "A[x, heading] = v * -sin(heading)",
+        "A[y, heading] = v * cos(heading)",
+        "H[bearing, heading] = -1",
+        "verdict focus: heading",
+    ] {
+        assert!(text.contains(want), "`{want}` not in:\n{text}");
+    }
+    // `estlab validate` on a model file alone: ok, and a bad one with exit 2
+    // and both of its problems.
+    let out = estlab(&["validate", &plant("pendulum.yaml")]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let bad = root.join("tests/bad-models/two-problems.yaml");
+    let out = estlab(&["validate", &bad.display().to_string()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("sensors.theta.sigma: 0 is not allowed")
+            && err.contains("sensors.theta.rate_hz: 0 Hz"),
+        "{err}"
+    );
+    // A replay through a model file writes its reports; a wrong column
+    // mapping exits 2 and writes nothing.
+    let log = root.join("data/fixtures/dfki/pd_system_identification.csv");
+    let dir = scratch("model-replay");
+    let d = dir.display().to_string();
+    let log = log.display().to_string();
+    let dfki = plant("dfki-pendulum.yaml");
+    run_ok(&[
+        "replay", &log, "--plant", &dfki, "--runs", "2", "--out", &d, "--record", "none", "--quiet",
+    ]);
+    let summary =
+        fs::read_to_string(dir.join("reports/pd_system_identification/summary.md")).unwrap();
+    assert!(summary.contains("dfki-pendulum-file"), "{summary}");
+    let empty = scratch("model-replay-bad");
+    let e = empty.display().to_string();
+    let out = estlab(&[
+        "replay",
+        &log,
+        "--plant",
+        &plant("unicycle.yaml"),
+        "--out",
+        &e,
+        "--quiet",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("give `--measure range=<column>,bearing=<column>`"),
+        "{err}"
+    );
+    assert_eq!(
+        fs::read_dir(&empty).unwrap().count(),
+        0,
+        "a refused replay wrote files"
+    );
+}

@@ -13,19 +13,23 @@ use super::*;
 pub struct ReplayArgs {
     /// The log (CSV with a header row).
     pub log: PathBuf,
-    /// The plant whose model the filters use.
+    /// The plant whose model the filters use: a built-in kind, or a model
+    /// file (`plants/<name>.yaml`).
     #[arg(long, default_value = "dfki-pendulum")]
     pub plant: String,
     /// The time column (s).
     #[arg(long, default_value = "time")]
     pub time: String,
-    /// The measured column (the plant's sensor).
+    /// The measured column (the plant's sensor); for a model file with
+    /// several readings, `reading=column,…` for each.
     #[arg(long, default_value = "position")]
     pub measure: String,
-    /// The applied-input column.
+    /// The applied-input column; for a model file with several inputs,
+    /// `input=column,…` for each.
     #[arg(long, default_value = "torque")]
     pub input: String,
-    /// The held-out reference of the velocity (`none`: no reference).
+    /// The held-out reference of the velocity (`none`: no reference); for a
+    /// model file, `state=column,…` (a bare column: the model's focus state).
     #[arg(long, default_value = "velocity")]
     pub reference: String,
     /// Noise seeds (runs).
@@ -73,6 +77,132 @@ fn quote(s: &str) -> String {
     format!("\"{}\"", s.replace('\\', "\\\\").replace('"', "\\\""))
 }
 
+/// Whether `--plant` names a model file rather than a built-in kind.
+fn is_model_path(plant: &str) -> bool {
+    plant.ends_with(".yaml") || plant.ends_with(".yml") || plant.contains('/')
+}
+
+/// A model file's replay columns, in the model's sensor and input order.
+struct ModelColumns {
+    file: String,
+    measure: String,
+    input: String,
+    reference: String,
+    estimators: String,
+}
+
+/// `name=column,…` (or one bare column for a model with one `what`) as the
+/// columns in `names`' order.
+fn mapping(flag: &str, given: &str, names: &[&str], what: &str) -> Result<Vec<String>, Failure> {
+    let bad = |msg: String| Failure::BadInput(anyhow!("{flag} {given}: {msg}"));
+    if !given.contains('=') {
+        return match names {
+            [_] => Ok(vec![given.to_string()]),
+            [] => Ok(Vec::new()),
+            _ => Err(bad(format!(
+                "the model has {} {what}s ({}): give `{flag} {}`",
+                names.len(),
+                names.join(", "),
+                names
+                    .iter()
+                    .map(|n| format!("{n}=<column>"))
+                    .collect::<Vec<_>>()
+                    .join(",")
+            ))),
+        };
+    }
+    let mut cols: Vec<Option<String>> = vec![None; names.len()];
+    for pair in given.split(',') {
+        let Some((name, col)) = pair.split_once('=') else {
+            return Err(bad(format!("`{pair}` is not `{what}=column`")));
+        };
+        let name = name.trim();
+        match names.iter().position(|n| *n == name) {
+            Some(i) => cols[i] = Some(col.trim().to_string()),
+            None => {
+                return Err(bad(format!(
+                    "`{name}` is not a {what} of the model ({})",
+                    names.join(", ")
+                )));
+            }
+        }
+    }
+    cols.into_iter()
+        .zip(names)
+        .map(|(c, n)| c.ok_or_else(|| bad(format!("no column for the {what} `{n}`"))))
+        .collect()
+}
+
+fn model_columns(args: &ReplayArgs) -> Result<ModelColumns, Failure> {
+    let path = std::path::absolute(&args.plant)
+        .map_err(|e| Failure::BadInput(anyhow!("--plant {}: {e}", args.plant)))?;
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        Failure::BadInput(anyhow!(
+            "--plant {}: cannot read the model file: {e}",
+            args.plant
+        ))
+    })?;
+    let spec = match config::check_model_text(&text, &args.plant, 1.0 / 50.0) {
+        (Some(spec), _) => spec,
+        (None, problems) => {
+            return Err(Failure::BadInput(anyhow!(
+                "{}",
+                config::ConfigError {
+                    file: args.plant.clone().into(),
+                    problems,
+                }
+            )));
+        }
+    };
+    let l = spec.layout;
+    let sensors: Vec<&str> = l.sensors.iter().map(|s| s.name).collect();
+    let inputs: Vec<&str> = l.inputs.iter().map(|s| s.name).collect();
+    let list = |v: Vec<String>| {
+        format!(
+            "[{}]",
+            v.iter().map(|c| quote(c)).collect::<Vec<_>>().join(", ")
+        )
+    };
+    let measure = list(mapping("--measure", &args.measure, &sensors, "reading")?);
+    let input = list(mapping("--input", &args.input, &inputs, "input")?);
+    let reference = if args.reference.contains('=') {
+        let states: Vec<&str> = l.states.iter().map(|s| s.name).collect();
+        let mut out = Vec::new();
+        for pair in args.reference.split(',') {
+            let (state, col) = pair.split_once('=').unwrap_or((pair, ""));
+            if !states.contains(&state.trim()) {
+                return Err(Failure::BadInput(anyhow!(
+                    "--reference {}: `{}` is not a state of the model ({})",
+                    args.reference,
+                    state.trim(),
+                    states.join(", ")
+                )));
+            }
+            out.push(format!("{}: {}", state.trim(), quote(col.trim())));
+        }
+        format!("{{ {} }}", out.join(", "))
+    } else {
+        format!(
+            "{{ {}: {} }}",
+            l.states[l.focus].name,
+            quote(&args.reference)
+        )
+    };
+    // naive differencing needs a reading of a state whose rate is a state.
+    let naive = if l.rate_pairs().is_empty() {
+        ""
+    } else {
+        ", naive-diff"
+    };
+    Ok(ModelColumns {
+        file: path.display().to_string(),
+        measure,
+        input,
+        reference,
+        estimators: format!("[ekf-analytic, ekf-fd, ukf{naive}]"),
+    })
+}
+
 /// `estlab replay`.
 pub fn replay(args: &ReplayArgs) -> Result<(), Failure> {
     let name = match &args.name {
@@ -87,27 +217,41 @@ pub fn replay(args: &ReplayArgs) -> Result<(), Failure> {
     };
     let file = std::path::absolute(&args.log)
         .map_err(|e| Failure::BadInput(anyhow!("{}: {e}", args.log.display())))?;
-    let reference = if args.reference == "none" {
-        "{}".to_string()
-    } else {
-        format!("{{ omega: {} }}", quote(&args.reference))
+    let model = is_model_path(&args.plant)
+        .then(|| model_columns(args))
+        .transpose()?;
+    let reference = match (&model, args.reference.as_str()) {
+        (_, "none") => "{}".to_string(),
+        (Some(m), _) => m.reference.clone(),
+        (None, r) => format!("{{ omega: {} }}", quote(r)),
+    };
+    let (plant_yaml, measure, input, estimators) = match &model {
+        Some(m) => (
+            format!("{{ file: {} }}", quote(&m.file)),
+            m.measure.clone(),
+            m.input.clone(),
+            m.estimators.clone(),
+        ),
+        None => (
+            format!("{{ kind: {} }}", quote(&args.plant)),
+            format!("[{}]", quote(&args.measure)),
+            format!("[{}]", quote(&args.input)),
+            "[ekf-analytic, ekf-fd, ukf, naive-diff]".to_string(),
+        ),
     };
     let text = format!(
         "description: Every estimator over the log {file}, open loop (estlab replay).\n\
          runs: {runs}\nseed: {seed}\nrates: {{ filter_hz: 50, sensor_hz: 10 }}\n\
-         plant: {{ kind: {plant} }}\nfilter: {{ q_scale: 1 }}\n\
-         estimators: [ekf-analytic, ekf-fd, ukf, naive-diff]\n\
+         plant: {plant_yaml}\nfilter: {{ q_scale: 1 }}\n\
+         estimators: {estimators}\n\
          scenarios:\n  - name: {name}\n    description: the log {file}\n    \
-         log: {{ file: {qfile}, time: {time}, measure: [{measure}], input: [{input}], reference: {reference} }}\n",
+         log: {{ file: {qfile}, time: {time}, measure: {measure}, input: {input}, reference: {reference} }}\n",
         file = file.display(),
         runs = args.runs,
         seed = args.seed,
-        plant = quote(&args.plant),
         name = quote(&name),
         qfile = quote(&file.display().to_string()),
         time = quote(&args.time),
-        measure = quote(&args.measure),
-        input = quote(&args.input),
     );
     let exp = config::parse_in(&name, &text, &Registry::builtin(), Path::new(".")).map_err(
         |problems| {

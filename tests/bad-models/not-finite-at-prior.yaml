@@ -1,5 +1,5 @@
-# expect: dynamics.omega: domega/dt is inf at the prior mean (theta = 0.1, omega = 0, torque = 0, g = 9.81, length = 1, mass = 1, damping = 0.1; inputs 0)
-# expect: ∂(domega/dt)/∂omega is -inf at the prior mean (omega = 0, damping = 0.1; inputs 0)
+# expect: dynamics.omega: domega/dt is inf at the prior mean (theta = 0.1, omega = 0, torque = 0, g = 9.81, length = 1, mass = 1, damping = 0.1; inputs 0, t = 0)
+# expect: ∂(domega/dt)/∂omega is -inf at the prior mean (omega = 0, damping = 0.1; inputs 0, t = 0)
 # expect: change the prior or the expression
 kind: model
 name: pendulum-file

@@ -12,9 +12,12 @@
 //! [`Programs::bind`], which also runs every instruction that depends on the
 //! parameters alone.
 //!
-//! Evaluation fills a register file from the bound template: on the stack
-//! for small programs, else in one buffer per thread; no allocation per call
-//! after a thread's first.
+//! A filter model's call fills a register file from its program's bound
+//! template ([`eval_with`]): on the stack for up to 64 registers, else in one
+//! buffer per thread; no allocation per call after a thread's first. The
+//! truth ([`TruthDynamics`]), which one run drives on one thread through 40
+//! RK4 stages a step, owns its register files and writes only the states and
+//! inputs before each call.
 
 use crate::expr::Program;
 use crate::{Discretisation, Discretised, Dynamics, DynamicsJacobian, Model};
@@ -35,12 +38,17 @@ pub struct Programs {
     pub m: usize,
     /// `g(x, u)`: `n` outputs.
     pub g: Program,
-    /// `g(x, u)` then `A = ∂g/∂x` row-major: `n + n²` outputs.
-    pub ga: Program,
+    /// `A = ∂g/∂x` row-major: `n²` outputs (without `g`: Euler's `F` needs
+    /// `A` alone, and RK4 asks for `g` and `A` of each stage separately).
+    pub a: Program,
     /// `h(x)`: `m` outputs.
     pub h: Program,
     /// `h(x)` then `H = ∂h/∂x` row-major: `m + m·n` outputs.
     pub hh: Program,
+    /// Where every reading is a bare state (`measure: theta`), the state
+    /// each reads: `h` is then a selection and `H` constant, computed without
+    /// a program.
+    pub direct: Option<Vec<usize>>,
 }
 
 impl Programs {
@@ -60,7 +68,7 @@ impl Programs {
         slots[self.n + self.u..self.n + self.u + self.p].copy_from_slice(params);
         Bound {
             g: self.g.bind(&slots),
-            ga: self.ga.bind(&slots),
+            a: self.a.bind(&slots),
             h: self.h.bind(&slots),
             hh: self.hh.bind(&slots),
             programs: Arc::clone(self),
@@ -73,7 +81,7 @@ impl Programs {
 pub struct Bound {
     programs: Arc<Programs>,
     g: Vec<f64>,
-    ga: Vec<f64>,
+    a: Vec<f64>,
     h: Vec<f64>,
     hh: Vec<f64>,
 }
@@ -86,25 +94,20 @@ thread_local! {
 /// per-thread buffer.
 const STACK_REGS: usize = 64;
 
-/// Runs `program` from `template` with the states (and inputs) set, and
-/// hands the registers to `read`.
+/// [`eval_with`] in a register file of `K` on the stack (`template.len() ≤ K`).
 #[inline]
-pub fn eval<R>(
+fn on_stack<const K: usize, R>(
     program: &Program,
     template: &[f64],
-    x: &[f64],
-    u: &[f64],
+    set: impl FnOnce(&mut [f64]),
     read: impl FnOnce(&Program, &[f64]) -> R,
 ) -> R {
-    eval_with(
-        program,
-        template,
-        |regs| {
-            regs[..x.len()].copy_from_slice(x);
-            regs[x.len()..x.len() + u.len()].copy_from_slice(u);
-        },
-        read,
-    )
+    let mut buf = [0.0; K];
+    let regs = &mut buf[..template.len()];
+    regs.copy_from_slice(template);
+    set(regs);
+    program.run(regs);
+    read(program, regs)
 }
 
 /// Runs `program` from `template` after `set` has written the call's slots
@@ -116,13 +119,11 @@ pub fn eval_with<R>(
     set: impl FnOnce(&mut [f64]),
     read: impl FnOnce(&Program, &[f64]) -> R,
 ) -> R {
+    if template.len() <= STACK_REGS / 2 {
+        return on_stack::<{ STACK_REGS / 2 }, R>(program, template, set, read);
+    }
     if template.len() <= STACK_REGS {
-        let mut buf = [0.0; STACK_REGS];
-        let regs = &mut buf[..template.len()];
-        regs.copy_from_slice(template);
-        set(regs);
-        program.run(regs);
-        return read(program, regs);
+        return on_stack::<STACK_REGS, R>(program, template, set, read);
     }
     REGS.with(|cell| {
         let mut regs = cell.borrow_mut();
@@ -134,10 +135,79 @@ pub fn eval_with<R>(
     })
 }
 
+/// Writes the states and inputs into the first slots (element by element:
+/// `copy_from_slice` calls `memmove` for these few numbers).
+#[inline]
+fn set_slots(regs: &mut [f64], x: &[f64], u: &[f64]) {
+    for (r, v) in regs.iter_mut().zip(x.iter().chain(u)) {
+        *r = *v;
+    }
+}
+
+/// The truth's `ẋ = g(x, u)` and readings `h(x)` of a model file, with its
+/// parameters bound: like [`CompiledDynamics`], but owning its register
+/// files, since one run's truth lives on one thread.
+#[derive(Debug, Clone)]
+pub struct TruthDynamics<const N: usize, const U: usize> {
+    bound: Arc<Bound>,
+    g: RefCell<Vec<f64>>,
+    h: RefCell<Vec<f64>>,
+}
+
+impl<const N: usize, const U: usize> TruthDynamics<N, U> {
+    /// The truth of `bound`.
+    pub fn new(bound: Arc<Bound>) -> Self {
+        Self {
+            g: RefCell::new(bound.g.clone()),
+            h: RefCell::new(bound.h.clone()),
+            bound,
+        }
+    }
+
+    /// Reading `j` at `x`.
+    #[inline]
+    pub fn reading(&self, x: &SVector<f64, N>, j: usize) -> f64 {
+        let mut regs = self.h.borrow_mut();
+        set_slots(&mut regs, x.as_slice(), &[]);
+        self.bound.programs.h.run(&mut regs);
+        self.bound.programs.h.output(&regs, j)
+    }
+}
+
+impl<const N: usize, const U: usize> Dynamics<N, U> for TruthDynamics<N, U> {
+    #[inline]
+    fn derivative(&self, x: &SVector<f64, N>, u: &SVector<f64, U>) -> SVector<f64, N> {
+        let mut regs = self.g.borrow_mut();
+        set_slots(&mut regs, x.as_slice(), u.as_slice());
+        let p = &self.bound.programs.g;
+        p.run(&mut regs);
+        SVector::<f64, N>::from_fn(|i, _| p.output(&regs, i))
+    }
+}
+
 impl Bound {
     /// The programs.
     pub fn programs(&self) -> &Programs {
         &self.programs
+    }
+
+    /// Runs program `which` (0 `g`, 1 `A`, 2 `h`, 3 `h` and `H`) at
+    /// `(x, u)` from its template, and hands the registers to `read`.
+    #[inline]
+    fn run<R>(
+        &self,
+        which: u8,
+        x: &[f64],
+        u: &[f64],
+        read: impl FnOnce(&Program, &[f64]) -> R,
+    ) -> R {
+        let (program, template) = match which {
+            0 => (&self.programs.g, &self.g),
+            1 => (&self.programs.a, &self.a),
+            2 => (&self.programs.h, &self.h),
+            _ => (&self.programs.hh, &self.hh),
+        };
+        eval_with(program, template, |regs| set_slots(regs, x, u), read)
     }
 }
 
@@ -151,8 +221,7 @@ pub struct CompiledDynamics<const N: usize, const U: usize> {
 impl<const N: usize, const U: usize> Dynamics<N, U> for CompiledDynamics<N, U> {
     #[inline]
     fn derivative(&self, x: &SVector<f64, N>, u: &SVector<f64, U>) -> SVector<f64, N> {
-        let b = &self.bound;
-        eval(&b.programs.g, &b.g, x.as_slice(), u.as_slice(), |p, r| {
+        self.bound.run(0, x.as_slice(), u.as_slice(), |p, r| {
             SVector::<f64, N>::from_fn(|i, _| p.output(r, i))
         })
     }
@@ -161,9 +230,8 @@ impl<const N: usize, const U: usize> Dynamics<N, U> for CompiledDynamics<N, U> {
 impl<const N: usize, const U: usize> DynamicsJacobian<N, U> for CompiledDynamics<N, U> {
     #[inline]
     fn derivative_jacobian(&self, x: &SVector<f64, N>, u: &SVector<f64, U>) -> SMatrix<f64, N, N> {
-        let b = &self.bound;
-        eval(&b.programs.ga, &b.ga, x.as_slice(), u.as_slice(), |p, r| {
-            SMatrix::<f64, N, N>::from_fn(|i, j| p.output(r, N + i * N + j))
+        self.bound.run(1, x.as_slice(), u.as_slice(), |p, r| {
+            SMatrix::<f64, N, N>::from_fn(|i, j| p.output(r, i * N + j))
         })
     }
 }
@@ -189,14 +257,6 @@ impl<const N: usize, const M: usize, const U: usize> CompiledModel<N, M, U> {
     }
 }
 
-/// `h(x)` of `bound`, one reading.
-#[inline]
-pub fn reading<const N: usize>(bound: &Bound, x: &SVector<f64, N>, j: usize) -> f64 {
-    eval(&bound.programs.h, &bound.h, x.as_slice(), &[], |p, r| {
-        p.output(r, j)
-    })
-}
-
 impl<const N: usize, const M: usize, const U: usize> Model<N, M, U> for CompiledModel<N, M, U> {
     #[inline]
     fn dt(&self) -> f64 {
@@ -215,17 +275,27 @@ impl<const N: usize, const M: usize, const U: usize> Model<N, M, U> for Compiled
 
     #[inline]
     fn measure(&self, x: &SVector<f64, N>) -> SVector<f64, M> {
-        let b = &self.discretised.dynamics.bound;
-        eval(&b.programs.h, &b.h, x.as_slice(), &[], |p, r| {
-            SVector::<f64, M>::from_fn(|j, _| p.output(r, j))
-        })
+        if let Some(direct) = &self.discretised.dynamics.bound.programs.direct {
+            return SVector::<f64, M>::from_fn(|j, _| x[direct[j]]);
+        }
+        self.discretised
+            .dynamics
+            .bound
+            .run(2, x.as_slice(), &[], |p, r| {
+                SVector::<f64, M>::from_fn(|j, _| p.output(r, j))
+            })
     }
 
     #[inline]
     fn measurement_jacobian(&self, x: &SVector<f64, N>) -> SMatrix<f64, M, N> {
-        let b = &self.discretised.dynamics.bound;
-        eval(&b.programs.hh, &b.hh, x.as_slice(), &[], |p, r| {
-            SMatrix::<f64, M, N>::from_fn(|j, i| p.output(r, M + j * N + i))
-        })
+        if let Some(direct) = &self.discretised.dynamics.bound.programs.direct {
+            return SMatrix::<f64, M, N>::from_fn(|j, i| if direct[j] == i { 1.0 } else { 0.0 });
+        }
+        self.discretised
+            .dynamics
+            .bound
+            .run(3, x.as_slice(), &[], |p, r| {
+                SMatrix::<f64, M, N>::from_fn(|j, i| p.output(r, M + j * N + i))
+            })
     }
 }

@@ -33,6 +33,8 @@ pub struct Registry {
     pub model_2x1x1: EstimatorRegistry<CompiledModel<2, 1, 1>, 2, 1, 1>,
     /// For model files with 3 states, 2 readings, 2 inputs.
     pub model_3x2x2: EstimatorRegistry<CompiledModel<3, 2, 2>, 3, 2, 2>,
+    /// For model files with 4 states, 2 readings, 1 input.
+    pub model_4x2x1: EstimatorRegistry<CompiledModel<4, 2, 1>, 4, 2, 1>,
 }
 
 impl Default for Registry {
@@ -53,6 +55,7 @@ impl Registry {
             camera: builtin(),
             model_2x1x1: builtin(),
             model_3x2x2: builtin(),
+            model_4x2x1: builtin(),
         }
     }
 
@@ -67,6 +70,7 @@ impl Registry {
             camera: self.camera.with::<E>(),
             model_2x1x1: self.model_2x1x1.with::<E>(),
             model_3x2x2: self.model_3x2x2.with::<E>(),
+            model_4x2x1: self.model_4x2x1.with::<E>(),
         }
     }
 

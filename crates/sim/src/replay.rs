@@ -59,11 +59,17 @@ where
             reason,
         };
     };
-    // The logged channel of each measured state, NaN for the others.
+    // Each sensor's logged channel at t.
+    let measured =
+        |t: f64| -> [f64; M] { std::array::from_fn(|j| log.interpolate(&log.measured[j], t)) };
+    // The logged channel of each directly measured state, NaN for the others
+    // (a reading that is an expression of the state, a range, is no state).
     let logged = |t: f64| {
         let mut x = SVector::<f64, N>::from_element(f64::NAN);
         for (j, s) in layout.sensors.iter().enumerate() {
-            x[s.state] = log.interpolate(&log.measured[j], t);
+            if s.direct {
+                x[s.state] = log.interpolate(&log.measured[j], t);
+            }
         }
         x
     };
@@ -79,7 +85,7 @@ where
     };
     // The readings of step k from the logged channel `x`: the scenario's
     // sensors, their bias and (emulated) noise, quantised.
-    let readings = |k: u64, x: &SVector<f64, N>| {
+    let readings = |k: u64, logged_z: &[f64; M]| {
         let i = k as usize;
         let mut z = [None; M];
         let mut present = [false; M];
@@ -89,7 +95,7 @@ where
                 continue;
             }
             let s = sc.sensor_at(j, k);
-            let mut reading = x[layout.sensors[j].state] + s.bias;
+            let mut reading = logged_z[j] + s.bias;
             if log.emulate_noise {
                 reading += s.sigma * tape.measurement[i * M + j];
             }
@@ -104,7 +110,7 @@ where
     };
     // The prior may start from the first readings (`start: first-reading`):
     // those of step 0, as the filters get them.
-    let (z0, _, _) = readings(0, &logged(log.time(0, dt)));
+    let (z0, _, _) = readings(0, &measured(log.time(0, dt)));
     let built = build_scaled(
         exp,
         plant,
@@ -134,7 +140,7 @@ where
         let t = log.time(k, dt);
         let x = logged(t);
         // 1. readings and update
-        let (z, present, zv) = readings(k, &x);
+        let (z, present, zv) = readings(k, &measured(t));
         let mut nis = None;
         let mut innovation = None;
         if present.iter().any(|p| *p) {
@@ -230,13 +236,19 @@ where
     let state_at = |t: f64| -> Option<SVector<f64, N>> {
         let mut x = SVector::<f64, N>::from_element(f64::NAN);
         for (j, s) in layout.sensors.iter().enumerate() {
-            x[s.state] = log.interpolate(&log.measured[j], t);
+            if s.direct {
+                x[s.state] = log.interpolate(&log.measured[j], t);
+            }
         }
         for r in &log.reference {
             x[r.0] = log.interpolate(&r.2, t);
         }
         x.iter().all(|v| v.is_finite()).then_some(x)
     };
+    // The one-step fit compares a predicted state with a reading of it.
+    if !layout.sensors.first().is_some_and(|s| s.direct) {
+        return None;
+    }
     let watched = layout.sensors[0].state;
     let (mut sum, mut n) = (0.0, 0usize);
     let mut k = 0;

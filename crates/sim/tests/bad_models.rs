@@ -28,7 +28,8 @@ fn expected(text: &str) -> Vec<String> {
 #[test]
 fn every_bad_model_is_rejected_with_its_expected_message() {
     let files = corpus();
-    assert!(files.len() >= 17, "the corpus has {} files", files.len());
+    // Exactly the corpus: a file deleted by mistake fails here.
+    assert_eq!(files.len(), 28, "the corpus has {} files", files.len());
     let mut failures = Vec::new();
     for f in files {
         let text = std::fs::read_to_string(&f).unwrap();

@@ -231,3 +231,273 @@ fn unicycle_open_loop_is_its_formula_of_t() {
         assert!((t.u_cmd[1][k] - 0.3 * (0.2 * time).cos()).abs() < 1e-12);
     }
 }
+
+/// `plants/pendulum.yaml` with `edits` applied, written where the test can name it.
+fn edited_pendulum(tag: &str, edits: &[(&str, &str)]) -> std::path::PathBuf {
+    let mut text = std::fs::read_to_string(format!("{}/pendulum.yaml", plants_dir())).unwrap();
+    for (from, to) in edits {
+        assert!(text.contains(from), "pendulum.yaml has no `{from}`");
+        text = text.replace(from, to);
+    }
+    let dir = std::env::temp_dir().join(format!("estlab-model-file-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(format!("{tag}.yaml"));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// The built-in pendulum with `plant_extra` in its `plant:` section, against
+/// a model file, on `events`, for `estimators`: equal to 1e-9.
+fn assert_equivalent(plant_extra: &str, file: &std::path::Path, estimators: &str, events: &str) {
+    let scenario = format!("scenarios:\n  - name: s\n    events:\n{events}");
+    let a = format!(
+        "description: a\nruns: 3\nplant: {{ kind: pendulum{plant_extra} }}\nestimators: {estimators}\n{scenario}"
+    );
+    let b = format!(
+        "description: b\nruns: 3\nplant: {{ file: {} }}\nestimators: {estimators}\n{scenario}",
+        file.display()
+    );
+    let reg = Registry::builtin();
+    let a = config::parse("a", &a, &reg).unwrap_or_else(|e| panic!("{e:#?}"));
+    let b = config::parse("b", &b, &reg).unwrap_or_else(|e| panic!("{e:#?}"));
+    for run in 0..3 {
+        let (ta, tb) = (simulate_run(&a, run), simulate_run(&b, run));
+        for (x, y) in ta.traces.iter().zip(&tb.traces) {
+            assert_same(
+                x,
+                y,
+                1e-9,
+                &format!("run {run}, {}", a.estimators[x.estimator].label),
+            );
+            assert_eq!(x.outcome, y.outcome.clone().with_reason_of(&x.outcome));
+        }
+    }
+}
+
+trait SameReason {
+    /// `self` with `other`'s reason text (the plants word their failures differently).
+    fn with_reason_of(self, other: &Outcome) -> Outcome;
+}
+
+impl SameReason for Outcome {
+    fn with_reason_of(self, other: &Outcome) -> Outcome {
+        match (self, other) {
+            (Outcome::Diverged { step, t, cause, .. }, Outcome::Diverged { reason, .. }) => {
+                Outcome::Diverged {
+                    step,
+                    t,
+                    cause,
+                    reason: reason.clone(),
+                }
+            }
+            (o, _) => o,
+        }
+    }
+}
+
+#[test]
+fn rk4_filters_and_state_feedback_equal_the_builtin() {
+    // The filters' model by RK4 with 4 substeps (F by the chain rule through
+    // the stages), and the PD law written as a state-feedback gain.
+    let file = edited_pendulum(
+        "rk4-gain",
+        &[
+            (
+                "filter: euler, filter_substeps: 1",
+                "filter: rk4, filter_substeps: 4",
+            ),
+            (
+                "  law: { torque: -kp*theta_hat - kd*omega_hat }",
+                "  state_feedback: { gain: [[30, 8]] }",
+            ),
+        ],
+    );
+    assert_equivalent(
+        ", filter_model: rk4, filter_substeps: 4",
+        &file,
+        "[ekf-analytic, ekf-fd, ukf, iekf]",
+        "      - kick: { t: 6.0, delta_omega: 2.2 }\n",
+    );
+}
+
+#[test]
+fn a_pendulum_that_falls_fails_at_the_builtins_step() {
+    // A 9 rad/s kick topples it past |θ| = π/2: the same step, as a plant failure.
+    let file = edited_pendulum("falls", &[]);
+    assert_equivalent(
+        "",
+        &file,
+        "[ekf-analytic, ukf]",
+        "      - kick: { t: 2.0, delta_omega: 9.0 }\n",
+    );
+    let text = format!(
+        "description: f\nruns: 1\nplant: {{ file: {} }}\nestimators: [ekf-analytic]\nscenarios:\n  - name: s\n    events:\n      - kick: {{ t: 2.0, delta_omega: 9.0 }}\n",
+        file.display()
+    );
+    let exp = config::parse("f", &text, &Registry::builtin()).unwrap();
+    let t = &simulate_run(&exp, 0).traces[0];
+    match &t.outcome {
+        Outcome::Diverged { cause, reason, .. } => {
+            assert_eq!(*cause, estlab_sim::Cause::PlantFailure);
+            assert!(reason.contains("pendulum-file fell: |θ| > π/2"), "{reason}");
+            assert_eq!(
+                estlab_sim::Cause::from_logged(reason),
+                estlab_sim::Cause::PlantFailure
+            );
+        }
+        other => panic!("it did not fall: {other:?}"),
+    }
+}
+
+#[test]
+fn an_indexed_family_is_the_oscillator_it_spells() {
+    // q[i]' = s·q[i+1] with s = +1 for i = 0 and −1 for i = 1 (through sign):
+    // q0' = q1, q1' = −q0, a harmonic oscillator, written as a family of 2,
+    // with an angle-like reading of q0. Its undamped, noise-free truth is
+    // q0(t) = q0(0)·cos t + q1(0)·sin t.
+    let dir = std::env::temp_dir().join(format!("estlab-model-file-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("oscillator.yaml");
+    std::fs::write(
+        &path,
+        "kind: model\nname: oscillator\nstates: { q: { count: 2 } }\ninputs: { force: {} }\n\
+         dynamics:\n  q[i]: (1 - 2*i)*q[i+1] + i*force\n\
+         discretisation: { truth_substeps: 20, filter: rk4, filter_substeps: 2 }\n\
+         sensors:\n  q0: { measure: \"q[0]\", sigma: 0.01 }\n\
+         process_noise: none\nprior: { mean: [1, 0], std: [0.1, 0.1] }\n",
+    )
+    .unwrap();
+    let text = format!(
+        "description: o\nruns: 2\nplant: {{ file: {} }}\nestimators: [ekf-analytic, ukf]\nscenarios:\n  - name: s\n",
+        path.display()
+    );
+    let exp = config::parse("o", &text, &Registry::builtin()).unwrap_or_else(|e| panic!("{e:#?}"));
+    let names: Vec<&str> = exp.layout().states.iter().map(|s| s.name).collect();
+    assert_eq!(names, ["q_0", "q_1"]);
+    // q_0 has the rate q_1 (its equation is the bare state): naive differencing applies.
+    assert_eq!(exp.layout().states[0].rate, Some(1));
+    for run in 0..2 {
+        let t = &simulate_run(&exp, run).traces[0];
+        let (a, b) = (t.truth[0][0], t.truth[1][0]);
+        for k in (0..t.len()).step_by(50) {
+            let time = k as f64 * 0.02;
+            let want = a * time.cos() + b * time.sin();
+            assert!(
+                (t.truth[0][k] - want).abs() < 1e-9,
+                "step {k}: {} vs {want}",
+                t.truth[0][k]
+            );
+        }
+    }
+}
+
+#[test]
+fn a_mismatched_landmark_moves_the_readings_not_the_filters() {
+    // landmark-offset: the truth's lx is 6.2 m. The range readings are the
+    // truth's range to (6.2, 4) plus N(0, 0.05²): their residual about it has
+    // mean within 4 standard errors of 0, while about (6.0, 4) it is biased.
+    let text = format!(
+        "description: u\nruns: 4\nplant: {{ file: {}/unicycle.yaml }}\nestimators: [ekf-analytic]\nscenarios:\n  - name: off\n    events:\n      - model_mismatch: {{ parameters: {{ lx: 6.2 }} }}\n",
+        plants_dir()
+    );
+    let exp = config::parse("u", &text, &Registry::builtin()).unwrap();
+    let (mut true_res, mut nominal_res) = (Vec::new(), Vec::new());
+    for run in 0..4 {
+        let t = &simulate_run(&exp, run).traces[0];
+        for k in 0..t.len() {
+            if let Some(z) = t.z[0][k] {
+                let (x, y) = (t.truth[0][k], t.truth[1][k]);
+                true_res.push(z - ((x - 6.2_f64).powi(2) + (y - 4.0_f64).powi(2)).sqrt());
+                nominal_res.push(z - ((x - 6.0_f64).powi(2) + (y - 4.0_f64).powi(2)).sqrt());
+            }
+        }
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let se = 0.05 / (true_res.len() as f64).sqrt();
+    assert!(
+        mean(&true_res).abs() < 4.0 * se,
+        "{} vs se {se}",
+        mean(&true_res)
+    );
+    assert!(mean(&nominal_res) > 20.0 * se, "{}", mean(&nominal_res));
+}
+
+#[test]
+fn dfki_file_replays_the_real_logs_as_the_builtin_rig_for_every_estimator() {
+    // real-swingup.yaml (three logs of the real rig, replayed open loop), with
+    // the built-in `dfki-pendulum` and with plants/dfki-pendulum.yaml.
+    let dir = format!("{}/../../experiments", env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(format!("{dir}/real-swingup.yaml")).unwrap();
+    let text = text.replace("runs: 20", "runs: 2").replace(
+        "estimators: [ekf-analytic, ekf-fd, ukf, naive-diff]",
+        &format!("estimators:\n{}", every_estimator()),
+    );
+    let file = text.replace(
+        "plant: { kind: dfki-pendulum }",
+        "plant: { file: ../plants/dfki-pendulum.yaml }",
+    );
+    assert_ne!(text, file);
+    let reg = Registry::builtin();
+    let a = config::parse_in("a", &text, &reg, std::path::Path::new(&dir))
+        .unwrap_or_else(|e| panic!("{e:#?}"));
+    let b = config::parse_in("b", &file, &reg, std::path::Path::new(&dir))
+        .unwrap_or_else(|e| panic!("{e:#?}"));
+    assert!(b.is_replay() && b.plant.model_spec().is_some());
+    for run in 0..2 {
+        let (ta, tb) = (simulate_run(&a, run), simulate_run(&b, run));
+        assert_eq!(ta.traces.len(), tb.traces.len());
+        for (x, y) in ta.traces.iter().zip(&tb.traces) {
+            let what = format!(
+                "run {run}, {} on {}",
+                a.estimators[x.estimator].label, a.scenarios[x.scenario].name
+            );
+            assert_same(x, y, 1e-9, &what);
+            for (p, q) in x.reference.iter().zip(&y.reference) {
+                assert_eq!(p, q, "{what}: the reference");
+            }
+        }
+    }
+}
+
+#[test]
+fn cart_pole_file_is_the_builtin_cart_pole_for_every_estimator() {
+    // cart-pole-kick.yaml (LQR on the estimate, both positions read, a pole
+    // kick), the filters on RK4 as there; the file's LQR gain is computed from
+    // its own compiled model the same way.
+    let dir = format!("{}/../../experiments", env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(format!("{dir}/cart-pole-kick.yaml")).unwrap();
+    let text = text.replace(
+        "runs: 100",
+        &format!("runs: 2\nestimators:\n{}", every_estimator()),
+    );
+    let mut model = std::fs::read_to_string(format!("{}/cart-pole.yaml", plants_dir())).unwrap();
+    model = model.replace(
+        "filter: euler, filter_substeps: 1",
+        "filter: rk4, filter_substeps: 1",
+    );
+    let tmp = std::env::temp_dir().join(format!("estlab-model-file-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).unwrap();
+    let path = tmp.join("cart-pole-rk4.yaml");
+    std::fs::write(&path, model).unwrap();
+    let file = text.replace(
+        "plant: { kind: cart-pole, filter_model: rk4 }",
+        &format!("plant: {{ file: {} }}", path.display()),
+    );
+    assert_ne!(text, file);
+    let reg = Registry::builtin();
+    let a = config::parse_in("a", &text, &reg, std::path::Path::new(&dir))
+        .unwrap_or_else(|e| panic!("{e:#?}"));
+    let b = config::parse_in("b", &file, &reg, std::path::Path::new(&dir))
+        .unwrap_or_else(|e| panic!("{e:#?}"));
+    assert!(b.plant.model_spec().is_some());
+    for run in 0..2 {
+        let (ta, tb) = (simulate_run(&a, run), simulate_run(&b, run));
+        for (x, y) in ta.traces.iter().zip(&tb.traces) {
+            let what = format!(
+                "run {run}, {} on {}",
+                a.estimators[x.estimator].label, a.scenarios[x.scenario].name
+            );
+            assert_same(x, y, 1e-9, &what);
+        }
+    }
+}

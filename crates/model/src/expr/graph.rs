@@ -3,10 +3,12 @@
 //! dynamics and in its derivative — is one node, computed once per
 //! evaluation. Derivatives are built symbolically in the same graph.
 //!
-//! The constructors simplify only where the result is bit-for-bit what the
-//! unsimplified expression would compute for finite operands (`x + 0`, `x·1`,
-//! `x/1`, `−(−x)`, two constants folded by the same operation), plus `0·x = 0`,
-//! which derivatives rely on (`∂(c·sin θ)/∂ω` is `0`, not `0·sin θ`).
+//! The constructors simplify only where the result is what the unsimplified
+//! expression would compute for finite operands, up to the sign of a zero
+//! (`x + 0`, `0 − x = −x`, `x·1`, `x/1`, `−(−x)`, two constants folded by the
+//! same operation), plus `0·x = 0` and `0/x = 0`, which derivatives rely on
+//! (`∂(c·sin θ)/∂ω` is `0`, not `0·sin θ`) and which differ from IEEE only
+//! where `x` is not finite or zero.
 
 use std::collections::HashMap;
 
@@ -519,6 +521,8 @@ impl Graph {
             Node::Var(v) => (name(v), 6),
             Node::Un(Un::Neg, a) => (format!("-{}", self.show(a, name, 5)), 4),
             Node::Un(Un::Powi(n), a) => (format!("{}^{n}", self.show(a, name, 6)), 5),
+            // Written as the comparison the language has.
+            Node::Un(Un::StepGe, a) => (format!("{} >= 0", self.show(a, name, 2)), 1),
             Node::Un(op, a) => (format!("{}({})", op.name(), self.show(a, name, 0)), 6),
             Node::Bin(op, a, b) => {
                 let (sym, level) = match op {

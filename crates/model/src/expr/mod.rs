@@ -26,6 +26,8 @@ pub enum Symbol {
     Slot(u32),
     /// A number (`pi`).
     Const(f64),
+    /// A named subexpression already in the graph (a model file's `definitions`).
+    Node(Id),
     /// An indexed family of `count` slots starting at `first`.
     Family {
         /// Slot of member 0.
@@ -146,6 +148,7 @@ impl Scope {
             Ast::Name(n, span) => match (self.get(n), n.as_str()) {
                 (Some(Symbol::Slot(s)), _) => graph.var(s),
                 (Some(Symbol::Const(c)), _) => graph.num(c),
+                (Some(Symbol::Node(id)), _) => id,
                 (Some(Symbol::Family { count, .. }), _) => {
                     return Err(ExprError {
                         span: *span,
@@ -294,15 +297,18 @@ impl Scope {
                 let (v, u) = self.index_value(a)?;
                 Ok((-v, u))
             }
-            Ast::Bin(op @ (BinOp::Add | BinOp::Sub | BinOp::Mul), a, b, _) => {
+            Ast::Bin(op @ (BinOp::Add | BinOp::Sub | BinOp::Mul), a, b, span) => {
                 let (x, ua) = self.index_value(a)?;
                 let (y, ub) = self.index_value(b)?;
                 let v = match op {
-                    BinOp::Add => x + y,
-                    BinOp::Sub => x - y,
-                    _ => x * y,
+                    BinOp::Add => x.checked_add(y),
+                    BinOp::Sub => x.checked_sub(y),
+                    _ => x.checked_mul(y),
                 };
-                Ok((v, ua || ub))
+                match v {
+                    Some(v) => Ok((v, ua || ub)),
+                    None => Err(bad(*span, "the index overflows")),
+                }
             }
             other => Err(bad(other.span(), "not an index")),
         }
@@ -363,9 +369,21 @@ mod tests {
         (g, id)
     }
 
+    /// Binds with NaN in every dynamic slot, then runs with `slots`: a node
+    /// wrongly classed as static would carry the NaN into the result.
     fn eval(g: &Graph, id: Id, slots: &[f64]) -> f64 {
-        let p = Program::compile(g, &[id], slots.len(), &|s| s == 3);
-        let mut regs = p.bind(slots);
+        let is_static = |s: u32| s == 3;
+        let p = Program::compile(g, &[id], slots.len(), &is_static);
+        let poisoned: Vec<f64> = (0..slots.len())
+            .map(|s| {
+                if is_static(s as u32) {
+                    slots[s]
+                } else {
+                    f64::NAN
+                }
+            })
+            .collect();
+        let mut regs = p.bind(&poisoned);
         regs[..slots.len()].copy_from_slice(slots);
         p.run(&mut regs);
         p.output(&regs, 0)
@@ -528,16 +546,22 @@ mod tests {
     fn display_round_trips_through_the_parser() {
         let s = scope();
         for text in FUNCS {
-            let (mut g, id) = compile(text, &s);
+            let (mut g, e) = compile(text, &s);
             let names = |v: u32| ["theta", "omega", "u", "g"][v as usize].to_string();
-            let shown = g.display(id, &names);
-            let again = s.build(&mut g, &parse(&shown).unwrap()).unwrap();
-            let slots = [0.7, -1.3, 2.5, 9.81, 0.0, 0.0, 0.0, 0.0, 0.0];
-            let (a, b) = (eval(&g, id, &slots), eval(&g, again, &slots));
-            assert!(
-                (a - b).abs() <= 1e-14 * a.abs().max(1.0),
-                "{text} → {shown}: {a} vs {b}"
-            );
+            // The expression and its derivatives (which use `>= 0` for min and max).
+            let d0 = g.derivative(e, 0);
+            let d1 = g.derivative(e, 1);
+            for id in [e, d0, d1] {
+                let shown = g.display(id, &names);
+                let ast = parse(&shown).unwrap_or_else(|err| panic!("{shown}: {err:?}"));
+                let again = s.build(&mut g, &ast).unwrap();
+                let slots = [0.7, -1.3, 2.5, 9.81, 0.0, 0.0, 0.0, 0.0, 0.0];
+                let (a, b) = (eval(&g, id, &slots), eval(&g, again, &slots));
+                assert!(
+                    (a - b).abs() <= 1e-14 * a.abs().max(1.0),
+                    "{text} → {shown}: {a} vs {b}"
+                );
+            }
         }
     }
 }

@@ -215,7 +215,12 @@ fn lex(text: &str) -> Result<Vec<(Tok, Span)>, ParseError> {
 struct Parser {
     toks: Vec<(Tok, Span)>,
     pos: usize,
+    depth: usize,
 }
+
+/// Nesting deeper than this is refused (the parser, the graph builder and
+/// the derivatives recurse).
+const MAX_DEPTH: usize = 200;
 
 impl Parser {
     fn peek(&self) -> &Tok {
@@ -299,6 +304,21 @@ impl Parser {
     }
 
     fn unary(&mut self) -> Result<Ast, ParseError> {
+        self.depth += 1;
+        if self.depth > MAX_DEPTH {
+            return Err(ParseError {
+                span: self.span(),
+                message: format!(
+                    "the expression nests deeper than {MAX_DEPTH} levels: split it with parameters or simplify it"
+                ),
+            });
+        }
+        let out = self.unary_inner();
+        self.depth -= 1;
+        out
+    }
+
+    fn unary_inner(&mut self) -> Result<Ast, ParseError> {
         if self.is_op("-") {
             let s = self.next().1;
             let a = self.unary()?;
@@ -365,6 +385,7 @@ pub fn parse(text: &str) -> Result<Ast, ParseError> {
     let mut p = Parser {
         toks: lex(text)?,
         pos: 0,
+        depth: 0,
     };
     let ast = p.compare()?;
     if !matches!(p.peek(), Tok::End) {
@@ -429,5 +450,14 @@ mod tests {
         assert!(e.message.contains("the name `y`"));
         let e = parse("").unwrap_err();
         assert!(e.message.contains("the end of the expression"));
+        let deep = format!("{}x{}", "(".repeat(500), ")".repeat(500));
+        assert!(
+            parse(&deep)
+                .unwrap_err()
+                .message
+                .contains("nests deeper than 200")
+        );
+        let ok = format!("{}x{}", "(".repeat(150), ")".repeat(150));
+        assert!(parse(&ok).is_ok());
     }
 }

@@ -10,12 +10,46 @@
 
 use super::graph::{Bi, Graph, Id, Node, Un};
 
+/// One instruction. The operations are flat variants, not `Un(op)` and
+/// `Bin(op)`: the loop dispatches once per instruction, not twice.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Ins {
     Const(f64),
     Copy(u32),
+    Neg(u32),
+    Sin(u32),
+    Cos(u32),
+    Powi(u32, i32),
+    /// The other one-argument operations.
     Un(Un, u32),
+    Add(u32, u32),
+    Sub(u32, u32),
+    Mul(u32, u32),
+    Div(u32, u32),
+    /// The other two-argument operations.
     Bin(Bi, u32, u32),
+}
+
+impl Ins {
+    fn un(op: Un, a: u32) -> Self {
+        match op {
+            Un::Neg => Ins::Neg(a),
+            Un::Sin => Ins::Sin(a),
+            Un::Cos => Ins::Cos(a),
+            Un::Powi(n) => Ins::Powi(a, n),
+            other => Ins::Un(other, a),
+        }
+    }
+
+    fn bin(op: Bi, a: u32, b: u32) -> Self {
+        match op {
+            Bi::Add => Ins::Add(a, b),
+            Bi::Sub => Ins::Sub(a, b),
+            Bi::Mul => Ins::Mul(a, b),
+            Bi::Div => Ins::Div(a, b),
+            other => Ins::Bin(other, a, b),
+        }
+    }
 }
 
 /// A compiled program.
@@ -85,8 +119,8 @@ impl Program {
                     }
                 }
                 Node::Const(c) => Ins::Const(c),
-                Node::Un(op, a) => Ins::Un(op, reg[a as usize]),
-                Node::Bin(op, a, b) => Ins::Bin(op, reg[a as usize], reg[b as usize]),
+                Node::Un(op, a) => Ins::un(op, reg[a as usize]),
+                Node::Bin(op, a, b) => Ins::bin(op, reg[a as usize], reg[b as usize]),
             };
             reg[id] = (slots + code.len()) as u32;
             code.push(ins);
@@ -133,11 +167,20 @@ impl Program {
     #[inline]
     fn exec(code: &[Ins], regs: &mut [f64], first: usize) {
         for (i, ins) in code.iter().enumerate() {
+            let r = |a: u32| regs[a as usize];
             let v = match *ins {
                 Ins::Const(c) => c,
-                Ins::Copy(a) => regs[a as usize],
-                Ins::Un(op, a) => op.apply(regs[a as usize]),
-                Ins::Bin(op, a, b) => op.apply(regs[a as usize], regs[b as usize]),
+                Ins::Copy(a) => r(a),
+                Ins::Neg(a) => -r(a),
+                Ins::Sin(a) => r(a).sin(),
+                Ins::Cos(a) => r(a).cos(),
+                Ins::Powi(a, n) => r(a).powi(n),
+                Ins::Un(op, a) => op.apply(r(a)),
+                Ins::Add(a, b) => r(a) + r(b),
+                Ins::Sub(a, b) => r(a) - r(b),
+                Ins::Mul(a, b) => r(a) * r(b),
+                Ins::Div(a, b) => r(a) / r(b),
+                Ins::Bin(op, a, b) => op.apply(r(a), r(b)),
             };
             regs[first + i] = v;
         }

@@ -264,12 +264,22 @@ impl Validator<'_> {
     }
 
     /// The plant of a checked model file, by its shape.
-    fn model_plant(&mut self, spec: ModelSpec) -> PlantSpec {
+    fn model_plant(&mut self, mut spec: ModelSpec) -> PlantSpec {
+        let lqr = match spec.shape() {
+            (2, 1, 1) => spec.resolve_lqr::<2, 1>(),
+            (4, 2, 1) => spec.resolve_lqr::<4, 2>(),
+            _ => Ok(()),
+        };
+        if let Err(e) = lqr {
+            self.problem("plant.file", format!("{}: {e}", spec.origin));
+        }
         let spec = Arc::new(spec);
         match spec.shape() {
             (2, 1, 1) => PlantSpec::Model2x1x1(ModelPlant { spec }),
             (3, 2, 2) => PlantSpec::Model3x2x2(ModelPlant { spec }),
+            (4, 2, 1) => PlantSpec::Model4x2x1(ModelPlant { spec }),
             (n, m, u) => {
+                self.muted = true;
                 self.problem(
                     "plant",
                     format!(
@@ -347,6 +357,7 @@ impl Validator<'_> {
             PlantSpec::Camera(_) => self.estimators(&f, &registry.camera, layout),
             PlantSpec::Model2x1x1(_) => self.estimators(&f, &registry.model_2x1x1, layout),
             PlantSpec::Model3x2x2(_) => self.estimators(&f, &registry.model_3x2x2, layout),
+            PlantSpec::Model4x2x1(_) => self.estimators(&f, &registry.model_4x2x1, layout),
         };
         if f.scenarios.is_empty() {
             self.problem(
@@ -363,7 +374,8 @@ impl Validator<'_> {
             PlantSpec::Dfki(p) => Truth::Dfki(p.params),
             PlantSpec::Camera(p) => Truth::Pendulum(p.pendulum.params),
             PlantSpec::Model2x1x1(ModelPlant { spec })
-            | PlantSpec::Model3x2x2(ModelPlant { spec }) => {
+            | PlantSpec::Model3x2x2(ModelPlant { spec })
+            | PlantSpec::Model4x2x1(ModelPlant { spec }) => {
                 Truth::Model(spec.parameters.clone().into())
             }
         };
@@ -786,7 +798,8 @@ impl Validator<'_> {
                             "the DFKI rig has no model_mismatch: replay one of its logs instead",
                         ),
                         PlantSpec::Model2x1x1(ModelPlant { spec })
-                        | PlantSpec::Model3x2x2(ModelPlant { spec }) => {
+                        | PlantSpec::Model3x2x2(ModelPlant { spec })
+                        | PlantSpec::Model4x2x1(ModelPlant { spec }) => {
                             spec.mismatch(self, &p, value, &mut sc.truth);
                         }
                     }
@@ -975,7 +988,9 @@ fn default_prior(plant: &PlantSpec) -> (Vec<f64>, Vec<f64>) {
         }
         // A replay starts at its first reading; ω unknown: 0 ± 1 rad/s.
         PlantSpec::Dfki(_) => (vec![0.0, 0.0], vec![0.06, 1.0]),
-        PlantSpec::Model2x1x1(ModelPlant { spec }) | PlantSpec::Model3x2x2(ModelPlant { spec }) => {
+        PlantSpec::Model2x1x1(ModelPlant { spec })
+        | PlantSpec::Model3x2x2(ModelPlant { spec })
+        | PlantSpec::Model4x2x1(ModelPlant { spec }) => {
             (spec.prior_mean.clone(), spec.prior_std.clone())
         }
     }
@@ -990,9 +1005,9 @@ pub(crate) fn sensor_sigmas(plant: &PlantSpec) -> Vec<f64> {
         PlantSpec::Chain32(p) => vec![p.sigma_z; 32],
         PlantSpec::Dfki(p) => vec![p.sigma_z],
         PlantSpec::Camera(p) => vec![p.sigma_c; 2],
-        PlantSpec::Model2x1x1(ModelPlant { spec }) | PlantSpec::Model3x2x2(ModelPlant { spec }) => {
-            spec.sigmas.clone()
-        }
+        PlantSpec::Model2x1x1(ModelPlant { spec })
+        | PlantSpec::Model3x2x2(ModelPlant { spec })
+        | PlantSpec::Model4x2x1(ModelPlant { spec }) => spec.sigmas.clone(),
     }
 }
 

@@ -93,12 +93,14 @@ pub enum PlantSpec {
     Model2x1x1(ModelPlant<2, 1, 1>),
     /// A model file with 3 states, 2 readings and 2 inputs.
     Model3x2x2(ModelPlant<3, 2, 2>),
+    /// A model file with 4 states, 2 readings and 1 input.
+    Model4x2x1(ModelPlant<4, 2, 1>),
 }
 
 /// The shapes `(states, readings, inputs)` a model file may have: every
 /// estimator is compiled for each (`PlantSpec::Model<n>x<m>x<u>`), so a new
 /// shape is one variant here, its arms, and one field in [`crate::Registry`].
-pub const MODEL_SHAPES: &[(usize, usize, usize)] = &[(2, 1, 1), (3, 2, 2)];
+pub const MODEL_SHAPES: &[(usize, usize, usize)] = &[(2, 1, 1), (3, 2, 2), (4, 2, 1)];
 
 /// The truth's parameters in one scenario (the filters keep the plant's).
 #[derive(Debug, Clone, PartialEq)]
@@ -159,6 +161,7 @@ macro_rules! with_plant {
             $crate::plants::PlantSpec::Camera($p) => $body,
             $crate::plants::PlantSpec::Model2x1x1($p) => $body,
             $crate::plants::PlantSpec::Model3x2x2($p) => $body,
+            $crate::plants::PlantSpec::Model4x2x1($p) => $body,
         }
     };
 }
@@ -192,6 +195,7 @@ impl PlantSpec {
             PlantSpec::Camera(p) => Plant::<2, 2, 1>::layout(p),
             PlantSpec::Model2x1x1(p) => p.spec.layout,
             PlantSpec::Model3x2x2(p) => p.spec.layout,
+            PlantSpec::Model4x2x1(p) => p.spec.layout,
         }
     }
 
@@ -206,6 +210,7 @@ impl PlantSpec {
             PlantSpec::Camera(p) => Plant::<2, 2, 1>::limits(p).as_slice().to_vec(),
             PlantSpec::Model2x1x1(p) => p.spec.limits.clone(),
             PlantSpec::Model3x2x2(p) => p.spec.limits.clone(),
+            PlantSpec::Model4x2x1(p) => p.spec.limits.clone(),
         }
     }
 
@@ -221,6 +226,7 @@ impl PlantSpec {
             PlantSpec::Camera(p) => p.sketch(x),
             PlantSpec::Model2x1x1(p) => p.spec.sketch(x),
             PlantSpec::Model3x2x2(p) => p.spec.sketch(x),
+            PlantSpec::Model4x2x1(p) => p.spec.sketch(x),
         }
     }
 
@@ -237,7 +243,9 @@ impl PlantSpec {
             PlantSpec::Chain10(p) => p.scenery(),
             PlantSpec::Chain32(p) => p.scenery(),
             PlantSpec::Dfki(p) => p.scenery(),
-            PlantSpec::Model2x1x1(_) | PlantSpec::Model3x2x2(_) => Vec::new(),
+            PlantSpec::Model2x1x1(_) | PlantSpec::Model3x2x2(_) | PlantSpec::Model4x2x1(_) => {
+                Vec::new()
+            }
         }
     }
 
@@ -252,6 +260,7 @@ impl PlantSpec {
             PlantSpec::Camera(p) => p.describe(),
             PlantSpec::Model2x1x1(p) => p.spec.describe(),
             PlantSpec::Model3x2x2(p) => p.spec.describe(),
+            PlantSpec::Model4x2x1(p) => p.spec.describe(),
         }
     }
 
@@ -260,6 +269,7 @@ impl PlantSpec {
         match self {
             PlantSpec::Model2x1x1(p) => Some(&p.spec),
             PlantSpec::Model3x2x2(p) => Some(&p.spec),
+            PlantSpec::Model4x2x1(p) => Some(&p.spec),
             _ => None,
         }
     }

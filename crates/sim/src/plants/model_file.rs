@@ -11,7 +11,7 @@
 
 use super::Truth;
 use crate::problems::{Problem, Validator, locate};
-use estlab_model::compiled::{Bound, CompiledDynamics, CompiledModel, Programs};
+use estlab_model::compiled::{Bound, CompiledModel, Programs, TruthDynamics};
 use estlab_model::expr::{self, Ast, Graph, Id, Program, Scope, Symbol};
 use estlab_model::layout::{InputDef, SensorDef, StateDef};
 use estlab_model::{Discretisation, Layout};
@@ -128,6 +128,10 @@ pub struct ModelFileCfg {
     /// `name: value`.
     #[serde(default)]
     pub parameters: Option<Mapping>,
+    /// `name: expression`, in order: subexpressions the later definitions and
+    /// every other expression may use (`mu: cart_mass + pole_mass`).
+    #[serde(default)]
+    pub definitions: Option<Mapping>,
     /// `state: d(state)/dt`.
     pub dynamics: Mapping,
     /// The integrators.
@@ -159,11 +163,23 @@ pub struct ModelFileCfg {
     pub phase: Option<[String; 2]>,
 }
 
+/// The most states a model file may have: its Jacobian's n² entries are
+/// derived symbolically and checked at the prior mean when it loads.
+pub const MAX_STATES: usize = 200;
+
 /// The controller of a checked model file.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Controller {
     /// Zero inputs.
     None,
+    /// The discrete LQR of the filters' model linearised at the origin,
+    /// `u = −K·x̂`, `K` computed when the plant is built (one input).
+    Lqr {
+        /// State weights (the diagonal of Q).
+        q: Vec<f64>,
+        /// Input weight.
+        r: f64,
+    },
     /// `u = −K·(x̂ − r)`, `K` row-major `U × N`.
     StateFeedback {
         /// The gain.
@@ -515,15 +531,43 @@ impl ModelSpec {
         }
         let p = parameters.len();
         let slots = Slots { n, u, p };
-        // Every name once.
+        // Every name once: the declared ones, a family's members (`x_0`, …),
+        // the estimates a law reads (`<state>_hat`) and the sensors.
         let mut seen = std::collections::BTreeMap::<String, &str>::new();
+        let members: Vec<String> = names
+            .iter()
+            .zip(&family_of)
+            .filter(|(_, f)| f.is_some())
+            .map(|(n, _)| n.clone())
+            .collect();
+        let hats: Vec<String> = names
+            .iter()
+            .map(|n| format!("{n}_hat"))
+            .chain(
+                declared
+                    .iter()
+                    .filter(|d| d.count.is_some())
+                    .map(|d| format!("{}_hat", d.name)),
+            )
+            .collect();
+        let sensor_keys: Vec<String> = cfg.sensors.keys().map(key_str).collect();
         for (list, what) in [
             (
                 declared.iter().map(|d| d.name.clone()).collect::<Vec<_>>(),
                 "states",
             ),
+            (members, "states (a family's members)"),
             (input_names.clone(), "inputs"),
             (parameter_names.clone(), "parameters"),
+            (
+                cfg.definitions
+                    .iter()
+                    .flatten()
+                    .map(|(k, _)| key_str(k))
+                    .collect(),
+                "definitions",
+            ),
+            (hats, "the estimates `<state>_hat` a controller law reads"),
         ] {
             for name in list {
                 if ["t", "pi", "i"].contains(&name.as_str())
@@ -546,12 +590,33 @@ impl ModelSpec {
                     );
                 }
                 if let Some(other) = seen.insert(name.clone(), what) {
+                    let at = match what {
+                        "inputs" | "parameters" | "definitions" => format!("{what}.{name}"),
+                        _ => "states".to_string(),
+                    };
                     cx.problem(
-                        &format!("{what}.{name}"),
-                        format!("`{name}` is defined twice (in {other} and in {what})"),
+                        &at,
+                        format!("`{name}` is defined twice (in {other} and in {what}): rename one"),
                     );
                 }
             }
+        }
+        for name in &sensor_keys {
+            if !name.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
+                || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+            {
+                cx.problem(
+                    &format!("sensors.{name}"),
+                    format!("`{name}` is not a sensor name: letters, digits and `_`, starting with a letter (it names the column z_<name>)"),
+                );
+            }
+        }
+        if n > MAX_STATES {
+            cx.problem(
+                "states",
+                format!("{n} states: a model file has at most {MAX_STATES} (its Jacobian has n² entries, derived symbolically)"),
+            );
+            return None;
         }
         for (i, name) in input_names.iter().enumerate() {
             scope.define(name, Symbol::Slot(slots.input(i)));
@@ -560,6 +625,24 @@ impl ModelSpec {
             scope.define(name, Symbol::Slot(slots.param(i)));
         }
         let mut g = Graph::new();
+        // Definitions, in order; each may use the ones before it.
+        let mut definitions: Vec<(String, Id)> = Vec::new();
+        {
+            let mut def_scope = scope.clone();
+            def_scope.refuse(
+                "t",
+                "the dynamics and the sensors are time-invariant here; time enters through the controller (`open_loop`, `law`)",
+            );
+            for (k, val) in cfg.definitions.iter().flatten() {
+                let name = key_str(k);
+                if let Some(id) = cx.build(&mut g, &def_scope, &format!("definitions.{name}"), val)
+                {
+                    def_scope.define(&name, Symbol::Node(id));
+                    scope.define(&name, Symbol::Node(id));
+                    definitions.push((name, id));
+                }
+            }
+        }
         // Dynamics: every state exactly once.
         let mut dyn_scope = scope.clone();
         dyn_scope.refuse(
@@ -650,7 +733,32 @@ impl ModelSpec {
                 }
                 written[state] = true;
                 dyn_scope.index = i;
+                let before = cx.v.problems.len();
                 equations[state] = cx.build(&mut g, &dyn_scope, &path, val);
+                if cx.v.problems.len() > before {
+                    // One report per equation, not one per member of its family.
+                    break;
+                }
+            }
+        }
+        dyn_scope.index = None;
+        // Sensors, the failure rule and the sketch are functions of the
+        // states and parameters: `Model::measure` has no input.
+        let mut state_scope = dyn_scope.clone();
+        for name in &input_names {
+            state_scope.refuse(
+                name,
+                "readings, the failure rule and the sketch depend on the states and parameters only",
+            );
+        }
+        let first_input = slots.input(0);
+        let after_inputs = slots.input(u);
+        for (name, id) in &definitions {
+            if g.depends_on(*id, &|s| (first_input..after_inputs).contains(&s)) {
+                state_scope.refuse(
+                    name,
+                    "this definition reads an input; readings, the failure rule and the sketch depend on the states and parameters only",
+                );
             }
         }
         for (i, w) in written.iter().enumerate() {
@@ -702,7 +810,12 @@ impl ModelSpec {
                     format!("{r} Hz is not allowed: a positive finite rate is required"),
                 );
             }
-            let id = cx.build(&mut g, &dyn_scope, &format!("{path}.measure"), &sc.measure);
+            let id = cx.build(
+                &mut g,
+                &state_scope,
+                &format!("{path}.measure"),
+                &sc.measure,
+            );
             sensor_names.push(name);
             sensor_units.push(sc.unit);
             measures.push(id);
@@ -791,12 +904,10 @@ impl ModelSpec {
                 law_scope.define(
                     &format!("{}_hat", d.name),
                     Symbol::Family {
-                        first: slots.hat(
-                            names
-                                .iter()
-                                .position(|x| *x == format!("{}_0", d.name))
-                                .unwrap_or(0),
-                        ),
+                        first: match scope.get(&d.name) {
+                            Some(Symbol::Family { first, .. }) => slots.hat(first as usize),
+                            _ => slots.hat(0),
+                        },
                         count: c,
                     },
                 );
@@ -810,6 +921,16 @@ impl ModelSpec {
             }
         }
         law_scope.define("t", Symbol::Slot(slots.t()));
+        for (name, id) in &definitions {
+            if g.depends_on(*id, &|s| {
+                (s as usize) < n || (first_input..after_inputs).contains(&s)
+            }) {
+                law_scope.refuse(
+                    name,
+                    "this definition reads the true state or an input; a controller sees the estimates `<state>_hat` only",
+                );
+            }
+        }
         for name in &input_names {
             law_scope.refuse(
                 name,
@@ -830,7 +951,18 @@ impl ModelSpec {
                 "a controller computes the inputs; it cannot read them",
             );
         }
+        for (name, id) in &definitions {
+            if g.depends_on(*id, &|s| {
+                (s as usize) < n || (first_input..after_inputs).contains(&s)
+            }) {
+                open_scope.refuse(
+                    name,
+                    "this definition reads the state or an input; an open loop is a function of t and the parameters",
+                );
+            }
+        }
         let mut control_ids: Vec<Option<Id>> = Vec::new();
+        let mut control_kind = String::new();
         let controller = match &cfg.controller {
             None | Some(Value::Null) => Controller::None,
             Some(Value::Mapping(map)) if map.len() == 1 => {
@@ -841,6 +973,7 @@ impl ModelSpec {
                     .unwrap_or((String::new(), &Value::Null));
                 match k.as_str() {
                     "open_loop" | "law" => {
+                        control_kind.clone_from(&k);
                         let sc = if k == "law" { &law_scope } else { &open_scope };
                         match body.as_mapping() {
                             Some(exprs) => {
@@ -881,10 +1014,11 @@ impl ModelSpec {
                         Controller::None
                     }
                     "state_feedback" => Self::state_feedback(cx, body, n, u),
+                    "lqr" => Self::lqr(cx, body, n, u),
                     other => {
                         cx.problem(
                             "controller",
-                            format!("unknown controller `{other}` (allowed: open_loop, state_feedback, law)"),
+                            format!("unknown controller `{other}` (allowed: open_loop, state_feedback, lqr, law)"),
                         );
                         Controller::None
                     }
@@ -908,7 +1042,7 @@ impl ModelSpec {
         let failure_id = cfg
             .failure
             .as_ref()
-            .map(|f| cx.build(&mut g, &dyn_scope, "failure.when", &f.when));
+            .map(|f| cx.build(&mut g, &state_scope, "failure.when", &f.when));
         // Sketch.
         let mut sketch_ids: Vec<Option<Id>> = Vec::new();
         let mut sketch_lens = Vec::new();
@@ -918,7 +1052,7 @@ impl ModelSpec {
                 for (pi, pt) in seg.iter().enumerate() {
                     for (ci, c) in pt.iter().enumerate() {
                         let path = format!("sketch.segments[{si}][{pi}][{ci}]");
-                        sketch_ids.push(cx.build(&mut g, &dyn_scope, &path, c));
+                        sketch_ids.push(cx.build(&mut g, &state_scope, &path, c));
                     }
                 }
             }
@@ -975,17 +1109,25 @@ impl ModelSpec {
         }
         let total = slots.total();
         let is_param = |s: u32| (slots.param(0)..slots.param(p)).contains(&s);
-        let ga_out: Vec<Id> = equations.iter().chain(&a).copied().collect();
         let hh_out: Vec<Id> = measures.iter().chain(&hj).copied().collect();
         let programs = Arc::new(Programs {
             n,
             u,
             p,
             m,
-            g: Program::compile(&g, &equations, total, &is_param),
-            ga: Program::compile(&g, &ga_out, total, &is_param),
-            h: Program::compile(&g, &measures, total, &is_param),
-            hh: Program::compile(&g, &hh_out, total, &is_param),
+            // The model's programs read no `t` and no estimates (their scopes
+            // refuse them): their register files end at the parameters.
+            g: Program::compile(&g, &equations, n + u + p, &is_param),
+            a: Program::compile(&g, &a, n + u + p, &is_param),
+            h: Program::compile(&g, &measures, n + u + p, &is_param),
+            hh: Program::compile(&g, &hh_out, n + u + p, &is_param),
+            direct: measures
+                .iter()
+                .map(|&e| match g.node(e) {
+                    estlab_model::expr::Node::Var(s) if (s as usize) < n => Some(s as usize),
+                    _ => None,
+                })
+                .collect(),
         });
         let mut param_slots = vec![0.0; total];
         param_slots[n + u..n + u + p].copy_from_slice(&parameters);
@@ -1164,6 +1306,14 @@ impl ModelSpec {
             phase,
             symbolic,
         };
+        let mut extra: Vec<(String, String, Id)> = Vec::new();
+        for (i, id) in control_ids.iter().flatten().enumerate() {
+            let path = format!("controller.{control_kind}.{}", input_names[i]);
+            extra.push((path, format!("the command `{}`", input_names[i]), *id));
+        }
+        if let Some(id) = failure_id {
+            extra.push(("failure.when".into(), "the failure rule".into(), id));
+        }
         spec.check_finite(
             cx,
             &g,
@@ -1172,6 +1322,7 @@ impl ModelSpec {
             &measures,
             &hj,
             &sensor_paths,
+            &extra,
             &slot_name,
         );
         Some(spec)
@@ -1344,7 +1495,96 @@ impl ModelSpec {
         q
     }
 
+    fn lqr(cx: &mut Ctx<'_, '_, '_>, body: &Value, n: usize, u: usize) -> Controller {
+        if u != 1 {
+            cx.problem(
+                "controller.lqr",
+                format!("the LQR controller takes one input; the model has {u}: use `state_feedback` with your gain"),
+            );
+        }
+        for k in body
+            .as_mapping()
+            .into_iter()
+            .flatten()
+            .map(|(k, _)| key_str(k))
+        {
+            if k != "q" && k != "r" {
+                cx.problem(
+                    &format!("controller.lqr.{k}"),
+                    format!("unknown field `{k}` (allowed: q, r)"),
+                );
+            }
+        }
+        let q: Vec<f64> = body
+            .get("q")
+            .and_then(Value::as_sequence)
+            .map(|s| s.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect())
+            .unwrap_or_default();
+        if q.len() != n || !q.iter().all(|x| x.is_finite() && *x > 0.0) {
+            cx.problem(
+                "controller.lqr.q",
+                format!(
+                    "is not a list of {n} positive state weights (the diagonal of Q, one per state)"
+                ),
+            );
+        }
+        let r = body.get("r").and_then(Value::as_f64).unwrap_or(f64::NAN);
+        if !(r.is_finite() && r > 0.0) {
+            cx.problem("controller.lqr.r", "is not a positive input weight");
+        }
+        Controller::Lqr { q, r }
+    }
+
+    /// For a one-input model, the `lqr` controller's gain: the discrete LQR
+    /// of the filters' model linearised at the origin (`A = F(0, 0)`,
+    /// `B = f(0, 1) − f(0, 0)`, exact for dynamics affine in the input), as
+    /// the built-in cart-pole computes it. An error when the iteration does
+    /// not converge.
+    pub(crate) fn resolve_lqr<const N: usize, const M: usize>(&mut self) -> Result<(), String> {
+        use estlab_model::Model;
+        let Controller::Lqr { q, r } = &self.controller else {
+            return Ok(());
+        };
+        let model: CompiledModel<N, M, 1> =
+            CompiledModel::new(Arc::clone(&self.nominal), self.dt, self.scheme);
+        let zero = SVector::<f64, N>::zeros();
+        let u0 = SVector::<f64, 1>::zeros();
+        let a = model.transition_jacobian(&zero, &u0);
+        let b =
+            model.transition(&zero, &SVector::<f64, 1>::new(1.0)) - model.transition(&zero, &u0);
+        let weights = SMatrix::<f64, N, N>::from_diagonal(&SVector::<f64, N>::from_column_slice(q));
+        match estlab_model::dlqr(&a, &b, &weights, *r) {
+            Some(k) => {
+                self.controller = Controller::StateFeedback {
+                    gain: k.iter().copied().collect(),
+                    reference: vec![0.0; N],
+                };
+                Ok(())
+            }
+            None => Err(format!(
+                "controller.lqr: the Riccati iteration did not converge for the model linearised at the origin (A = F(0, 0) = {a:?}, B = {b:?}): check that the origin is an equilibrium the input can stabilise"
+            )),
+        }
+    }
+
     fn state_feedback(cx: &mut Ctx<'_, '_, '_>, body: &Value, n: usize, u: usize) -> Controller {
+        match body.as_mapping() {
+            Some(map) => {
+                for k in map.keys() {
+                    let key = key_str(k);
+                    if key != "gain" && key != "reference" {
+                        cx.problem(
+                            &format!("controller.state_feedback.{key}"),
+                            format!("unknown field `{key}` (allowed: gain, reference)"),
+                        );
+                    }
+                }
+            }
+            None => cx.problem(
+                "controller.state_feedback",
+                "is not a map `{ gain: [[…]], reference: […] }`",
+            ),
+        }
         let rows: Option<Vec<Vec<f64>>> = body.get("gain").and_then(Value::as_sequence).map(|r| {
             r.iter()
                 .map(|row| {
@@ -1392,8 +1632,9 @@ impl ModelSpec {
     }
 
     /// Every expression and Jacobian entry at the prior mean (inputs 0, `t = 0`,
-    /// nominal parameters) must be finite; a problem names the expression and
-    /// the value of every name in it.
+    /// estimates at the prior mean, nominal parameters) must be finite: the
+    /// dynamics, the readings, their Jacobians, the controller and the failure
+    /// rule; a problem names the expression and the value of every name in it.
     #[allow(clippy::too_many_arguments)]
     fn check_finite(
         &self,
@@ -1404,6 +1645,7 @@ impl ModelSpec {
         measures: &[Id],
         hj: &[Id],
         sensor_paths: &[String],
+        extra: &[(String, String, Id)],
         slot_name: &dyn Fn(u32) -> String,
     ) {
         let (n, u, p) = (self.programs.n, self.programs.u, self.programs.p);
@@ -1416,48 +1658,49 @@ impl ModelSpec {
         slots[n + u..n + u + p].copy_from_slice(&self.parameters);
         slots[n + u + p + 1..].copy_from_slice(&self.prior_mean);
         let names = &self.layout.states;
-        let check = |cx: &mut Ctx<'_, '_, '_>, path: String, what: String, id: Id| {
-            let prog = Program::compile(g, &[id], slots_total, &|_| false);
-            let mut regs = prog.bind(&slots);
-            prog.run(&mut regs);
-            let v = prog.output(&regs, 0);
-            if !v.is_finite() {
-                let used: Vec<String> = (0..slots_total as u32)
-                    .filter(|&s| g.depends_on(id, &|x| x == s))
-                    .map(|s| format!("{} = {}", slot_name(s), slots[s as usize]))
-                    .collect();
-                cx.problem(
-                    &path,
-                    format!(
-                        "{what} is {v} at the prior mean ({}; inputs 0): change the prior or the expression",
-                        if used.is_empty() { "no names".to_string() } else { used.join(", ") }
-                    ),
-                );
-            }
-        };
+        // Every expression and Jacobian entry, evaluated by one program.
+        let mut items: Vec<(String, String, Id)> = Vec::new();
         for (i, &e) in equations.iter().enumerate() {
             let path = format!("dynamics.{}", names[i].name);
-            check(cx, path.clone(), format!("d{}/dt", names[i].name), e);
+            items.push((path.clone(), format!("d{}/dt", names[i].name), e));
             for j in 0..n {
-                check(
-                    cx,
-                    path.clone(),
-                    format!("∂(d{}/dt)/∂{}", names[i].name, names[j].name),
-                    a[i * n + j],
-                );
+                let what = format!("∂(d{}/dt)/∂{}", names[i].name, names[j].name);
+                items.push((path.clone(), what, a[i * n + j]));
             }
         }
         for (j, &e) in measures.iter().enumerate() {
             let s = self.layout.sensors[j].name;
-            check(cx, sensor_paths[j].clone(), format!("the reading `{s}`"), e);
+            items.push((sensor_paths[j].clone(), format!("the reading `{s}`"), e));
             for i in 0..n {
-                check(
-                    cx,
-                    sensor_paths[j].clone(),
-                    format!("∂{s}/∂{}", names[i].name),
-                    hj[i + j * n],
-                );
+                let what = format!("∂{s}/∂{}", names[i].name);
+                items.push((sensor_paths[j].clone(), what, hj[j * n + i]));
             }
+        }
+        items.extend(extra.iter().cloned());
+        let ids: Vec<Id> = items.iter().map(|i| i.2).collect();
+        let prog = Program::compile(g, &ids, slots_total, &|_| false);
+        let mut regs = prog.bind(&slots);
+        prog.run(&mut regs);
+        for (k, (path, what, id)) in items.iter().enumerate() {
+            let v = prog.output(&regs, k);
+            if v.is_finite() {
+                continue;
+            }
+            let used: Vec<String> = (0..slots_total as u32)
+                .filter(|&s| g.depends_on(*id, &|x| x == s))
+                .map(|s| format!("{} = {}", slot_name(s), slots[s as usize]))
+                .collect();
+            cx.problem(
+                path,
+                format!(
+                    "{what} is {v} at the prior mean ({}; inputs 0, t = 0): change the prior or the expression",
+                    if used.is_empty() {
+                        "no names".to_string()
+                    } else {
+                        used.join(", ")
+                    }
+                ),
+            );
         }
     }
 
@@ -1474,7 +1717,7 @@ impl ModelSpec {
     /// The controller's command at the estimate `xh` and time `t` (before clipping).
     pub fn control(&self, xh: &[f64], t: f64, out: &mut [f64]) {
         match &self.controller {
-            Controller::None => out.iter_mut().for_each(|v| *v = 0.0),
+            Controller::None | Controller::Lqr { .. } => out.iter_mut().for_each(|v| *v = 0.0),
             Controller::StateFeedback { gain, reference } => {
                 let n = xh.len();
                 for (r, o) in out.iter_mut().enumerate() {
@@ -1520,6 +1763,12 @@ impl ModelSpec {
             |regs| regs[..n].copy_from_slice(&x[..n]),
             |prog, regs| prog.output(regs, 0),
         );
+        if v.is_nan() {
+            return Some(format!(
+                "{} fell: its failure rule `{when}` is not a number here (an expression in it is not finite)",
+                self.name
+            ));
+        }
         (v != 0.0).then(|| format!("{} fell: {reason} (`{when}` holds)", self.name))
     }
 
@@ -1598,7 +1847,14 @@ impl ModelSpec {
                 );
                 continue;
             }
-            for (pk, pv) in val.as_mapping().into_iter().flatten() {
+            let Some(given) = val.as_mapping() else {
+                v.problem(
+                    &format!("{path}.parameters"),
+                    "is not a map `{ name: value }`",
+                );
+                continue;
+            };
+            for (pk, pv) in given {
                 let name = key_str(pk);
                 let p = format!("{path}.parameters.{name}");
                 match (
@@ -1659,7 +1915,7 @@ pub struct ModelPlant<const N: usize, const M: usize, const U: usize> {
 
 impl<const N: usize, const M: usize, const U: usize> super::Plant<N, M, U> for ModelPlant<N, M, U> {
     type Model = CompiledModel<N, M, U>;
-    type Truth = CompiledDynamics<N, U>;
+    type Truth = TruthDynamics<N, U>;
 
     fn layout(&self) -> &'static Layout {
         self.spec.layout
@@ -1673,7 +1929,7 @@ impl<const N: usize, const M: usize, const U: usize> super::Plant<N, M, U> for M
         )
     }
 
-    fn truth(&self, truth: &Truth) -> Result<CompiledDynamics<N, U>, String> {
+    fn truth(&self, truth: &Truth) -> Result<TruthDynamics<N, U>, String> {
         match truth {
             Truth::Model(p) if p.len() == self.spec.parameters.len() => {
                 let bound = if p[..] == self.spec.parameters[..] {
@@ -1681,7 +1937,7 @@ impl<const N: usize, const M: usize, const U: usize> super::Plant<N, M, U> for M
                 } else {
                     Arc::new(self.spec.programs.bind(p))
                 };
-                Ok(CompiledDynamics { bound })
+                Ok(TruthDynamics::new(bound))
             }
             other => Err(other.mismatched(&self.spec.name)),
         }
@@ -1717,6 +1973,6 @@ impl<const N: usize, const M: usize, const U: usize> super::Plant<N, M, U> for M
 
     #[inline]
     fn reading(&self, x: &SVector<f64, N>, j: usize, truth: &Self::Truth) -> f64 {
-        estlab_model::compiled::reading(&truth.bound, x, j)
+        truth.reading(x, j)
     }
 }
