@@ -72,7 +72,8 @@ screenshot NAME="kick" SCENARIO="kick":
     rrd=reports/{{NAME}}/recordings/{{SCENARIO}}_seed2026.rrd
     test -f "$rrd" || cargo run --release -- experiment {{NAME}} --quiet --record first
     mkdir -p reports/screenshots
-    rerun --headless --window-size 1400x900 --screenshot-to reports/screenshots/{{NAME}}.png "$rrd"
+    # Vulkan through lavapipe (apt install mesa-vulkan-drivers): the GL path has no render context headless.
+    WGPU_BACKEND="${WGPU_BACKEND:-vulkan}" rerun --headless --window-size 1400x900 --screenshot-to reports/screenshots/{{NAME}}.png "$rrd"
 
 # Copy the kick's three plots and nonlinearity's paired-ratio plot (SVG and PNG) into reports/figures/
 figures:

@@ -394,6 +394,7 @@ mod tests {
             z_names: None,
             cov_block: None,
             shown: None,
+            phase: None,
         };
         let defs = metric_defs(&layout);
         assert_eq!(defs.len(), m.values.len());

@@ -75,9 +75,17 @@ pub struct Layout {
     /// The states the Markdown tables and the recordings' time series show, in
     /// order; `None`: all of them. Parquet files always have every state.
     pub shown: Option<Vec<usize>>,
+    /// The two states the recordings' phase view plots (→, ↓); `None`:
+    /// `(upright, focus)`.
+    pub phase: Option<(usize, usize)>,
 }
 
 impl Layout {
+    /// The phase view's states: [`phase`](Self::phase), else `(upright, focus)`.
+    pub fn phase_states(&self) -> (usize, usize) {
+        self.phase.unwrap_or((self.upright, self.focus))
+    }
+
     /// `N`.
     pub fn n(&self) -> usize {
         self.states.len()
@@ -252,6 +260,7 @@ mod tests {
             z_names: None,
             cov_block: None,
             shown: None,
+            phase: None,
         }
     }
 

@@ -268,6 +268,13 @@ pub fn run_blueprint(
             )
         })
         .collect();
+    // A model file's readings of expressions of the state: one plot.
+    if l.sensors.iter().any(|s| !s.direct) {
+        left.push(Node::time_series(
+            "readings of the state's expressions",
+            "/readings",
+        ));
+    }
     for i in l.shown_inputs().into_iter().map(|k| &l.inputs[k]) {
         left.push(Node::time_series(
             format!("{} ({}): commanded (light), applied", i.name, i.unit),
@@ -288,7 +295,8 @@ pub fn run_blueprint(
     if exp.mode_count() > 0 {
         left.push(Node::time_series("IMM mode probabilities", "/imm"));
     }
-    let (up, fo) = (&l.states[l.upright], &l.states[l.focus]);
+    let (up, fo) = l.phase_states();
+    let (up, fo) = (&l.states[up], &l.states[fo]);
     Node::horizontal(vec![
         Node::vertical(left),
         Node::vertical(vec![

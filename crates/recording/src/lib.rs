@@ -15,6 +15,7 @@
 //! |---|---|
 //! | `<state>` | the first loop's truth, then each estimator's x̂, x̂ − 2σ, x̂ + 2σ (`1 + 3·estimators` named series), e.g. `theta` |
 //! | `<state>/z`, `<state>/reference` | readings of the sensor that measures the state (points); a replay's held-out reference |
+//! | `readings/<sensor>` | a model file's readings of an expression of the state (a range, a bearing), points |
 //! | `<input>`, `<input>/limit` | each estimator's commanded and applied input (`torque`, `force`); ±limit |
 //! | `nees`, `nees/bound` | each estimator's NEES; single-run χ²(n) 95 % bound |
 //! | `nis` (and `nis/bound` for a replay) | each estimator's NIS on update steps (points) |
@@ -22,7 +23,7 @@
 //! | `imm/mode_p` | each multiple-model filter's mode probabilities, a series per (filter, mode) |
 //! | `plant`, `plant/ground` | the first loop's true plant and each estimator's, drawn in 2D from its sketch (upright is up), strips of one entity; the ground |
 //! | `plant/key` (`key` in the summary) | the estimators' colour key: one labelled dot each (static) |
-//! | `phase` | each loop's truth in the phase plane (upright state, focus state), e.g. (θ, ω), each axis in the units the phase view's title gives |
+//! | `phase` | each loop's truth in the phase plane (upright state, focus state; a model file's `phase: [a, b]`), e.g. (θ, ω), each axis in the units the phase view's title gives |
 //! | `phase/<est>` | the estimator's estimate and 2σ ellipse there: a static dot at the origin and unit circle ([`geometry`]), placed by a transform per step |
 //! | `events` | a text entry when a run diverges |
 //! | `about/run`, `about/experiment`, `about/config` | this run's verdict, the experiment file, the resolved config (static markdown) |

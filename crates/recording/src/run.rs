@@ -107,7 +107,7 @@ fn padded([lo, hi]: [f64; 2], pad: f64, min_half: f64) -> [f64; 2] {
 impl Frame {
     fn of(exp: &Experiment, traces: &[&RunTrace]) -> Self {
         let l = exp.layout();
-        let (up, fo) = (l.upright, l.focus);
+        let (up, fo) = l.phase_states();
         // A replay's truth is NaN: its phase view is framed on the estimates.
         let col = |t: &&RunTrace, s: usize| -> Vec<f64> {
             if t.truth[s].iter().any(|v| v.is_finite()) {
@@ -316,25 +316,29 @@ impl RunLog<'_> {
         for (sensor, col) in layout.sensors.iter().zip(&first.z) {
             // A reading in another unit than its state (a camera's metres for
             // an angle) is not drawn on the state's plot.
-            if !sensor.direct
-                || !self.shown.contains(&sensor.state)
+            // A model file's reading of an expression (a range, a bearing) has
+            // a plot of its own under `readings/`.
+            let path = if !sensor.direct {
+                format!("readings/{}", sensor.name)
+            } else if !self.shown.contains(&sensor.state)
                 || sensor.unit != layout.states[sensor.state].unit
             {
                 continue;
-            }
+            } else {
+                format!("{}/z", layout.states[sensor.state].name)
+            };
             let z_steps: Vec<i64> = col
                 .iter()
                 .enumerate()
                 .filter(|(_, z)| z.is_some())
                 .map(|(k, _)| k as i64)
                 .collect();
-            let path = format!("{}/z", layout.states[sensor.state].name);
-            w.points_style(
-                &path,
-                &["measurement z".into()],
-                vec![rgba([90, 90, 90], 255)],
-                vec![3.0],
-            )?;
+            let label = if sensor.direct {
+                "measurement z".to_string()
+            } else {
+                format!("{} ({})", sensor.name, sensor.unit)
+            };
+            w.points_style(&path, &[label], vec![rgba([90, 90, 90], 255)], vec![3.0])?;
             w.scalars(
                 &path,
                 &z_steps,
@@ -635,7 +639,7 @@ impl RunLog<'_> {
     /// not scale.
     fn phase(&self, traces: &[&RunTrace]) -> Result<(), RecordingError> {
         let (w, layout, dt, path) = (&self.w, self.layout, self.dt, self.w.path);
-        let (up, fo) = (layout.upright, layout.focus);
+        let (up, fo) = layout.phase_states();
         let [a, b] = self.units;
         w.style(
             "phase",

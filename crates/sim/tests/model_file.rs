@@ -224,6 +224,13 @@ fn unicycle_open_loop_is_its_formula_of_t() {
         plants_dir()
     );
     let exp = config::parse("u", &text, &Registry::builtin()).unwrap();
+    // The layout the tables and recordings read: focus and phase as the file
+    // says, and readings of expressions, not of states.
+    let l = exp.layout();
+    assert_eq!(l.states[l.focus].name, "heading");
+    assert_eq!(l.phase_states(), (0, 1));
+    assert!(l.sensors.iter().all(|s| !s.direct));
+    assert!(l.rate_pairs().is_empty());
     let t = &simulate_run(&exp, 0).traces[0];
     for k in 0..t.len() {
         let time = k as f64 * 0.02;

@@ -84,6 +84,7 @@ pub static LAYOUT: LazyLock<Layout> = LazyLock::new(|| Layout {
     z_names: None,
     cov_block: None,
     shown: None,
+    phase: None,
 });
 
 /// `plant:` for the cart-pole.

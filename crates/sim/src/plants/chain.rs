@@ -260,6 +260,7 @@ pub fn layout(pendulums: usize) -> &'static Layout {
         } else {
             vec![0, 1]
         }),
+        phase: None,
     }));
     known.push((pendulums, l));
     l

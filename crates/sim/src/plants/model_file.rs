@@ -1279,6 +1279,7 @@ impl ModelSpec {
             z_names: None,
             cov_block: None,
             shown: None,
+            phase,
         }));
         let nominal = Arc::new(programs.bind(&parameters));
         let spec = ModelSpec {

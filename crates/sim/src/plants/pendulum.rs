@@ -58,6 +58,7 @@ pub static LAYOUT: LazyLock<Layout> = LazyLock::new(|| Layout {
     z_names: Some(vec!["z"]),
     cov_block: None,
     shown: None,
+    phase: None,
 });
 
 /// `plant:` for the pendulum.
