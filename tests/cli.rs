@@ -600,4 +600,42 @@ fn model_files_validate_print_and_replay_through_the_cli() {
         0,
         "a refused replay wrote files"
     );
+    // A study on a model file shards and merges like any other: two shards,
+    // aggregated, give the unsharded run's summary byte for byte.
+    let uni = root.join("experiments/unicycle.yaml").display().to_string();
+    let (sharded, whole) = (scratch("model-shards"), scratch("model-whole"));
+    let (s, w) = (sharded.display().to_string(), whole.display().to_string());
+    for shard in ["1/2", "2/2"] {
+        run_ok(&[
+            "experiment",
+            &uni,
+            "--runs",
+            "4",
+            "--shard",
+            shard,
+            "--out",
+            &s,
+            "--record",
+            "none",
+            "--quiet",
+        ]);
+    }
+    run_ok(&["aggregate", "unicycle", "--out", &s, "--quiet"]);
+    run_ok(&[
+        "experiment",
+        &uni,
+        "--runs",
+        "4",
+        "--out",
+        &w,
+        "--record",
+        "none",
+        "--quiet",
+    ]);
+    let csv = "reports/unicycle/summary.csv";
+    assert_eq!(
+        fs::read(sharded.join(csv)).unwrap(),
+        fs::read(whole.join(csv)).unwrap(),
+        "sharded and unsharded summaries differ"
+    );
 }
