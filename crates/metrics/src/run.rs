@@ -395,6 +395,7 @@ mod tests {
             cov_block: None,
             shown: None,
             phase: None,
+            inputs_by_name: false,
         };
         let defs = metric_defs(&layout);
         assert_eq!(defs.len(), m.values.len());

@@ -78,6 +78,9 @@ pub struct Layout {
     /// The two states the recordings' phase view plots (→, ↓); `None`:
     /// `(upright, focus)`.
     pub phase: Option<(usize, usize)>,
+    /// Name several inputs' columns `u_<input>`, `u_cmd_<input>` (a model
+    /// file's) instead of by index `u_<i>` (the chain's).
+    pub inputs_by_name: bool,
 }
 
 impl Layout {
@@ -179,10 +182,16 @@ impl Layout {
     }
 
     /// Commanded and applied input columns: `u_cmd`, `u` for one input;
-    /// `u_cmd_<i>`, `u_<i>` for several.
+    /// `u_cmd_<i>`, `u_<i>` for several (`u_cmd_<input>`, `u_<input>` with
+    /// [`inputs_by_name`](Self::inputs_by_name)).
     pub fn input_columns(&self) -> (Vec<String>, Vec<String>) {
         if self.inputs.len() == 1 {
             (vec!["u_cmd".into()], vec!["u".into()])
+        } else if self.inputs_by_name {
+            self.inputs
+                .iter()
+                .map(|i| (format!("u_cmd_{}", i.name), format!("u_{}", i.name)))
+                .unzip()
         } else {
             (0..self.inputs.len())
                 .map(|i| (format!("u_cmd_{i}"), format!("u_{i}")))
@@ -261,6 +270,7 @@ mod tests {
             cov_block: None,
             shown: None,
             phase: None,
+            inputs_by_name: false,
         }
     }
 

@@ -231,6 +231,13 @@ fn unicycle_open_loop_is_its_formula_of_t() {
     assert_eq!(l.phase_states(), (0, 1));
     assert!(l.sensors.iter().all(|s| !s.direct));
     assert!(l.rate_pairs().is_empty());
+    assert_eq!(
+        l.input_columns(),
+        (
+            vec!["u_cmd_v".to_string(), "u_cmd_turn".to_string()],
+            vec!["u_v".to_string(), "u_turn".to_string()]
+        )
+    );
     let t = &simulate_run(&exp, 0).traces[0];
     for k in 0..t.len() {
         let time = k as f64 * 0.02;

@@ -85,6 +85,7 @@ pub static LAYOUT: LazyLock<Layout> = LazyLock::new(|| Layout {
     cov_block: None,
     shown: None,
     phase: None,
+    inputs_by_name: false,
 });
 
 /// `plant:` for the cart-pole.

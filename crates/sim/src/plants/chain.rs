@@ -261,6 +261,7 @@ pub fn layout(pendulums: usize) -> &'static Layout {
             vec![0, 1]
         }),
         phase: None,
+        inputs_by_name: false,
     }));
     known.push((pendulums, l));
     l

@@ -1280,6 +1280,7 @@ impl ModelSpec {
             cov_block: None,
             shown: None,
             phase,
+            inputs_by_name: true,
         }));
         let nominal = Arc::new(programs.bind(&parameters));
         let spec = ModelSpec {
