@@ -5,10 +5,7 @@ use super::{
     DropoutCfg, EntryHandle, EstimatorSpec, EventCfg, Experiment, ExperimentFile, Kick, MAX_ROWS,
     Prior, PriorCfg, Scenario, ScenarioCfg, Sensor, SensorCfg,
 };
-use crate::plants::{
-    CameraPlant, CartPolePlant, DfkiPlant, ModelPlant, ModelSpec, PendulumPlant, PlantSpec, Truth,
-    camera, cart_pole, chain, dfki, pendulum,
-};
+use crate::plants::{ModelPlant, ModelSpec, PendulumPlant, PlantSpec};
 use crate::problems::Problem;
 use crate::problems::Validator;
 use crate::registry::Registry;
@@ -17,6 +14,18 @@ use estlab_estimators::registry::Registry as EstimatorRegistry;
 use estlab_model::{Layout, Model};
 use nalgebra::DMatrix;
 use std::sync::Arc;
+
+/// The estimators of an experiment for its plant's registry, from
+/// [`crate::plant_table!`].
+#[doc(hidden)]
+#[macro_export]
+macro_rules! estimators_from_table {
+    (($v:expr, $f:expr, $plant:expr, $reg:expr, $layout:expr) $( $([$module:ident])? $variant:ident($ty:ty; $n:literal, $m:literal, $u:literal; $field:ident; $kind:literal; $doc:literal) ),+ $(,)?) => {
+        match $plant {
+            $( PlantSpec::$variant(_) => $v.estimators($f, &$reg.$field, $layout), )+
+        }
+    };
+}
 
 /// Whether a name is safe to use as a file name component.
 pub fn is_safe_name(s: &str) -> bool {
@@ -157,47 +166,16 @@ impl Validator<'_> {
             .and_then(|p| p.get("kind"))
             .map(|k| k.as_str().unwrap_or("?").to_string())
             .unwrap_or_else(|| "pendulum".into());
-        match kind.as_str() {
-            "pendulum" => {
-                let p: pendulum::PlantCfg = self.section("plant", f.plant.as_ref());
-                let n: pendulum::NoiseCfg = self.section("noise", f.noise.as_ref());
-                let c: pendulum::ControllerCfg = self.section("controller", f.controller.as_ref());
-                PlantSpec::Pendulum(PendulumPlant::check(self, &p, &n, &c, dt))
-            }
-            "cart-pole" => {
-                let p: cart_pole::PlantCfg = self.section("plant", f.plant.as_ref());
-                let n: cart_pole::NoiseCfg = self.section("noise", f.noise.as_ref());
-                let c: cart_pole::ControllerCfg = self.section("controller", f.controller.as_ref());
-                PlantSpec::CartPole(CartPolePlant::check(self, &p, &n, &c, dt))
-            }
-            "chain" => {
-                let p: chain::PlantCfg = self.section("plant", f.plant.as_ref());
-                let n: pendulum::NoiseCfg = self.section("noise", f.noise.as_ref());
-                let c: pendulum::ControllerCfg = self.section("controller", f.controller.as_ref());
-                let spec = chain::ChainSpec::check(self, &p, &n, &c, dt);
-                // An unknown size is reported by `check`; go on with 10.
-                match spec.pendulums {
-                    32 => PlantSpec::Chain32(spec.sized()),
-                    _ => PlantSpec::Chain10(spec.sized()),
-                }
-            }
-            "pendulum-camera" => {
-                let p: pendulum::PlantCfg = self.section("plant", f.plant.as_ref());
-                let n: camera::NoiseCfg = self.section("noise", f.noise.as_ref());
-                let c: pendulum::ControllerCfg = self.section("controller", f.controller.as_ref());
-                PlantSpec::Camera(CameraPlant::check(self, &p, &n, &c, dt))
-            }
-            "dfki-pendulum" => {
-                let p: dfki::PlantCfg = self.section("plant", f.plant.as_ref());
-                let n: dfki::NoiseCfg = self.section("noise", f.noise.as_ref());
-                let c: dfki::ControllerCfg = self.section("controller", f.controller.as_ref());
-                PlantSpec::Dfki(DfkiPlant::check(self, &p, &n, &c, dt))
-            }
-            other => {
+        let kinds = crate::plants::kinds();
+        match kinds.iter().find(|(k, _)| *k == kind) {
+            Some((_, from_sections)) => from_sections(self, f, dt),
+            None => {
+                let known: Vec<&str> = kinds.iter().map(|(k, _)| *k).collect();
                 self.problem(
                     "plant.kind",
                     format!(
-                        "unknown plant `{other}` (known: pendulum, pendulum-camera, cart-pole, chain, dfki-pendulum, model; or `file: <model file>`)"
+                        "unknown plant `{kind}` (known: {}, model; or `file: <model file>`)",
+                        known.join(", ")
                     ),
                 );
                 // Go on with the default pendulum so that the rest of the file
@@ -283,7 +261,7 @@ impl Validator<'_> {
                 self.problem(
                     "plant",
                     format!(
-                        "the model {} has {n} states, {m} readings and {u} inputs; this build of estlab compiles the estimators for the shapes {} only: add ({n}, {m}, {u}) to `MODEL_SHAPES` in crates/sim/src/plants/mod.rs (one variant and its arms) and rebuild",
+                        "the model {} has {n} states, {m} readings and {u} inputs; this build of estlab compiles the estimators for the shapes {} only: add a `Model{n}x{m}x{u}` line to `plant_table!` and ({n}, {m}, {u}) to `MODEL_SHAPES` (crates/sim/src/plants/mod.rs) and to `model_plant` (crates/sim/src/config/validate.rs), and rebuild",
                         spec.name,
                         crate::plants::MODEL_SHAPES
                             .iter()
@@ -348,17 +326,8 @@ impl Validator<'_> {
             cov: diagonal(&std0),
         };
         let prior = self.prior("prior", layout.n(), &f.prior, &base_prior);
-        let estimators = match &plant {
-            PlantSpec::Pendulum(_) => self.estimators(&f, &registry.pendulum, layout),
-            PlantSpec::CartPole(_) => self.estimators(&f, &registry.cart_pole, layout),
-            PlantSpec::Chain10(_) => self.estimators(&f, &registry.chain10, layout),
-            PlantSpec::Chain32(_) => self.estimators(&f, &registry.chain32, layout),
-            PlantSpec::Dfki(_) => self.estimators(&f, &registry.dfki, layout),
-            PlantSpec::Camera(_) => self.estimators(&f, &registry.camera, layout),
-            PlantSpec::Model2x1x1(_) => self.estimators(&f, &registry.model_2x1x1, layout),
-            PlantSpec::Model3x2x2(_) => self.estimators(&f, &registry.model_3x2x2, layout),
-            PlantSpec::Model4x2x1(_) => self.estimators(&f, &registry.model_4x2x1, layout),
-        };
+        let estimators =
+            crate::plant_table!(estimators_from_table!(self, &f, &plant, registry, layout));
         if f.scenarios.is_empty() {
             self.problem(
                 "scenarios",
@@ -366,19 +335,7 @@ impl Validator<'_> {
             );
         }
         let nominal = self.nominal_sensors(&f, &plant, every);
-        let truth = match &plant {
-            PlantSpec::Pendulum(p) => Truth::Pendulum(p.params),
-            PlantSpec::CartPole(p) => Truth::CartPole(p.params),
-            PlantSpec::Chain10(p) => Truth::Chain(p.ode),
-            PlantSpec::Chain32(p) => Truth::Chain(p.ode),
-            PlantSpec::Dfki(p) => Truth::Dfki(p.params),
-            PlantSpec::Camera(p) => Truth::Pendulum(p.pendulum.params),
-            PlantSpec::Model2x1x1(ModelPlant { spec })
-            | PlantSpec::Model3x2x2(ModelPlant { spec })
-            | PlantSpec::Model4x2x1(ModelPlant { spec }) => {
-                Truth::Model(spec.parameters.clone().into())
-            }
-        };
+        let truth = plant.def().nominal_truth();
         let mut scenarios = Vec::new();
         let mut seen = Vec::<String>::new();
         let written: Vec<(usize, ScenarioCfg)> = f
@@ -775,34 +732,7 @@ impl Validator<'_> {
                 }
                 EventCfg::ModelMismatch(value) => {
                     let p = format!("{ep}.model_mismatch");
-                    match plant {
-                        PlantSpec::Pendulum(pl)
-                        | PlantSpec::Camera(CameraPlant { pendulum: pl, .. }) => {
-                            let m: pendulum::MismatchCfg = self.section(&p, Some(value));
-                            pl.mismatch(self, &p, &m, &mut sc.truth);
-                        }
-                        PlantSpec::CartPole(pl) => {
-                            let m: cart_pole::MismatchCfg = self.section(&p, Some(value));
-                            pl.mismatch(self, &p, &m, &mut sc.truth);
-                        }
-                        PlantSpec::Chain10(pl) => {
-                            let m: chain::MismatchCfg = self.section(&p, Some(value));
-                            pl.mismatch(self, &p, &m, &mut sc.truth);
-                        }
-                        PlantSpec::Chain32(pl) => {
-                            let m: chain::MismatchCfg = self.section(&p, Some(value));
-                            pl.mismatch(self, &p, &m, &mut sc.truth);
-                        }
-                        PlantSpec::Dfki(_) => self.problem(
-                            &p,
-                            "the DFKI rig has no model_mismatch: replay one of its logs instead",
-                        ),
-                        PlantSpec::Model2x1x1(ModelPlant { spec })
-                        | PlantSpec::Model3x2x2(ModelPlant { spec })
-                        | PlantSpec::Model4x2x1(ModelPlant { spec }) => {
-                            spec.mismatch(self, &p, value, &mut sc.truth);
-                        }
-                    }
+                    plant.def().mismatch(self, &p, value, &mut sc.truth);
                 }
                 EventCfg::Initial(i) => {
                     let p = format!("{ep}.initial");
@@ -976,39 +906,12 @@ fn diagonal(s: &[f64]) -> Vec<f64> {
 
 /// The plant's default prior: mean and standard deviations.
 fn default_prior(plant: &PlantSpec) -> (Vec<f64>, Vec<f64>) {
-    match plant {
-        PlantSpec::Pendulum(_) | PlantSpec::Camera(_) => (vec![0.1, 0.0], vec![0.1, 0.5]),
-        PlantSpec::CartPole(_) => (vec![0.0, 0.0, 0.05, 0.0], vec![0.01, 0.1, 0.05, 0.2]),
-        // Every pendulum as the single pendulum: θ = 0.1 ± 0.1 rad, ω = 0 ± 0.5 rad/s.
-        PlantSpec::Chain10(_) | PlantSpec::Chain32(_) => {
-            let n = plant.layout().n();
-            let mean = (0..n).map(|i| if i % 2 == 0 { 0.1 } else { 0.0 }).collect();
-            let std = (0..n).map(|i| if i % 2 == 0 { 0.1 } else { 0.5 }).collect();
-            (mean, std)
-        }
-        // A replay starts at its first reading; ω unknown: 0 ± 1 rad/s.
-        PlantSpec::Dfki(_) => (vec![0.0, 0.0], vec![0.06, 1.0]),
-        PlantSpec::Model2x1x1(ModelPlant { spec })
-        | PlantSpec::Model3x2x2(ModelPlant { spec })
-        | PlantSpec::Model4x2x1(ModelPlant { spec }) => {
-            (spec.prior_mean.clone(), spec.prior_std.clone())
-        }
-    }
+    plant.def().default_prior()
 }
 
 /// The nominal σ of each sensor, which the filters assume.
 pub(crate) fn sensor_sigmas(plant: &PlantSpec) -> Vec<f64> {
-    match plant {
-        PlantSpec::Pendulum(p) => vec![p.sigma_z],
-        PlantSpec::CartPole(p) => vec![p.sigma.0, p.sigma.1],
-        PlantSpec::Chain10(p) => vec![p.sigma_z; 10],
-        PlantSpec::Chain32(p) => vec![p.sigma_z; 32],
-        PlantSpec::Dfki(p) => vec![p.sigma_z],
-        PlantSpec::Camera(p) => vec![p.sigma_c; 2],
-        PlantSpec::Model2x1x1(ModelPlant { spec })
-        | PlantSpec::Model3x2x2(ModelPlant { spec })
-        | PlantSpec::Model4x2x1(ModelPlant { spec }) => spec.sigmas.clone(),
-    }
+    plant.def().sensor_sigmas()
 }
 
 fn param_values(map: &serde_yaml::Mapping) -> Vec<(String, ParamValue)> {

@@ -191,6 +191,52 @@ impl Plant<2, 2, 1> for CameraPlant {
     }
 }
 
+impl super::PlantDef for CameraPlant {
+    fn from_sections(
+        v: &mut Validator<'_>,
+        f: &crate::config::ExperimentFile,
+        dt: f64,
+    ) -> super::PlantSpec {
+        let p: pendulum::PlantCfg = v.section("plant", f.plant.as_ref());
+        let n: NoiseCfg = v.section("noise", f.noise.as_ref());
+        let c: pendulum::ControllerCfg = v.section("controller", f.controller.as_ref());
+        super::PlantSpec::Camera(CameraPlant::check(v, &p, &n, &c, dt))
+    }
+    fn layout_of(&self) -> &'static Layout {
+        Plant::<2, 2, 1>::layout(self)
+    }
+    fn limits_of(&self) -> Vec<f64> {
+        super::limits_of(self)
+    }
+    fn nominal_truth(&self) -> Truth {
+        Truth::Pendulum(self.pendulum.params)
+    }
+    fn default_prior(&self) -> (Vec<f64>, Vec<f64>) {
+        super::PlantDef::default_prior(&self.pendulum)
+    }
+    fn sensor_sigmas(&self) -> Vec<f64> {
+        vec![self.sigma_c; 2]
+    }
+    fn mismatch(
+        &self,
+        v: &mut Validator<'_>,
+        path: &str,
+        value: &serde_yaml::Value,
+        truth: &mut Truth,
+    ) {
+        super::PlantDef::mismatch(&self.pendulum, v, path, value, truth);
+    }
+    fn sketch(&self, x: &[f64]) -> Vec<Vec<[f32; 2]>> {
+        CameraPlant::sketch(self, x)
+    }
+    fn scenery(&self) -> Vec<Vec<[f32; 2]>> {
+        super::PlantDef::scenery(&self.pendulum)
+    }
+    fn describe(&self) -> String {
+        CameraPlant::describe(self)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -407,3 +407,51 @@ impl Plant<4, 2, 1> for CartPolePlant {
             .then(|| format!("pole fell: |θ| = {:.3} rad > π/2", x[2].abs()))
     }
 }
+
+impl super::PlantDef for CartPolePlant {
+    fn from_sections(
+        v: &mut Validator<'_>,
+        f: &crate::config::ExperimentFile,
+        dt: f64,
+    ) -> super::PlantSpec {
+        let p: PlantCfg = v.section("plant", f.plant.as_ref());
+        let n: NoiseCfg = v.section("noise", f.noise.as_ref());
+        let c: ControllerCfg = v.section("controller", f.controller.as_ref());
+        super::PlantSpec::CartPole(CartPolePlant::check(v, &p, &n, &c, dt))
+    }
+    fn layout_of(&self) -> &'static Layout {
+        &LAYOUT
+    }
+    fn limits_of(&self) -> Vec<f64> {
+        super::limits_of(self)
+    }
+    fn nominal_truth(&self) -> Truth {
+        Truth::CartPole(self.params)
+    }
+    fn default_prior(&self) -> (Vec<f64>, Vec<f64>) {
+        (vec![0.0, 0.0, 0.05, 0.0], vec![0.01, 0.1, 0.05, 0.2])
+    }
+    fn sensor_sigmas(&self) -> Vec<f64> {
+        vec![self.sigma.0, self.sigma.1]
+    }
+    fn mismatch(
+        &self,
+        v: &mut Validator<'_>,
+        path: &str,
+        value: &serde_yaml::Value,
+        truth: &mut Truth,
+    ) {
+        let m: MismatchCfg = v.section(path, Some(value));
+        CartPolePlant::mismatch(self, v, path, &m, truth);
+    }
+    fn sketch(&self, x: &[f64]) -> Vec<Vec<[f32; 2]>> {
+        CartPolePlant::sketch(self, x)
+    }
+    fn scenery(&self) -> Vec<Vec<[f32; 2]>> {
+        // The track the cart's wheels run on (y = 0), ±1.5 m.
+        vec![vec![[-1.5, 0.0], [1.5, 0.0]]]
+    }
+    fn describe(&self) -> String {
+        CartPolePlant::describe(self)
+    }
+}

@@ -140,7 +140,7 @@ impl ChainSpec {
             v.problem(
                 "plant.pendulums",
                 format!(
-                    "{} is not on offer: the chain has {} pendulums ({} states); its size is a compile-time constant, so another one needs a line in `SIZES` and in `PlantSpec` (crates/sim/src/plants/)",
+                    "{} is not on offer: the chain has {} pendulums ({} states); its size is a compile-time constant, so another one needs a line in `SIZES` and in `plant_table!` (crates/sim/src/plants/)",
                     plant.pendulums,
                     SIZES.map(|s| s.to_string()).join(" or "),
                     SIZES.map(|s| (2 * s).to_string()).join(" or "),
@@ -402,3 +402,59 @@ macro_rules! chain_plant {
 
 chain_plant!(10, 20);
 chain_plant!(32, 64);
+
+impl<const M: usize> super::PlantDef for ChainPlant<M> {
+    fn from_sections(
+        v: &mut Validator<'_>,
+        f: &crate::config::ExperimentFile,
+        dt: f64,
+    ) -> super::PlantSpec {
+        let p: PlantCfg = v.section("plant", f.plant.as_ref());
+        let n: super::pendulum::NoiseCfg = v.section("noise", f.noise.as_ref());
+        let c: super::pendulum::ControllerCfg = v.section("controller", f.controller.as_ref());
+        let spec = ChainSpec::check(v, &p, &n, &c, dt);
+        // An unknown size is reported by `check`; go on with 10.
+        match spec.pendulums {
+            32 => super::PlantSpec::Chain32(spec.sized()),
+            _ => super::PlantSpec::Chain10(spec.sized()),
+        }
+    }
+    fn layout_of(&self) -> &'static Layout {
+        self.layout
+    }
+    fn limits_of(&self) -> Vec<f64> {
+        vec![self.torque_limit; M]
+    }
+    fn nominal_truth(&self) -> Truth {
+        Truth::Chain(self.ode)
+    }
+    fn default_prior(&self) -> (Vec<f64>, Vec<f64>) {
+        // Every pendulum as the single pendulum: θ = 0.1 ± 0.1 rad, ω = 0 ± 0.5 rad/s.
+        let n = 2 * M;
+        let mean = (0..n).map(|i| if i % 2 == 0 { 0.1 } else { 0.0 }).collect();
+        let std = (0..n).map(|i| if i % 2 == 0 { 0.1 } else { 0.5 }).collect();
+        (mean, std)
+    }
+    fn sensor_sigmas(&self) -> Vec<f64> {
+        vec![self.sigma_z; M]
+    }
+    fn mismatch(
+        &self,
+        v: &mut Validator<'_>,
+        path: &str,
+        value: &serde_yaml::Value,
+        truth: &mut Truth,
+    ) {
+        let m: MismatchCfg = v.section(path, Some(value));
+        ChainPlant::mismatch(self, v, path, &m, truth);
+    }
+    fn sketch(&self, x: &[f64]) -> Vec<Vec<[f32; 2]>> {
+        ChainPlant::sketch(self, x)
+    }
+    fn scenery(&self) -> Vec<Vec<[f32; 2]>> {
+        ChainPlant::scenery(self)
+    }
+    fn describe(&self) -> String {
+        ChainPlant::describe(self)
+    }
+}

@@ -265,3 +265,53 @@ impl Plant<2, 1, 1> for DfkiPlant {
         None
     }
 }
+
+impl super::PlantDef for DfkiPlant {
+    fn from_sections(
+        v: &mut Validator<'_>,
+        f: &crate::config::ExperimentFile,
+        dt: f64,
+    ) -> super::PlantSpec {
+        let p: PlantCfg = v.section("plant", f.plant.as_ref());
+        let n: NoiseCfg = v.section("noise", f.noise.as_ref());
+        let c: ControllerCfg = v.section("controller", f.controller.as_ref());
+        super::PlantSpec::Dfki(DfkiPlant::check(v, &p, &n, &c, dt))
+    }
+    fn layout_of(&self) -> &'static Layout {
+        &LAYOUT
+    }
+    fn limits_of(&self) -> Vec<f64> {
+        super::limits_of(self)
+    }
+    fn nominal_truth(&self) -> Truth {
+        Truth::Dfki(self.params)
+    }
+    fn default_prior(&self) -> (Vec<f64>, Vec<f64>) {
+        // A replay starts at its first reading; ω unknown: 0 ± 1 rad/s.
+        (vec![0.0, 0.0], vec![0.06, 1.0])
+    }
+    fn sensor_sigmas(&self) -> Vec<f64> {
+        vec![self.sigma_z]
+    }
+    fn mismatch(
+        &self,
+        v: &mut Validator<'_>,
+        path: &str,
+        _value: &serde_yaml::Value,
+        _truth: &mut Truth,
+    ) {
+        v.problem(
+            path,
+            "the DFKI rig has no model_mismatch: replay one of its logs instead",
+        );
+    }
+    fn sketch(&self, x: &[f64]) -> Vec<Vec<[f32; 2]>> {
+        DfkiPlant::sketch(self, x)
+    }
+    fn scenery(&self) -> Vec<Vec<[f32; 2]>> {
+        DfkiPlant::scenery(self)
+    }
+    fn describe(&self) -> String {
+        DfkiPlant::describe(self)
+    }
+}

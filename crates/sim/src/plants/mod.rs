@@ -7,22 +7,20 @@
 //! its state [`Layout`]. The runner is generic over [`Plant`]; tables and
 //! recordings read the layout.
 //!
-//! Adding a plant: a module here (its YAML section, checked values, and the
-//! [`Plant`] impl), one variant in [`PlantSpec`] (and its arm in each of its
-//! methods and in [`with_plant!`]) and in [`Truth`], one field in
-//! [`crate::Registry`], its arms in `config/validate.rs` (sections, default
-//! prior, sensor σ), and its maths in `docs/plants/`.
+//! Adding a plant: one file here — its YAML sections and their checks, its
+//! [`Layout`], its [`Plant`] impl (truth, filters' model, `Q_true`, `R`,
+//! controller, limits, failure rule) and its [`PlantDef`] impl (how its kind
+//! is read, its default prior and sensor σ, `model_mismatch`, sketch,
+//! description) — and one line in [`plant_table!`]. A truth with parameters of
+//! its own may carry them as numbers in [`Truth::Model`]. Its maths goes in
+//! `docs/plants/`.
 //!
 //! Modules depend one way: `config` → `plants` → `problems`; `registry` →
-//! `plants`. A plant checks its own YAML sections with [`crate::problems`].
+//! `plants`. A plant checks its own YAML sections with [`crate::problems`]
+//! (and reads them from [`crate::config::ExperimentFile`], plain data).
 
-pub mod camera;
-pub mod cart_pole;
-pub mod chain;
-pub mod dfki;
-pub mod model_file;
-pub mod pendulum;
-
+use crate::config::ExperimentFile;
+use crate::problems::Validator;
 use estlab_estimators::registry::Entry;
 use estlab_model::{Discretisation, Dynamics, Layout, Model};
 use nalgebra::{SMatrix, SVector};
@@ -74,32 +72,134 @@ pub trait Plant<const N: usize, const M: usize, const U: usize>: Sync {
 pub type PlantEntry<P, const N: usize, const M: usize, const U: usize> =
     Entry<<P as Plant<N, M, U>>::Model, N, M, U>;
 
-/// The plant of an experiment.
-#[derive(Debug, Clone, PartialEq)]
-pub enum PlantSpec {
-    /// The inverted pendulum.
-    Pendulum(PendulumPlant),
-    /// The cart-pole.
-    CartPole(CartPolePlant),
-    /// The chain of 10 pendulums (20 states).
-    Chain10(ChainPlant<10>),
-    /// The chain of 32 pendulums (64 states).
-    Chain32(ChainPlant<32>),
-    /// The DFKI rig's identified pendulum.
-    Dfki(DfkiPlant),
-    /// The pendulum read by a camera at its tip.
-    Camera(CameraPlant),
-    /// A model file with 2 states, 1 reading and 1 input.
-    Model2x1x1(ModelPlant<2, 1, 1>),
-    /// A model file with 3 states, 2 readings and 2 inputs.
-    Model3x2x2(ModelPlant<3, 2, 2>),
-    /// A model file with 4 states, 2 readings and 1 input.
-    Model4x2x1(ModelPlant<4, 2, 1>),
+/// The plants, one line each: the module that defines it (`[pendulum]`:
+/// `plants/pendulum.rs`, declared here; once per module), the variant of
+/// [`PlantSpec`], its type, its
+/// dimensions `(N, M, U)` (states, readings, inputs), its field in
+/// [`crate::Registry`], the `plant.kind` that names it in an experiment (`""`:
+/// none; the chain's one kind builds either size, a model file is named by
+/// `file:`), and its description. Everything that dispatches on the plant —
+/// [`PlantSpec`], [`with_plant!`], the registry, the configuration's kinds —
+/// is generated from this table; a plant brings the rest in its own module
+/// through [`PlantDef`] and [`Plant`].
+#[doc(hidden)]
+#[macro_export]
+macro_rules! plant_table {
+    ($then:ident ! ( $($args:tt)* )) => {
+        $crate::$then! { ( $($args)* )
+            [pendulum] Pendulum($crate::plants::pendulum::PendulumPlant; 2, 1, 1; pendulum; "pendulum"; "The inverted pendulum."),
+            [camera] Camera($crate::plants::camera::CameraPlant; 2, 2, 1; camera; "pendulum-camera"; "The pendulum read by a camera at its tip."),
+            [cart_pole] CartPole($crate::plants::cart_pole::CartPolePlant; 4, 2, 1; cart_pole; "cart-pole"; "The cart-pole."),
+            [chain] Chain10($crate::plants::chain::ChainPlant<10>; 20, 10, 10; chain10; "chain"; "The chain of 10 pendulums (20 states)."),
+            Chain32($crate::plants::chain::ChainPlant<32>; 64, 32, 32; chain32; ""; "The chain of 32 pendulums (64 states)."),
+            [dfki] Dfki($crate::plants::dfki::DfkiPlant; 2, 1, 1; dfki; "dfki-pendulum"; "The DFKI rig's identified pendulum."),
+            [model_file] Model2x1x1($crate::plants::model_file::ModelPlant<2, 1, 1>; 2, 1, 1; model_2x1x1; ""; "A model file with 2 states, 1 reading and 1 input."),
+            Model3x2x2($crate::plants::model_file::ModelPlant<3, 2, 2>; 3, 2, 2; model_3x2x2; ""; "A model file with 3 states, 2 readings and 2 inputs."),
+            Model4x2x1($crate::plants::model_file::ModelPlant<4, 2, 1>; 4, 2, 1; model_4x2x1; ""; "A model file with 4 states, 2 readings and 1 input."),
+        }
+    };
 }
 
-/// The shapes `(states, readings, inputs)` a model file may have: every
-/// estimator is compiled for each (`PlantSpec::Model<n>x<m>x<u>`), so a new
-/// shape is one variant here, its arms, and one field in [`crate::Registry`].
+/// [`PlantSpec`] and its dispatch, from [`plant_table!`].
+#[doc(hidden)]
+#[macro_export]
+macro_rules! plant_spec_from_table {
+    (() $( $([$module:ident])? $variant:ident($ty:ty; $n:literal, $m:literal, $u:literal; $field:ident; $kind:literal; $doc:literal) ),+ $(,)?) => {
+        $( $( pub mod $module; )? )+
+
+        /// The plant of an experiment.
+        #[derive(Debug, Clone, PartialEq)]
+        pub enum PlantSpec {
+            $( #[doc = $doc] $variant($ty), )+
+        }
+
+        impl PlantSpec {
+            /// The plant as its module describes it.
+            pub(crate) fn def(&self) -> &dyn PlantDef {
+                match self {
+                    $( PlantSpec::$variant(p) => p, )+
+                }
+            }
+        }
+
+        /// The kinds an experiment's `plant.kind` may name, each with what
+        /// checks its sections and builds it.
+        pub(crate) fn kinds() -> Vec<(&'static str, Sections)> {
+            let mut out: Vec<(&'static str, Sections)> = Vec::new();
+            $( if !$kind.is_empty() { out.push(($kind, <$ty as PlantDef>::from_sections)); } )+
+            out
+        }
+    };
+}
+
+/// The arms of [`with_plant!`], from [`plant_table!`].
+#[doc(hidden)]
+#[macro_export]
+macro_rules! with_plant_arms {
+    (($spec:expr, $p:ident => $body:expr) $( $([$module:ident])? $variant:ident($ty:ty; $n:literal, $m:literal, $u:literal; $field:ident; $kind:literal; $doc:literal) ),+ $(,)?) => {
+        match $spec {
+            $( $crate::plants::PlantSpec::$variant($p) => $body, )+
+        }
+    };
+}
+
+/// Calls `$body` with `$p` bound to the concrete plant and `N`, `M`, `U` as
+/// consts, for code generic over [`Plant`].
+#[macro_export]
+macro_rules! with_plant {
+    ($spec:expr, $p:ident => $body:expr) => {
+        $crate::plant_table!(with_plant_arms!($spec, $p => $body))
+    };
+}
+
+crate::plant_table!(plant_spec_from_table!());
+
+/// What checks a plant kind's sections of an experiment and builds the plant.
+pub(crate) type Sections = fn(&mut Validator<'_>, &ExperimentFile, f64) -> PlantSpec;
+
+/// Everything the configuration, the tables and the recordings need of a
+/// plant beyond [`Plant`], in the plant's own module.
+pub(crate) trait PlantDef {
+    /// Checks the plant's sections of an experiment (`plant`, `noise`,
+    /// `controller`) and builds it; problems go to `v`.
+    fn from_sections(v: &mut Validator<'_>, f: &ExperimentFile, dt: f64) -> PlantSpec
+    where
+        Self: Sized;
+    /// The layout.
+    fn layout_of(&self) -> &'static Layout;
+    /// The actuator limits.
+    fn limits_of(&self) -> Vec<f64>;
+    /// The nominal scenario's truth (the filters' own parameters).
+    fn nominal_truth(&self) -> Truth;
+    /// The default prior: means and standard deviations.
+    fn default_prior(&self) -> (Vec<f64>, Vec<f64>);
+    /// The nominal σ of each sensor, which the filters assume.
+    fn sensor_sigmas(&self) -> Vec<f64>;
+    /// A `model_mismatch` event's truth (a problem where the plant takes none).
+    fn mismatch(
+        &self,
+        v: &mut Validator<'_>,
+        path: &str,
+        value: &serde_yaml::Value,
+        truth: &mut Truth,
+    );
+    /// Line strips (in metres, y up) that draw the plant at state `x`.
+    fn sketch(&self, x: &[f64]) -> Vec<Vec<[f32; 2]>>;
+    /// Static line strips drawn under the plant: the ground.
+    fn scenery(&self) -> Vec<Vec<[f32; 2]>> {
+        Vec::new()
+    }
+    /// One line describing the plant and the filters' discretisation.
+    fn describe(&self) -> String;
+    /// The model file, for a plant written as one.
+    fn model_spec(&self) -> Option<&ModelSpec> {
+        None
+    }
+}
+
+/// The shapes `(states, readings, inputs)` a model file may have: the
+/// `Model<n>x<m>x<u>` lines of [`plant_table!`] (every estimator is compiled
+/// for each).
 pub const MODEL_SHAPES: &[(usize, usize, usize)] = &[(2, 1, 1), (3, 2, 2), (4, 2, 1)];
 
 /// The truth's parameters in one scenario (the filters keep the plant's).
@@ -147,25 +247,6 @@ impl Truth {
     }
 }
 
-/// Calls `$body` with `$p` bound to the concrete plant and `N`, `M`, `U` as
-/// consts, for code generic over [`Plant`].
-#[macro_export]
-macro_rules! with_plant {
-    ($spec:expr, $p:ident => $body:expr) => {
-        match $spec {
-            $crate::plants::PlantSpec::Pendulum($p) => $body,
-            $crate::plants::PlantSpec::CartPole($p) => $body,
-            $crate::plants::PlantSpec::Chain10($p) => $body,
-            $crate::plants::PlantSpec::Chain32($p) => $body,
-            $crate::plants::PlantSpec::Dfki($p) => $body,
-            $crate::plants::PlantSpec::Camera($p) => $body,
-            $crate::plants::PlantSpec::Model2x1x1($p) => $body,
-            $crate::plants::PlantSpec::Model3x2x2($p) => $body,
-            $crate::plants::PlantSpec::Model4x2x1($p) => $body,
-        }
-    };
-}
-
 /// `(Q_true, R)` of a plant, each row-major.
 fn nominal_noise_of<P: Plant<N, M, U>, const N: usize, const M: usize, const U: usize>(
     p: &P,
@@ -174,6 +255,13 @@ fn nominal_noise_of<P: Plant<N, M, U>, const N: usize, const M: usize, const U: 
         p.q_true().transpose().as_slice().to_vec(),
         p.r().transpose().as_slice().to_vec(),
     )
+}
+
+/// The actuator limits of a plant.
+pub(crate) fn limits_of<P: Plant<N, M, U>, const N: usize, const M: usize, const U: usize>(
+    p: &P,
+) -> Vec<f64> {
+    p.limits().as_slice().to_vec()
 }
 
 impl PlantSpec {
@@ -186,92 +274,33 @@ impl PlantSpec {
 
     /// The layout.
     pub fn layout(&self) -> &'static Layout {
-        match self {
-            PlantSpec::Pendulum(p) => Plant::<2, 1, 1>::layout(p),
-            PlantSpec::CartPole(p) => Plant::<4, 2, 1>::layout(p),
-            PlantSpec::Chain10(p) => Plant::<20, 10, 10>::layout(p),
-            PlantSpec::Chain32(p) => Plant::<64, 32, 32>::layout(p),
-            PlantSpec::Dfki(p) => Plant::<2, 1, 1>::layout(p),
-            PlantSpec::Camera(p) => Plant::<2, 2, 1>::layout(p),
-            PlantSpec::Model2x1x1(p) => p.spec.layout,
-            PlantSpec::Model3x2x2(p) => p.spec.layout,
-            PlantSpec::Model4x2x1(p) => p.spec.layout,
-        }
+        self.def().layout_of()
     }
 
     /// The actuator limits.
     pub fn limits(&self) -> Vec<f64> {
-        match self {
-            PlantSpec::Pendulum(p) => Plant::<2, 1, 1>::limits(p).as_slice().to_vec(),
-            PlantSpec::CartPole(p) => Plant::<4, 2, 1>::limits(p).as_slice().to_vec(),
-            PlantSpec::Chain10(p) => Plant::<20, 10, 10>::limits(p).as_slice().to_vec(),
-            PlantSpec::Chain32(p) => Plant::<64, 32, 32>::limits(p).as_slice().to_vec(),
-            PlantSpec::Dfki(p) => Plant::<2, 1, 1>::limits(p).as_slice().to_vec(),
-            PlantSpec::Camera(p) => Plant::<2, 2, 1>::limits(p).as_slice().to_vec(),
-            PlantSpec::Model2x1x1(p) => p.spec.limits.clone(),
-            PlantSpec::Model3x2x2(p) => p.spec.limits.clone(),
-            PlantSpec::Model4x2x1(p) => p.spec.limits.clone(),
-        }
+        self.def().limits_of()
     }
 
     /// Line strips (in metres, y up) that draw the plant at state `x`, for the
     /// recordings.
     pub fn sketch(&self, x: &[f64]) -> Vec<Vec<[f32; 2]>> {
-        match self {
-            PlantSpec::Pendulum(p) => p.sketch(x),
-            PlantSpec::CartPole(p) => p.sketch(x),
-            PlantSpec::Chain10(p) => p.sketch(x),
-            PlantSpec::Chain32(p) => p.sketch(x),
-            PlantSpec::Dfki(p) => p.sketch(x),
-            PlantSpec::Camera(p) => p.sketch(x),
-            PlantSpec::Model2x1x1(p) => p.spec.sketch(x),
-            PlantSpec::Model3x2x2(p) => p.spec.sketch(x),
-            PlantSpec::Model4x2x1(p) => p.spec.sketch(x),
-        }
+        self.def().sketch(x)
     }
 
     /// Static line strips (in metres, y up) drawn under the plant: the ground.
     pub fn scenery(&self) -> Vec<Vec<[f32; 2]>> {
-        match self {
-            PlantSpec::Pendulum(p) | PlantSpec::Camera(CameraPlant { pendulum: p, .. }) => {
-                // Below the pivot by 0.3·L, wide enough for the rod to swing.
-                let l = p.params.length as f32;
-                vec![vec![[-1.3 * l, -0.3 * l], [1.3 * l, -0.3 * l]]]
-            }
-            // The track the cart's wheels run on (y = 0), ±1.5 m.
-            PlantSpec::CartPole(_) => vec![vec![[-1.5, 0.0], [1.5, 0.0]]],
-            PlantSpec::Chain10(p) => p.scenery(),
-            PlantSpec::Chain32(p) => p.scenery(),
-            PlantSpec::Dfki(p) => p.scenery(),
-            PlantSpec::Model2x1x1(_) | PlantSpec::Model3x2x2(_) | PlantSpec::Model4x2x1(_) => {
-                Vec::new()
-            }
-        }
+        self.def().scenery()
     }
 
     /// One line describing the plant and the filters' discretisation.
     pub fn describe(&self) -> String {
-        match self {
-            PlantSpec::Pendulum(p) => p.describe(),
-            PlantSpec::CartPole(p) => p.describe(),
-            PlantSpec::Chain10(p) => p.describe(),
-            PlantSpec::Chain32(p) => p.describe(),
-            PlantSpec::Dfki(p) => p.describe(),
-            PlantSpec::Camera(p) => p.describe(),
-            PlantSpec::Model2x1x1(p) => p.spec.describe(),
-            PlantSpec::Model3x2x2(p) => p.spec.describe(),
-            PlantSpec::Model4x2x1(p) => p.spec.describe(),
-        }
+        self.def().describe()
     }
 
     /// The model file, for a plant written as one.
     pub fn model_spec(&self) -> Option<&ModelSpec> {
-        match self {
-            PlantSpec::Model2x1x1(p) => Some(&p.spec),
-            PlantSpec::Model3x2x2(p) => Some(&p.spec),
-            PlantSpec::Model4x2x1(p) => Some(&p.spec),
-            _ => None,
-        }
+        self.def().model_spec()
     }
 }
 

@@ -1978,3 +1978,43 @@ impl<const N: usize, const M: usize, const U: usize> super::Plant<N, M, U> for M
         truth.reading(x, j)
     }
 }
+
+impl<const N: usize, const M: usize, const U: usize> super::PlantDef for ModelPlant<N, M, U> {
+    /// A model file is named by `plant: { file: … }` or `kind: model`, never
+    /// by a built-in kind: `config` reads it with [`ModelSpec::check`].
+    fn from_sections(
+        v: &mut Validator<'_>,
+        _f: &crate::config::ExperimentFile,
+        dt: f64,
+    ) -> super::PlantSpec {
+        let (p, n, c) = Default::default();
+        super::PlantSpec::Pendulum(super::PendulumPlant::check(v, &p, &n, &c, dt))
+    }
+    fn layout_of(&self) -> &'static Layout {
+        self.spec.layout
+    }
+    fn limits_of(&self) -> Vec<f64> {
+        self.spec.limits.clone()
+    }
+    fn nominal_truth(&self) -> Truth {
+        Truth::Model(self.spec.parameters.clone().into())
+    }
+    fn default_prior(&self) -> (Vec<f64>, Vec<f64>) {
+        (self.spec.prior_mean.clone(), self.spec.prior_std.clone())
+    }
+    fn sensor_sigmas(&self) -> Vec<f64> {
+        self.spec.sigmas.clone()
+    }
+    fn mismatch(&self, v: &mut Validator<'_>, path: &str, value: &Value, truth: &mut Truth) {
+        self.spec.mismatch(v, path, value, truth);
+    }
+    fn sketch(&self, x: &[f64]) -> Vec<Vec<[f32; 2]>> {
+        self.spec.sketch(x)
+    }
+    fn describe(&self) -> String {
+        self.spec.describe()
+    }
+    fn model_spec(&self) -> Option<&ModelSpec> {
+        Some(&self.spec)
+    }
+}

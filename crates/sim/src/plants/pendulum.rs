@@ -308,3 +308,52 @@ impl Plant<2, 1, 1> for PendulumPlant {
             .then(|| format!("pendulum fell: |θ| = {:.3} rad > π/2", x[0].abs()))
     }
 }
+
+impl super::PlantDef for PendulumPlant {
+    fn from_sections(
+        v: &mut Validator<'_>,
+        f: &crate::config::ExperimentFile,
+        dt: f64,
+    ) -> super::PlantSpec {
+        let p: PlantCfg = v.section("plant", f.plant.as_ref());
+        let n: NoiseCfg = v.section("noise", f.noise.as_ref());
+        let c: ControllerCfg = v.section("controller", f.controller.as_ref());
+        super::PlantSpec::Pendulum(PendulumPlant::check(v, &p, &n, &c, dt))
+    }
+    fn layout_of(&self) -> &'static Layout {
+        &LAYOUT
+    }
+    fn limits_of(&self) -> Vec<f64> {
+        super::limits_of(self)
+    }
+    fn nominal_truth(&self) -> Truth {
+        Truth::Pendulum(self.params)
+    }
+    fn default_prior(&self) -> (Vec<f64>, Vec<f64>) {
+        (vec![0.1, 0.0], vec![0.1, 0.5])
+    }
+    fn sensor_sigmas(&self) -> Vec<f64> {
+        vec![self.sigma_z]
+    }
+    fn mismatch(
+        &self,
+        v: &mut Validator<'_>,
+        path: &str,
+        value: &serde_yaml::Value,
+        truth: &mut Truth,
+    ) {
+        let m: MismatchCfg = v.section(path, Some(value));
+        PendulumPlant::mismatch(self, v, path, &m, truth);
+    }
+    fn sketch(&self, x: &[f64]) -> Vec<Vec<[f32; 2]>> {
+        PendulumPlant::sketch(self, x)
+    }
+    fn scenery(&self) -> Vec<Vec<[f32; 2]>> {
+        // Below the pivot by 0.3·L, wide enough for the rod to swing.
+        let l = self.params.length as f32;
+        vec![vec![[-1.3 * l, -0.3 * l], [1.3 * l, -0.3 * l]]]
+    }
+    fn describe(&self) -> String {
+        PendulumPlant::describe(self)
+    }
+}
