@@ -197,9 +197,7 @@ impl super::PlantDef for CameraPlant {
         f: &crate::config::ExperimentFile,
         dt: f64,
     ) -> super::PlantSpec {
-        let p: pendulum::PlantCfg = v.section("plant", f.plant.as_ref());
-        let n: NoiseCfg = v.section("noise", f.noise.as_ref());
-        let c: pendulum::ControllerCfg = v.section("controller", f.controller.as_ref());
+        let (p, n, c): (pendulum::PlantCfg, NoiseCfg, pendulum::ControllerCfg) = super::sections(v, f);
         super::PlantSpec::Camera(CameraPlant::check(v, &p, &n, &c, dt))
     }
     fn layout_of(&self) -> &'static Layout {

@@ -409,9 +409,7 @@ impl<const M: usize> super::PlantDef for ChainPlant<M> {
         f: &crate::config::ExperimentFile,
         dt: f64,
     ) -> super::PlantSpec {
-        let p: PlantCfg = v.section("plant", f.plant.as_ref());
-        let n: super::pendulum::NoiseCfg = v.section("noise", f.noise.as_ref());
-        let c: super::pendulum::ControllerCfg = v.section("controller", f.controller.as_ref());
+        let (p, n, c): (PlantCfg, super::pendulum::NoiseCfg, super::pendulum::ControllerCfg) = super::sections(v, f);
         let spec = ChainSpec::check(v, &p, &n, &c, dt);
         // An unknown size is reported by `check`; go on with 10.
         match spec.pendulums {

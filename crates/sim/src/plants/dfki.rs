@@ -272,9 +272,7 @@ impl super::PlantDef for DfkiPlant {
         f: &crate::config::ExperimentFile,
         dt: f64,
     ) -> super::PlantSpec {
-        let p: PlantCfg = v.section("plant", f.plant.as_ref());
-        let n: NoiseCfg = v.section("noise", f.noise.as_ref());
-        let c: ControllerCfg = v.section("controller", f.controller.as_ref());
+        let (p, n, c): (PlantCfg, NoiseCfg, ControllerCfg) = super::sections(v, f);
         super::PlantSpec::Dfki(DfkiPlant::check(v, &p, &n, &c, dt))
     }
     fn layout_of(&self) -> &'static Layout {

@@ -247,6 +247,21 @@ impl Truth {
     }
 }
 
+/// A plant's three sections of an experiment, each read with the plant's
+/// own schema (its default where absent).
+pub(crate) fn sections<P, N, C>(v: &mut Validator<'_>, f: &ExperimentFile) -> (P, N, C)
+where
+    P: serde::de::DeserializeOwned + Default,
+    N: serde::de::DeserializeOwned + Default,
+    C: serde::de::DeserializeOwned + Default,
+{
+    (
+        v.section("plant", f.plant.as_ref()),
+        v.section("noise", f.noise.as_ref()),
+        v.section("controller", f.controller.as_ref()),
+    )
+}
+
 /// `(Q_true, R)` of a plant, each row-major.
 fn nominal_noise_of<P: Plant<N, M, U>, const N: usize, const M: usize, const U: usize>(
     p: &P,
