@@ -5,10 +5,11 @@
 //! [`EstimatorDef`] and one line in [`estlab_estimators::builtin`]. A test can add
 //! a throwaway one with [`Registry::with`].
 
-use estlab_estimators::registry::Registry as EstimatorRegistry;
-use estlab_estimators::{EstimatorDef, builtin};
+#[cfg(doc)]
+use estlab_estimators::EstimatorDef;
 
-/// [`Registry`] from [`crate::plant_table!`]: one field per plant.
+/// [`Registry`] from [`crate::plant_table!`]: one field per plant; internal:
+/// invoked once, in `registry.rs`.
 #[doc(hidden)]
 #[macro_export]
 macro_rules! registry_from_table {
@@ -18,18 +19,18 @@ macro_rules! registry_from_table {
         pub struct Registry {
             $(
                 #[doc = $doc]
-                pub $field: EstimatorRegistry<<$ty as $crate::plants::Plant<$n, $m, $u>>::Model, $n, $m, $u>,
+                pub $field: ::estlab_estimators::registry::Registry<<$ty as $crate::plants::Plant<$n, $m, $u>>::Model, $n, $m, $u>,
             )+
         }
 
         impl Registry {
             /// The built-in estimators.
             pub fn builtin() -> Self {
-                Self { $( $field: builtin(), )+ }
+                Self { $( $field: ::estlab_estimators::builtin(), )+ }
             }
 
             /// Adds `E` for every plant.
-            pub fn with<E: EstimatorDef>(self) -> Self {
+            pub fn with<E: ::estlab_estimators::EstimatorDef>(self) -> Self {
                 Self { $( $field: self.$field.with::<E>(), )+ }
             }
         }

@@ -29,7 +29,7 @@ fn expected(text: &str) -> Vec<String> {
 fn every_bad_model_is_rejected_with_its_expected_message() {
     let files = corpus();
     // Exactly the corpus: a file deleted by mistake fails here.
-    assert_eq!(files.len(), 28, "the corpus has {} files", files.len());
+    assert_eq!(files.len(), 29, "the corpus has {} files", files.len());
     let mut failures = Vec::new();
     for f in files {
         let text = std::fs::read_to_string(&f).unwrap();

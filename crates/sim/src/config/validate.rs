@@ -16,13 +16,13 @@ use nalgebra::DMatrix;
 use std::sync::Arc;
 
 /// The estimators of an experiment for its plant's registry, from
-/// [`crate::plant_table!`].
+/// [`crate::plant_table!`]; internal: invoked once, in `config/validate.rs`.
 #[doc(hidden)]
 #[macro_export]
 macro_rules! estimators_from_table {
     (($v:expr, $f:expr, $plant:expr, $reg:expr, $layout:expr) $( $([$module:ident])? $variant:ident($ty:ty; $n:literal, $m:literal, $u:literal; $field:ident; $kind:literal; $doc:literal) ),+ $(,)?) => {
         match $plant {
-            $( PlantSpec::$variant(_) => $v.estimators($f, &$reg.$field, $layout), )+
+            $( $crate::plants::PlantSpec::$variant(_) => $v.estimators($f, &$reg.$field, $layout), )+
         }
     };
 }

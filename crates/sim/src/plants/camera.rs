@@ -197,7 +197,8 @@ impl super::PlantDef for CameraPlant {
         f: &crate::config::ExperimentFile,
         dt: f64,
     ) -> super::PlantSpec {
-        let (p, n, c): (pendulum::PlantCfg, NoiseCfg, pendulum::ControllerCfg) = super::sections(v, f);
+        let (p, n, c): (pendulum::PlantCfg, NoiseCfg, pendulum::ControllerCfg) =
+            super::sections(v, f);
         super::PlantSpec::Camera(CameraPlant::check(v, &p, &n, &c, dt))
     }
     fn layout_of(&self) -> &'static Layout {

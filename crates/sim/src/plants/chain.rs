@@ -409,7 +409,11 @@ impl<const M: usize> super::PlantDef for ChainPlant<M> {
         f: &crate::config::ExperimentFile,
         dt: f64,
     ) -> super::PlantSpec {
-        let (p, n, c): (PlantCfg, super::pendulum::NoiseCfg, super::pendulum::ControllerCfg) = super::sections(v, f);
+        let (p, n, c): (
+            PlantCfg,
+            super::pendulum::NoiseCfg,
+            super::pendulum::ControllerCfg,
+        ) = super::sections(v, f);
         let spec = ChainSpec::check(v, &p, &n, &c, dt);
         // An unknown size is reported by `check`; go on with 10.
         match spec.pendulums {

@@ -9,15 +9,23 @@
 //!
 //! Adding a plant: one file here — its YAML sections and their checks, its
 //! [`Layout`], its [`Plant`] impl (truth, filters' model, `Q_true`, `R`,
-//! controller, limits, failure rule) and its [`PlantDef`] impl (how its kind
+//! controller, limits, failure rule) and its `PlantDef` impl (how its kind
 //! is read, its default prior and sensor σ, `model_mismatch`, sketch,
-//! description) — and one line in [`plant_table!`]. A truth with parameters of
-//! its own may carry them as numbers in [`Truth::Model`]. Its maths goes in
-//! `docs/plants/`.
+//! description) — its `pub mod` line below, one line in [`plant_table!`],
+//! and, for a truth with parameters of its own, a [`Truth`] variant (or its
+//! parameters as numbers in [`Truth::Model`]). Its maths goes in
+//! `docs/plants/`, its columns in `data/README.md`.
 //!
 //! Modules depend one way: `config` → `plants` → `problems`; `registry` →
 //! `plants`. A plant checks its own YAML sections with [`crate::problems`]
 //! (and reads them from [`crate::config::ExperimentFile`], plain data).
+
+pub mod camera;
+pub mod cart_pole;
+pub mod chain;
+pub mod dfki;
+pub mod model_file;
+pub mod pendulum;
 
 use crate::config::ExperimentFile;
 use crate::problems::Validator;
@@ -72,41 +80,38 @@ pub trait Plant<const N: usize, const M: usize, const U: usize>: Sync {
 pub type PlantEntry<P, const N: usize, const M: usize, const U: usize> =
     Entry<<P as Plant<N, M, U>>::Model, N, M, U>;
 
-/// The plants, one line each: the module that defines it (`[pendulum]`:
-/// `plants/pendulum.rs`, declared here; once per module), the variant of
-/// [`PlantSpec`], its type, its
+/// The plants, one line each: the variant of [`PlantSpec`], its type, its
 /// dimensions `(N, M, U)` (states, readings, inputs), its field in
 /// [`crate::Registry`], the `plant.kind` that names it in an experiment (`""`:
 /// none; the chain's one kind builds either size, a model file is named by
 /// `file:`), and its description. Everything that dispatches on the plant —
 /// [`PlantSpec`], [`with_plant!`], the registry, the configuration's kinds —
 /// is generated from this table; a plant brings the rest in its own module
-/// through [`PlantDef`] and [`Plant`].
+/// through `PlantDef` and [`Plant`].
 #[doc(hidden)]
 #[macro_export]
 macro_rules! plant_table {
     ($then:ident ! ( $($args:tt)* )) => {
         $crate::$then! { ( $($args)* )
-            [pendulum] Pendulum($crate::plants::pendulum::PendulumPlant; 2, 1, 1; pendulum; "pendulum"; "The inverted pendulum."),
-            [camera] Camera($crate::plants::camera::CameraPlant; 2, 2, 1; camera; "pendulum-camera"; "The pendulum read by a camera at its tip."),
-            [cart_pole] CartPole($crate::plants::cart_pole::CartPolePlant; 4, 2, 1; cart_pole; "cart-pole"; "The cart-pole."),
-            [chain] Chain10($crate::plants::chain::ChainPlant<10>; 20, 10, 10; chain10; "chain"; "The chain of 10 pendulums (20 states)."),
+            Pendulum($crate::plants::pendulum::PendulumPlant; 2, 1, 1; pendulum; "pendulum"; "The inverted pendulum."),
+            Camera($crate::plants::camera::CameraPlant; 2, 2, 1; camera; "pendulum-camera"; "The pendulum read by a camera at its tip."),
+            CartPole($crate::plants::cart_pole::CartPolePlant; 4, 2, 1; cart_pole; "cart-pole"; "The cart-pole."),
+            Chain10($crate::plants::chain::ChainPlant<10>; 20, 10, 10; chain10; "chain"; "The chain of 10 pendulums (20 states)."),
             Chain32($crate::plants::chain::ChainPlant<32>; 64, 32, 32; chain32; ""; "The chain of 32 pendulums (64 states)."),
-            [dfki] Dfki($crate::plants::dfki::DfkiPlant; 2, 1, 1; dfki; "dfki-pendulum"; "The DFKI rig's identified pendulum."),
-            [model_file] Model2x1x1($crate::plants::model_file::ModelPlant<2, 1, 1>; 2, 1, 1; model_2x1x1; ""; "A model file with 2 states, 1 reading and 1 input."),
+            Dfki($crate::plants::dfki::DfkiPlant; 2, 1, 1; dfki; "dfki-pendulum"; "The DFKI rig's identified pendulum."),
+            Model2x1x1($crate::plants::model_file::ModelPlant<2, 1, 1>; 2, 1, 1; model_2x1x1; ""; "A model file with 2 states, 1 reading and 1 input."),
             Model3x2x2($crate::plants::model_file::ModelPlant<3, 2, 2>; 3, 2, 2; model_3x2x2; ""; "A model file with 3 states, 2 readings and 2 inputs."),
             Model4x2x1($crate::plants::model_file::ModelPlant<4, 2, 1>; 4, 2, 1; model_4x2x1; ""; "A model file with 4 states, 2 readings and 1 input."),
         }
     };
 }
 
-/// [`PlantSpec`] and its dispatch, from [`plant_table!`].
+/// [`PlantSpec`] and its dispatch, from [`plant_table!`]; internal: invoked
+/// once, in `plants/mod.rs`.
 #[doc(hidden)]
 #[macro_export]
 macro_rules! plant_spec_from_table {
-    (() $( $([$module:ident])? $variant:ident($ty:ty; $n:literal, $m:literal, $u:literal; $field:ident; $kind:literal; $doc:literal) ),+ $(,)?) => {
-        $( $( pub mod $module; )? )+
-
+    (() $( $variant:ident($ty:ty; $n:literal, $m:literal, $u:literal; $field:ident; $kind:literal; $doc:literal) ),+ $(,)?) => {
         /// The plant of an experiment.
         #[derive(Debug, Clone, PartialEq)]
         pub enum PlantSpec {
@@ -115,7 +120,7 @@ macro_rules! plant_spec_from_table {
 
         impl PlantSpec {
             /// The plant as its module describes it.
-            pub(crate) fn def(&self) -> &dyn PlantDef {
+            pub(crate) fn def(&self) -> &dyn $crate::plants::PlantDef {
                 match self {
                     $( PlantSpec::$variant(p) => p, )+
                 }
@@ -124,9 +129,9 @@ macro_rules! plant_spec_from_table {
 
         /// The kinds an experiment's `plant.kind` may name, each with what
         /// checks its sections and builds it.
-        pub(crate) fn kinds() -> Vec<(&'static str, Sections)> {
-            let mut out: Vec<(&'static str, Sections)> = Vec::new();
-            $( if !$kind.is_empty() { out.push(($kind, <$ty as PlantDef>::from_sections)); } )+
+        pub(crate) fn kinds() -> Vec<(&'static str, $crate::plants::Sections)> {
+            let mut out: Vec<(&'static str, $crate::plants::Sections)> = Vec::new();
+            $( if !$kind.is_empty() { out.push(($kind, <$ty as $crate::plants::PlantDef>::from_sections)); } )+
             out
         }
     };
@@ -136,15 +141,15 @@ macro_rules! plant_spec_from_table {
 #[doc(hidden)]
 #[macro_export]
 macro_rules! with_plant_arms {
-    (($spec:expr, $p:ident => $body:expr) $( $([$module:ident])? $variant:ident($ty:ty; $n:literal, $m:literal, $u:literal; $field:ident; $kind:literal; $doc:literal) ),+ $(,)?) => {
+    (($spec:expr, $p:ident => $body:expr) $( $variant:ident($ty:ty; $n:literal, $m:literal, $u:literal; $field:ident; $kind:literal; $doc:literal) ),+ $(,)?) => {
         match $spec {
             $( $crate::plants::PlantSpec::$variant($p) => $body, )+
         }
     };
 }
 
-/// Calls `$body` with `$p` bound to the concrete plant and `N`, `M`, `U` as
-/// consts, for code generic over [`Plant`].
+/// Calls `$body` with `$p` bound to the concrete plant, for code generic over
+/// [`Plant`] (its impl fixes `N`, `M`, `U`).
 #[macro_export]
 macro_rules! with_plant {
     ($spec:expr, $p:ident => $body:expr) => {
@@ -237,7 +242,7 @@ impl Truth {
                 "DFKI rig: inertia = {}, mass_offset = {}, viscous = {}, coulomb = {}, coulomb_slope = {}, offset = {}, g = {}",
                 p.inertia, p.mass_offset, p.viscous, p.coulomb, p.coulomb_slope, p.offset, p.g
             ),
-            Truth::Model(p) => format!("model file: parameters {p:?}"),
+            Truth::Model(p) => format!("parameters {p:?}"),
         }
     }
 

@@ -601,6 +601,14 @@ impl ModelSpec {
                 }
             }
         }
+        if u > 1 {
+            for name in input_names.iter().filter(|n| n.starts_with("cmd_")) {
+                cx.problem(
+                    &format!("inputs.{name}"),
+                    format!("`{name}`: with several inputs the columns are `u_<input>` and `u_cmd_<input>`, so an input called `cmd_…` could share a column with another's command: rename it"),
+                );
+            }
+        }
         for name in &sensor_keys {
             if !name.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
                 || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
@@ -1987,6 +1995,10 @@ impl<const N: usize, const M: usize, const U: usize> super::PlantDef for ModelPl
         _f: &crate::config::ExperimentFile,
         dt: f64,
     ) -> super::PlantSpec {
+        v.problem(
+            "plant",
+            "a model file is named by `plant: { file: … }` or `kind: model`",
+        );
         let (p, n, c) = Default::default();
         super::PlantSpec::Pendulum(super::PendulumPlant::check(v, &p, &n, &c, dt))
     }
