@@ -167,6 +167,9 @@ impl<const N: usize, const U: usize> TruthDynamics<N, U> {
     /// Reading `j` at `x`.
     #[inline]
     pub fn reading(&self, x: &SVector<f64, N>, j: usize) -> f64 {
+        if let Some(direct) = &self.bound.programs.direct {
+            return x[direct[j]];
+        }
         let mut regs = self.h.borrow_mut();
         set_slots(&mut regs, x.as_slice(), &[]);
         self.bound.programs.h.run(&mut regs);

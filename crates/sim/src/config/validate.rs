@@ -242,20 +242,11 @@ impl Validator<'_> {
     }
 
     /// The plant of a checked model file, by its shape.
-    fn model_plant(&mut self, mut spec: ModelSpec) -> PlantSpec {
-        let lqr = match spec.shape() {
-            (2, 1, 1) => spec.resolve_lqr::<2, 1>(),
-            (4, 2, 1) => spec.resolve_lqr::<4, 2>(),
-            _ => Ok(()),
-        };
-        if let Err(e) = lqr {
-            self.problem("plant.file", format!("{}: {e}", spec.origin));
-        }
-        let spec = Arc::new(spec);
+    fn model_plant(&mut self, spec: ModelSpec) -> PlantSpec {
         match spec.shape() {
-            (2, 1, 1) => PlantSpec::Model2x1x1(ModelPlant { spec }),
-            (3, 2, 2) => PlantSpec::Model3x2x2(ModelPlant { spec }),
-            (4, 2, 1) => PlantSpec::Model4x2x1(ModelPlant { spec }),
+            (2, 1, 1) => self.model_of(spec, PlantSpec::Model2x1x1),
+            (3, 2, 2) => self.model_of(spec, PlantSpec::Model3x2x2),
+            (4, 2, 1) => self.model_of(spec, PlantSpec::Model4x2x1),
             (n, m, u) => {
                 self.muted = true;
                 self.problem(
@@ -272,6 +263,25 @@ impl Validator<'_> {
                 );
                 let (p, n, c) = Default::default();
                 PlantSpec::Pendulum(PendulumPlant::check(self, &p, &n, &c, spec.dt))
+            }
+        }
+    }
+
+    /// The plant of a checked model file of the shape `variant` holds.
+    fn model_of<const N: usize, const M: usize, const U: usize>(
+        &mut self,
+        spec: ModelSpec,
+        variant: fn(ModelPlant<N, M, U>) -> PlantSpec,
+    ) -> PlantSpec {
+        let (origin, dt) = (spec.origin.clone(), spec.dt);
+        match ModelPlant::new(spec) {
+            Ok(p) => variant(p),
+            Err(e) => {
+                self.problem("plant.file", format!("{origin}: {e}"));
+                // As for a model file that did not load: the rest is checked once it does.
+                self.muted = true;
+                let (p, n, c) = Default::default();
+                PlantSpec::Pendulum(PendulumPlant::check(self, &p, &n, &c, dt))
             }
         }
     }

@@ -1545,23 +1545,26 @@ impl ModelSpec {
         Controller::Lqr { q, r }
     }
 
-    /// For a one-input model, the `lqr` controller's gain: the discrete LQR
-    /// of the filters' model linearised at the origin (`A = F(0, 0)`,
+    /// The `lqr` controller's gain (checked to have one input): the discrete
+    /// LQR of the filters' model linearised at the origin (`A = F(0, 0)`,
     /// `B = f(0, 1) − f(0, 0)`, exact for dynamics affine in the input), as
     /// the built-in cart-pole computes it. An error when the iteration does
-    /// not converge.
-    pub(crate) fn resolve_lqr<const N: usize, const M: usize>(&mut self) -> Result<(), String> {
+    /// not converge. Nothing for another controller.
+    fn resolve_lqr<const N: usize, const M: usize, const U: usize>(
+        &mut self,
+    ) -> Result<(), String> {
         use estlab_model::Model;
         let Controller::Lqr { q, r } = &self.controller else {
             return Ok(());
         };
-        let model: CompiledModel<N, M, 1> =
+        let model: CompiledModel<N, M, U> =
             CompiledModel::new(Arc::clone(&self.nominal), self.dt, self.scheme);
         let zero = SVector::<f64, N>::zeros();
-        let u0 = SVector::<f64, 1>::zeros();
+        let u0 = SVector::<f64, U>::zeros();
+        let mut u1 = u0;
+        u1[0] = 1.0;
         let a = model.transition_jacobian(&zero, &u0);
-        let b =
-            model.transition(&zero, &SVector::<f64, 1>::new(1.0)) - model.transition(&zero, &u0);
+        let b = model.transition(&zero, &u1) - model.transition(&zero, &u0);
         let weights = SMatrix::<f64, N, N>::from_diagonal(&SVector::<f64, N>::from_column_slice(q));
         match estlab_model::dlqr(&a, &b, &weights, *r) {
             Some(k) => {
@@ -1921,6 +1924,18 @@ fn value_text(v: &Value) -> String {
 pub struct ModelPlant<const N: usize, const M: usize, const U: usize> {
     /// The checked file.
     pub spec: Arc<ModelSpec>,
+}
+
+impl<const N: usize, const M: usize, const U: usize> ModelPlant<N, M, U> {
+    /// The plant of a checked file of this shape, its `lqr` gain computed
+    /// from its own compiled model; an error when that fails.
+    pub(crate) fn new(mut spec: ModelSpec) -> Result<Self, String> {
+        debug_assert_eq!(spec.shape(), (N, M, U));
+        spec.resolve_lqr::<N, M, U>()?;
+        Ok(Self {
+            spec: Arc::new(spec),
+        })
+    }
 }
 
 impl<const N: usize, const M: usize, const U: usize> super::Plant<N, M, U> for ModelPlant<N, M, U> {
