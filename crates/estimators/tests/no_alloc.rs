@@ -1,7 +1,11 @@
 //! A predict or update allocates nothing: counted by a global allocator, for every
 //! estimator on the 2-state pendulum and for the faer filters on the 20- and
-//! 64-state chains too (where faer's products are blocked). One test function,
-//! so no other test thread allocates while it counts.
+//! 64-state chains too (where faer's products are blocked).
+//!
+//! The count is the calling thread's own: libtest's main thread allocates now
+//! and then while a test runs (about one run in 150 saw 2–4 such allocations
+//! land inside a counting window), and every filter here runs on the thread
+//! that calls it (faer with `Par::Seq`, `docs/estimators.md`).
 // A counting global allocator needs `unsafe` (GlobalAlloc); it only forwards
 // to the system allocator.
 #![allow(unsafe_code)]
@@ -12,14 +16,24 @@ use estlab_estimators::{Estimator, FaerEkf, FaerUkf, SrCkf, SrEkf, SrUkf, UkfPar
 use estlab_model::{Pendulum, PendulumChain, PendulumParams, white_accel_q};
 use nalgebra::{SMatrix, SVector, Vector1};
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    /// Allocations made by this thread (const-initialised: no allocation of its own).
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+/// This thread's allocations so far.
+fn allocations() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // `try_with`: a thread being torn down has no counter left.
+        let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -38,7 +52,7 @@ fn chain_allocations<const N: usize, const M: usize>(est: &mut dyn Estimator<N, 
     est.update(&z).unwrap();
     est.update_masked(&z, &partial).unwrap();
     est.predict(&Vector1::new(0.1)).unwrap();
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     for k in 0..200 {
         match k % 3 {
             0 => est.update(&z).map(|_| ()).unwrap(),
@@ -47,7 +61,7 @@ fn chain_allocations<const N: usize, const M: usize>(est: &mut dyn Estimator<N, 
         }
         est.predict(&Vector1::new(0.1)).unwrap();
     }
-    ALLOCATIONS.load(Ordering::SeqCst) - before
+    allocations() - before
 }
 
 fn faer_filters<const N: usize, const M: usize>() -> Vec<Box<dyn Estimator<N, M>>> {
@@ -91,6 +105,10 @@ fn sr_filters<const N: usize, const M: usize>() -> Vec<Box<dyn Estimator<N, M>>>
 
 #[test]
 fn predict_and_update_do_not_allocate() {
+    // The counter sees an allocation on this thread.
+    let before = allocations();
+    drop(std::hint::black_box(vec![0u8; 16]));
+    assert_eq!(allocations() - before, 1, "the counting allocator missed a Vec");
     for est in faer_filters::<20, 10>().iter_mut() {
         let n = chain_allocations(est.as_mut());
         assert_eq!(
@@ -132,7 +150,7 @@ fn predict_and_update_do_not_allocate() {
         // Warm up (first calls may touch lazily initialised state elsewhere).
         est.update(&Vector1::new(0.1)).unwrap();
         est.predict(&nalgebra::Vector1::new(1.0)).unwrap();
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let before = allocations();
         for k in 0..1000 {
             if k % 5 == 0 {
                 est.update(&Vector1::new(0.1 + 1e-3 * f64::from(k % 7)))
@@ -140,7 +158,7 @@ fn predict_and_update_do_not_allocate() {
             }
             est.predict(&nalgebra::Vector1::new(-2.0)).unwrap();
         }
-        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        let after = allocations();
         assert_eq!(
             after - before,
             0,
