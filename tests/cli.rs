@@ -525,6 +525,78 @@ fn tune_writes_its_tables_reproducibly_and_refuses_bad_combinations() {
     fs::remove_dir_all(&dir).unwrap();
 }
 
+/// `estlab tune` on a model file: `plants/pendulum.yaml` tunes to the
+/// built-in pendulum's q_scale and upper bound (their runs agree to 1e-9,
+/// `crates/sim/tests/model_file.rs`). On this machine the two tuning.csv
+/// agree to the last digit; the bound is Brent's tolerance in log q_scale,
+/// 1e-6, as a 1e-12 change of a flat likelihood could move its last step.
+#[test]
+fn tune_on_a_model_file_finds_the_built_in_optimum() {
+    let dir = scratch("tune-model");
+    let quiet = "description: A quiet pendulum to tune.\nruns: 4\nseed: 77\nduration_s: 20.0\nscenarios:\n  - name: quiet\n";
+    let pendulum = root().join("plants/pendulum.yaml");
+    let mut tables = Vec::new();
+    for (sub, plant) in [
+        ("builtin", String::new()),
+        (
+            "file",
+            format!("plant: {{ file: '{}' }}\n", pendulum.display()),
+        ),
+    ] {
+        let exp = dir.join(sub).join("quiet.yaml");
+        fs::create_dir_all(dir.join(sub)).unwrap();
+        fs::write(&exp, format!("{plant}{quiet}")).unwrap();
+        let out = dir.join(sub).join("out");
+        run_ok(&[
+            "tune",
+            exp.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ]);
+        tables.push(fs::read_to_string(out.join("reports/quiet/tuning.csv")).unwrap());
+        // Each tuned the plant it names (not a stand-in).
+        let md = fs::read_to_string(out.join("reports/quiet/tuning.md")).unwrap();
+        let plant = md.lines().find(|l| l.starts_with("Plant: ")).unwrap_or("");
+        assert_eq!(
+            plant.contains("pendulum-file"),
+            sub == "file",
+            "{sub}: `{plant}`"
+        );
+    }
+    // estimator,parameter,objective → value and hi (lo: the interval reaches
+    // the search's lower bound on 4 runs, an empty field, in both).
+    let rows = |csv: &str| -> Vec<(String, [f64; 2], String)> {
+        csv.lines()
+            .skip(1)
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                let num = |i: usize| f[i].parse::<f64>().unwrap();
+                (f[..3].join(","), [num(3), num(5)], f[4].to_string())
+            })
+            .collect()
+    };
+    let (a, b) = (rows(&tables[0]), rows(&tables[1]));
+    assert_eq!(a.len(), 3, "{}", tables[0]);
+    assert_eq!(a.len(), b.len(), "{}\n{}", tables[0], tables[1]);
+    for ((ka, va, la), (kb, vb, lb)) in a.iter().zip(&b) {
+        assert_eq!(ka, kb);
+        assert_eq!(la, lb, "{ka}: lower ends differ");
+        assert!(
+            va[0] > 0.1 && va[0] < 1.0,
+            "{ka}: q_scale {} at a bound",
+            va[0]
+        );
+        for (x, y) in va.iter().zip(vb) {
+            assert!(
+                (x - y).abs() <= 1e-6 * x.abs(),
+                "{ka}: built-in {va:?}, model file {vb:?}"
+            );
+        }
+    }
+    fs::remove_dir_all(&dir).unwrap();
+}
+
 /// The repository root, as cargo gives it when it runs the test.
 fn root() -> PathBuf {
     std::env::var_os("CARGO_MANIFEST_DIR")

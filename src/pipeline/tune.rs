@@ -258,7 +258,7 @@ pub fn tune(args: &TuneArgs) -> Result<(), Failure> {
     );
     let _ = writeln!(
         md,
-        "# {}: noise scales tuned by {}\n\n{} runs (seeds {}–{}), each estimator's own closed loop as data, scored open loop {} ([docs/tuning.md](../../docs/tuning.md)). Scales are relative to the truth's Q and the plant's R; the search range is [0.001, 1000].\n",
+        "# {}: noise scales tuned by {}\n\n{} runs (seeds {}–{}), each estimator's own closed loop as data, scored open loop {} ([docs/tuning.md](../../docs/tuning.md)). Scales are relative to the truth's Q and the plant's R; the search range is [0.001, 1000].\n\nPlant: {}.\n",
         exp.name,
         objective.name(),
         exp.runs,
@@ -268,7 +268,8 @@ pub fn tune(args: &TuneArgs) -> Result<(), Failure> {
             "on the quiet window before each scenario's first disturbance"
         } else {
             "over every step"
-        }
+        },
+        exp.plant.describe()
     );
     let _ = writeln!(
         md,
