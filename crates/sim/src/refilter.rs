@@ -12,7 +12,6 @@
 use crate::config::Experiment;
 use crate::plants::Plant;
 use crate::runner::{RunTrace, build_scaled};
-use crate::with_plant;
 use estlab_estimators::mahalanobis_sq;
 use nalgebra::{Cholesky, SVector};
 

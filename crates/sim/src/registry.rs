@@ -8,12 +8,12 @@
 #[cfg(doc)]
 use estlab_estimators::EstimatorDef;
 
-/// [`Registry`] from [`crate::plant_table!`]: one field per plant; internal:
+/// [`Registry`] from `plant_table!`: one field per plant; internal:
 /// invoked once, in `registry.rs`.
 #[doc(hidden)]
 #[macro_export]
 macro_rules! registry_from_table {
-    (() $( $([$module:ident])? $variant:ident($ty:ty; $n:literal, $m:literal, $u:literal; $field:ident; $kind:literal; $doc:literal) ),+ $(,)?) => {
+    (() $( $variant:ident($ty:ty; $n:literal, $m:literal, $u:literal; $field:ident; $kind:literal; $doc:literal) ),+ $(,)?) => {
         /// The estimators an experiment may name, for every plant.
         #[derive(Debug, Clone)]
         pub struct Registry {
@@ -37,7 +37,7 @@ macro_rules! registry_from_table {
     };
 }
 
-crate::plant_table!(registry_from_table!());
+plant_table!(registry_from_table!());
 
 impl Default for Registry {
     fn default() -> Self {

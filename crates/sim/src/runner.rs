@@ -17,7 +17,6 @@
 use crate::config::{Experiment, NoiseEntry, Scenario};
 use crate::noise::NoiseTape;
 use crate::plants::{Plant, PlantEntry};
-use crate::with_plant;
 use estlab_estimators::registry::{Boxed, BuildContext};
 use estlab_estimators::{EstimatorError, RatePair, mahalanobis_sq, sqrt_psd};
 use estlab_model::rk4;

@@ -84,3 +84,41 @@ fn a_model_file_with_noise_or_controller_sections_is_refused() {
         "{err:?}"
     );
 }
+
+/// A model file of a shape this build has no estimators for (1 state, 1
+/// reading, no input) is refused, naming the shapes there are and the exact
+/// row that would add it.
+#[test]
+fn a_model_of_an_uncompiled_shape_names_the_row_to_add() {
+    let text = "description: d
+plant:
+  kind: model
+  name: decay
+  description: One state decaying.
+  states: [x]
+  dynamics: { x: -x }
+  sensors: { s: { measure: x, sigma: 0.1, rate_hz: 10 } }
+  process_noise: { diagonal: { x: 1.0e-3 } }
+  prior: { mean: [1.0], std: [0.1] }
+scenarios:
+  - name: a
+";
+    let err = config::parse("e", text, &Registry::builtin()).unwrap_err();
+    let shape = err
+        .iter()
+        .find(|p| p.path == "plant")
+        .unwrap_or_else(|| panic!("no problem at `plant`: {err:?}"));
+    for want in [
+        "the model decay has 1 states, 1 readings and 0 inputs",
+        "the shapes (2, 1, 1), (3, 2, 2), (4, 2, 1) only",
+        "add the row `Model1x1x0(ModelPlant<1, 1, 0>; 1, 1, 0; model_1x1x0; \"\"; \"…\")` to the `plant_table_rows!` block of crates/sim/src/plants/model_file.rs",
+    ] {
+        assert!(
+            shape.message.contains(want),
+            "`{want}` not in: {}",
+            shape.message
+        );
+    }
+    // The shape mutes what would follow from it: one problem, not a cascade.
+    assert_eq!(err.len(), 1, "{err:?}");
+}

@@ -725,7 +725,15 @@ pub fn parse_in(
         .unwrap_or_default();
     let mut v = crate::problems::Validator::new(text);
     let mut experiment = v.experiment(name, file, registry, base, &raw_scenarios);
-    v.muted = false;
+    let muted = std::mem::replace(&mut v.muted, false);
+    if muted && v.problems.is_empty() {
+        // A muted check stands a pendulum in for a plant that did not load; it
+        // must never be run as if it were the experiment's.
+        v.problem(
+            "plant",
+            "was refused without a stated reason (an estlab bug: please report it with this file)",
+        );
+    }
     experiment.source = Source(text.into());
     if v.problems.is_empty() {
         Ok(experiment)

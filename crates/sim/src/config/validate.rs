@@ -16,13 +16,26 @@ use nalgebra::DMatrix;
 use std::sync::Arc;
 
 /// The estimators of an experiment for its plant's registry, from
-/// [`crate::plant_table!`]; internal: invoked once, in `config/validate.rs`.
+/// `plant_table!`; internal: invoked once, in `config/validate.rs`.
 #[doc(hidden)]
 #[macro_export]
 macro_rules! estimators_from_table {
-    (($v:expr, $f:expr, $plant:expr, $reg:expr, $layout:expr) $( $([$module:ident])? $variant:ident($ty:ty; $n:literal, $m:literal, $u:literal; $field:ident; $kind:literal; $doc:literal) ),+ $(,)?) => {
+    (($v:expr, $f:expr, $plant:expr, $reg:expr, $layout:expr) $( $variant:ident($ty:ty; $n:literal, $m:literal, $u:literal; $field:ident; $kind:literal; $doc:literal) ),+ $(,)?) => {
         match $plant {
             $( $crate::plants::PlantSpec::$variant(_) => $v.estimators($f, &$reg.$field, $layout), )+
+        }
+    };
+}
+
+/// [`Validator::model_plant`]'s match on a model file's shape, from
+/// `model_shape_table!`; internal.
+#[doc(hidden)]
+#[macro_export]
+macro_rules! model_plant_arms {
+    (($v:expr, $spec:expr) $( $variant:ident($ty:ty; $n:literal, $m:literal, $u:literal; $field:ident; $kind:literal; $doc:literal) ),+ $(,)?) => {
+        match $spec.shape() {
+            $( ($n, $m, $u) => $v.model_of($spec, $crate::plants::PlantSpec::$variant), )+
+            shape => $v.unsupported_shape(&$spec, shape),
         }
     };
 }
@@ -170,7 +183,8 @@ impl Validator<'_> {
         match kinds.iter().find(|(k, _)| *k == kind) {
             Some((_, from_sections)) => from_sections(self, f, dt),
             None => {
-                let known: Vec<&str> = kinds.iter().map(|(k, _)| *k).collect();
+                let mut known: Vec<&str> = kinds.iter().map(|(k, _)| *k).collect();
+                known.sort_unstable();
                 self.problem(
                     "plant.kind",
                     format!(
@@ -243,28 +257,33 @@ impl Validator<'_> {
 
     /// The plant of a checked model file, by its shape.
     fn model_plant(&mut self, spec: ModelSpec) -> PlantSpec {
-        match spec.shape() {
-            (2, 1, 1) => self.model_of(spec, PlantSpec::Model2x1x1),
-            (3, 2, 2) => self.model_of(spec, PlantSpec::Model3x2x2),
-            (4, 2, 1) => self.model_of(spec, PlantSpec::Model4x2x1),
-            (n, m, u) => {
-                self.muted = true;
-                self.problem(
-                    "plant",
-                    format!(
-                        "the model {} has {n} states, {m} readings and {u} inputs; this build of estlab compiles the estimators for the shapes {} only: add a `Model{n}x{m}x{u}` line to `plant_table!` and ({n}, {m}, {u}) to `MODEL_SHAPES` (crates/sim/src/plants/mod.rs) and to `model_plant` (crates/sim/src/config/validate.rs), and rebuild",
-                        spec.name,
-                        crate::plants::MODEL_SHAPES
-                            .iter()
-                            .map(|s| format!("{s:?}"))
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    ),
-                );
-                let (p, n, c) = Default::default();
-                PlantSpec::Pendulum(PendulumPlant::check(self, &p, &n, &c, spec.dt))
-            }
-        }
+        model_shape_table!(model_plant_arms!(self, spec))
+    }
+
+    /// A model file of a shape this build has no estimators for.
+    fn unsupported_shape(
+        &mut self,
+        spec: &ModelSpec,
+        (n, m, u): (usize, usize, usize),
+    ) -> PlantSpec {
+        // Reported before muting: a muted validator drops problems.
+        self.problem(
+            "plant",
+            format!(
+                "the model {} has {n} states, {m} readings and {u} inputs; this build of estlab compiles the estimators for the shapes {} only: add the row `Model{n}x{m}x{u}(ModelPlant<{n}, {m}, {u}>; {n}, {m}, {u}; model_{n}x{m}x{u}; \"\"; \"…\")` to the `plant_table_rows!` block of crates/sim/src/plants/model_file.rs, and rebuild",
+                spec.name,
+                crate::plants::MODEL_SHAPES
+                    .iter()
+                    .map(|s| format!("{s:?}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        );
+        // The rest of the experiment is checked once the model has a shape
+        // this build runs.
+        self.muted = true;
+        let (p, n, c) = Default::default();
+        PlantSpec::Pendulum(PendulumPlant::check(self, &p, &n, &c, spec.dt))
     }
 
     /// The plant of a checked model file of the shape `variant` holds.
@@ -336,8 +355,7 @@ impl Validator<'_> {
             cov: diagonal(&std0),
         };
         let prior = self.prior("prior", layout.n(), &f.prior, &base_prior);
-        let estimators =
-            crate::plant_table!(estimators_from_table!(self, &f, &plant, registry, layout));
+        let estimators = plant_table!(estimators_from_table!(self, &f, &plant, registry, layout));
         if f.scenarios.is_empty() {
             self.problem(
                 "scenarios",
@@ -963,6 +981,12 @@ fn divisors_hint(filter_hz: f64) -> String {
         if v.len() == 4 {
             break;
         }
+    }
+    if v.is_empty() {
+        // A rate with no whole divisor (0.5 Hz): its first fractions.
+        v = (1..=3u32)
+            .map(|k| format!("{}", filter_hz / f64::from(k)))
+            .collect();
     }
     v.join(", ")
 }

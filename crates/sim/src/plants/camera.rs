@@ -24,6 +24,12 @@ use nalgebra::{Matrix2, SMatrix, SVector, Vector1, Vector2};
 use serde::Deserialize;
 use std::sync::LazyLock;
 
+// This module's rows of the plant table (`plant_table!`, gathered by
+// crates/sim/build.rs): its plant.
+plant_table_rows! {
+    Camera(CameraPlant; 2, 2, 1; camera; "pendulum-camera"; "The pendulum read by a camera at its tip."),
+}
+
 /// The pendulum's layout with the camera's two readings: `tip_x` (horizontal,
 /// L·sin θ) and `tip_y` (vertical, L·cos θ), in metres. Both belong to θ (the
 /// state they see); columns `z_tip_x`, `z_tip_y`.

@@ -23,6 +23,12 @@ use nalgebra::{SMatrix, SVector, Vector1};
 use serde::Deserialize;
 use std::sync::LazyLock;
 
+// This module's rows of the plant table (`plant_table!`, gathered by
+// crates/sim/build.rs): its plant.
+plant_table_rows! {
+    CartPole(CartPolePlant; 4, 2, 1; cart_pole; "cart-pole"; "The cart-pole."),
+}
+
 /// The filters' model of the cart-pole.
 pub type CartPoleModel = Discretised<CartPole, 2>;
 

@@ -25,6 +25,14 @@ use nalgebra::{SMatrix, SVector};
 use serde::Deserialize;
 use std::sync::{LazyLock, Mutex};
 
+// This module's rows of the plant table (`plant_table!`, gathered by
+// crates/sim/build.rs): its plants. Another size needs a row here, a line in
+// `SIZES`, a `chain_plant!` line and an arm in `ChainPlant::from_sections`.
+plant_table_rows! {
+    Chain10(ChainPlant<10>; 20, 10, 10; chain10; "chain"; "The chain of 10 pendulums (20 states)."),
+    Chain32(ChainPlant<32>; 64, 32, 32; chain32; ""; "The chain of 32 pendulums (64 states)."),
+}
+
 /// The chain lengths (pendulums) an experiment may ask for.
 pub const SIZES: [usize; 2] = [10, 32];
 
@@ -140,7 +148,7 @@ impl ChainSpec {
             v.problem(
                 "plant.pendulums",
                 format!(
-                    "{} is not on offer: the chain has {} pendulums ({} states); its size is a compile-time constant, so another one needs a line in `SIZES` and in `plant_table!` (crates/sim/src/plants/)",
+                    "{} is not on offer: the chain has {} pendulums ({} states); its size is a compile-time constant, so another one needs a line in `SIZES`, a row in its `plant_table_rows!` block, a `chain_plant!` line and an arm in `ChainPlant::from_sections` (crates/sim/src/plants/chain.rs)",
                     plant.pendulums,
                     SIZES.map(|s| s.to_string()).join(" or "),
                     SIZES.map(|s| (2 * s).to_string()).join(" or "),
@@ -415,10 +423,20 @@ impl<const M: usize> super::PlantDef for ChainPlant<M> {
             super::pendulum::ControllerCfg,
         ) = super::sections(v, f);
         let spec = ChainSpec::check(v, &p, &n, &c, dt);
-        // An unknown size is reported by `check`; go on with 10.
         match spec.pendulums {
+            10 => super::PlantSpec::Chain10(spec.sized()),
             32 => super::PlantSpec::Chain32(spec.sized()),
-            _ => super::PlantSpec::Chain10(spec.sized()),
+            n => {
+                // A size not in `SIZES` is reported by `check`; one that is
+                // but has no arm here must not run as another size.
+                if SIZES.contains(&n) {
+                    v.problem(
+                        "plant.pendulums",
+                        format!("{n} is in `chain::SIZES` but has no arm in `ChainPlant::from_sections` (crates/sim/src/plants/chain.rs): an estlab bug, please report it"),
+                    );
+                }
+                super::PlantSpec::Chain10(spec.sized())
+            }
         }
     }
     fn layout_of(&self) -> &'static Layout {

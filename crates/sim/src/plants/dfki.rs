@@ -25,6 +25,12 @@ use nalgebra::{Matrix1, Matrix2, SVector, Vector1, Vector2};
 use serde::Deserialize;
 use std::sync::LazyLock;
 
+// This module's rows of the plant table (`plant_table!`, gathered by
+// crates/sim/build.rs): its plant.
+plant_table_rows! {
+    Dfki(DfkiPlant; 2, 1, 1; dfki; "dfki-pendulum"; "The DFKI rig's identified pendulum."),
+}
+
 /// The filters' model of the rig.
 pub type DfkiModel = Discretised<DfkiParams, 1>;
 

@@ -11,14 +11,31 @@
 //! [`Layout`], its [`Plant`] impl (truth, filters' model, `Q_true`, `R`,
 //! controller, limits, failure rule) and its `PlantDef` impl (how its kind
 //! is read, its default prior and sensor σ, `model_mismatch`, sketch,
-//! description) — its `pub mod` line below, one line in [`plant_table!`],
-//! and, for a truth with parameters of its own, a [`Truth`] variant (or its
-//! parameters as numbers in [`Truth::Model`]). Its maths goes in
+//! description) and its row of the plant table (a `plant_table_rows!` block) —
+//! and its `pub mod` line below. A truth with parameters of a type of its own
+//! carries them as numbers in [`Truth::Model`] (or brings a [`Truth`] variant). Its maths goes in
 //! `docs/plants/`, its columns in `data/README.md`.
 //!
 //! Modules depend one way: `config` → `plants` → `problems`; `registry` →
 //! `plants`. A plant checks its own YAML sections with [`crate::problems`]
 //! (and reads them from [`crate::config::ExperimentFile`], plain data).
+
+/// A plant module's rows of `plant_table!`, one per plant it defines, in the
+/// table's row format: `Variant(Type; N, M, U; registry_field; "kind";
+/// "description")`, the type a public item of the module, by its name there
+/// (the table names it `$crate::plants::<module>::<type>`). `crates/sim/build.rs`
+/// gathers the rows into the table; here each row is checked where it stands:
+/// its type is a [`Plant`] of the dimensions it gives.
+macro_rules! plant_table_rows {
+    ($( $variant:ident($ty:ty; $n:literal, $m:literal, $u:literal; $field:ident; $kind:literal; $doc:literal) ),+ $(,)?) => {
+        $(
+            const _: fn() = || {
+                fn is_plant<P: $crate::plants::Plant<$n, $m, $u>>() {}
+                is_plant::<$ty>();
+            };
+        )+
+    };
+}
 
 pub mod camera;
 pub mod cart_pole;
@@ -80,33 +97,11 @@ pub trait Plant<const N: usize, const M: usize, const U: usize>: Sync {
 pub type PlantEntry<P, const N: usize, const M: usize, const U: usize> =
     Entry<<P as Plant<N, M, U>>::Model, N, M, U>;
 
-/// The plants, one line each: the variant of [`PlantSpec`], its type, its
-/// dimensions `(N, M, U)` (states, readings, inputs), its field in
-/// [`crate::Registry`], the `plant.kind` that names it in an experiment (`""`:
-/// none; the chain's one kind builds either size, a model file is named by
-/// `file:`), and its description. Everything that dispatches on the plant —
-/// [`PlantSpec`], [`with_plant!`], the registry, the configuration's kinds —
-/// is generated from this table; a plant brings the rest in its own module
-/// through `PlantDef` and [`Plant`].
-#[doc(hidden)]
-#[macro_export]
-macro_rules! plant_table {
-    ($then:ident ! ( $($args:tt)* )) => {
-        $crate::$then! { ( $($args)* )
-            Pendulum($crate::plants::pendulum::PendulumPlant; 2, 1, 1; pendulum; "pendulum"; "The inverted pendulum."),
-            Camera($crate::plants::camera::CameraPlant; 2, 2, 1; camera; "pendulum-camera"; "The pendulum read by a camera at its tip."),
-            CartPole($crate::plants::cart_pole::CartPolePlant; 4, 2, 1; cart_pole; "cart-pole"; "The cart-pole."),
-            Chain10($crate::plants::chain::ChainPlant<10>; 20, 10, 10; chain10; "chain"; "The chain of 10 pendulums (20 states)."),
-            Chain32($crate::plants::chain::ChainPlant<32>; 64, 32, 32; chain32; ""; "The chain of 32 pendulums (64 states)."),
-            Dfki($crate::plants::dfki::DfkiPlant; 2, 1, 1; dfki; "dfki-pendulum"; "The DFKI rig's identified pendulum."),
-            Model2x1x1($crate::plants::model_file::ModelPlant<2, 1, 1>; 2, 1, 1; model_2x1x1; ""; "A model file with 2 states, 1 reading and 1 input."),
-            Model3x2x2($crate::plants::model_file::ModelPlant<3, 2, 2>; 3, 2, 2; model_3x2x2; ""; "A model file with 3 states, 2 readings and 2 inputs."),
-            Model4x2x1($crate::plants::model_file::ModelPlant<4, 2, 1>; 4, 2, 1; model_4x2x1; ""; "A model file with 4 states, 2 readings and 1 input."),
-        }
-    };
-}
+// The table itself, `plant_table!` and `model_shape_table!`: the rows of
+// every module's `plant_table_rows!` block, gathered by `crates/sim/build.rs`.
+include!(concat!(env!("OUT_DIR"), "/plant_table.rs"));
 
-/// [`PlantSpec`] and its dispatch, from [`plant_table!`]; internal: invoked
+/// [`PlantSpec`] and its dispatch, from `plant_table!`; internal: invoked
 /// once, in `plants/mod.rs`.
 #[doc(hidden)]
 #[macro_export]
@@ -137,27 +132,7 @@ macro_rules! plant_spec_from_table {
     };
 }
 
-/// The arms of [`with_plant!`], from [`plant_table!`].
-#[doc(hidden)]
-#[macro_export]
-macro_rules! with_plant_arms {
-    (($spec:expr, $p:ident => $body:expr) $( $variant:ident($ty:ty; $n:literal, $m:literal, $u:literal; $field:ident; $kind:literal; $doc:literal) ),+ $(,)?) => {
-        match $spec {
-            $( $crate::plants::PlantSpec::$variant($p) => $body, )+
-        }
-    };
-}
-
-/// Calls `$body` with `$p` bound to the concrete plant, for code generic over
-/// [`Plant`] (its impl fixes `N`, `M`, `U`).
-#[macro_export]
-macro_rules! with_plant {
-    ($spec:expr, $p:ident => $body:expr) => {
-        $crate::plant_table!(with_plant_arms!($spec, $p => $body))
-    };
-}
-
-crate::plant_table!(plant_spec_from_table!());
+plant_table!(plant_spec_from_table!());
 
 /// What checks a plant kind's sections of an experiment and builds the plant.
 pub(crate) type Sections = fn(&mut Validator<'_>, &ExperimentFile, f64) -> PlantSpec;
@@ -202,10 +177,18 @@ pub(crate) trait PlantDef {
     }
 }
 
-/// The shapes `(states, readings, inputs)` a model file may have: the
-/// `Model<n>x<m>x<u>` lines of [`plant_table!`] (every estimator is compiled
-/// for each).
-pub const MODEL_SHAPES: &[(usize, usize, usize)] = &[(2, 1, 1), (3, 2, 2), (4, 2, 1)];
+/// `MODEL_SHAPES`, from `model_shape_table!`; internal.
+#[doc(hidden)]
+#[macro_export]
+macro_rules! model_shapes_from_table {
+    (() $( $variant:ident($ty:ty; $n:literal, $m:literal, $u:literal; $field:ident; $kind:literal; $doc:literal) ),+ $(,)?) => {
+        /// The shapes `(states, readings, inputs)` a model file may have: the
+        /// rows of `plants/model_file.rs` (every estimator is compiled for each).
+        pub const MODEL_SHAPES: &[(usize, usize, usize)] = &[ $( ($n, $m, $u), )+ ];
+    };
+}
+
+model_shape_table!(model_shapes_from_table!());
 
 /// The truth's parameters in one scenario (the filters keep the plant's).
 #[derive(Debug, Clone, PartialEq)]
@@ -289,7 +272,7 @@ impl PlantSpec {
     /// the filters assume, `R` (`m × m`), each row-major: what an estimator
     /// with `q_scale` and `r_scale` 1 is told.
     pub fn nominal_noise(&self) -> (Vec<f64>, Vec<f64>) {
-        crate::with_plant!(self, p => nominal_noise_of(p))
+        with_plant!(self, p => nominal_noise_of(p))
     }
 
     /// The layout.

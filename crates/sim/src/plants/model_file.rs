@@ -20,6 +20,15 @@ use serde::Deserialize;
 use serde_yaml::{Mapping, Value};
 use std::sync::Arc;
 
+// This module's rows of the plant table (`plant_table!`, gathered by
+// crates/sim/build.rs): its plants. A model file of another shape needs a row here
+// (and a rebuild): every estimator is compiled for each shape.
+plant_table_rows! {
+    Model2x1x1(ModelPlant<2, 1, 1>; 2, 1, 1; model_2x1x1; ""; "A model file with 2 states, 1 reading and 1 input."),
+    Model3x2x2(ModelPlant<3, 2, 2>; 3, 2, 2; model_3x2x2; ""; "A model file with 3 states, 2 readings and 2 inputs."),
+    Model4x2x1(ModelPlant<4, 2, 1>; 4, 2, 1; model_4x2x1; ""; "A model file with 4 states, 2 readings and 1 input."),
+}
+
 /// `discretisation:` of a model file.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -19,6 +19,12 @@ use nalgebra::{Matrix1, Matrix2, SVector, Vector1, Vector2};
 use serde::Deserialize;
 use std::sync::LazyLock;
 
+// This module's rows of the plant table (`plant_table!`, gathered by
+// crates/sim/build.rs): its plant.
+plant_table_rows! {
+    Pendulum(PendulumPlant; 2, 1, 1; pendulum; "pendulum"; "The inverted pendulum."),
+}
+
 /// The filters' model of the pendulum.
 pub type PendulumModel = Discretised<PendulumParams, 1>;
 
