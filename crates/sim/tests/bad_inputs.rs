@@ -13,7 +13,8 @@ fn every_bad_file_is_rejected_with_its_expected_message() {
         .map(|e| e.unwrap().path())
         .collect();
     files.sort();
-    assert!(files.len() >= 20, "the corpus has {} files", files.len());
+    // Exactly the corpus: a file deleted by mistake fails here.
+    assert_eq!(files.len(), 50, "the corpus has {} files", files.len());
     let mut failures = Vec::new();
     for f in files {
         let text = std::fs::read_to_string(&f).unwrap();
