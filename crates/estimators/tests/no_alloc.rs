@@ -108,7 +108,11 @@ fn predict_and_update_do_not_allocate() {
     // The counter sees an allocation on this thread.
     let before = allocations();
     drop(std::hint::black_box(vec![0u8; 16]));
-    assert_eq!(allocations() - before, 1, "the counting allocator missed a Vec");
+    assert_eq!(
+        allocations() - before,
+        1,
+        "the counting allocator missed a Vec"
+    );
     for est in faer_filters::<20, 10>().iter_mut() {
         let n = chain_allocations(est.as_mut());
         assert_eq!(
