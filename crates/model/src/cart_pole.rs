@@ -133,19 +133,40 @@ impl CartPole {
 /// entry; round-off keeps it from settling much below that). Every term is positive semi-definite, which keeps the iteration
 /// stable; the textbook form `Q + AᵀPA − AᵀPB(r + BᵀPB)⁻¹BᵀPA` subtracts two
 /// large terms and, for the cart-pole at dt = 0.02 s, loses definiteness within
-/// a thousand steps and diverges. `None` if it does not converge in 1,000,000
-/// iterations (the pair is not stabilisable) or leaves the finite numbers.
+/// a thousand steps and diverges.
+///
+/// The gain is returned only if it stabilises `A − BK`. A `Q` that leaves an
+/// unstable mode unweighted (`Q = 0`, say) makes `P = Q` a fixed point with
+/// `K = 0`, which stabilises nothing; the iteration is then restarted from
+/// `P = I` (scaled to `Q`), from which it reaches the stabilising solution
+/// when there is one. `None` if neither start gives a stabilising gain within
+/// 1,000,000 iterations (the pair is not stabilisable), or the iteration
+/// leaves the finite numbers.
 pub fn dlqr<const N: usize>(
     a: &SMatrix<f64, N, N>,
     b: &SVector<f64, N>,
     q: &SMatrix<f64, N, N>,
     r: f64,
 ) -> Option<SMatrix<f64, 1, N>> {
+    let from_q = riccati(a, b, q, r, *q).filter(|k| stabilises(a, b, k));
+    from_q.or_else(|| {
+        let start = SMatrix::<f64, N, N>::identity() * q.abs().max().max(1.0);
+        riccati(a, b, q, r, start).filter(|k| stabilises(a, b, k))
+    })
+}
+
+/// The stabilised Riccati iteration of [`dlqr`] from `p`, to its fixed point.
+fn riccati<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    b: &SVector<f64, N>,
+    q: &SMatrix<f64, N, N>,
+    r: f64,
+    mut p: SMatrix<f64, N, N>,
+) -> Option<SMatrix<f64, 1, N>> {
     let gain = |p: &SMatrix<f64, N, N>| {
         let pb = p * b;
         (pb.transpose() * a) / (r + b.dot(&pb))
     };
-    let mut p = *q;
     for _ in 0..1_000_000 {
         let k = gain(&p);
         let closed = a - b * k;
@@ -161,6 +182,24 @@ pub fn dlqr<const N: usize>(
         }
     }
     None
+}
+
+/// Whether `A − BK` is stable (spectral radius below 1): its 2³⁰-th power,
+/// by 30 squarings, has every entry below 1 in magnitude (an unstable or
+/// marginal mode grows past it, a stable one decays to 0).
+fn stabilises<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    b: &SVector<f64, N>,
+    k: &SMatrix<f64, 1, N>,
+) -> bool {
+    let mut m = a - b * k;
+    for _ in 0..30 {
+        m = m * m;
+        if !m.iter().all(|v| v.is_finite()) {
+            return false;
+        }
+    }
+    m.abs().max() < 1.0
 }
 
 #[cfg(test)]
@@ -187,6 +226,20 @@ mod tests {
         assert!(d[1] > 0.0 && d[3] < 0.0);
         let b = cp.input_gain_upright();
         assert!((d[1] - b[1]).abs() < 1e-15 && (d[3] - b[3]).abs() < 1e-15);
+    }
+
+    #[test]
+    fn lqr_with_no_state_weight_still_stabilises() {
+        // x' = 2x + u, cost Σ u²: the DARE p = 4p − 4p²/(1 + p) has the roots
+        // 0 (K = 0, unstable) and 3 (K = 3·2/(1 + 3) = 1.5, closed loop 0.5).
+        let a = SMatrix::<f64, 1, 1>::new(2.0);
+        let b = SVector::<f64, 1>::new(1.0);
+        let k = dlqr(&a, &b, &SMatrix::<f64, 1, 1>::zeros(), 1.0).unwrap();
+        assert!((k[0] - 1.5).abs() < 1e-9, "K = {}", k[0]);
+        // A mode no input reaches is not stabilisable: no gain.
+        let a = SMatrix::<f64, 2, 2>::new(2.0, 0.0, 0.0, 0.5);
+        let b = SVector::<f64, 2>::new(0.0, 1.0);
+        assert!(dlqr(&a, &b, &SMatrix::<f64, 2, 2>::identity(), 1.0).is_none());
     }
 
     #[test]

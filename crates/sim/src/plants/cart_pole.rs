@@ -263,7 +263,7 @@ impl CartPolePlant {
                 Some(k) => plant_out.gain = k,
                 None => v.problem(
                     "controller",
-                    "the LQR Riccati iteration did not converge for these weights: give every state a weight > 0",
+                    "the LQR Riccati iteration reached no gain that stabilises the cart-pole linearised upright with these weights: check lqr_q and lqr_r",
                 ),
             }
         }

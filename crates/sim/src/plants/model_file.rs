@@ -1584,7 +1584,7 @@ impl ModelSpec {
                 Ok(())
             }
             None => Err(format!(
-                "controller.lqr: the Riccati iteration did not converge for the model linearised at the origin (A = F(0, 0) = {a:?}, B = {b:?}): check that the origin is an equilibrium the input can stabilise"
+                "controller.lqr: the Riccati iteration reached no stabilising gain for the model linearised at the origin (A = F(0, 0) = {a:?}, B = {b:?}): check that the origin is an equilibrium the input can stabilise"
             )),
         }
     }
