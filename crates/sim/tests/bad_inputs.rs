@@ -1,5 +1,6 @@
 //! The corpus of bad experiment files in `tests/bad-inputs/`: each file says in
-//! `# expect:` lines what its error must contain, and none may load.
+//! `# expect:` lines what its error must contain (and, with `# problems: N`,
+//! how many problems it reports), and none may load.
 
 mod common;
 use common::manifest_dir;
@@ -14,7 +15,7 @@ fn every_bad_file_is_rejected_with_its_expected_message() {
         .collect();
     files.sort();
     // Exactly the corpus: a file deleted by mistake fails here.
-    assert_eq!(files.len(), 50, "the corpus has {} files", files.len());
+    assert_eq!(files.len(), 53, "the corpus has {} files", files.len());
     let mut failures = Vec::new();
     for f in files {
         let text = std::fs::read_to_string(&f).unwrap();
@@ -29,6 +30,20 @@ fn every_bad_file_is_rejected_with_its_expected_message() {
         );
         let err = config::load(&f, &Registry::builtin())
             .expect_err(&format!("{} must not load", f.display()));
+        // `# problems: N`: exactly that many problems (one rule, reported once).
+        if let Some(n) = text
+            .lines()
+            .find_map(|l| l.strip_prefix("# problems: "))
+            .map(|n| n.trim().parse::<usize>().unwrap())
+        {
+            if err.problems.len() != n {
+                failures.push(format!(
+                    "{}: {} problems, expected {n}: {err}",
+                    f.display(),
+                    err.problems.len()
+                ));
+            }
+        }
         let message = err.to_string();
         eprintln!("{message}");
         for e in expected {

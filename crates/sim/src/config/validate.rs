@@ -561,6 +561,9 @@ impl Validator<'_> {
             );
         }
         let mut out = Vec::new();
+        // The entry of the file each estimator of `out` comes from (a sweep
+        // makes several of one entry).
+        let mut origin = Vec::new();
         for (i, e) in f.estimators.iter().enumerate() {
             let path = format!("estimators[{i}]");
             let Some(entry) = registry.get(&e.name) else {
@@ -600,9 +603,13 @@ impl Validator<'_> {
                         Some(sweep) if entry.model_based => {
                             for &qs in &sweep.q_scale {
                                 out.push(spec(format!("{label}@q{qs}"), qs));
+                                origin.push(i);
                             }
                         }
-                        _ => out.push(spec(label, q_scale)),
+                        _ => {
+                            out.push(spec(label, q_scale));
+                            origin.push(i);
+                        }
                     }
                 }
                 Err(err) => self.problem(&format!("{path}.{}", err.field), err.message),
@@ -620,8 +627,10 @@ impl Validator<'_> {
             }
         }
         let mut labels: Vec<&str> = Vec::new();
-        for (i, e) in out.iter().enumerate() {
-            if !is_safe_name(&e.label) {
+        let mut unsafe_reported: Vec<usize> = Vec::new();
+        for (e, &i) in out.iter().zip(&origin) {
+            if !is_safe_name(&e.label) && !unsafe_reported.contains(&i) {
+                unsafe_reported.push(i);
                 self.problem(
                     &format!("estimators[{i}].label"),
                     format!(
@@ -704,23 +713,16 @@ impl Validator<'_> {
             match ev {
                 EventCfg::Kick(map) => {
                     let p = format!("{ep}.kick");
-                    let mut t = None;
+                    let (mut t, mut t_given) = (None, false);
                     let mut deltas = Vec::new();
                     for (k, v) in map {
                         let key = k.as_str().unwrap_or("?");
-                        let Some(x) = v.as_f64() else {
-                            self.problem(&format!("{p}.{key}"), "is not a number");
-                            continue;
-                        };
-                        if key == "t" {
-                            t = Some(x);
-                        } else if let Some(state) = key
+                        // The field's name first: an unknown one is reported
+                        // as such, whatever its value.
+                        let state = key
                             .strip_prefix("delta_")
-                            .and_then(|s| layout.state_index(s))
-                        {
-                            self.finite(&format!("{p}.{key}"), x);
-                            deltas.push((state, x));
-                        } else {
+                            .and_then(|s| layout.state_index(s));
+                        if key != "t" && state.is_none() {
                             self.problem(
                                 &format!("{p}.{key}"),
                                 format!(
@@ -728,10 +730,25 @@ impl Validator<'_> {
                                     layout.state_names()
                                 ),
                             );
+                            continue;
+                        }
+                        t_given |= key == "t";
+                        let Some(x) = v.as_f64() else {
+                            self.problem(&format!("{p}.{key}"), "is not a number");
+                            continue;
+                        };
+                        match state {
+                            Some(state) => {
+                                self.finite(&format!("{p}.{key}"), x);
+                                deltas.push((state, x));
+                            }
+                            None => t = Some(x),
                         }
                     }
                     let Some(t) = t else {
-                        self.problem(&p, "missing field `t` (s)");
+                        if !t_given {
+                            self.problem(&p, "missing field `t` (s)");
+                        }
                         continue;
                     };
                     if deltas.is_empty() {
