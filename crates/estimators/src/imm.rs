@@ -236,6 +236,22 @@ pub(crate) trait ModeFilter<const N: usize, const M: usize, const U: usize>:
 {
     fn moments(&self) -> (&SVector<f64, N>, &SMatrix<f64, N, N>);
     fn set_moments(&mut self, x: SVector<f64, N>, p: SMatrix<f64, N, N>);
+    /// Sets the moments to `(x, p)`, predicts, and writes the predicted ones
+    /// to `(x, p)`: the three in one call through the trait object.
+    #[inline]
+    fn predict_from(
+        &mut self,
+        x: &mut SVector<f64, N>,
+        p: &mut SMatrix<f64, N, N>,
+        u: &SVector<f64, U>,
+    ) -> Result<(), EstimatorError> {
+        self.set_moments(*x, *p);
+        self.predict(u)?;
+        let (xn, pn) = self.moments();
+        *x = *xn;
+        *p = *pn;
+        Ok(())
+    }
 }
 
 impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> ModeFilter<N, M, U>
@@ -300,6 +316,11 @@ pub struct Imm<const N: usize, const M: usize, const U: usize = 1> {
     c_bar: Vec<f64>,
     x_mixed: Vec<SVector<f64, N>>,
     p_mixed: Vec<SMatrix<f64, N, N>>,
+    /// Each mode's moments `(x̂_j, P_j)` after its last step, copied out once
+    /// per step so that the mixing and the combination read plain memory,
+    /// not the modes through their trait objects.
+    xs: Vec<SVector<f64, N>>,
+    ps: Vec<SMatrix<f64, N, N>>,
     innovations: Vec<Innovation<M>>,
     log_weights: Vec<f64>,
     x: SVector<f64, N>,
@@ -383,6 +404,8 @@ impl<const N: usize, const M: usize, const U: usize> Imm<N, M, U> {
             c_bar: vec![0.0; k],
             x_mixed: vec![SVector::zeros(); k],
             p_mixed: vec![SMatrix::zeros(); k],
+            xs: vec![x0; k],
+            ps: vec![p0; k],
             innovations: vec![zero_innovation; k],
             log_weights: vec![0.0; k],
             // Every mode starts at the prior, so their combination is the prior.
@@ -405,19 +428,26 @@ impl<const N: usize, const M: usize, const U: usize> Imm<N, M, U> {
 
     /// Mode `j`'s own estimate `(x̂_j, P_j)`.
     pub fn mode_estimate(&self, j: usize) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
-        let (x, p) = self.modes[j].moments();
-        (*x, *p)
+        (self.xs[j], self.ps[j])
+    }
+
+    /// Copies every mode's moments into `xs`, `ps` (after the modes stepped).
+    fn read_modes(&mut self) {
+        for ((mode, x), p) in self.modes.iter().zip(&mut self.xs).zip(&mut self.ps) {
+            let (xj, pj) = mode.moments();
+            *x = *xj;
+            *p = *pj;
+        }
     }
 
     /// `x̂ = Σ μ_j x̂_j`, `P = Σ μ_j (P_j + (x̂_j − x̂)(x̂_j − x̂)ᵀ)`.
     fn combine(&mut self) {
         let mut x = SVector::<f64, N>::zeros();
-        for (mode, mu) in self.modes.iter().zip(&self.mu) {
-            x += mode.moments().0 * *mu;
+        for (xj, mu) in self.xs.iter().zip(&self.mu) {
+            x += xj * *mu;
         }
         let mut p = SMatrix::<f64, N, N>::zeros();
-        for (mode, mu) in self.modes.iter().zip(&self.mu) {
-            let (xj, pj) = mode.moments();
+        for ((xj, pj), mu) in self.xs.iter().zip(&self.ps).zip(&self.mu) {
             let d = xj - x;
             p += (pj + d * d.transpose()) * *mu;
         }
@@ -464,22 +494,23 @@ impl<const N: usize, const M: usize, const U: usize> Estimator<N, M, U> for Imm<
         // Mixed initial conditions, from every mode's posterior before any moves.
         for j in 0..k {
             let mut x0 = SVector::<f64, N>::zeros();
-            for i in 0..k {
-                x0 += self.modes[i].moments().0 * self.mixing[i * k + j];
+            for (i, xi) in self.xs.iter().enumerate() {
+                x0 += xi * self.mixing[i * k + j];
             }
             let mut p0 = SMatrix::<f64, N, N>::zeros();
-            for i in 0..k {
-                let (xi, pi) = self.modes[i].moments();
+            for (i, (xi, pi)) in self.xs.iter().zip(&self.ps).enumerate() {
                 let d = xi - x0;
                 p0 += (pi + d * d.transpose()) * self.mixing[i * k + j];
             }
             self.x_mixed[j] = x0;
             self.p_mixed[j] = p0;
         }
-        // Mode-matched prediction.
-        for (j, mode) in self.modes.iter_mut().enumerate() {
-            mode.set_moments(self.x_mixed[j], self.p_mixed[j]);
-            mode.predict(u)?;
+        // Mode-matched prediction, from the mixed moments into `xs`, `ps`.
+        // (Swapped, not copied: the old posteriors are scratch from here on.)
+        std::mem::swap(&mut self.xs, &mut self.x_mixed);
+        std::mem::swap(&mut self.ps, &mut self.p_mixed);
+        for ((mode, x), p) in self.modes.iter_mut().zip(&mut self.xs).zip(&mut self.ps) {
+            mode.predict_from(x, p, u)?;
         }
         self.mu.copy_from_slice(&self.c_bar);
         self.combine();
@@ -498,6 +529,7 @@ impl<const N: usize, const M: usize, const U: usize> Estimator<N, M, U> for Imm<
             self.log_weights[j] = log_likelihood(&innovation)?;
             self.innovations[j] = innovation;
         }
+        self.read_modes();
         // The predicted-measurement mixture's innovation, with the prior μ.
         let mut nu = SVector::<f64, M>::zeros();
         for (innovation, mu) in self.innovations.iter().zip(&self.mu) {
