@@ -259,14 +259,24 @@ fn summary_has_the_required_columns_and_a_verdict() {
         assert!(md.contains(plot), "summary links {plot}");
         let svg = fs::read_to_string(out.join("reports/small-kick").join(plot)).unwrap();
         // Every plotters SVG starts with a background rect, so a rect proves
-        // nothing: the time plots draw one polyline per estimator, the bar
-        // plot one bar (a filled rect after the background) per estimator.
+        // nothing: the bar plot draws one bar (a filled rect after the
+        // background) per estimator. The time plots' axes, ticks and legend
+        // keys are two-point polylines; each estimator's data is one line with
+        // a point per step (150: 3 s at 50 Hz). crates/tables/tests/plots.rs
+        // checks their colours and extent.
         let drawn = if plot.starts_with("rmse") {
             svg.matches("<rect ").count() - 1
         } else {
-            svg.matches("<polyline ").count()
+            svg.split("<polyline ")
+                .skip(1)
+                .filter(|p| {
+                    let points = p.split("points=\"").nth(1).unwrap_or("");
+                    let points = &points[..points.find('"').unwrap_or(0)];
+                    points.split_whitespace().count() == 150
+                })
+                .count()
         };
-        assert!(drawn >= 4, "{plot} draws {drawn} series for 4 estimators");
+        assert_eq!(drawn, 4, "{plot} draws {drawn} series for 4 estimators");
         let png = out
             .join("reports/small-kick")
             .join(plot.replace(".svg", ".png"));

@@ -345,3 +345,124 @@ fn sweep_labels_are_split_per_field_and_do_not_overlap() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The polylines of an SVG as `(stroke colour, points)`.
+fn polylines(svg: &str) -> Vec<(String, Vec<(f64, f64)>)> {
+    svg.split("<polyline ")
+        .skip(1)
+        .map(|p| {
+            let elem = &p[..p.find("/>").unwrap()];
+            let attr = |name: &str| {
+                elem.split(&format!("{name}=\""))
+                    .nth(1)
+                    .and_then(|s| s.split('"').next())
+                    .unwrap_or("")
+                    .to_string()
+            };
+            let points = attr("points")
+                .split_whitespace()
+                .map(|xy| {
+                    let (x, y) = xy.split_once(',').unwrap();
+                    (x.parse().unwrap(), y.parse().unwrap())
+                })
+                .collect();
+            (attr("stroke"), points)
+        })
+        .collect()
+}
+
+/// The time plots draw each estimator's data: one line in its colour with one
+/// point per filter step, its times increasing, inside the axes (the other
+/// line in its colour is its two-point legend key; the black ones are axes and
+/// ticks). (Before, the check counted `<polyline>`s, which the 17 axis and tick
+/// lines of every plot satisfy with no data at all.)
+#[test]
+fn time_plots_draw_one_line_per_estimator_with_a_point_per_step() {
+    let path = manifest_dir().join("../../experiments/kick.yaml");
+    let mut exp = config::load(&path, &Registry::builtin()).unwrap();
+    exp.runs = 3;
+    let mut c = Collector::new(&exp);
+    for run in 0..exp.runs {
+        c.add(&exp, &simulate_run(&exp, run));
+    }
+    let t = summary::tables(&exp, &c);
+    let dir = std::env::temp_dir().join(format!("estlab-lines-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    plots::draw_all(&exp, &c, &t, |name| Ok(dir.join(name))).unwrap();
+    let steps = exp.steps as usize;
+    // (naive-diff's covariance is what differencing implies, so it has an
+    // ANEES line too: docs/estimators.md.)
+    for file in ["anees_kick.svg", "omega_error_kick.svg"] {
+        let svg = std::fs::read_to_string(dir.join(file)).unwrap();
+        let lines = polylines(&svg);
+        // The axes: the y axis is the black vertical line from the top, the x
+        // axis the black horizontal one at its foot.
+        let black: Vec<&Vec<(f64, f64)>> = lines
+            .iter()
+            .filter(|(c, p)| c == "#000000" && p.len() == 2)
+            .map(|(_, p)| p)
+            .collect();
+        let y_axis = black
+            .iter()
+            .find(|p| p[0].0 == p[1].0 && (p[1].1 - p[0].1).abs() > 100.0)
+            .unwrap_or_else(|| panic!("{file}: no y axis"));
+        let x_axis = black
+            .iter()
+            .find(|p| p[0].1 == p[1].1 && (p[1].0 - p[0].0).abs() > 100.0)
+            .unwrap_or_else(|| panic!("{file}: no x axis"));
+        let (x_lo, x_hi) = (x_axis[0].0.min(x_axis[1].0), x_axis[0].0.max(x_axis[1].0));
+        let (y_lo, y_hi) = (y_axis[0].1.min(y_axis[1].1), y_axis[0].1.max(y_axis[1].1));
+        for (i, spec) in exp.estimators.iter().enumerate() {
+            let [r, g, b] = estlab_sim::style::estimator_color(i);
+            let colour = format!("#{r:02X}{g:02X}{b:02X}");
+            let mine: Vec<&Vec<(f64, f64)>> = lines
+                .iter()
+                .filter(|(c, _)| *c == colour)
+                .map(|(_, p)| p)
+                .collect();
+            let data: Vec<&&Vec<(f64, f64)>> = mine.iter().filter(|p| p.len() > 2).collect();
+            assert_eq!(
+                data.len(),
+                1,
+                "{file}: {} has {} data lines",
+                spec.label,
+                data.len()
+            );
+            let line = data[0];
+            assert_eq!(
+                line.len(),
+                steps,
+                "{file}: {}'s line has {} points for {steps} steps",
+                spec.label,
+                line.len()
+            );
+            assert!(
+                line.windows(2).all(|w| w[1].0 >= w[0].0),
+                "{file}: {}'s times do not increase",
+                spec.label
+            );
+            for &(x, y) in line.iter() {
+                assert!(
+                    (x_lo - 1.0..=x_hi + 1.0).contains(&x)
+                        && (y_lo - 1.0..=y_hi + 1.0).contains(&y),
+                    "{file}: {}'s point ({x}, {y}) lies outside the axes [{x_lo}, {x_hi}] × [{y_lo}, {y_hi}]",
+                    spec.label
+                );
+            }
+            // Spread over the axis: the first point at its left, the last at its right.
+            assert!(
+                line[0].0 - x_lo < 5.0 && x_hi - line[steps - 1].0 < 5.0,
+                "{file}: {} does not span the run",
+                spec.label
+            );
+            // And its legend key: one two-point line in the same colour.
+            assert_eq!(
+                mine.len() - data.len(),
+                1,
+                "{file}: {}'s legend key",
+                spec.label
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
