@@ -607,6 +607,103 @@ fn tune_on_a_model_file_finds_the_built_in_optimum() {
     fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Every file under `dir` with its bytes.
+fn snapshot(dir: &Path) -> std::collections::BTreeMap<PathBuf, Vec<u8>> {
+    let mut out = std::collections::BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.insert(p.clone(), fs::read(&p).unwrap());
+            }
+        }
+    }
+    out
+}
+
+/// `estlab` with a deadline: a hang fails the test instead of stalling it.
+fn estlab_within(args: &[&str], secs: u64) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_estlab"))
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed().as_secs() > secs {
+            let _ = child.kill();
+            panic!("estlab {args:?} still running after {secs} s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    child.wait_with_output().unwrap()
+}
+
+/// A recording that cannot be written ends the run with exit 1 and the path
+/// in the message, leaves every earlier output as it was, no staged file
+/// behind, and does not hang: a file where `recordings/` goes, and a
+/// directory where a recording goes. (Before, the first said only "File
+/// exists (os error 17)". A read-only directory is not tried: CI runs as
+/// root, which may write anywhere.)
+#[test]
+fn a_recording_that_cannot_be_written_fails_cleanly() {
+    let dir = scratch("record-fail");
+    let file = experiment_file(&dir);
+    let f = file.to_str().unwrap();
+    let out = dir.join("out");
+    let o = out.to_str().unwrap();
+    run_ok(&["experiment", f, "--runs", "2", "--out", o, "--quiet"]);
+    let recordings = out.join("reports/small-kick/recordings");
+    let first = recordings.join("kick_seed0077.rrd");
+    assert!(first.exists());
+    let cases: [(&str, Box<dyn Fn()>); 2] = [
+        (
+            "a file where recordings/ goes",
+            Box::new(|| {
+                fs::remove_dir_all(&recordings).unwrap();
+                fs::write(&recordings, "not a folder").unwrap();
+            }),
+        ),
+        (
+            "a folder where a recording goes",
+            Box::new(|| {
+                fs::remove_file(&recordings).unwrap();
+                fs::create_dir_all(first.join("in-the-way")).unwrap();
+            }),
+        ),
+    ];
+    for (what, arrange) in cases {
+        arrange();
+        let before = snapshot(&out);
+        let run = estlab_within(
+            &["experiment", f, "--runs", "2", "--out", o, "--quiet"],
+            120,
+        );
+        let err = String::from_utf8_lossy(&run.stderr);
+        assert_eq!(run.status.code(), Some(1), "{what}: {err}");
+        assert!(
+            err.contains("recordings"),
+            "{what}: the message names no path: {err}"
+        );
+        let after = snapshot(&out);
+        assert!(
+            after.keys().all(|p| !p
+                .file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with(".estlab-tmp-")),
+            "{what}: staged files left: {:?}",
+            after.keys().collect::<Vec<_>>()
+        );
+        assert!(before == after, "{what}: earlier outputs changed");
+    }
+    fs::remove_dir_all(&dir).unwrap();
+}
+
 /// The repository root, as cargo gives it when it runs the test.
 fn root() -> PathBuf {
     std::env::var_os("CARGO_MANIFEST_DIR")

@@ -95,7 +95,14 @@ impl estlab_sim::sink::Prepare for Recorder<'_> {
         let mut files = Vec::new();
         for (s, sc) in self.shared.exp.scenarios.iter().enumerate() {
             let path = self.dir.join(run_file_name(&sc.name, out.seed));
-            files.push((s, self.staging.stage(&path)?));
+            let staged = self.staging.stage(&path).map_err(|e| {
+                format!(
+                    "{}: cannot write the recording: {e} (is `{}` a file, or not writable?)",
+                    path.display(),
+                    self.dir.display()
+                )
+            })?;
+            files.push((s, staged));
         }
         let bytes = trace_bytes(out);
         {
