@@ -463,6 +463,134 @@ fn aggregate_refuses_nothing_and_mixed_run_counts() {
     fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The other branches of `aggregate` (each with its exit code and message):
+/// shards of two splits, a shard whose manifest names another shard, the
+/// experiment edited after its shards ran, a replay (refused), a whole
+/// runs.parquet aggregated again (the same summary), and a shard with no runs
+/// (the same summary as the unsharded run).
+#[test]
+fn aggregate_branches_refuse_or_reproduce() {
+    let dir = scratch("aggregate-branches");
+    let file = experiment_file(&dir);
+    let f = file.to_str().unwrap();
+    let shard = |out: &Path, runs: &str, shard: &str| {
+        run_ok(&[
+            "experiment",
+            f,
+            "--out",
+            out.to_str().unwrap(),
+            "--runs",
+            runs,
+            "--shard",
+            shard,
+            "--record",
+            "none",
+            "--quiet",
+        ]);
+    };
+    let refused = |out: &Path, exp: &str, want: &[&str]| {
+        let run = estlab(&["aggregate", exp, "--out", out.to_str().unwrap(), "--quiet"]);
+        let msg = String::from_utf8_lossy(&run.stderr);
+        assert_eq!(run.status.code(), Some(2), "{msg}");
+        for w in want {
+            assert!(msg.contains(w), "`{w}` not in: {msg}");
+        }
+        assert!(!out.join("reports/small-kick/summary.csv").exists());
+    };
+    let summary = |out: &Path| fs::read(out.join("reports/small-kick/summary.csv")).unwrap();
+
+    let mixed = dir.join("mixed");
+    shard(&mixed, "4", "1/2");
+    shard(&mixed, "4", "1/3");
+    refused(
+        &mixed,
+        f,
+        &["shards of different splits are mixed (1-of-2, 1-of-3)"],
+    );
+
+    let renamed = dir.join("renamed");
+    shard(&renamed, "4", "1/2");
+    let shards = renamed.join("data/small-kick/shards");
+    fs::create_dir_all(shards.join("2-of-2")).unwrap();
+    for name in ["manifest.json", "runs.parquet"] {
+        fs::copy(
+            shards.join("1-of-2").join(name),
+            shards.join("2-of-2").join(name),
+        )
+        .unwrap();
+    }
+    refused(
+        &renamed,
+        f,
+        &["shard 2/2: its manifest says shard 1/2, not 2/2"],
+    );
+
+    let edited = dir.join("edited");
+    shard(&edited, "4", "1/2");
+    shard(&edited, "4", "2/2");
+    let text = fs::read_to_string(&file).unwrap();
+    fs::write(&file, text.replace("delta_omega: 2.2", "delta_omega: 2.3")).unwrap();
+    refused(
+        &edited,
+        f,
+        &["the shards were run from another version of this experiment"],
+    );
+    fs::write(&file, text).unwrap();
+
+    let replay = root().join("experiments/real-swingup.yaml");
+    refused(
+        &dir.join("replay"),
+        replay.to_str().unwrap(),
+        &["aggregating a replayed log is not supported yet"],
+    );
+
+    // The whole runs.parquet of one machine aggregates to its own summary.
+    let whole = dir.join("whole");
+    run_ok(&[
+        "experiment",
+        f,
+        "--out",
+        whole.to_str().unwrap(),
+        "--record",
+        "none",
+        "--quiet",
+    ]);
+    let first = summary(&whole);
+    run_ok(&["aggregate", f, "--out", whole.to_str().unwrap(), "--quiet"]);
+    assert!(
+        summary(&whole) == first,
+        "re-aggregating runs.parquet changed summary.csv"
+    );
+
+    // One run in two shards: the second holds none.
+    let (sharded, single) = (dir.join("zero"), dir.join("single"));
+    shard(&sharded, "1", "1/2");
+    shard(&sharded, "1", "2/2");
+    run_ok(&[
+        "aggregate",
+        f,
+        "--out",
+        sharded.to_str().unwrap(),
+        "--quiet",
+    ]);
+    run_ok(&[
+        "experiment",
+        f,
+        "--out",
+        single.to_str().unwrap(),
+        "--runs",
+        "1",
+        "--record",
+        "none",
+        "--quiet",
+    ]);
+    assert!(
+        summary(&sharded) == summary(&single),
+        "a shard with no runs changed the summary"
+    );
+    fs::remove_dir_all(&dir).unwrap();
+}
+
 /// `estlab tune`: tuning.csv has the contracted columns and one row per
 /// estimator and parameter; the same seed gives the same files on 1 and 2
 /// threads; bad combinations exit 2 and name the fix, writing nothing.
