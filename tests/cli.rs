@@ -591,6 +591,132 @@ fn aggregate_branches_refuse_or_reproduce() {
     fs::remove_dir_all(&dir).unwrap();
 }
 
+/// paired.csv against an independent computation from metrics.parquet: the
+/// runs where both estimators completed paired by run, their mean difference
+/// and its 95 % t-interval (t₀.₉₇₅ with 17 degrees of freedom, 2.10982, from
+/// the published tables), the baseline's mean, the relative difference and
+/// whether the interval excludes 0. The large kick makes some runs diverge
+/// for one estimator only, so the pairing must drop them.
+#[test]
+fn paired_csv_matches_an_independent_pairing_of_the_runs() {
+    let dir = scratch("paired");
+    let file = dir.join("pr.yaml");
+    fs::write(
+        &file,
+        "description: paired check\nruns: 20\nseed: 5\nduration_s: 6.0\nestimators: [ekf-analytic, imm]\nbaseline: ekf-analytic\nscenarios:\n  - name: large-kick\n    events:\n      - kick: { t: 3.0, delta_omega: 3.5 }\n",
+    )
+    .unwrap();
+    let out = dir.join("out");
+    run_ok(&[
+        "experiment",
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--record",
+        "none",
+        "--quiet",
+    ]);
+    let m = read(&out.join("data/pr/metrics.parquet"));
+    let col_str = |n: &str| -> Vec<String> {
+        m.column(n)
+            .unwrap()
+            .str()
+            .unwrap()
+            .iter()
+            .map(|v| v.unwrap().to_string())
+            .collect()
+    };
+    let (est, status) = (col_str("estimator"), col_str("status"));
+    let run: Vec<u64> = m
+        .column("run")
+        .unwrap()
+        .u64()
+        .unwrap()
+        .iter()
+        .map(|v| v.unwrap())
+        .collect();
+    let value = |name: &str| -> Vec<Option<f64>> {
+        m.column(name).unwrap().f64().unwrap().iter().collect()
+    };
+    // Exactly one of the two diverged on some run: the case the pairing drops.
+    let completed = |e: &str| -> std::collections::HashSet<u64> {
+        (0..m.height())
+            .filter(|&i| est[i] == e && status[i] == "completed")
+            .map(|i| run[i])
+            .collect()
+    };
+    let (ekf, imm) = (completed("ekf-analytic"), completed("imm"));
+    assert!(
+        ekf.symmetric_difference(&imm).count() > 0,
+        "no run where only one estimator diverged"
+    );
+    let paired = fs::read_to_string(out.join("reports/pr/paired.csv")).unwrap();
+    let header: Vec<&str> = paired.lines().next().unwrap().split(',').collect();
+    let mut checked = 0;
+    for line in paired.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let get = |n: &str| f[header.iter().position(|h| *h == n).unwrap()];
+        let metric = get("metric");
+        let values = value(metric);
+        let by_run = |e: &str| -> std::collections::HashMap<u64, f64> {
+            (0..m.height())
+                .filter(|&i| est[i] == e && status[i] == "completed")
+                .filter_map(|i| values[i].filter(|v| v.is_finite()).map(|v| (run[i], v)))
+                .collect()
+        };
+        let (a, b) = (by_run("imm"), by_run("ekf-analytic"));
+        let mut runs: Vec<u64> = a.keys().filter(|r| b.contains_key(r)).copied().collect();
+        runs.sort_unstable();
+        let diffs: Vec<f64> = runs.iter().map(|r| a[r] - b[r]).collect();
+        let n = diffs.len();
+        assert_eq!(get("pairs").parse::<usize>().unwrap(), n, "{metric}: pairs");
+        if n != 18 {
+            continue; // the t quantile below is for 18 pairs
+        }
+        let mean = diffs.iter().sum::<f64>() / n as f64;
+        let sd = (diffs.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
+        let half = 2.10982 * sd / (n as f64).sqrt();
+        let base = runs.iter().map(|r| b[r]).sum::<f64>() / n as f64;
+        let num = |k: &str| get(k).parse::<f64>().unwrap();
+        let close = |x: f64, y: f64, tol: f64| (x - y).abs() <= tol * y.abs().max(1e-12);
+        assert!(
+            close(num("diff_mean"), mean, 1e-12),
+            "{metric}: mean {} vs {mean}",
+            num("diff_mean")
+        );
+        assert!(
+            close(num("baseline_mean"), base, 1e-12),
+            "{metric}: baseline"
+        );
+        // The table's t is given to 6 digits: 1e-5 of the half-width.
+        assert!(
+            (num("diff_ci_lo") - (mean - half)).abs() <= 1e-5 * half
+                && (num("diff_ci_hi") - (mean + half)).abs() <= 1e-5 * half,
+            "{metric}: [{}, {}] vs [{}, {}]",
+            num("diff_ci_lo"),
+            num("diff_ci_hi"),
+            mean - half,
+            mean + half
+        );
+        assert!(
+            close(num("relative"), mean / base, 1e-12),
+            "{metric}: relative"
+        );
+        let excludes_zero = mean - half > 0.0 || mean + half < 0.0;
+        assert_eq!(
+            get("significant") == "true",
+            excludes_zero,
+            "{metric}: significant"
+        );
+        checked += 1;
+    }
+    assert!(
+        checked >= 4,
+        "only {checked} metrics had 18 pairs:\n{paired}"
+    );
+    fs::remove_dir_all(&dir).unwrap();
+}
+
 /// `estlab tune`: tuning.csv has the contracted columns and one row per
 /// estimator and parameter; the same seed gives the same files on 1 and 2
 /// threads; bad combinations exit 2 and name the fix, writing nothing.
