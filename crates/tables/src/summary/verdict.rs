@@ -121,6 +121,14 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
                 } else {
                     format!("[{}, {}], within noise", num(d.lo()), num(d.hi()))
                 };
+                if !d.mean.is_finite() {
+                    // No run where both completed: nothing to pair.
+                    others.push(format!(
+                        "`{}` none (no run where both completed)",
+                        other.estimator
+                    ));
+                    continue;
+                }
                 let rel = if base == 0.0 || d.mean.abs() <= 1e-9 * base.abs() {
                     String::new()
                 } else {
@@ -436,4 +444,212 @@ fn across_scenarios(exp: &Experiment, t: &Tables) -> String {
         fs.name,
         lines.join("\n")
     )
+}
+
+#[cfg(test)]
+mod tests {
+    //! The verdict's logic on synthetic tables: the quiet window's weighting,
+    //! the 90 % boundary, rows with different run counts, and a reference
+    //! that is not naive-diff.
+    use super::*;
+    use estlab_metrics::stats::MeanCi;
+    use estlab_sim::{Registry, config};
+
+    /// The kick (t = 6 s of 10 s at 50 Hz: pre 300 steps, post 50, rest 150)
+    /// and a quiet scenario, with three estimators.
+    fn experiment(reference: &str) -> Experiment {
+        let yaml = format!(
+            "description: d\nduration_s: 10.0\nestimators: [ekf-analytic, ukf, naive-diff]\nreference: {reference}\nscenarios:\n  - name: kick\n    events:\n      - kick: {{ t: 6.0, delta_omega: 2.2 }}\n  - name: quiet\n"
+        );
+        config::parse("v", &yaml, &Registry::builtin()).unwrap()
+    }
+
+    /// A row whose metrics are all `rmse_omega` = `omega`, else NaN.
+    fn row(
+        exp: &Experiment,
+        scenario: &str,
+        label: &str,
+        share: [f64; 4],
+        anees: [f64; 4],
+        completed: usize,
+    ) -> SummaryRow {
+        let names: Vec<String> = metric_defs(exp).iter().map(|d| d.name.clone()).collect();
+        let omega = match label {
+            "ekf-analytic" => 0.2,
+            "ukf" => 0.25,
+            _ => 0.9,
+        };
+        let metrics = names
+            .iter()
+            .map(|n| MeanCi {
+                n: completed,
+                mean: if n == "rmse_omega" { omega } else { f64::NAN },
+                half_width: f64::NAN,
+            })
+            .collect();
+        SummaryRow {
+            scenario: scenario.into(),
+            estimator: label.into(),
+            runs: 100,
+            completed,
+            diverged: 100 - completed,
+            names: std::sync::Arc::new(names),
+            metrics,
+            anees: anees[0],
+            anees_band: (1.6, 2.4),
+            anees_in_band: share,
+            anees_windows: anees,
+            anis: f64::NAN,
+            anis_band: (f64::NAN, f64::NAN),
+            anis_in_band: [f64::NAN; 4],
+        }
+    }
+
+    fn tables(rows: Vec<SummaryRow>) -> Tables {
+        Tables {
+            summary: rows,
+            paired: Vec::new(),
+            baseline: 0,
+            adapted: Vec::new(),
+        }
+    }
+
+    /// The verdict's lines for scenario `name` (its answers).
+    fn answers(text: &str, name: &str) -> String {
+        let start = text.find(&format!("**{name}**")).unwrap();
+        let rest = &text[start..];
+        rest[..rest.find("Details:").unwrap()].to_string()
+    }
+
+    #[test]
+    fn the_quiet_window_weights_pre_and_rest_by_their_lengths() {
+        let exp = experiment("naive-diff");
+        // (0.5·300 + 0.8·150)/450, the post window (50 steps) left out.
+        let v = quiet(&exp, 0, &[9.0, 0.5, 7.0, 0.8]);
+        assert!(
+            (v - (0.5 * 300.0 + 0.8 * 150.0) / 450.0).abs() < 1e-15,
+            "{v}"
+        );
+        // One window without a value: the other alone.
+        assert_eq!(quiet(&exp, 0, &[9.0, f64::NAN, 7.0, 0.8]), 0.8);
+        assert_eq!(quiet(&exp, 0, &[9.0, 0.5, 7.0, f64::NAN]), 0.5);
+        assert!(quiet(&exp, 0, &[9.0, f64::NAN, 7.0, f64::NAN]).is_nan());
+        // No disturbance: the whole run.
+        assert_eq!(quiet(&exp, 1, &[9.0, 0.5, 7.0, 0.8]), 9.0);
+    }
+
+    #[test]
+    fn ninety_percent_of_quiet_steps_in_band_is_consistent_and_just_below_is_not() {
+        let exp = experiment("naive-diff");
+        let c = Collector::new(&exp);
+        // Quiet share: (x·300 + y·150)/450 with x = y, so exactly x.
+        let in_band = [2.0, 2.0, 9.0, 2.0];
+        let rows = vec![
+            row(
+                &exp,
+                "kick",
+                "ekf-analytic",
+                [0.0, 0.9, 0.0, 0.9],
+                in_band,
+                100,
+            ),
+            row(&exp, "kick", "ukf", [0.0, 0.899, 0.0, 0.899], in_band, 100),
+            row(
+                &exp,
+                "kick",
+                "naive-diff",
+                [0.0, 0.1, 0.0, 0.1],
+                [1.0, 1.0, 9.0, 1.0],
+                100,
+            ),
+            row(
+                &exp,
+                "quiet",
+                "ekf-analytic",
+                [0.95, 0.0, 0.0, 0.0],
+                [3.0; 4],
+                100,
+            ),
+            row(&exp, "quiet", "ukf", [0.5, 0.0, 0.0, 0.0], [3.0; 4], 100),
+            row(
+                &exp,
+                "quiet",
+                "naive-diff",
+                [0.5, 0.0, 0.0, 0.0],
+                [1.0; 4],
+                100,
+            ),
+        ];
+        let text = verdict(&exp, &c, &tables(rows));
+        let kick = answers(&text, "kick");
+        assert!(
+            kick.contains("- **Consistent:** `ekf-analytic`; in the band on average only: `ukf`; conservative: `naive-diff`."),
+            "{kick}"
+        );
+        // The quiet scenario judges the whole run: 95 % in band is
+        // consistent whatever the post window; ANEES 3 above the band is
+        // overconfident, 1 below it conservative.
+        let quiet = answers(&text, "quiet");
+        assert!(
+            quiet.contains("- **Consistent:** `ekf-analytic`; overconfident: `ukf`; conservative: `naive-diff`."),
+            "{quiet}"
+        );
+    }
+
+    #[test]
+    fn rows_with_different_run_counts_get_their_own_bands_and_a_reference_is_named() {
+        // The reference is ukf, not naive-diff: it is named, not "naive
+        // differencing", and compared with the best of the others.
+        let exp = experiment("ukf");
+        let c = Collector::new(&exp);
+        let rows = vec![
+            row(
+                &exp,
+                "kick",
+                "ekf-analytic",
+                [0.0, 0.95, 0.0, 0.95],
+                [2.0; 4],
+                100,
+            ),
+            row(&exp, "kick", "ukf", [0.0, 0.95, 0.0, 0.95], [2.0; 4], 81),
+            row(
+                &exp,
+                "kick",
+                "naive-diff",
+                [0.0, 0.95, 0.0, 0.95],
+                [2.0; 4],
+                100,
+            ),
+            row(&exp, "quiet", "ekf-analytic", [0.95; 4], [2.0; 4], 100),
+            row(&exp, "quiet", "ukf", [0.95; 4], [2.0; 4], 100),
+            row(&exp, "quiet", "naive-diff", [0.95; 4], [2.0; 4], 100),
+        ];
+        let text = verdict(&exp, &c, &tables(rows));
+        let kick = &text[text.find("**kick**").unwrap()..text.find("**quiet**").unwrap()];
+        assert!(
+            kick.contains("- **What `ukf` costs:** 1.250× the velocity error of `ekf-analytic` (0.250 vs 0.200 rad/s)."),
+            "{kick}"
+        );
+        assert!(kick.contains("- **Diverged:** `ukf` 19 of 100"), "{kick}");
+        // Different completed counts: each row states its own band, the
+        // heading none.
+        assert!(kick.contains("for its 81 completed runs"), "{kick}");
+        assert!(
+            kick.contains("Consistency (ANEES in its 95 % band on ≥ 90 %"),
+            "{kick}"
+        );
+        // No run paired (the collector is empty): said so, not "NaN %".
+        assert!(
+            kick.contains("`ukf` none (no run where both completed)"),
+            "{kick}"
+        );
+        assert!(!text.contains("NaN"), "{text}");
+        // The same counts: the band once, in the heading.
+        let quiet = &text[text.find("**quiet**").unwrap()..];
+        assert!(
+            quiet.contains("Consistency (ANEES in its 95 % band [1.600, 2.400] on ≥ 90 %"),
+            "{quiet}"
+        );
+        assert!(!quiet.contains("completed runs)"), "{quiet}");
+    }
 }
