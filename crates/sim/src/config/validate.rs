@@ -40,6 +40,9 @@ macro_rules! model_plant_arms {
     };
 }
 
+/// What [`is_safe_name`] allows, for the messages that refuse a name.
+pub const SAFE_NAME_RULE: &str = "lower-case letters, digits, `-`, `_`, `.` and `@`, at most 64 characters, not starting with `.` and without `..`";
+
 /// Whether a name is safe to use as a file name component.
 pub fn is_safe_name(s: &str) -> bool {
     !s.is_empty()
@@ -314,7 +317,7 @@ impl Validator<'_> {
         raw_scenarios: &[serde_yaml::Value],
     ) -> Experiment {
         if !is_safe_name(name) {
-            self.problem("", format!("the file name `{name}` is not a safe experiment name (lower-case letters, digits, `-`, `_`)"));
+            self.problem("", format!("the file name `{name}` is not a safe experiment name (it names the output folders): use {SAFE_NAME_RULE}"));
         }
         if f.description.trim().is_empty() {
             self.problem(
@@ -379,7 +382,13 @@ impl Validator<'_> {
         for (i, s) in &written {
             let path = format!("scenarios[{i}]");
             if !is_safe_name(&s.name) {
-                self.problem(&format!("{path}.name"), format!("`{}` is not allowed: use lower-case letters, digits, `-` and `_` (it names files)", s.name));
+                self.problem(
+                    &format!("{path}.name"),
+                    format!(
+                        "`{}` is not allowed (it names files): use {SAFE_NAME_RULE}",
+                        s.name
+                    ),
+                );
             }
             if seen.contains(&s.name) {
                 self.problem(
@@ -634,7 +643,7 @@ impl Validator<'_> {
                 self.problem(
                     &format!("estimators[{i}].label"),
                     format!(
-                        "`{}` is not allowed: use lower-case letters, digits, `-`, `_`, `.`, `@`",
+                        "`{}` is not allowed (it names files): use {SAFE_NAME_RULE}",
                         e.label
                     ),
                 );
