@@ -958,6 +958,64 @@ fn a_recording_that_cannot_be_written_fails_cleanly() {
     fs::remove_dir_all(&dir).unwrap();
 }
 
+/// `estlab replay LOG` is the experiment file it documents (docs/replay.md):
+/// its tables are byte-identical to those of that file run by `estlab
+/// experiment`; and a logged torque beyond the rig's limit is reported on
+/// stderr and in summary.md with its count and first line.
+#[test]
+fn replay_is_the_experiment_it_documents_and_reports_inputs_beyond_the_limits() {
+    let dir = scratch("replay-cli");
+    let log = root().join("data/fixtures/dfki/ddp_swingup.csv");
+    let (a, b) = (dir.join("replay"), dir.join("experiment"));
+    let out = estlab(&[
+        "replay",
+        log.to_str().unwrap(),
+        "--runs",
+        "3",
+        "--out",
+        a.to_str().unwrap(),
+        "--record",
+        "none",
+        "--quiet",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let beyond = "column `torque`: 619 row(s) outside the plant's limit |u| ≤ 1.5, the first at line 404 (1.507692); replayed as logged";
+    assert!(err.contains(beyond), "{err}");
+    let md = fs::read_to_string(a.join("reports/ddp_swingup/summary.md")).unwrap();
+    assert!(md.contains(beyond), "{md}");
+    let file = dir.join("ddp_swingup.yaml");
+    fs::write(
+        &file,
+        format!(
+            "description: The replay of ddp_swingup.csv as an experiment file.\nruns: 3\nseed: 2026\nrates: {{ filter_hz: 50, sensor_hz: 10 }}\nplant: {{ kind: dfki-pendulum }}\nfilter: {{ q_scale: 1 }}\nestimators: [ekf-analytic, ekf-fd, ukf, naive-diff]\nscenarios:\n  - name: ddp_swingup\n    log: {{ file: '{}' }}\n",
+            log.display()
+        ),
+    )
+    .unwrap();
+    run_ok(&[
+        "experiment",
+        file.to_str().unwrap(),
+        "--out",
+        b.to_str().unwrap(),
+        "--record",
+        "none",
+        "--quiet",
+    ]);
+    for f in [
+        "data/ddp_swingup/runs.parquet",
+        "data/ddp_swingup/metrics.parquet",
+        "data/ddp_swingup/consistency.parquet",
+        "reports/ddp_swingup/summary.csv",
+    ] {
+        assert!(
+            fs::read(a.join(f)).unwrap() == fs::read(b.join(f)).unwrap(),
+            "{f}: replay and its experiment file differ"
+        );
+    }
+    fs::remove_dir_all(&dir).unwrap();
+}
+
 /// The repository root, as cargo gives it when it runs the test.
 fn root() -> PathBuf {
     std::env::var_os("CARGO_MANIFEST_DIR")
