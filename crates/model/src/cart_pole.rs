@@ -129,29 +129,31 @@ impl CartPole {
 /// K = (r + BᵀPB)⁻¹·BᵀPA,   P ← (A − BK)ᵀ·P·(A − BK) + Q + r·KᵀK,   then symmetrised
 /// ```
 ///
-/// from `P = Q` until `P` stops changing (largest change ≤ 1e-10 of its largest
-/// entry; round-off keeps it from settling much below that). Every term is positive semi-definite, which keeps the iteration
+/// until `P` stops changing (largest change ≤ 1e-10 of its largest entry;
+/// round-off keeps it from settling much below that), first from `P = Q`. Every term is positive semi-definite, which keeps the iteration
 /// stable; the textbook form `Q + AᵀPA − AᵀPB(r + BᵀPB)⁻¹BᵀPA` subtracts two
 /// large terms and, for the cart-pole at dt = 0.02 s, loses definiteness within
 /// a thousand steps and diverges.
 ///
-/// The gain is returned only if it stabilises `A − BK`. A `Q` that leaves an
-/// unstable mode unweighted (`Q = 0`, say) makes `P = Q` a fixed point with
-/// `K = 0`, which stabilises nothing; the iteration is then restarted from
-/// `P = I` (scaled to `Q`), from which it reaches the stabilising solution
-/// when there is one. `None` if neither start gives a stabilising gain within
-/// 1,000,000 iterations (the pair is not stabilisable), or the iteration
-/// leaves the finite numbers.
+/// The gain is returned only if `A − BK` does not grow without bound
+/// ([`bounded`]: stable, or marginal with a simple mode on the unit circle,
+/// as the cart's position is when `lqr_q` leaves it unweighted). A `Q` that
+/// leaves an *unstable* mode unweighted (`Q = 0`, say) makes `P = Q` a fixed
+/// point with `K = 0`, which leaves that mode growing; the iteration is then
+/// restarted from `P = I` (scaled to `Q`), from which it reaches the
+/// stabilising solution when there is one. `None` if neither start gives a
+/// bounded closed loop within 1,000,000 iterations (the pair is not
+/// stabilisable), or the iteration leaves the finite numbers.
 pub fn dlqr<const N: usize>(
     a: &SMatrix<f64, N, N>,
     b: &SVector<f64, N>,
     q: &SMatrix<f64, N, N>,
     r: f64,
 ) -> Option<SMatrix<f64, 1, N>> {
-    let from_q = riccati(a, b, q, r, *q).filter(|k| stabilises(a, b, k));
+    let from_q = riccati(a, b, q, r, *q).filter(|k| bounded(a, b, k));
     from_q.or_else(|| {
         let start = SMatrix::<f64, N, N>::identity() * q.abs().max().max(1.0);
-        riccati(a, b, q, r, start).filter(|k| stabilises(a, b, k))
+        riccati(a, b, q, r, start).filter(|k| bounded(a, b, k))
     })
 }
 
@@ -184,10 +186,13 @@ fn riccati<const N: usize>(
     None
 }
 
-/// Whether `A − BK` is stable (spectral radius below 1): its 2³⁰-th power,
-/// by 30 squarings, has every entry below 1 in magnitude (an unstable or
-/// marginal mode grows past it, a stable one decays to 0).
-fn stabilises<const N: usize>(
+/// Whether `A − BK` stays bounded: its 2³⁰-th power, by 30 squarings, has a
+/// Frobenius norm of at most 1e12. A mode with |λ| > 1 grows past that
+/// exponentially (|λ| = 1 + 1e-7 already gives e^107); a stable one decays;
+/// a simple mode on the unit circle stays of order one (a Jordan block there
+/// grows like 2³⁰ per order, past 1e12 from order two: unbounded, refused).
+/// Round-off of a truly marginal mode, |λ| = 1 + 1e-15, changes it by e^1e-6.
+fn bounded<const N: usize>(
     a: &SMatrix<f64, N, N>,
     b: &SVector<f64, N>,
     k: &SMatrix<f64, 1, N>,
@@ -199,7 +204,7 @@ fn stabilises<const N: usize>(
             return false;
         }
     }
-    m.abs().max() < 1.0
+    m.norm() <= 1e12
 }
 
 #[cfg(test)]
@@ -236,6 +241,16 @@ mod tests {
         let b = SVector::<f64, 1>::new(1.0);
         let k = dlqr(&a, &b, &SMatrix::<f64, 1, 1>::zeros(), 1.0).unwrap();
         assert!((k[0] - 1.5).abs() < 1e-9, "K = {}", k[0]);
+        // A double integrator with its position unweighted: the stabilised
+        // iteration from P = Q converges to a gain that leaves the position
+        // mode at λ = 1 (simple, bounded), which is accepted as before, not
+        // refused (the cart-pole with lqr_q = [0, 1, 100, 1] is this case).
+        let dt = 0.1;
+        let a = SMatrix::<f64, 2, 2>::new(1.0, dt, 0.0, 1.0);
+        let b = SVector::<f64, 2>::new(dt * dt / 2.0, dt);
+        let q = SMatrix::<f64, 2, 2>::new(0.0, 0.0, 0.0, 1.0);
+        let k = dlqr(&a, &b, &q, 1.0).expect("a marginal closed loop is accepted");
+        assert!(k[0].abs() < 1e-9 && k[1] > 0.0, "K = {k}");
         // A mode no input reaches is not stabilisable: no gain.
         let a = SMatrix::<f64, 2, 2>::new(2.0, 0.0, 0.0, 0.5);
         let b = SVector::<f64, 2>::new(0.0, 1.0);

@@ -263,7 +263,7 @@ impl CartPolePlant {
                 Some(k) => plant_out.gain = k,
                 None => v.problem(
                     "controller",
-                    "the LQR Riccati iteration reached no gain that stabilises the cart-pole linearised upright with these weights: check lqr_q and lqr_r",
+                    "the LQR Riccati iteration reached no gain that keeps the cart-pole linearised upright from growing with these weights (with every lqr_q 0, nothing holds the cart from drifting): give at least one state a weight > 0",
                 ),
             }
         }
