@@ -509,8 +509,12 @@ impl<const N: usize, const M: usize, const U: usize> Estimator<N, M, U> for Imm<
         // (Swapped, not copied: the old posteriors are scratch from here on.)
         std::mem::swap(&mut self.xs, &mut self.x_mixed);
         std::mem::swap(&mut self.ps, &mut self.p_mixed);
-        for ((mode, x), p) in self.modes.iter_mut().zip(&mut self.xs).zip(&mut self.ps) {
-            mode.predict_from(x, p, u)?;
+        for j in 0..self.modes.len() {
+            if let Err(e) = self.modes[j].predict_from(&mut self.xs[j], &mut self.ps[j], u) {
+                // `xs`, `ps` hold what the modes hold, also after a failure.
+                self.read_modes();
+                return Err(e);
+            }
         }
         self.mu.copy_from_slice(&self.c_bar);
         self.combine();
@@ -524,10 +528,21 @@ impl<const N: usize, const M: usize, const U: usize> Estimator<N, M, U> for Imm<
         present: &[bool; M],
     ) -> Result<Innovation<M>, EstimatorError> {
         // Mode-matched updates and their log-likelihoods.
-        for (j, mode) in self.modes.iter_mut().enumerate() {
-            let innovation = mode.update_masked(z, present)?;
-            self.log_weights[j] = log_likelihood(&innovation)?;
-            self.innovations[j] = innovation;
+        for j in 0..self.modes.len() {
+            let step = self.modes[j]
+                .update_masked(z, present)
+                .and_then(|i| log_likelihood(&i).map(|l| (i, l)));
+            match step {
+                Ok((innovation, l)) => {
+                    self.log_weights[j] = l;
+                    self.innovations[j] = innovation;
+                }
+                Err(e) => {
+                    // `xs`, `ps` hold what the modes hold, also after a failure.
+                    self.read_modes();
+                    return Err(e);
+                }
+            }
         }
         self.read_modes();
         // The predicted-measurement mixture's innovation, with the prior μ.

@@ -722,7 +722,7 @@ impl Validator<'_> {
             match ev {
                 EventCfg::Kick(map) => {
                     let p = format!("{ep}.kick");
-                    let (mut t, mut t_given) = (None, false);
+                    let (mut t, mut t_given, mut delta_given) = (None, false, false);
                     let mut deltas = Vec::new();
                     for (k, v) in map {
                         let key = k.as_str().unwrap_or("?");
@@ -742,6 +742,7 @@ impl Validator<'_> {
                             continue;
                         }
                         t_given |= key == "t";
+                        delta_given |= state.is_some();
                         let Some(x) = v.as_f64() else {
                             self.problem(&format!("{p}.{key}"), "is not a number");
                             continue;
@@ -760,7 +761,7 @@ impl Validator<'_> {
                         }
                         continue;
                     };
-                    if deltas.is_empty() {
+                    if deltas.is_empty() && !delta_given {
                         self.problem(
                             &p,
                             format!(

@@ -122,9 +122,9 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
                     format!("[{}, {}], within noise", num(d.lo()), num(d.hi()))
                 };
                 if !d.mean.is_finite() {
-                    // No run where both completed: nothing to pair.
+                    // No run where both completed with a finite value: nothing to pair.
                     others.push(format!(
-                        "`{}` none (no run where both completed)",
+                        "`{}` none (no run where both completed with a finite value)",
                         other.estimator
                     ));
                     continue;
