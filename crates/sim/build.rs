@@ -17,16 +17,8 @@ fn main() {
     let mut rows = String::new();
     let mut model_rows = String::new();
     let mut arms = String::new();
-    // `pub mod <name>;` lines (a trailing `//` comment allowed).
-    for module in modules.lines().filter_map(|l| {
-        l.split("//")
-            .next()
-            .unwrap_or("")
-            .trim()
-            .strip_prefix("pub mod ")
-            .and_then(|m| m.strip_suffix(';'))
-            .map(str::trim)
-    }) {
+    for module in declared_modules(&modules) {
+        let module = module.as_str();
         let file = dir.join(format!("{module}.rs"));
         let text = read(&file);
         let Some(block) = rows_block(&file, &text) else {
@@ -48,6 +40,25 @@ fn main() {
             if module == "model_file" {
                 writeln!(model_rows, "            {row}").unwrap();
             }
+        }
+    }
+    // A plant file with rows that mod.rs does not declare as `pub mod <name>;`
+    // (declared another way, or not at all) would drop out of the table.
+    let declared = declared_modules(&modules);
+    for entry in std::fs::read_dir(dir).expect("src/plants is readable") {
+        let path = entry.expect("src/plants is readable").path();
+        let Some(stem) = path.file_stem().and_then(|s| s.to_str()) else {
+            continue;
+        };
+        if path.extension().is_some_and(|e| e == "rs")
+            && stem != "mod"
+            && rows_start(&read(&path)).is_some()
+            && !declared.iter().any(|m| m == stem)
+        {
+            fail(
+                &path,
+                "has a `plant_table_rows!` block but src/plants/mod.rs does not declare it as `pub mod <name>;` on a line of its own",
+            );
         }
     }
     let out = std::env::var("OUT_DIR").expect("cargo sets OUT_DIR");
@@ -99,6 +110,38 @@ macro_rules! with_plant {{
     }
 }
 
+/// The modules `mod.rs` declares with a `pub mod <name>;` line (a trailing
+/// `//` comment allowed), in order.
+fn declared_modules(text: &str) -> Vec<String> {
+    text.lines()
+        .filter_map(|l| {
+            l.split("//")
+                .next()
+                .unwrap_or("")
+                .trim()
+                .strip_prefix("pub mod ")
+                .and_then(|m| m.strip_suffix(';'))
+                .map(|m| m.trim().to_string())
+        })
+        .collect()
+}
+
+/// Where the rows block's body starts: after a line that begins (indentation
+/// aside) with `plant_table_rows! {` — not a mention in a comment.
+fn rows_start(text: &str) -> Option<usize> {
+    let mut at = 0;
+    for line in text.split_inclusive('\n') {
+        let trimmed = line.trim_start();
+        if let Some(rest) = trimmed.strip_prefix(OPEN) {
+            return Some(at + (line.len() - rest.len()));
+        }
+        at += line.len();
+    }
+    None
+}
+
+const OPEN: &str = "plant_table_rows! {";
+
 fn read(path: &Path) -> String {
     std::fs::read_to_string(path).unwrap_or_else(|e| fail(path, &format!("cannot be read: {e}")))
 }
@@ -113,9 +156,8 @@ fn fail(path: &Path, what: &str) -> ! {
 /// The text inside the one `plant_table_rows! { … }` block of a file, with
 /// comments removed and whitespace outside strings collapsed to one space.
 fn rows_block(file: &Path, text: &str) -> Option<String> {
-    const OPEN: &str = "plant_table_rows! {";
-    let start = text.find(OPEN)? + OPEN.len();
-    if text[start..].contains(OPEN) {
+    let start = rows_start(text)?;
+    if rows_start(&text[start..]).is_some() {
         fail(
             file,
             "has more than one `plant_table_rows!` block (put every row in one)",
