@@ -495,7 +495,13 @@ fn aggregate_branches_refuse_or_reproduce() {
         for w in want {
             assert!(msg.contains(w), "`{w}` not in: {msg}");
         }
-        assert!(!out.join("reports/small-kick/summary.csv").exists());
+        // No summary written, whatever the experiment's name.
+        let reports = out.join("reports");
+        let written = fs::read_dir(&reports).map_or(0, |d| {
+            d.filter(|e| e.as_ref().unwrap().path().join("summary.csv").exists())
+                .count()
+        });
+        assert_eq!(written, 0, "a refused aggregate wrote a summary");
     };
     let summary = |out: &Path| fs::read(out.join("reports/small-kick/summary.csv")).unwrap();
 
@@ -556,6 +562,7 @@ fn aggregate_branches_refuse_or_reproduce() {
         "--quiet",
     ]);
     let first = summary(&whole);
+    fs::remove_file(whole.join("reports/small-kick/summary.csv")).unwrap();
     run_ok(&["aggregate", f, "--out", whole.to_str().unwrap(), "--quiet"]);
     assert!(
         summary(&whole) == first,

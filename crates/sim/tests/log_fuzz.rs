@@ -109,8 +109,9 @@ fn cfg(file: &Path) -> LogCfg {
     .unwrap()
 }
 
-/// Reads `text` as a log of the pendulum's shape; checks the contract either way.
-fn check(text: &str, path: &Path) -> Result<(), TestCaseError> {
+/// Reads `text` as a log of the pendulum's shape; checks the contract either
+/// way; whether it was accepted.
+fn check(text: &str, path: &Path) -> Result<bool, TestCaseError> {
     std::fs::write(path, text).unwrap();
     let cfg = cfg(path);
     let needs = Needs {
@@ -150,26 +151,50 @@ fn check(text: &str, path: &Path) -> Result<(), TestCaseError> {
             for (field, message) in &problems {
                 prop_assert!(!field.is_empty() && !message.trim().is_empty());
             }
+            return Ok(false);
         }
     }
-    Ok(())
+    Ok(true)
 }
 
-proptest! {
-    #![proptest_config(ProptestConfig {
-        cases: 3000,
-        rng_seed: proptest::test_runner::RngSeed::Fixed(20_261_220),
-        failure_persistence: Some(Box::new(
-            proptest::test_runner::FileFailurePersistence::SourceParallel("proptest-regressions"),
-        )),
-        ..ProptestConfig::default()
-    })]
-
-    #[test]
-    fn the_log_reader_never_panics_and_keeps_its_contract(text in log_text()) {
-        let path = std::env::temp_dir().join(format!("estlab-log-fuzz-{}.csv", std::process::id()));
-        check(&text, &path)?;
+/// 3,000 cases (a fixed seed) through [`check`]; a failure is shrunk to a
+/// minimal text and saved. Both branches must be exercised: at least 5 % of
+/// the cases are accepted logs and 5 % refused ones, so the contract checks on
+/// an accepted log do run.
+#[test]
+fn the_log_reader_never_panics_and_keeps_its_contract() {
+    use proptest::test_runner::{Config, FileFailurePersistence, RngSeed, TestRunner};
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let cases = 3000;
+    let mut runner = TestRunner::new(Config {
+        cases,
+        rng_seed: RngSeed::Fixed(20_261_220),
+        failure_persistence: Some(Box::new(FileFailurePersistence::Direct(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/log_fuzz.proptest-regressions"
+        )))),
+        source_file: Some(file!()),
+        ..Config::default()
+    });
+    let path = std::env::temp_dir().join(format!("estlab-log-fuzz-{}.csv", std::process::id()));
+    let accepted = AtomicUsize::new(0);
+    let total = AtomicUsize::new(0);
+    let result = runner.run(&log_text(), |text| {
+        total.fetch_add(1, Ordering::Relaxed);
+        if check(&text, &path)? {
+            accepted.fetch_add(1, Ordering::Relaxed);
+        }
+        Ok(())
+    });
+    let _ = std::fs::remove_file(&path);
+    if let Err(e) = result {
+        panic!("{e}");
     }
+    let (a, n) = (accepted.into_inner(), total.into_inner());
+    assert!(
+        a * 20 >= n && (n - a) * 20 >= n,
+        "{a} of {n} cases accepted: the fuzz must exercise both branches"
+    );
 }
 
 /// The unmutated log is accepted (so the fuzz's mutations start from a log
