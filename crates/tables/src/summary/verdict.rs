@@ -640,7 +640,7 @@ mod tests {
         );
         // No run paired (the collector is empty): said so, not "NaN %".
         assert!(
-            kick.contains("`ukf` none (no run where both completed)"),
+            kick.contains("`ukf` none (no run where both completed with a finite value)"),
             "{kick}"
         );
         assert!(!text.contains("NaN"), "{text}");
