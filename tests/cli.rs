@@ -921,7 +921,8 @@ fn a_recording_that_cannot_be_written_fails_cleanly() {
     let recordings = out.join("reports/small-kick/recordings");
     let first = recordings.join("kick_seed0077.rrd");
     assert!(first.exists());
-    let cases: [(&str, Box<dyn Fn()>); 2] = [
+    type Arrange<'a> = Box<dyn Fn() + 'a>;
+    let cases: [(&str, Arrange<'_>); 2] = [
         (
             "a file where recordings/ goes",
             Box::new(|| {

@@ -31,18 +31,16 @@ fn every_bad_file_is_rejected_with_its_expected_message() {
         let err = config::load(&f, &Registry::builtin())
             .expect_err(&format!("{} must not load", f.display()));
         // `# problems: N`: exactly that many problems (one rule, reported once).
-        if let Some(n) = text
+        let want_problems = text
             .lines()
             .find_map(|l| l.strip_prefix("# problems: "))
-            .map(|n| n.trim().parse::<usize>().unwrap())
-        {
-            if err.problems.len() != n {
-                failures.push(format!(
-                    "{}: {} problems, expected {n}: {err}",
-                    f.display(),
-                    err.problems.len()
-                ));
-            }
+            .map(|n| n.trim().parse::<usize>().unwrap());
+        if let Some(n) = want_problems.filter(|n| err.problems.len() != *n) {
+            failures.push(format!(
+                "{}: {} problems, expected {n}: {err}",
+                f.display(),
+                err.problems.len()
+            ));
         }
         let message = err.to_string();
         eprintln!("{message}");
