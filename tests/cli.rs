@@ -54,6 +54,15 @@ fn run_ok(args: &[&str]) {
     );
 }
 
+/// `estlab experiment FILE --out OUT --record none --quiet` and `extra`, which
+/// must succeed.
+fn run_unrecorded(file: &Path, out: &Path, extra: &[&str]) {
+    let (f, o) = (file.to_str().unwrap(), out.to_str().unwrap());
+    let mut args = vec!["experiment", f, "--out", o, "--record", "none", "--quiet"];
+    args.extend_from_slice(extra);
+    run_ok(&args);
+}
+
 fn read(path: &Path) -> DataFrame {
     ParquetReader::new(fs::File::open(path).unwrap())
         .finish()
@@ -474,19 +483,7 @@ fn aggregate_branches_refuse_or_reproduce() {
     let file = experiment_file(&dir);
     let f = file.to_str().unwrap();
     let shard = |out: &Path, runs: &str, shard: &str| {
-        run_ok(&[
-            "experiment",
-            f,
-            "--out",
-            out.to_str().unwrap(),
-            "--runs",
-            runs,
-            "--shard",
-            shard,
-            "--record",
-            "none",
-            "--quiet",
-        ]);
+        run_unrecorded(&file, out, &["--runs", runs, "--shard", shard]);
     };
     let refused = |out: &Path, exp: &str, want: &[&str]| {
         let run = estlab(&["aggregate", exp, "--out", out.to_str().unwrap(), "--quiet"]);
@@ -552,15 +549,7 @@ fn aggregate_branches_refuse_or_reproduce() {
 
     // The whole runs.parquet of one machine aggregates to its own summary.
     let whole = dir.join("whole");
-    run_ok(&[
-        "experiment",
-        f,
-        "--out",
-        whole.to_str().unwrap(),
-        "--record",
-        "none",
-        "--quiet",
-    ]);
+    run_unrecorded(&file, &whole, &[]);
     let first = summary(&whole);
     fs::remove_file(whole.join("reports/small-kick/summary.csv")).unwrap();
     run_ok(&["aggregate", f, "--out", whole.to_str().unwrap(), "--quiet"]);
@@ -580,17 +569,7 @@ fn aggregate_branches_refuse_or_reproduce() {
         sharded.to_str().unwrap(),
         "--quiet",
     ]);
-    run_ok(&[
-        "experiment",
-        f,
-        "--out",
-        single.to_str().unwrap(),
-        "--runs",
-        "1",
-        "--record",
-        "none",
-        "--quiet",
-    ]);
+    run_unrecorded(&file, &single, &["--runs", "1"]);
     assert!(
         summary(&sharded) == summary(&single),
         "a shard with no runs changed the summary"
@@ -614,15 +593,7 @@ fn paired_csv_matches_an_independent_pairing_of_the_runs() {
     )
     .unwrap();
     let out = dir.join("out");
-    run_ok(&[
-        "experiment",
-        file.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--record",
-        "none",
-        "--quiet",
-    ]);
+    run_unrecorded(&file, &out, &[]);
     let m = read(&out.join("data/pr/metrics.parquet"));
     let col_str = |n: &str| -> Vec<String> {
         m.column(n)
@@ -1001,15 +972,7 @@ fn replay_is_the_experiment_it_documents_and_reports_inputs_beyond_the_limits() 
         ),
     )
     .unwrap();
-    run_ok(&[
-        "experiment",
-        file.to_str().unwrap(),
-        "--out",
-        b.to_str().unwrap(),
-        "--record",
-        "none",
-        "--quiet",
-    ]);
+    run_unrecorded(&file, &b, &[]);
     for f in [
         "data/ddp_swingup/runs.parquet",
         "data/ddp_swingup/metrics.parquet",

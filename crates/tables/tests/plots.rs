@@ -7,9 +7,28 @@
 
 mod common;
 use common::manifest_dir;
-use estlab_sim::{Registry, config, simulate_run};
+use estlab_sim::{Experiment, Registry, config, simulate_run};
 use estlab_tables::collect::Collector;
 use estlab_tables::{plots, summary};
+
+/// The kick's plots over its first `runs` runs, drawn into a fresh folder
+/// named after `tag`: the experiment, the folder and the files drawn.
+fn kick_plots(runs: u64, tag: &str) -> (Experiment, std::path::PathBuf, Vec<String>) {
+    let path = manifest_dir().join("../../experiments/kick.yaml");
+    let exp = config::load(&path, &Registry::builtin())
+        .unwrap()
+        .with_runs(runs)
+        .unwrap();
+    let mut c = Collector::new(&exp);
+    for run in 0..exp.runs {
+        c.add(&exp, &simulate_run(&exp, run));
+    }
+    let t = summary::tables(&exp, &c);
+    let dir = std::env::temp_dir().join(format!("estlab-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let files = plots::draw_all(&exp, &c, &t, |name| Ok(dir.join(name))).unwrap();
+    (exp, dir, files)
+}
 
 fn texts(svg: &str) -> Vec<(f64, String)> {
     let mut v = Vec::new();
@@ -51,17 +70,7 @@ fn rects(svg: &str) -> Vec<(f64, f64)> {
 
 #[test]
 fn bars_are_labelled_under_their_bars_and_ticks_are_short() {
-    let path = manifest_dir().join("../../experiments/kick.yaml");
-    let mut exp = config::load(&path, &Registry::builtin()).unwrap();
-    exp.runs = 6;
-    let mut c = Collector::new(&exp);
-    for run in 0..exp.runs {
-        c.add(&exp, &simulate_run(&exp, run));
-    }
-    let t = summary::tables(&exp, &c);
-    let dir = std::env::temp_dir().join(format!("estlab-plots-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let files = plots::draw_all(&exp, &c, &t, |name| Ok(dir.join(name))).unwrap();
+    let (exp, dir, files) = kick_plots(6, "plots");
     assert_eq!(files.len(), 3);
     let bar = std::fs::read_to_string(dir.join("rmse_omega_kick.svg")).unwrap();
     // The first rect is the white background; then one bar per estimator.
@@ -225,17 +234,7 @@ fn pngs_beside_the_svgs_legends_beside_the_data_log_ticks_below_one() {
     // (Each failed before: no PNG was written, the legend sat in the plot's
     // upper right corner over the lines, and the velocity error's log axis,
     // 0.15–3 rad/s, was labelled only at 1, 2 and 3.)
-    let path = manifest_dir().join("../../experiments/kick.yaml");
-    let mut exp = config::load(&path, &Registry::builtin()).unwrap();
-    exp.runs = 6;
-    let mut c = Collector::new(&exp);
-    for run in 0..exp.runs {
-        c.add(&exp, &simulate_run(&exp, run));
-    }
-    let t = summary::tables(&exp, &c);
-    let dir = std::env::temp_dir().join(format!("estlab-png-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let files = plots::draw_all(&exp, &c, &t, |name| Ok(dir.join(name))).unwrap();
+    let (exp, dir, files) = kick_plots(6, "png");
     for f in &files {
         let svg = std::fs::read_to_string(dir.join(f)).unwrap();
         let png_path = dir.join(f.replace(".svg", ".png"));
@@ -378,17 +377,7 @@ fn polylines(svg: &str) -> Vec<(String, Vec<(f64, f64)>)> {
 /// lines of every plot satisfy with no data at all.)
 #[test]
 fn time_plots_draw_one_line_per_estimator_with_a_point_per_step() {
-    let path = manifest_dir().join("../../experiments/kick.yaml");
-    let mut exp = config::load(&path, &Registry::builtin()).unwrap();
-    exp.runs = 3;
-    let mut c = Collector::new(&exp);
-    for run in 0..exp.runs {
-        c.add(&exp, &simulate_run(&exp, run));
-    }
-    let t = summary::tables(&exp, &c);
-    let dir = std::env::temp_dir().join(format!("estlab-lines-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    plots::draw_all(&exp, &c, &t, |name| Ok(dir.join(name))).unwrap();
+    let (exp, dir, _) = kick_plots(3, "lines");
     let steps = exp.steps as usize;
     // (naive-diff's covariance is what differencing implies, so it has an
     // ANEES line too: docs/estimators.md.)
