@@ -153,12 +153,11 @@ pub fn frame(exp: &Experiment, out: &RunOutput) -> Result<DataFrame, TableError>
 }
 
 /// Rows per Parquet row group. Memory is a trade-off between the rows buffered
-/// for one group (about 0.2 KB a row while a group is rechunked and encoded) and
-/// the metadata polars keeps for every group written until the footer (about
-/// 60 KB a group, measured with heaptrack). With 2¹⁶ rows (33 kick runs) the
-/// peak of a 10,000-run experiment was 1.5–1.65× that of a 100-run one, about
-/// 95 MB against 60 (`reports/bench/README.md`); 2¹⁸ rows gave 1.7×, 176 MB
-/// against 102.
+/// for one group (while it is rechunked and encoded) and the metadata polars
+/// keeps for every group written until the footer: smaller groups keep more
+/// metadata, larger ones buffer more rows. 2¹⁶ rows (33 kick runs) gave the
+/// lowest peak of the sizes tried for long experiments (the measurements are
+/// in the commit log: `git log -S ROW_GROUP_ROWS`).
 pub const ROW_GROUP_ROWS: usize = 1 << 16;
 
 /// Streams runs into a Parquet file. Frames are buffered and written in row
