@@ -879,8 +879,11 @@ fn estlab_within(args: &[&str], secs: u64) -> Output {
 /// in the message, leaves every earlier output as it was, no staged file
 /// behind, and does not hang: a file where `recordings/` goes, and a
 /// directory where a recording goes. (Before, the first said only "File
-/// exists (os error 17)". A read-only directory is not tried: CI runs as
-/// root, which may write anywhere.)
+/// exists (os error 17)", and the second was found midway through the
+/// commit, after outputs staged before it, such as summary.rrd, had replaced
+/// the earlier ones: it failed in CI, depending on the staging order. A
+/// read-only directory is not tried: CI runs as root, which may write
+/// anywhere.)
 #[test]
 fn a_recording_that_cannot_be_written_fails_cleanly() {
     let dir = scratch("record-fail");

@@ -78,6 +78,20 @@ impl Staging {
                 ));
             }
         }
+        // What would make a rename fail is found before any file is moved or
+        // removed, so that a refused commit leaves every earlier output as it
+        // was (a rename that fails for another reason midway cannot be undone).
+        for (_, fin) in &files {
+            if fin.is_dir() {
+                return Err(io::Error::new(
+                    io::ErrorKind::AlreadyExists,
+                    format!(
+                        "{}: a folder is where this output goes; move it away",
+                        fin.display()
+                    ),
+                ));
+            }
+        }
         for f in stale {
             let is_temp = f
                 .file_name()
