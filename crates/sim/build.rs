@@ -17,7 +17,8 @@ fn main() {
     let mut rows = String::new();
     let mut model_rows = String::new();
     let mut arms = String::new();
-    for module in declared_modules(&modules) {
+    let declared = declared_modules(&modules);
+    for module in &declared {
         let module = module.as_str();
         let file = dir.join(format!("{module}.rs"));
         let text = read(&file);
@@ -44,7 +45,6 @@ fn main() {
     }
     // A plant file with rows that mod.rs does not declare as `pub mod <name>;`
     // (declared another way, or not at all) would drop out of the table.
-    let declared = declared_modules(&modules);
     for entry in std::fs::read_dir(dir).expect("src/plants is readable") {
         let path = entry.expect("src/plants is readable").path();
         let Some(stem) = path.file_stem().and_then(|s| s.to_str()) else {
