@@ -4,8 +4,7 @@
 //!
 //! The estimators are kick.yaml's four and those added after them (`imm` with its
 //! default two modes, `sr-ukf`, `sr-ckf`, `sr-ekf`), each built with kick.yaml's
-//! settings. The IMM holds its modes as boxed trait objects and cannot be cloned,
-//! so its state cannot be saved: it has `imm/cycle` only.
+//! settings.
 //!
 //! Predict and update alone start from the filter's own states along the recorded
 //! closed-loop run (saved before every step of it), not from wherever repeated
@@ -282,6 +281,11 @@ trait Step {
     fn update(&mut self, z: f64);
     /// The state and covariance `[x0, x1, p00, p01, p11]`.
     fn numbers(&self) -> [f64; 5];
+    /// Reads the estimate as the runner does once per step, to log it and
+    /// hand it to the controller (through `dyn Estimator` for an estimator).
+    fn read(&self) {
+        black_box(self.numbers());
+    }
 }
 
 /// An estimator of the crate, held by its concrete (cloneable) type and called
@@ -309,6 +313,11 @@ impl<E: Estimator<2, 1>> Step for Est<E> {
     fn numbers(&self) -> [f64; 5] {
         let (x, p) = (self.0.state(), self.0.covariance());
         [x[0], x[1], p[(0, 0)], p[(0, 1)], p[(1, 1)]]
+    }
+    #[inline]
+    fn read(&self) {
+        let e = black_box(&self.0 as &dyn Estimator<2, 1>);
+        black_box((e.state(), e.covariance()));
     }
 }
 
@@ -404,8 +413,10 @@ fn bench_filter<S: Step + Clone>(
     bench_cycle(group, name, f, zs, us);
 }
 
-/// `name/cycle` alone (the last of [`bench_filter`]'s three), for a filter whose
-/// state cannot be saved.
+/// `name/cycle`, the last of [`bench_filter`]'s three: one update and five
+/// predicts, as the 50 Hz loop with its 10 Hz sensor runs them, with the
+/// estimate read before each predict as the runner reads it (for most filters
+/// a copy; the IMM combines its modes then).
 fn bench_cycle<S: Step>(
     group: &mut BenchmarkGroup<'_, WallTime>,
     name: &str,
@@ -420,6 +431,7 @@ fn bench_cycle<S: Step>(
             k = (k + 1) % zs.len();
             f.update(black_box(zs[k]));
             for s in 0..5 {
+                f.read();
                 f.predict(black_box(input(us, k, s)));
             }
             black_box(&f);
@@ -487,14 +499,12 @@ fn step_benchmarks(c: &mut Criterion) {
         Ukf::new(ctx.model, params, ctx.q, r(ctx), ctx.mean, ctx.cov).expect("builds")
     };
     bench_filter(&mut group, "ukf", concrete("ukf", ukf, &zs, &us), &zs, &us);
-    // The IMM (not `Clone`): checked against the registry on one build, timed
-    // on another.
     let imm = |ctx: &BuildContext| {
         let params = ctx.params.get::<ImmParams>().cloned().unwrap_or_default();
         Imm::new(ctx.model, &params, ctx.q, r(ctx), ctx.mean, ctx.cov).expect("builds")
     };
-    check_registry("imm", Est(with_context("imm", imm)), &zs, &us);
-    bench_cycle(&mut group, "imm", Est(with_context("imm", imm)), &zs, &us);
+    let e = concrete("imm", imm, &zs, &us);
+    bench_filter(&mut group, "imm", e, &zs, &us);
     let sr_ukf = |ctx: &BuildContext| {
         let params = ctx.params.get::<UkfParams>().copied().unwrap_or_default();
         SrUkf::new(ctx.model, params, ctx.q, r(ctx), ctx.mean, ctx.cov).expect("builds")

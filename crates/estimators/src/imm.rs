@@ -11,6 +11,7 @@ use crate::{
 };
 use estlab_model::Model;
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
+use std::cell::Cell;
 use std::fmt;
 
 /// Which filter every mode of an [`Imm`] runs.
@@ -236,30 +237,16 @@ pub(crate) trait ModeFilter<const N: usize, const M: usize, const U: usize>:
 {
     fn moments(&self) -> (&SVector<f64, N>, &SMatrix<f64, N, N>);
     fn set_moments(&mut self, x: SVector<f64, N>, p: SMatrix<f64, N, N>);
-    /// Sets the moments to `(x, p)`, predicts, and writes the predicted ones
-    /// to `(x, p)`: the three in one call through the trait object.
-    #[inline]
-    fn predict_from(
-        &mut self,
-        x: &mut SVector<f64, N>,
-        p: &mut SMatrix<f64, N, N>,
-        u: &SVector<f64, U>,
-    ) -> Result<(), EstimatorError> {
-        self.set_moments(*x, *p);
-        self.predict(u)?;
-        let (xn, pn) = self.moments();
-        *x = *xn;
-        *p = *pn;
-        Ok(())
-    }
 }
 
 impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> ModeFilter<N, M, U>
     for Ekf<Mdl, N, M, U>
 {
+    #[inline]
     fn moments(&self) -> (&SVector<f64, N>, &SMatrix<f64, N, N>) {
         Ekf::moments(self)
     }
+    #[inline]
     fn set_moments(&mut self, x: SVector<f64, N>, p: SMatrix<f64, N, N>) {
         Ekf::set_moments(self, x, p);
     }
@@ -268,12 +255,32 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> ModeFi
 impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> ModeFilter<N, M, U>
     for Ukf<Mdl, N, M, U>
 {
+    #[inline]
     fn moments(&self) -> (&SVector<f64, N>, &SMatrix<f64, N, N>) {
         Ukf::moments(self)
     }
+    #[inline]
     fn set_moments(&mut self, x: SVector<f64, N>, p: SMatrix<f64, N, N>) {
         Ukf::set_moments(self, x, p);
     }
+}
+
+/// The modes' filters, all of one type, held by value: every call to a mode
+/// is a direct (inlinable) call, and the bank clones with the IMM.
+#[derive(Debug, Clone)]
+enum Bank<Mdl, const N: usize, const M: usize, const U: usize> {
+    Ekf(Vec<Ekf<Mdl, N, M, U>>),
+    Ukf(Vec<Ukf<Mdl, N, M, U>>),
+}
+
+/// Runs `$body` with `$modes` bound to the bank's slice of concrete filters.
+macro_rules! with_modes {
+    ($bank:expr, $modes:ident => $body:expr) => {
+        match $bank {
+            Bank::Ekf($modes) => $body,
+            Bank::Ukf($modes) => $body,
+        }
+    };
 }
 
 /// Interacting multiple model filter.
@@ -303,9 +310,12 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> ModeFi
 /// probabilities before the update: `ν = Σ μ_j ν_j = z − Σ μ_j ẑ_j`,
 /// `S = Σ μ_j (S_j + (ν_j − ν)(ν_j − ν)ᵀ)`.
 ///
-/// The buffers are allocated once, at construction: no step allocates.
-pub struct Imm<const N: usize, const M: usize, const U: usize = 1> {
-    modes: Vec<Box<dyn ModeFilter<N, M, U>>>,
+/// The modes are concrete filters of the model `Mdl` ([`Ekf`] or [`Ukf`], as
+/// [`ImmParams::filter`] says), held by value. The buffers are allocated
+/// once, at construction: no step allocates.
+#[derive(Clone)]
+pub struct Imm<Mdl, const N: usize, const M: usize, const U: usize = 1> {
+    bank: Bank<Mdl, N, M, U>,
     /// Row-major `π_ij`.
     transition: Vec<f64>,
     /// Current mode probabilities.
@@ -314,49 +324,43 @@ pub struct Imm<const N: usize, const M: usize, const U: usize = 1> {
     mixing: Vec<f64>,
     /// `c̄_j`.
     c_bar: Vec<f64>,
+    /// The mixed initial conditions `(x̂0_j, P0_j)`, written before any mode
+    /// moves (each reads every mode's posterior).
     x_mixed: Vec<SVector<f64, N>>,
     p_mixed: Vec<SMatrix<f64, N, N>>,
-    /// Each mode's moments `(x̂_j, P_j)` after its last step, copied out once
-    /// per step so that the mixing and the combination read plain memory,
-    /// not the modes through their trait objects.
-    xs: Vec<SVector<f64, N>>,
-    ps: Vec<SMatrix<f64, N, N>>,
     innovations: Vec<Innovation<M>>,
     log_weights: Vec<f64>,
-    x: SVector<f64, N>,
-    p: SMatrix<f64, N, N>,
+    /// The combined moments, computed when first asked for after a step
+    /// (`None` until then): the runner reads them once per step, after the
+    /// update if a reading came and after the predict otherwise.
+    combined: Cell<Option<(SVector<f64, N>, SMatrix<f64, N, N>)>>,
     innovation: Option<Innovation<M>>,
 }
 
-impl<const N: usize, const M: usize, const U: usize> fmt::Debug for Imm<N, M, U> {
+impl<Mdl, const N: usize, const M: usize, const U: usize> fmt::Debug for Imm<Mdl, N, M, U> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("Imm")
-            .field("modes", &self.modes.len())
+            .field("modes", &self.mu.len())
             .field("mode_probabilities", &self.mu)
-            .field("x", &self.x)
-            .field("p", &self.p)
+            .field("combined", &self.combined.get())
             .finish()
     }
 }
 
-impl<const N: usize, const M: usize, const U: usize> Imm<N, M, U> {
-    /// Registry name.
-    pub const NAME: &'static str = "imm";
-
+impl<Mdl: Model<N, M, U> + Clone, const N: usize, const M: usize, const U: usize>
+    Imm<Mdl, N, M, U>
+{
     /// An IMM whose modes all start from the prior `(x0, p0)`; mode `j` runs
     /// `params.filter` with `Q_j = q_scale_j · q` and `R_j = r_scale_j · r`.
     /// Fails as the modes' filters do (a prior or noise that is not usable).
-    pub fn new<Mdl>(
+    pub fn new(
         model: Mdl,
         params: &ImmParams,
         q: SMatrix<f64, N, N>,
         r: SMatrix<f64, M, M>,
         x0: SVector<f64, N>,
         p0: SMatrix<f64, N, N>,
-    ) -> Result<Self, EstimatorError>
-    where
-        Mdl: Model<N, M, U> + Clone + 'static,
-    {
+    ) -> Result<Self, EstimatorError> {
         let k = params.modes.len();
         if k == 0
             || params.transition.len() != k
@@ -368,52 +372,55 @@ impl<const N: usize, const M: usize, const U: usize> Imm<N, M, U> {
                  probabilities"
             )));
         }
-        let mut modes: Vec<Box<dyn ModeFilter<N, M, U>>> = Vec::with_capacity(k);
-        for mode in &params.modes {
-            let (qj, rj) = (q * mode.q_scale, r * mode.r_scale);
-            modes.push(match params.filter {
-                ImmFilter::EkfAnalytic => Box::new(Ekf::new(
-                    "ekf-analytic",
-                    model.clone(),
-                    JacobianSource::Analytic,
-                    qj,
-                    rj,
-                    x0,
-                    p0,
-                )?),
-                ImmFilter::Ukf => Box::new(Ukf::new(
-                    model.clone(),
-                    UkfParams::default(),
-                    qj,
-                    rj,
-                    x0,
-                    p0,
-                )?),
-            });
-        }
+        let noise = |mode: &ImmMode| (q * mode.q_scale, r * mode.r_scale);
+        let bank = match params.filter {
+            ImmFilter::EkfAnalytic => Bank::Ekf(
+                params
+                    .modes
+                    .iter()
+                    .map(|mode| {
+                        let (qj, rj) = noise(mode);
+                        let jacobian = JacobianSource::Analytic;
+                        Ekf::new("ekf-analytic", model.clone(), jacobian, qj, rj, x0, p0)
+                    })
+                    .collect::<Result<_, _>>()?,
+            ),
+            ImmFilter::Ukf => Bank::Ukf(
+                params
+                    .modes
+                    .iter()
+                    .map(|mode| {
+                        let (qj, rj) = noise(mode);
+                        Ukf::new(model.clone(), UkfParams::default(), qj, rj, x0, p0)
+                    })
+                    .collect::<Result<_, _>>()?,
+            ),
+        };
         let zero_innovation = Innovation {
             nu: SVector::zeros(),
             s: SMatrix::identity(),
             present: [true; M],
         };
         Ok(Self {
-            modes,
+            bank,
             transition: params.transition.iter().flatten().copied().collect(),
             mu: params.initial.clone(),
             mixing: vec![0.0; k * k],
             c_bar: vec![0.0; k],
             x_mixed: vec![SVector::zeros(); k],
             p_mixed: vec![SMatrix::zeros(); k],
-            xs: vec![x0; k],
-            ps: vec![p0; k],
             innovations: vec![zero_innovation; k],
             log_weights: vec![0.0; k],
             // Every mode starts at the prior, so their combination is the prior.
-            x: x0,
-            p: p0,
+            combined: Cell::new(Some((x0, p0))),
             innovation: None,
         })
     }
+}
+
+impl<Mdl, const N: usize, const M: usize, const U: usize> Imm<Mdl, N, M, U> {
+    /// Registry name.
+    pub const NAME: &'static str = "imm";
 
     /// The current mode probabilities `μ_j` (after an update the posterior
     /// ones, after a predict the Markov-predicted `c̄_j`), in mode order.
@@ -423,41 +430,114 @@ impl<const N: usize, const M: usize, const U: usize> Imm<N, M, U> {
 
     /// The number of modes.
     pub fn mode_count(&self) -> usize {
-        self.modes.len()
+        self.mu.len()
     }
 
     /// Mode `j`'s own estimate `(x̂_j, P_j)`.
-    pub fn mode_estimate(&self, j: usize) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
-        (self.xs[j], self.ps[j])
+    pub fn mode_estimate(&self, j: usize) -> (SVector<f64, N>, SMatrix<f64, N, N>)
+    where
+        Mdl: Model<N, M, U>,
+    {
+        with_modes!(&self.bank, modes => {
+            let (x, p) = modes[j].moments();
+            (*x, *p)
+        })
     }
 
-    /// Copies every mode's moments into `xs`, `ps` (after the modes stepped).
-    fn read_modes(&mut self) {
-        for ((mode, x), p) in self.modes.iter().zip(&mut self.xs).zip(&mut self.ps) {
-            let (xj, pj) = mode.moments();
-            *x = *xj;
-            *p = *pj;
+    /// The reported estimate: the modes' mixture with weights `μ_j`,
+    /// computed once after each step.
+    #[inline]
+    fn combined(&self) -> (SVector<f64, N>, SMatrix<f64, N, N>)
+    where
+        Mdl: Model<N, M, U>,
+    {
+        if let Some(moments) = self.combined.get() {
+            return moments;
         }
+        let mu = &self.mu;
+        let moments = with_modes!(&self.bank, modes => mixture(modes, |j| mu[j]));
+        self.combined.set(Some(moments));
+        moments
     }
+}
 
-    /// `x̂ = Σ μ_j x̂_j`, `P = Σ μ_j (P_j + (x̂_j − x̂)(x̂_j − x̂)ᵀ)`.
-    fn combine(&mut self) {
-        let mut x = SVector::<f64, N>::zeros();
-        for (xj, mu) in self.xs.iter().zip(&self.mu) {
-            x += xj * *mu;
+/// `acc += (p + d·dᵀ)·w`, element by element in the order nalgebra's
+/// `acc += (p + d * d.transpose()) * w` computes it (so the result is the same
+/// to the bit), without its general matrix product for the outer product.
+#[inline(always)]
+fn add_spread<const N: usize>(
+    acc: &mut SMatrix<f64, N, N>,
+    p: &SMatrix<f64, N, N>,
+    d: &SVector<f64, N>,
+    w: f64,
+) {
+    for c in 0..N {
+        for r in 0..N {
+            acc[(r, c)] += (p[(r, c)] + d[r] * d[c]) * w;
         }
-        let mut p = SMatrix::<f64, N, N>::zeros();
-        for ((xj, pj), mu) in self.xs.iter().zip(&self.ps).zip(&self.mu) {
-            let d = xj - x;
-            p += (pj + d * d.transpose()) * *mu;
-        }
-        self.x = x;
-        self.p = p;
     }
+}
+
+/// The mixture `x̂ = Σ w_j x̂_j`, `P = Σ w_j (P_j + (x̂_j − x̂)(x̂_j − x̂)ᵀ)` of
+/// the modes' moments with weights `w(j)`.
+#[inline(always)]
+fn mixture<F: ModeFilter<N, M, U>, const N: usize, const M: usize, const U: usize>(
+    modes: &[F],
+    w: impl Fn(usize) -> f64,
+) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+    let mut x = SVector::<f64, N>::zeros();
+    for (j, mode) in modes.iter().enumerate() {
+        x += mode.moments().0 * w(j);
+    }
+    let mut p = SMatrix::<f64, N, N>::zeros();
+    for (j, mode) in modes.iter().enumerate() {
+        let (xj, pj) = mode.moments();
+        add_spread(&mut p, pj, &(xj - x), w(j));
+    }
+    (x, p)
+}
+
+/// Mixing and mode-matched prediction: with `mixing[i·k + j] = μ_{i|j}`,
+/// mode `j` starts from `Σ_i μ_{i|j}`-mixture of the posteriors (all mixed
+/// before any mode moves) and predicts.
+#[inline(always)]
+fn predict_modes<F: ModeFilter<N, M, U>, const N: usize, const M: usize, const U: usize>(
+    modes: &mut [F],
+    mixing: &[f64],
+    x_mixed: &mut [SVector<f64, N>],
+    p_mixed: &mut [SMatrix<f64, N, N>],
+    u: &SVector<f64, U>,
+) -> Result<(), EstimatorError> {
+    let k = modes.len();
+    for (j, (x, p)) in x_mixed.iter_mut().zip(p_mixed.iter_mut()).enumerate() {
+        (*x, *p) = mixture(modes, |i| mixing[i * k + j]);
+    }
+    for ((mode, x), p) in modes.iter_mut().zip(x_mixed).zip(p_mixed) {
+        mode.set_moments(*x, *p);
+        mode.predict(u)?;
+    }
+    Ok(())
+}
+
+/// Mode-matched updates, their innovations and log-likelihoods.
+#[inline(always)]
+fn update_modes<F: ModeFilter<N, M, U>, const N: usize, const M: usize, const U: usize>(
+    modes: &mut [F],
+    innovations: &mut [Innovation<M>],
+    log_weights: &mut [f64],
+    z: &SVector<f64, M>,
+    present: &[bool; M],
+) -> Result<(), EstimatorError> {
+    for ((mode, innovation), w) in modes.iter_mut().zip(innovations).zip(log_weights) {
+        *innovation = mode.update_masked(z, present)?;
+        *w = log_likelihood(innovation)?;
+    }
+    Ok(())
 }
 
 /// `ln N(ν; 0, S)` over the components present (the missing ones have `ν_i = 0`
 /// and identity rows of `S`, so they add nothing).
+#[inline]
 fn log_likelihood<const M: usize>(innovation: &Innovation<M>) -> Result<f64, EstimatorError> {
     let chol = innovation_cholesky(&innovation.s)?;
     let quad = innovation.nu.dot(&chol.solve(&innovation.nu));
@@ -467,13 +547,15 @@ fn log_likelihood<const M: usize>(innovation: &Innovation<M>) -> Result<f64, Est
     Ok(-0.5 * (quad + log_det + dof * std::f64::consts::TAU.ln()))
 }
 
-impl<const N: usize, const M: usize, const U: usize> Estimator<N, M, U> for Imm<N, M, U> {
+impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estimator<N, M, U>
+    for Imm<Mdl, N, M, U>
+{
     fn name(&self) -> &str {
         Self::NAME
     }
 
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
-        let k = self.modes.len();
+        let k = self.mu.len();
         // Markov prediction c̄_j and mixing probabilities μ_{i|j}.
         for j in 0..k {
             let mut c = 0.0;
@@ -491,60 +573,25 @@ impl<const N: usize, const M: usize, const U: usize> Estimator<N, M, U> for Imm<
                 };
             }
         }
-        // Mixed initial conditions, from every mode's posterior before any moves.
-        for j in 0..k {
-            let mut x0 = SVector::<f64, N>::zeros();
-            for (i, xi) in self.xs.iter().enumerate() {
-                x0 += xi * self.mixing[i * k + j];
-            }
-            let mut p0 = SMatrix::<f64, N, N>::zeros();
-            for (i, (xi, pi)) in self.xs.iter().zip(&self.ps).enumerate() {
-                let d = xi - x0;
-                p0 += (pi + d * d.transpose()) * self.mixing[i * k + j];
-            }
-            self.x_mixed[j] = x0;
-            self.p_mixed[j] = p0;
-        }
-        // Mode-matched prediction, from the mixed moments into `xs`, `ps`.
-        // (Swapped, not copied: the old posteriors are scratch from here on.)
-        std::mem::swap(&mut self.xs, &mut self.x_mixed);
-        std::mem::swap(&mut self.ps, &mut self.p_mixed);
-        for j in 0..self.modes.len() {
-            if let Err(e) = self.modes[j].predict_from(&mut self.xs[j], &mut self.ps[j], u) {
-                // `xs`, `ps` hold what the modes hold, also after a failure.
-                self.read_modes();
-                return Err(e);
-            }
-        }
+        // Mixed initial conditions, from every mode's posterior before any
+        // moves, and the mode-matched predictions from them.
+        let (mixing, x_mixed, p_mixed) = (&self.mixing, &mut self.x_mixed, &mut self.p_mixed);
+        with_modes!(&mut self.bank, modes => predict_modes(modes, mixing, x_mixed, p_mixed, u))?;
         self.mu.copy_from_slice(&self.c_bar);
-        self.combine();
+        self.combined.set(None);
         self.innovation = None;
         Ok(())
     }
-
     fn update_masked(
         &mut self,
         z: &SVector<f64, M>,
         present: &[bool; M],
     ) -> Result<Innovation<M>, EstimatorError> {
         // Mode-matched updates and their log-likelihoods.
-        for j in 0..self.modes.len() {
-            let step = self.modes[j]
-                .update_masked(z, present)
-                .and_then(|i| log_likelihood(&i).map(|l| (i, l)));
-            match step {
-                Ok((innovation, l)) => {
-                    self.log_weights[j] = l;
-                    self.innovations[j] = innovation;
-                }
-                Err(e) => {
-                    // `xs`, `ps` hold what the modes hold, also after a failure.
-                    self.read_modes();
-                    return Err(e);
-                }
-            }
-        }
-        self.read_modes();
+        let (innovations, log_weights) = (&mut self.innovations, &mut self.log_weights);
+        with_modes!(&mut self.bank, modes => {
+            update_modes(modes, innovations, log_weights, z, present)
+        })?;
         // The predicted-measurement mixture's innovation, with the prior μ.
         let mut nu = SVector::<f64, M>::zeros();
         for (innovation, mu) in self.innovations.iter().zip(&self.mu) {
@@ -584,7 +631,7 @@ impl<const N: usize, const M: usize, const U: usize> Estimator<N, M, U> for Imm<
         for mu in &mut self.mu {
             *mu /= total;
         }
-        self.combine();
+        self.combined.set(None);
         let innovation = Innovation {
             nu,
             s,
@@ -595,11 +642,11 @@ impl<const N: usize, const M: usize, const U: usize> Estimator<N, M, U> for Imm<
     }
 
     fn state(&self) -> SVector<f64, N> {
-        self.x
+        self.combined().0
     }
 
     fn covariance(&self) -> SMatrix<f64, N, N> {
-        self.p
+        self.combined().1
     }
 
     fn last_innovation(&self) -> Option<Innovation<M>> {
@@ -764,7 +811,7 @@ impl EstimatorDef for ImmDef {
     where
         Mdl: Model<N, M, U> + Clone + 'static,
     {
-        Ok(Box::new(Imm::<N, M, U>::new(
+        Ok(Box::new(Imm::<Mdl, N, M, U>::new(
             ctx.model.clone(),
             params,
             ctx.q,

@@ -74,7 +74,7 @@ fn imm_for<Mdl: Model<2, M> + Clone + 'static, const M: usize>(
     model: Mdl,
     q: Matrix2<f64>,
     r: SMatrix<f64, M, M>,
-) -> Imm<2, M> {
+) -> Imm<Mdl, 2, M> {
     let (x0, p0) = prior();
     Imm::new(model, params, q, r, x0, p0).unwrap()
 }
@@ -85,7 +85,7 @@ fn imm_for<Mdl: Model<2, M> + Clone + 'static, const M: usize>(
 /// (relative). `probabilities` checks the IMM's mode probabilities after every
 /// update and predict.
 fn same_run<const M: usize>(
-    imm: &mut Imm<2, M>,
+    imm: &mut Imm<impl Model<2, M>, 2, M>,
     reference: &mut dyn Estimator<2, M>,
     h: impl Fn(&Vector2<f64>) -> SVector<f64, M>,
     tol: f64,
@@ -287,7 +287,7 @@ fn a_hand_computed_linear_case_fixes_mixing_and_combination() {
         Some(mu0.to_vec()),
     )
     .unwrap();
-    let mut imm = Imm::<2, 1>::new(model, &params, q, Matrix1::new(r), x0, p0).unwrap();
+    let mut imm = Imm::<_, 2, 1>::new(model, &params, q, Matrix1::new(r), x0, p0).unwrap();
 
     let mut kf = [0, 1].map(|j| Kf {
         x: x0,
@@ -305,7 +305,7 @@ fn a_hand_computed_linear_case_fixes_mixing_and_combination() {
         }
         (x, p)
     };
-    let check = |imm: &Imm<2, 1>, kf: &[Kf; 2], mu: &[f64; 2], what: &str| {
+    let check = |imm: &Imm<_, 2, 1>, kf: &[Kf; 2], mu: &[f64; 2], what: &str| {
         let (x, p) = combine(kf, mu);
         assert_close(
             imm.state().as_slice(),
