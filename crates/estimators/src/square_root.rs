@@ -30,7 +30,7 @@ pub enum RankOne {
 ///
 /// ```text
 /// for k = 0…N−1:
-///   update:   r = √(s_kk² + v_k²),  c = s_kk/r,  σ = v_k/r
+///   update:   r = √(s_kk² + v_k²),  c = s_kk/r,  σ = v_k/r     (hypot if r ∉ (1e-150, 1e150))
 ///             s_ik ← c·s_ik + σ·v_i,   v_i ← c·v_i − σ·s_ik     (i > k, old s_ik)
 ///   downdate: r = √((s_kk − v_k)(s_kk + v_k)),  c = r/s_kk,  σ = v_k/s_kk
 ///             s_ik ← (s_ik − σ·v_i)/c, v_i ← c·v_i − σ·s_ik     (i > k, new s_ik)
@@ -62,7 +62,14 @@ pub fn cholesky_rank_one<const N: usize>(
         let skk = s[(k, k)];
         match kind {
             RankOne::Update => {
-                let r = skk.hypot(xk);
+                // √(s² + x²) by the hardware square root; `hypot`, which
+                // scales to avoid overflow and underflow, costs several times
+                // more and is needed only where s² + x² could overflow or
+                // lose digits to underflow (NaN also goes to `hypot`).
+                let r = match (skk * skk + xk * xk).sqrt() {
+                    r if r > 1e-150 && r < 1e150 => r,
+                    _ => skk.hypot(xk),
+                };
                 let (c, sn) = (skk / r, xk / r);
                 s[(k, k)] = r;
                 for i in k + 1..N {
@@ -147,6 +154,109 @@ pub fn lower_triangularise(a: &mut [f64], rows: usize, cols: usize) {
         }
         row[i] = norm;
         row[i + 1..].fill(0.0);
+    }
+}
+
+/// A pre-array of `K` rows held by columns, each an `SVector<f64, K>`, in a
+/// buffer allocated once: [`lower_triangularise`] with the row operations of
+/// each reflection done on whole columns of fixed size, which the compiler
+/// unrolls and vectorises (the row-major loops over run-time slices cost
+/// several times more on the pendulum's 2 × 6 pre-array). The arithmetic is
+/// that of [`lower_triangularise`], operation for operation, so the factor is
+/// the same to the bit (tested), apart from the sign of a zero entry.
+#[derive(Debug, Clone)]
+pub(crate) struct Columns<const K: usize> {
+    cols: Vec<SVector<f64, K>>,
+    len: usize,
+}
+
+impl<const K: usize> Columns<K> {
+    /// Room for up to `capacity` columns.
+    pub(crate) fn with_capacity(capacity: usize) -> Self {
+        Self {
+            cols: vec![SVector::zeros(); capacity],
+            len: 0,
+        }
+    }
+
+    /// Starts a pre-array of `len` columns (each then set by [`Self::set`]
+    /// or [`Self::set_block`]; a column not set is left as it was).
+    ///
+    /// # Panics
+    /// If `len` exceeds the capacity or is below `K` (a programming error).
+    #[inline]
+    pub(crate) fn start(&mut self, len: usize) {
+        assert!(
+            (K..=self.cols.len()).contains(&len),
+            "Columns: {len} columns for {K} rows, capacity {}",
+            self.cols.len()
+        );
+        self.len = len;
+    }
+
+    /// Column `c` ← `v·scale`.
+    #[inline]
+    pub(crate) fn set(&mut self, c: usize, v: &SVector<f64, K>, scale: f64) {
+        self.cols[c] = v * scale;
+    }
+
+    /// Columns `c0 … c0 + C − 1` ← those of `m`.
+    #[inline]
+    pub(crate) fn set_block<const C: usize>(&mut self, c0: usize, m: &SMatrix<f64, K, C>) {
+        for j in 0..C {
+            self.cols[c0 + j] = m.column(j).into_owned();
+        }
+    }
+
+    /// Lower-triangularises the pre-array in place, as [`lower_triangularise`]
+    /// does, and returns its leading `K × K` block `L` (`L·Lᵀ = A·Aᵀ`).
+    #[inline]
+    pub(crate) fn triangularise(&mut self) -> SMatrix<f64, K, K> {
+        let a = &mut self.cols[..self.len];
+        for i in 0..K {
+            let x0 = a[i][i];
+            let sigma = a[i + 1..]
+                .iter()
+                .fold(-0.0, |acc, col| acc + col[i] * col[i]);
+            if sigma == 0.0 {
+                if x0 < 0.0 {
+                    for e in a[i].iter_mut().skip(i) {
+                        *e = -*e;
+                    }
+                }
+                continue;
+            }
+            let norm = (x0 * x0 + sigma).sqrt();
+            let v0 = if x0 <= 0.0 {
+                x0 - norm
+            } else {
+                -sigma / (x0 + norm)
+            };
+            let beta = 2.0 / (v0 * v0 + sigma);
+            // Row r's dot product with v, for every row at once: a[r][i]·v0
+            // plus the tail summed left to right (rows ≤ i are not used).
+            let mut tail = SVector::<f64, K>::repeat(-0.0);
+            for col in &a[i + 1..] {
+                tail += col * col[i];
+            }
+            // f_r = β·(row r · v) for the rows below i; 0 for the others, which
+            // the reflection leaves as they are (their entries from column i on
+            // are zeros, and row i is set below).
+            let mut f = (a[i] * v0 + tail) * beta;
+            for fr in f.iter_mut().take(i + 1) {
+                *fr = 0.0;
+            }
+            let (head, rest) = a[i..].split_at_mut(1);
+            let head = &mut head[0];
+            *head -= f * v0;
+            head[i] = norm;
+            for col in rest.iter_mut() {
+                let vj = col[i];
+                *col -= f * vj;
+                col[i] = 0.0;
+            }
+        }
+        SMatrix::<f64, K, K>::from_fn(|r, c| a[c][r])
     }
 }
 
@@ -389,5 +499,79 @@ mod tests {
         assert!((s - Cholesky::new(want).unwrap().unpack()).abs().max() < 1e-13);
         cholesky_rank_one(&mut s, &v, RankOne::Downdate, Stage::Predict, "t").unwrap();
         assert!((s - l).abs().max() < 1e-13);
+    }
+
+    /// [`Columns::triangularise`] computes what [`lower_triangularise`] does,
+    /// to the bit (`==`, which counts −0 and +0 equal), on random pre-arrays of
+    /// the filters' shapes and on ones with zero and negative leading entries.
+    #[test]
+    fn the_column_triangularisation_is_the_row_one_to_the_bit() {
+        fn check<const K: usize>(cols: usize, seed: u64) {
+            // A small LCG: deterministic, no dependency.
+            let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
+            let mut next = || {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((state >> 11) as f64 / (1u64 << 53) as f64) * 4.0 - 2.0
+            };
+            let mut rows = vec![0.0; K * cols];
+            for v in rows.iter_mut() {
+                *v = next();
+            }
+            // Some exact zeros and a row already reduced, as Q's factor gives.
+            if seed.is_multiple_of(3) {
+                rows[cols - 1] = 0.0;
+                for v in rows[K * cols - cols + K..].iter_mut() {
+                    *v = 0.0;
+                }
+                rows[(K - 1) * cols + K - 1] = -rows[(K - 1) * cols + K - 1].abs();
+            }
+            let mut work = Columns::<K>::with_capacity(cols + 1);
+            work.start(cols);
+            for c in 0..cols {
+                let col = SVector::<f64, K>::from_fn(|r, _| rows[r * cols + c]);
+                work.set(c, &col, 1.0);
+            }
+            let got = work.triangularise();
+            lower_triangularise(&mut rows, K, cols);
+            for r in 0..K {
+                for c in 0..K {
+                    assert_eq!(
+                        got[(r, c)],
+                        rows[r * cols + c],
+                        "{K} × {cols}, seed {seed}: entry ({r}, {c})"
+                    );
+                }
+            }
+        }
+        for seed in 0..200 {
+            check::<1>(5, seed);
+            check::<2>(6, seed);
+            check::<2>(5, seed);
+            check::<3>(9, seed);
+            check::<4>(12, seed);
+            check::<4>(10, seed);
+        }
+    }
+
+    /// The update's square root takes `hypot` outside (1e-150, 1e150): at
+    /// scales where s² + v² would underflow or overflow it is still exact to
+    /// rounding (the product formula alone gives 0 or ∞ here).
+    #[test]
+    fn rank_one_update_keeps_its_accuracy_at_extreme_scales() {
+        for scale in [1e-200, 1e-160, 1e160, 1e200] {
+            let l = Matrix3::new(2.0, 0.0, 0.0, 0.5, 1.5, 0.0, -0.3, 0.2, 1.0) * scale;
+            let v = Vector3::new(0.4, -1.0, 0.7) * scale;
+            let mut s = l;
+            cholesky_rank_one(&mut s, &v, RankOne::Update, Stage::Predict, "t").unwrap();
+            let want =
+                (l / scale) * (l / scale).transpose() + (v / scale) * (v / scale).transpose();
+            let got = (s / scale) * (s / scale).transpose();
+            assert!(
+                (got - want).abs().max() < 1e-13,
+                "scale {scale:e}: {got} vs {want}"
+            );
+        }
     }
 }

@@ -2,7 +2,8 @@
 
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
 use crate::square_root::{
-    RankOne, Tria, check_factor, check_triangular, cholesky_rank_one, masked_r_sqrt, start_factors,
+    Columns, RankOne, check_factor, check_triangular, cholesky_rank_one, masked_r_sqrt,
+    start_factors,
 };
 use crate::{
     Estimator, EstimatorError, Innovation, SigmaWeights, Stage, UkfDef, UkfParams, mask_innovation,
@@ -42,7 +43,10 @@ pub struct SrUkf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     x: SVector<f64, N>,
     s: SMatrix<f64, N, N>,
     innovation: Option<Innovation<M>>,
-    work: Tria,
+    /// The predict's pre-array (`N` rows, `2N + N` columns) and the
+    /// update's (`M` rows, `2N + M` columns).
+    work_n: Columns<N>,
+    work_m: Columns<M>,
     _input: std::marker::PhantomData<[f64; U]>,
 }
 
@@ -109,7 +113,8 @@ impl<Mdl, const N: usize, const M: usize, const U: usize> SrUkf<Mdl, N, M, U> {
             x: x0,
             s: s0,
             innovation: None,
-            work: Tria::with_capacity((3 * N * N).max(M * (2 * N + M))),
+            work_n: Columns::with_capacity(3 * N),
+            work_m: Columns::with_capacity(2 * N + M),
             _input: std::marker::PhantomData,
         })
     }
@@ -123,38 +128,39 @@ impl<Mdl, const N: usize, const M: usize, const U: usize> SrUkf<Mdl, N, M, U> {
     pub fn weights(&self) -> &SigmaWeights {
         &self.weights
     }
+}
 
-    /// `tria([√Wi·(±points − mean), extra])` then the zeroth point's rank-one
-    /// update (or downdate when `W0c < 0`), into a `K × K` factor.
-    fn factor_of<const K: usize>(
-        &mut self,
-        p: &Propagated<N, K>,
-        extra: &SMatrix<f64, K, K>,
-        stage: Stage,
-        what: &'static str,
-    ) -> Result<SMatrix<f64, K, K>, EstimatorError> {
-        let w = &self.weights;
-        let sw = w.other.sqrt();
-        self.work.start(K, 2 * N + K);
-        for i in 0..N {
-            self.work.put_column(0, i, &(p.plus.column(i) - p.mean), sw);
-            self.work
-                .put_column(0, N + i, &(p.minus.column(i) - p.mean), sw);
-        }
-        self.work.put(0, 2 * N, extra);
-        self.work.triangularise();
-        let mut s = self.work.block::<K, K>(0, 0);
-        if w.cov0 != 0.0 {
-            let kind = if w.cov0 > 0.0 {
-                RankOne::Update
-            } else {
-                RankOne::Downdate
-            };
-            let d0 = (p.y0 - p.mean) * w.cov0.abs().sqrt();
-            cholesky_rank_one(&mut s, &d0, kind, stage, what)?;
-        }
-        Ok(s)
+/// `tria([√Wi·(±points − mean), extra])` then the zeroth point's rank-one
+/// update (or downdate when `W0c < 0`): the factor of `Σ_i W_i (𝒴_i − ȳ)(𝒴_i − ȳ)ᵀ + extra·extraᵀ`: the QR
+/// (triangularisation) of the weighted spread of points 1…2N beside `extra`
+/// in `work`, then a rank-one update or downdate by the zeroth point as the
+/// sign of its weight says.
+fn factor_of<const N: usize, const K: usize>(
+    work: &mut Columns<K>,
+    w: &SigmaWeights,
+    p: &Propagated<N, K>,
+    extra: &SMatrix<f64, K, K>,
+    stage: Stage,
+    what: &'static str,
+) -> Result<SMatrix<f64, K, K>, EstimatorError> {
+    let sw = w.other.sqrt();
+    work.start(2 * N + K);
+    for i in 0..N {
+        work.set(i, &(p.plus.column(i) - p.mean), sw);
+        work.set(N + i, &(p.minus.column(i) - p.mean), sw);
     }
+    work.set_block(2 * N, extra);
+    let mut s = work.triangularise();
+    if w.cov0 != 0.0 {
+        let kind = if w.cov0 > 0.0 {
+            RankOne::Update
+        } else {
+            RankOne::Downdate
+        };
+        let d0 = (p.y0 - p.mean) * w.cov0.abs().sqrt();
+        cholesky_rank_one(&mut s, &d0, kind, stage, what)?;
+    }
+    Ok(s)
 }
 
 impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estimator<N, M, U>
@@ -168,7 +174,9 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         let model = &self.model;
         let p = propagate(&self.x, &self.s, &self.weights, |x| model.transition(x, u));
         let q_sqrt = self.q_sqrt;
-        let s = self.factor_of(
+        let s = factor_of(
+            &mut self.work_n,
+            &self.weights,
             &p,
             &q_sqrt,
             Stage::Predict,
@@ -196,7 +204,9 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         let mut nu = z - p.mean;
         mask_innovation(present, &mut nu, &mut r);
         let r_sqrt = masked_r_sqrt(present, &r, &self.r_sqrt)?;
-        let s_y = self.factor_of(
+        let s_y = factor_of(
+            &mut self.work_m,
+            &self.weights,
             &p,
             &r_sqrt,
             Stage::Update,
