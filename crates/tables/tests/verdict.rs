@@ -398,3 +398,80 @@ fn a_reference_that_is_not_naive_diff_is_named_and_left_out_of_the_best() {
         "- **What naive differencing costs:** 3.000× the velocity error of `ekf-analytic` (0.300 vs 0.100 rad/s)."
     );
 }
+
+/// With an `imm` beside its EKF on the kick, the verdict names what switching
+/// gains (RMSE ω and ANEES in the first second after the kick) and costs (RMSE
+/// ω before it, and its modes' filters), as paired ratios recomputed here from
+/// the runs' own metrics; a scenario without a disturbance, or an IMM that is
+/// itself the baseline, gets no such line.
+#[test]
+fn the_imm_line_names_its_gain_and_cost() {
+    let yaml = "description: imm\nruns: 12\nestimators: [ekf-analytic, imm]\nbaseline: ekf-analytic\nscenarios:\n  - name: kick\n    events:\n      - kick: { t: 6.0, delta_omega: 2.2 }\n  - name: nominal\n";
+    let exp = synthetic(yaml);
+    let mut c = Collector::new(&exp);
+    for run in 0..exp.runs {
+        c.add(&exp, &simulate_run(&exp, run));
+    }
+    let t = summary::tables(&exp, &c);
+    let v = summary::verdict(&exp, &c, &t);
+    let l = line(
+        &v,
+        "- **What `imm` gains and costs** (against `ekf-analytic` on the same runs)",
+    );
+    assert_eq!(
+        v.matches("gains and costs").count(),
+        1,
+        "one line, in the kick only:\n{v}"
+    );
+    // The paired ratio of means, from the runs of scenario 0.
+    let names: Vec<String> = metric_defs(&exp).into_iter().map(|d| d.name).collect();
+    let ratio = |metric: &str| {
+        let i = names.iter().position(|n| n == metric).unwrap();
+        let of = |e: usize| -> Vec<f64> {
+            let mut rows: Vec<_> = c
+                .rows
+                .iter()
+                .filter(|r| r.scenario == 0 && r.estimator == e)
+                .collect();
+            rows.sort_by_key(|r| r.run);
+            rows.iter().map(|r| r.metrics.values[i]).collect()
+        };
+        let (imm, ekf) = (of(1), of(0));
+        assert_eq!(imm.len(), 12);
+        let diff: f64 = imm.iter().zip(&ekf).map(|(a, b)| a - b).sum::<f64>() / 12.0;
+        let base: f64 = ekf.iter().sum::<f64>() / 12.0;
+        1.0 + diff / base
+    };
+    let (post, pre) = (ratio("rmse_omega_post"), ratio("rmse_omega_pre"));
+    assert!(post < 0.95 && pre > 0.99, "post {post}, pre {pre}");
+    let after = format!("in the first second after the disturbance, RMSE ω {post:.3}× [");
+    let before = format!("before it, RMSE ω {pre:.3}× [");
+    assert!(l.contains(&after), "expected `{after}` in `{l}`");
+    assert!(l.contains(&before), "expected `{before}` in `{l}`");
+    // Each interval holds its ratio.
+    for (head, r) in [(&after, post), (&before, pre)] {
+        let rest = &l[l.find(head.as_str()).unwrap() + head.len()..];
+        let (lo, hi) = rest.split_once(']').unwrap().0.split_once(", ").unwrap();
+        let (lo, hi): (f64, f64) = (lo.parse().unwrap(), hi.parse().unwrap());
+        assert!(lo < r && r < hi, "[{lo}, {hi}] does not hold {r} in `{l}`");
+    }
+    let rows: Vec<_> = t.summary.iter().filter(|r| r.scenario == "kick").collect();
+    let anees = rows[1].anees_windows[2] / rows[0].anees_windows[2];
+    assert!(anees < 1.0, "{anees}");
+    assert!(l.contains(&format!("and ANEES {anees:.3}× (")), "{l}");
+    assert!(l.ends_with("; each step runs its 2 modes' filters."), "{l}");
+
+    // The IMM as the baseline: nothing to compare it with.
+    let exp = synthetic(
+        &yaml
+            .replace("baseline: ekf-analytic", "baseline: imm")
+            .replace("runs: 12", "runs: 3"),
+    );
+    let mut c = Collector::new(&exp);
+    for run in 0..exp.runs {
+        c.add(&exp, &simulate_run(&exp, run));
+    }
+    let t = summary::tables(&exp, &c);
+    let v = summary::verdict(&exp, &c, &t);
+    assert!(!v.contains("gains and costs"), "{v}");
+}

@@ -302,6 +302,7 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
                 ));
             }
         }
+        answers.extend(multiple_model_lines(exp, c, t, s, &rows));
         let diverged: Vec<String> = rows
             .iter()
             .filter(|r| r.diverged > 0)
@@ -326,6 +327,79 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
         out.push_str(&across_scenarios(exp, t));
     }
     out
+}
+
+/// For each `imm` of the experiment (not itself the baseline), in a scenario
+/// with a disturbance: what switching gains and what it costs against the
+/// baseline on the same runs. The gain: its focus-state RMSE in the first
+/// second after the disturbance, and its ANEES there; the cost: its RMSE
+/// before the disturbance, where a quiet filter does best, and its modes'
+/// filters, each run at every step.
+fn multiple_model_lines(
+    exp: &Experiment,
+    c: &Collector,
+    t: &Tables,
+    s: usize,
+    rows: &[&SummaryRow],
+) -> Vec<String> {
+    let sc = &exp.scenarios[s];
+    if sc.disturbance_step().is_none() {
+        return Vec::new();
+    }
+    let layout = exp.layout();
+    let fs = &layout.states[layout.focus];
+    let baseline = &exp.estimators[t.baseline];
+    let row = |label: &str| rows.iter().find(|r| r.estimator == label);
+    let mut lines = Vec::new();
+    for (e, es) in exp.estimators.iter().enumerate() {
+        if es.name != "imm" || e == t.baseline {
+            continue;
+        }
+        // The paired ratio to the baseline, with its 95 % CI, over the runs
+        // where both completed.
+        let ratio = |metric: String| {
+            let (d, base) = paired_diff(exp, c, s, e, t.baseline, &metric);
+            if !(d.mean.is_finite() && base.is_finite() && base != 0.0) {
+                return "none (no run where both completed with a finite value)".to_string();
+            }
+            let r = |v: f64| format!("{:.3}", 1.0 + v / base);
+            if d.half_width.is_finite() {
+                format!("{}× [{}, {}]", r(d.mean), r(d.lo()), r(d.hi()))
+            } else {
+                format!("{}×", r(d.mean))
+            }
+        };
+        let anees = match (row(&es.label), row(&baseline.label)) {
+            (Some(a), Some(b)) if a.anees_windows[2].is_finite() && b.anees_windows[2] > 0.0 => {
+                format!(
+                    " and ANEES {:.3}× ({} against {})",
+                    a.anees_windows[2] / b.anees_windows[2],
+                    num(a.anees_windows[2]),
+                    num(b.anees_windows[2])
+                )
+            }
+            _ => String::new(),
+        };
+        let modes = es
+            .params
+            .get::<estlab_estimators::ImmParams>()
+            .map_or(0, |p| p.modes.len());
+        let filters = match modes {
+            0 => String::new(),
+            1 => "; each step runs its one mode's filter".to_string(),
+            k => format!("; each step runs its {k} modes' filters"),
+        };
+        lines.push(format!(
+            "- **What `{}` gains and costs** (against `{}` on the same runs): in the first \
+             second after the disturbance, RMSE {sym} {}{anees}; before it, RMSE {sym} {}{filters}.",
+            es.label,
+            baseline.label,
+            ratio(format!("rmse_{}_post", fs.name)),
+            ratio(format!("rmse_{}_pre", fs.name)),
+            sym = fs.symbol,
+        ));
+    }
+    lines
 }
 
 /// How much lower than the baseline's an estimator's RMSE must be, the whole
