@@ -19,6 +19,66 @@ import rerun.experimental as rrx
 TIMELINES = {"step", "sim_time"}
 # The estimators that adapt R (their runs carry r_theta), by registry name.
 ADAPTIVE = {"ekf-sage-husa", "ekf-akhlaghi"}
+# crates/sim/src/style.rs: PALETTE (estimator i has PALETTE[i % 10]) and the
+# multiple-model tint's target, MANOEUVRE in crates/recording/src/run.rs.
+PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+           (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]
+MANOEUVRE = (255, 0, 255)
+
+
+def rgba_u32(rgb, a):
+    return (rgb[0] << 24) | (rgb[1] << 16) | (rgb[2] << 8) | a
+
+
+def check_modes(path, ents, runs, by, scenario, seed, order):
+    """An IMM's mode probabilities: a series per (filter, mode) under
+    /imm/mode_p equal to runs.parquet's mode_p_<i>, and its plant sketch tinted
+    at every step from its colour (μ0 = 1) to MANOEUVRE (μ0 = 0)."""
+    modes = sorted(k for k in runs if k.startswith("mode_p_"))
+    with_modes = [e for e in order if any(runs[modes[0]][i] is not None for i in by[(scenario, seed, e)])]
+    if not with_modes:
+        fail(f"{path}: runs.parquet has {modes} but no estimator logged them")
+    ent = ents.get("/imm/mode_p")
+    series = (ent or {}).get("static", {}).get("SeriesLines:names") or []
+    plant = ents["/plant"]
+    if "LineStrips2D:colors" in plant["static"]:
+        fail(f"{path}: /plant has static colours, which would shadow the IMM's tint")
+    for est in with_modes:
+        e = order.index(est)
+        for m, col in enumerate(modes):
+            label = f"{est} μ{m}"
+            rows = [i for i in by[(scenario, seed, est)] if runs[col][i] is not None]
+            if not rows:
+                continue
+            if label not in series:
+                fail(f"{path}: no /imm/mode_p series {label}: {series}")
+            a = series.index(label)
+            for i in rows:
+                got = ent["rows"][runs["step"][i]]["Scalars:scalars"][a]
+                if got != runs[col][i]:
+                    fail(f"{path}: /imm/mode_p {label} step {runs['step'][i]}: {got} != {runs[col][i]}")
+        for i in by[(scenario, seed, est)]:
+            k, mu0 = runs["step"][i], runs[modes[0]][i]
+            colors = plant["rows"][k]["LineStrips2D:colors"]
+            per = len(colors) // (1 + len(order))
+            base = PALETTE[e % len(PALETTE)]
+            if mu0 is None or not math.isfinite(mu0):
+                want = base
+            else:
+                w = min(max(1.0 - mu0, 0.0), 1.0)
+                want = tuple(base[c] * (1 - w) + MANOEUVRE[c] * w for c in range(3))
+            for got in colors[(1 + e) * per:(2 + e) * per]:
+                rgb = ((got >> 24) & 255, (got >> 16) & 255, (got >> 8) & 255)
+                if any(abs(g - w) > 0.5 + 1e-9 for g, w in zip(rgb, want)) or got & 255 != 200:
+                    fail(f"{path}: /plant {est} step {k}: colour {got:#010x}, expected {want} (μ0 = {mu0})")
+    for e, est in enumerate(order):
+        if est in with_modes:
+            continue
+        for k, row in plant["rows"].items():
+            colors = row["LineStrips2D:colors"]
+            per = len(colors) // (1 + len(order))
+            if colors[(1 + e) * per:(2 + e) * per] != [rgba_u32(PALETTE[e % len(PALETTE)], 200)] * per:
+                fail(f"{path}: /plant {est} step {k}: tinted, but it has no modes")
 
 
 def fail(msg):
@@ -243,6 +303,8 @@ def check(reports, runs_parquet, experiment, every):
                     got = ent["rows"][runs["step"][i]]["Scalars:scalars"][a]
                     if got != runs["r_theta"][i]:
                         fail(f"{path}: /adapted/r_theta {est} step {runs['step'][i]}: {got} != {runs['r_theta'][i]}")
+        if any(k.startswith("mode_p_") for k in runs):
+            check_modes(path, ents, runs, by, scenario, seed, names[1::3])
         first = by[(scenario, seed, estimators[0])]
         z_steps = sorted(ents["/theta/z"]["rows"])
         want_steps = [runs["step"][i] for i in first if runs["z"][i] is not None]

@@ -17,7 +17,7 @@ description: Two scenarios, three runs, for the recording tests.
 runs: 3
 seed: 40
 duration_s: 2.0
-estimators: [ekf-analytic, ekf-fd, ukf, naive-diff, ekf-sage-husa]
+estimators: [ekf-analytic, ekf-fd, ukf, naive-diff, ekf-sage-husa, imm]
 scenarios:
   - name: kick
     events:

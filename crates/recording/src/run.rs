@@ -591,18 +591,23 @@ impl RunLog<'_> {
         )?;
         let first = traces[0];
         let per = self.exp.plant.sketch(&vec![0.0; first.truth.len()]).len();
-        let mut colors = vec![rgba(TRUTH, 255); per];
         let mut radii = vec![0.02f32; per];
-        for tr in traces {
-            colors.extend(std::iter::repeat_n(rgba(self.style_of(tr).1, 200), per));
+        for _ in traces {
             radii.extend(std::iter::repeat_n(0.012f32, per));
         }
-        w.style(
-            "plant",
-            &rerun::LineStrips2D::update_fields()
-                .with_colors(colors)
-                .with_radii(radii),
-        )?;
+        let palette: Vec<[u8; 3]> = traces.iter().map(|tr| self.style_of(tr).1).collect();
+        // A multiple-model filter's sketch is tinted by its mode: its colour
+        // while the first (quiet) mode holds, towards MANOEUVRE as the others
+        // take over. Its colours are then a column over the steps (a static
+        // colour would shadow them); without one they are static.
+        let tinted = traces.iter().any(|tr| has_modes(tr));
+        let style = rerun::LineStrips2D::update_fields().with_radii(radii);
+        let style = if tinted {
+            style
+        } else {
+            style.with_colors(strip_colors(traces, &palette, per, None))
+        };
+        w.style("plant", &style)?;
         let strips_per_row = per * (1 + traces.len());
         let mut points = Vec::with_capacity(self.rows * strips_per_row * 4);
         let mut lens = Vec::with_capacity(self.rows * strips_per_row);
@@ -621,11 +626,23 @@ impl RunLog<'_> {
                 push(has.then(|| self.sketch(&tr.estimate, i)).flatten());
             }
         }
-        let column = crate::columns::strips(points, &lens, &vec![strips_per_row; self.rows])
-            .map_err(|e| fail(path, e))?;
+        let row_lens = vec![strips_per_row; self.rows];
+        let column = crate::columns::strips(points, &lens, &row_lens).map_err(|e| fail(path, e))?;
+        let mut columns = vec![column];
+        if tinted {
+            let colors: Vec<rerun::Color> = (0..self.rows)
+                .flat_map(|i| strip_colors(traces, &palette, per, Some(i)))
+                .collect();
+            columns.extend(
+                rerun::LineStrips2D::update_fields()
+                    .with_colors(colors)
+                    .columns(row_lens)
+                    .map_err(|e| fail(path, e))?,
+            );
+        }
         self.w
             .rec
-            .send_columns("plant", w.times(&steps_of(self.rows), self.dt), [column])
+            .send_columns("plant", w.times(&steps_of(self.rows), self.dt), columns)
             .map_err(|e| fail(path, e))
     }
 
@@ -852,4 +869,87 @@ fn sig(v: f64) -> String {
     }
     let digits = (2 - v.abs().log10().floor() as i32).max(0) as usize;
     format!("{v:.digits$}")
+}
+
+/// The colour a multiple-model filter's sketch takes when its other modes
+/// hold all the probability (a magenta no estimator's colour is near).
+pub(crate) const MANOEUVRE: [u8; 3] = [255, 0, 255];
+
+/// Whether a trace logged mode probabilities (a multiple-model filter's).
+fn has_modes(tr: &RunTrace) -> bool {
+    tr.modes.iter().any(|col| col.iter().any(Option::is_some))
+}
+
+/// The colours of one row of the plant's strips, `per` strips each: the
+/// truth's, then each trace's (`palette[k]`, alpha 200). With `row` given, a
+/// trace with mode probabilities there is tinted from its colour (first mode
+/// certain, μ₀ = 1) to [`MANOEUVRE`] (μ₀ = 0), linearly in 1 − μ₀.
+pub(crate) fn strip_colors(
+    traces: &[&RunTrace],
+    palette: &[[u8; 3]],
+    per: usize,
+    row: Option<usize>,
+) -> Vec<rerun::Color> {
+    let mut colors = vec![rgba(TRUTH, 255); per];
+    for (tr, &c) in traces.iter().zip(palette) {
+        let mu0 = row.and_then(|i| {
+            tr.modes
+                .first()
+                .and_then(|col| col.get(i).copied().flatten())
+        });
+        let c = match mu0 {
+            Some(mu0) if mu0.is_finite() => {
+                let w = (1.0 - mu0).clamp(0.0, 1.0);
+                std::array::from_fn(|k| {
+                    (f64::from(c[k]) * (1.0 - w) + f64::from(MANOEUVRE[k]) * w).round() as u8
+                })
+            }
+            _ => c,
+        };
+        colors.extend(std::iter::repeat_n(rgba(c, 200), per));
+    }
+    colors
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A filter with mode probabilities is tinted by them, row by row, from
+    /// its colour (μ₀ = 1) to MANOEUVRE (μ₀ = 0); the truth and a filter
+    /// without modes keep their colours; without a row nothing is tinted.
+    #[test]
+    fn the_sketch_is_tinted_by_the_first_modes_probability() {
+        let plain = RunTrace::default();
+        let imm = RunTrace {
+            modes: vec![
+                vec![Some(1.0), Some(0.25), Some(0.0), None],
+                vec![Some(0.0), Some(0.75), Some(1.0), None],
+            ],
+            ..RunTrace::default()
+        };
+        let palette = [[31, 119, 180], [255, 127, 14]];
+        let traces = [&plain, &imm];
+        assert!(has_modes(&imm) && !has_modes(&plain));
+        let plain_colors = vec![
+            rgba(TRUTH, 255),
+            rgba(TRUTH, 255),
+            rgba(palette[0], 200),
+            rgba(palette[0], 200),
+            rgba(palette[1], 200),
+            rgba(palette[1], 200),
+        ];
+        assert_eq!(strip_colors(&traces, &palette, 2, None), plain_colors);
+        // μ₀ = 1, and undefined: the filter's own colour.
+        assert_eq!(strip_colors(&traces, &palette, 2, Some(0)), plain_colors);
+        assert_eq!(strip_colors(&traces, &palette, 2, Some(3)), plain_colors);
+        // μ₀ = 0: MANOEUVRE; μ₀ = 0.25: three quarters of the way there.
+        let at = |i| strip_colors(&traces, &palette, 2, Some(i));
+        assert_eq!(at(2)[4], rgba(MANOEUVRE, 200));
+        assert_eq!(at(2)[..4], plain_colors[..4]);
+        let mix = |c: u8, m: u8| (0.25 * f64::from(c) + 0.75 * f64::from(m)).round() as u8;
+        let want = [mix(255, 255), mix(127, 0), mix(14, 255)];
+        assert_eq!(at(1)[4], rgba(want, 200));
+        assert_eq!(at(1)[5], rgba(want, 200));
+    }
 }
