@@ -5,7 +5,9 @@
 # with their median and the ratio of the two minima.
 #   bash tools/bench_pairs.sh imm ekf-analytic 8
 #   bash tools/bench_pairs.sh sr-ukf ukf 8
-# Builds the step benchmark first (release, the one profile).
+# Builds the step benchmark first (release, the one profile). The short runs
+# are not saved as criterion's estimates (--discard-baseline), so a later
+# `just bench-report` reads the last full run, not these.
 set -euo pipefail
 other=${1:?usage: bench_pairs.sh OTHER BASE [PAIRS]}
 base=${2:?usage: bench_pairs.sh OTHER BASE [PAIRS]}
@@ -17,9 +19,9 @@ for line in sys.stdin:
     if m.get("reason") == "compiler-artifact" and m["target"]["name"] == "step" and m.get("executable"):
         print(m["executable"])')
 mean() {
-    "$exe" --bench "^step/$1/cycle\$" --warm-up-time 1 --measurement-time 2 2>&1 |
+    "$exe" --bench "^step/$1/cycle\$" --warm-up-time 1 --measurement-time 2 --discard-baseline 2>&1 |
         grep -m1 "time:" | sed 's/.*\[//' |
-        awk '{v = $3; if ($4 == "µs") v *= 1000; if ($4 == "ps") v /= 1000; print v}'
+        awk '{v = $3; if ($4 == "µs") v *= 1e3; if ($4 == "ms") v *= 1e6; if ($4 == "ps") v /= 1e3; print v}'
 }
 for _ in $(seq "$pairs"); do
     echo "$(mean "$base") $(mean "$other")"

@@ -337,12 +337,16 @@ pub struct Imm<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     innovation: Option<Innovation<M>>,
 }
 
-impl<Mdl, const N: usize, const M: usize, const U: usize> fmt::Debug for Imm<Mdl, N, M, U> {
+impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> fmt::Debug
+    for Imm<Mdl, N, M, U>
+{
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (x, p) = self.combined();
         f.debug_struct("Imm")
             .field("modes", &self.mu.len())
             .field("mode_probabilities", &self.mu)
-            .field("combined", &self.combined.get())
+            .field("x", &x)
+            .field("p", &p)
             .finish()
     }
 }
@@ -442,6 +446,15 @@ impl<Mdl, const N: usize, const M: usize, const U: usize> Imm<Mdl, N, M, U> {
             let (x, p) = modes[j].moments();
             (*x, *p)
         })
+    }
+
+    /// After a failed step the modes are partly stepped and no estimate is
+    /// defined: `state()` and `covariance()` are NaN until a later step succeeds
+    /// (the runner stops the run at the error and reads neither).
+    fn fail(&mut self) {
+        self.combined
+            .set(Some((SVector::repeat(f64::NAN), SMatrix::repeat(f64::NAN))));
+        self.innovation = None;
     }
 
     /// The reported estimate: the modes' mixture with weights `μ_j`,
@@ -576,7 +589,12 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         // Mixed initial conditions, from every mode's posterior before any
         // moves, and the mode-matched predictions from them.
         let (mixing, x_mixed, p_mixed) = (&self.mixing, &mut self.x_mixed, &mut self.p_mixed);
-        with_modes!(&mut self.bank, modes => predict_modes(modes, mixing, x_mixed, p_mixed, u))?;
+        let stepped =
+            with_modes!(&mut self.bank, modes => predict_modes(modes, mixing, x_mixed, p_mixed, u));
+        if let Err(e) = stepped {
+            self.fail();
+            return Err(e);
+        }
         self.mu.copy_from_slice(&self.c_bar);
         self.combined.set(None);
         self.innovation = None;
@@ -589,9 +607,13 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     ) -> Result<Innovation<M>, EstimatorError> {
         // Mode-matched updates and their log-likelihoods.
         let (innovations, log_weights) = (&mut self.innovations, &mut self.log_weights);
-        with_modes!(&mut self.bank, modes => {
+        let updated = with_modes!(&mut self.bank, modes => {
             update_modes(modes, innovations, log_weights, z, present)
-        })?;
+        });
+        if let Err(e) = updated {
+            self.fail();
+            return Err(e);
+        }
         // The predicted-measurement mixture's innovation, with the prior μ.
         let mut nu = SVector::<f64, M>::zeros();
         for (innovation, mu) in self.innovations.iter().zip(&self.mu) {
@@ -618,6 +640,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
             top = top.max(*w);
         }
         if !top.is_finite() {
+            self.fail();
             return Err(EstimatorError::NonFinite {
                 stage: Stage::Update,
                 what: "IMM mode likelihoods",
@@ -819,5 +842,35 @@ impl EstimatorDef for ImmDef {
             ctx.prior_mean,
             ctx.prior_cov,
         )?))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `add_spread` is `acc += (p + d·dᵀ)·w` as nalgebra computes it, to the
+    /// bit (the IMM's outputs rest on it being so), on random symmetric and
+    /// non-symmetric input.
+    #[test]
+    fn the_spread_is_nalgebras_expression_to_the_bit() {
+        let mut state = 7u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64) * 6.0 - 3.0
+        };
+        for _ in 0..500 {
+            let acc = SMatrix::<f64, 3, 3>::from_fn(|_, _| next());
+            let p = SMatrix::<f64, 3, 3>::from_fn(|_, _| next());
+            let d = SVector::<f64, 3>::from_fn(|_, _| next());
+            let w = next().abs();
+            let mut ours = acc;
+            add_spread(&mut ours, &p, &d, w);
+            let mut theirs = acc;
+            theirs += (p + d * d.transpose()) * w;
+            assert_eq!(ours, theirs);
+        }
     }
 }

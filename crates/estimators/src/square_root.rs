@@ -8,9 +8,11 @@
 //! those the full-covariance filters draw from `chol(P)`.
 //!
 //! The pre-arrays have `N + M` rows and up to `3N + M` columns, sizes that
-//! stable Rust cannot write as const-generic sums, so they live in a row-major
-//! buffer ([`Tria`]) allocated once, when the filter is built, and reused by every
-//! step: no step allocates.
+//! stable Rust cannot write as const-generic sums, so they live in buffers
+//! allocated once, when the filter is built, and reused by every step (no step
+//! allocates): row-major ([`Tria`], `sr-ckf` and `sr-ekf`), or by columns of a
+//! fixed number of rows ([`Columns`], `sr-ukf`, whose pre-arrays have `N` or `M`
+//! rows).
 
 use crate::{EstimatorError, Stage, all_present};
 use nalgebra::{Cholesky, SMatrix, SVector};
@@ -162,8 +164,10 @@ pub fn lower_triangularise(a: &mut [f64], rows: usize, cols: usize) {
 /// each reflection done on whole columns of fixed size, which the compiler
 /// unrolls and vectorises (the row-major loops over run-time slices cost
 /// several times more on the pendulum's 2 × 6 pre-array). The arithmetic is
-/// that of [`lower_triangularise`], operation for operation, so the factor is
-/// the same to the bit (tested), apart from the sign of a zero entry.
+/// that of [`lower_triangularise`], operation for operation, so for finite
+/// input the factor is the same to the bit (tested), apart from the sign of a
+/// zero entry. (With non-finite input both give a non-finite diagonal; this one
+/// may also write NaN above it, which the filters' checks report alike.)
 #[derive(Debug, Clone)]
 pub(crate) struct Columns<const K: usize> {
     cols: Vec<SVector<f64, K>>,
@@ -545,6 +549,44 @@ mod tests {
                 }
             }
         }
+        // [L | 0] with L lower triangular and a negative diagonal: every row's
+        // tail is zero (σ = 0), so each row only has its sign flipped.
+        fn reduced<const K: usize>(cols: usize) {
+            let mut rows = vec![0.0; K * cols];
+            for r in 0..K {
+                for c in 0..=r {
+                    rows[r * cols + c] = if r == c {
+                        -1.5 - r as f64
+                    } else {
+                        0.25 * (r + c) as f64
+                    };
+                }
+            }
+            let mut work = Columns::<K>::with_capacity(cols);
+            work.start(cols);
+            for c in 0..cols {
+                work.set(
+                    c,
+                    &SVector::<f64, K>::from_fn(|r, _| rows[r * cols + c]),
+                    1.0,
+                );
+            }
+            let got = work.triangularise();
+            lower_triangularise(&mut rows, K, cols);
+            for r in 0..K {
+                assert!(rows[r * cols + r] > 0.0);
+                for c in 0..K {
+                    assert_eq!(
+                        got[(r, c)],
+                        rows[r * cols + c],
+                        "[L | 0] {K} × {cols}: ({r}, {c})"
+                    );
+                }
+            }
+        }
+        reduced::<2>(6);
+        reduced::<3>(9);
+        reduced::<4>(7);
         for seed in 0..200 {
             check::<1>(5, seed);
             check::<2>(6, seed);
@@ -557,7 +599,8 @@ mod tests {
 
     /// The update's square root takes `hypot` outside (1e-150, 1e150): at
     /// scales where s² + v² would underflow or overflow it is still exact to
-    /// rounding (the product formula alone gives 0 or ∞ here).
+    /// rounding (the product formula alone gives ∞, or subnormal squares that
+    /// have lost their digits, here).
     #[test]
     fn rank_one_update_keeps_its_accuracy_at_extreme_scales() {
         for scale in [1e-200, 1e-160, 1e160, 1e200] {

@@ -702,3 +702,29 @@ fn steps_do_not_allocate() {
         assert_eq!(n, 0, "{filter:?} IMM allocated {n} times in 200 steps");
     }
 }
+
+/// A failed step leaves no estimate: a non-finite reading makes the modes'
+/// updates fail with a typed error, and the IMM then reports NaN, not a
+/// mixture of half-stepped modes.
+#[test]
+fn after_a_failed_step_the_estimate_is_undefined() {
+    let q = white_accel_q(0.05, DT) * 4.0;
+    for filter in FILTERS {
+        let params = ImmParams {
+            filter,
+            ..ImmParams::default()
+        };
+        let mut imm = imm_for(&params, pendulum(), q, Matrix1::new(SIGMA_Z * SIGMA_Z));
+        imm.predict(&Vector1::new(0.0)).unwrap();
+        assert!(imm.state().iter().all(|v| v.is_finite()));
+        let err = imm.update(&Vector1::new(f64::NAN));
+        assert!(err.is_err(), "{filter:?}: a NaN reading was accepted");
+        assert!(
+            imm.state().iter().all(|v| v.is_nan()),
+            "{filter:?}: {:?}",
+            imm.state()
+        );
+        assert!(imm.covariance().iter().all(|v| v.is_nan()));
+        assert_eq!(imm.last_innovation(), None);
+    }
+}

@@ -872,7 +872,8 @@ fn sig(v: f64) -> String {
 }
 
 /// The colour a multiple-model filter's sketch takes when its other modes
-/// hold all the probability (a magenta no estimator's colour is near).
+/// hold all the probability: a saturated magenta, unlike every colour of the
+/// palette (its pink, 227 119 194, is the nearest).
 pub(crate) const MANOEUVRE: [u8; 3] = [255, 0, 255];
 
 /// Whether a trace logged mode probabilities (a multiple-model filter's).
@@ -883,7 +884,9 @@ fn has_modes(tr: &RunTrace) -> bool {
 /// The colours of one row of the plant's strips, `per` strips each: the
 /// truth's, then each trace's (`palette[k]`, alpha 200). With `row` given, a
 /// trace with mode probabilities there is tinted from its colour (first mode
-/// certain, μ₀ = 1) to [`MANOEUVRE`] (μ₀ = 0), linearly in 1 − μ₀.
+/// certain, μ₀ = 1) to [`MANOEUVRE`] (μ₀ = 0), linearly in 1 − μ₀. The first
+/// mode is taken to be the quiet one, as in `imm`'s defaults; an experiment
+/// that lists its manoeuvre mode first sees the tint reversed.
 pub(crate) fn strip_colors(
     traces: &[&RunTrace],
     palette: &[[u8; 3]],

@@ -416,7 +416,7 @@ fn the_imm_line_names_its_gain_and_cost() {
     let v = summary::verdict(&exp, &c, &t);
     let l = line(
         &v,
-        "- **What `imm` gains and costs** (against `ekf-analytic` on the same runs)",
+        "- **What `imm` gains and costs** (against `ekf-analytic`, paired over the 12 runs both completed)",
     );
     assert_eq!(
         v.matches("gains and costs").count(),
@@ -456,9 +456,23 @@ fn the_imm_line_names_its_gain_and_cost() {
         assert!(lo < r && r < hi, "[{lo}, {hi}] does not hold {r} in `{l}`");
     }
     let rows: Vec<_> = t.summary.iter().filter(|r| r.scenario == "kick").collect();
-    let anees = rows[1].anees_windows[2] / rows[0].anees_windows[2];
-    assert!(anees < 1.0, "{anees}");
-    assert!(l.contains(&format!("and ANEES {anees:.3}× (")), "{l}");
+    let (a, b) = (rows[1].anees_windows[2], rows[0].anees_windows[2]);
+    assert!(a < b, "{a} {b}");
+    // "; ANEES there <a> against <b> (each over its completed runs; band [".
+    let head = "; ANEES there ";
+    let rest = &l[l.find(head).unwrap_or_else(|| panic!("no ANEES in `{l}`")) + head.len()..];
+    let (got_a, rest) = rest.split_once(" against ").unwrap();
+    let (got_b, rest) = rest.split_once(' ').unwrap();
+    assert!(
+        rest.starts_with("(each over its completed runs; band ["),
+        "{l}"
+    );
+    let close = |got: &str, want: f64| (got.parse::<f64>().unwrap() / want - 1.0).abs() < 1e-3;
+    assert!(
+        close(got_a, a) && close(got_b, b),
+        "ANEES {got_a}, {got_b} vs {a}, {b}: {l}"
+    );
+    assert!(!l.contains("loses"), "no run lost, so none to compare: {l}");
     assert!(l.ends_with("; each step runs its 2 modes' filters."), "{l}");
 
     // The IMM as the baseline: nothing to compare it with.

@@ -331,10 +331,11 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
 
 /// For each `imm` of the experiment (not itself the baseline), in a scenario
 /// with a disturbance: what switching gains and what it costs against the
-/// baseline on the same runs. The gain: its focus-state RMSE in the first
-/// second after the disturbance, and its ANEES there; the cost: its RMSE
-/// before the disturbance, where a quiet filter does best, and its modes'
-/// filters, each run at every step.
+/// baseline. The gain: its focus-state RMSE in the first second after the
+/// disturbance, paired over the runs both completed, and its ANEES there
+/// beside the baseline's (each over its own completed runs) and the band; the
+/// cost: its RMSE before the disturbance, where a quiet filter does best, any
+/// difference in runs lost, and its modes' filters, each run at every step.
 fn multiple_model_lines(
     exp: &Experiment,
     c: &Collector,
@@ -356,28 +357,45 @@ fn multiple_model_lines(
             continue;
         }
         // The paired ratio to the baseline, with its 95 % CI, over the runs
-        // where both completed.
+        // where both completed, and how many those are.
         let ratio = |metric: String| {
             let (d, base) = paired_diff(exp, c, s, e, t.baseline, &metric);
             if !(d.mean.is_finite() && base.is_finite() && base != 0.0) {
-                return "none (no run where both completed with a finite value)".to_string();
+                return (
+                    "none (no run where both completed with a finite value)".to_string(),
+                    0,
+                );
             }
             let r = |v: f64| format!("{:.3}", 1.0 + v / base);
-            if d.half_width.is_finite() {
+            let text = if d.half_width.is_finite() {
                 format!("{}× [{}, {}]", r(d.mean), r(d.lo()), r(d.hi()))
             } else {
                 format!("{}×", r(d.mean))
-            }
+            };
+            (text, d.n)
         };
-        let anees = match (row(&es.label), row(&baseline.label)) {
+        let (after, paired) = ratio(format!("rmse_{}_post", fs.name));
+        let (before, _) = ratio(format!("rmse_{}_pre", fs.name));
+        let (mine, theirs) = (row(&es.label), row(&baseline.label));
+        // ANEES is not paired: each filter's over its own completed runs,
+        // beside its band (lower is not better below the band).
+        let anees = match (mine, theirs) {
             (Some(a), Some(b)) if a.anees_windows[2].is_finite() && b.anees_windows[2] > 0.0 => {
                 format!(
-                    " and ANEES {:.3}× ({} against {})",
-                    a.anees_windows[2] / b.anees_windows[2],
+                    "; ANEES there {} against {} (each over its completed runs; band [{}, {}])",
                     num(a.anees_windows[2]),
-                    num(b.anees_windows[2])
+                    num(b.anees_windows[2]),
+                    num(a.anees_band.0),
+                    num(a.anees_band.1)
                 )
             }
+            _ => String::new(),
+        };
+        let lost = match (mine, theirs) {
+            (Some(a), Some(b)) if a.diverged != b.diverged => format!(
+                "; it loses {} of {} runs, `{}` {}",
+                a.diverged, a.runs, baseline.label, b.diverged
+            ),
             _ => String::new(),
         };
         let modes = es
@@ -390,12 +408,11 @@ fn multiple_model_lines(
             k => format!("; each step runs its {k} modes' filters"),
         };
         lines.push(format!(
-            "- **What `{}` gains and costs** (against `{}` on the same runs): in the first \
-             second after the disturbance, RMSE {sym} {}{anees}; before it, RMSE {sym} {}{filters}.",
+            "- **What `{}` gains and costs** (against `{}`, paired over the {paired} runs both \
+             completed): in the first second after the disturbance, RMSE {sym} {after}{anees}; \
+             before it, RMSE {sym} {before}{lost}{filters}.",
             es.label,
             baseline.label,
-            ratio(format!("rmse_{}_post", fs.name)),
-            ratio(format!("rmse_{}_pre", fs.name)),
             sym = fs.symbol,
         ));
     }
