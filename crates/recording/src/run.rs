@@ -70,6 +70,8 @@ struct Frame {
     /// vertical sliver; in these units the run fills a box twice as wide as
     /// tall, like the view.
     units: [f64; 2],
+    /// How each phase axis maps its state (an angle that winds is wrapped).
+    axes: [PhaseAxis; 2],
     phase: Option<[f64; 4]>,
     plant: Option<[f64; 4]>,
     /// Where the key's first entry sits and how far apart the entries are.
@@ -116,8 +118,20 @@ impl Frame {
                 t.estimate[s].clone()
             }
         };
-        let xs = extent(traces.iter().flat_map(|t| col(t, up)));
-        let ys = extent(traces.iter().flat_map(|t| col(t, fo)));
+        let axes = [up, fo]
+            .map(|s| PhaseAxis::of(l.states[s].unit, traces.iter().flat_map(|t| col(t, s))));
+        let xs = extent(
+            traces
+                .iter()
+                .flat_map(|t| col(t, up))
+                .map(|v| axes[0].map(v)),
+        );
+        let ys = extent(
+            traces
+                .iter()
+                .flat_map(|t| col(t, fo))
+                .map(|v| axes[1].map(v)),
+        );
         let (x, y) = (
             xs.map(|x| padded(x, 0.15, 0.05)),
             ys.map(|y| padded(y, 0.15, 0.05)),
@@ -130,6 +144,7 @@ impl Frame {
         let Some(first) = traces.first() else {
             return Frame {
                 units,
+                axes,
                 phase,
                 plant: None,
                 key: None,
@@ -153,6 +168,7 @@ impl Frame {
         let (Some(px), Some(py)) = (px, py) else {
             return Frame {
                 units,
+                axes,
                 phase,
                 plant: None,
                 key: None,
@@ -167,6 +183,7 @@ impl Frame {
         // Labels are centred under their dots: the dots sit mid-column.
         Frame {
             units,
+            axes,
             phase,
             plant: Some([left, x1, y0, y1]),
             key: Some(([left + 0.3 * w, y0 + h / (n + 1.0)], h / (n + 1.0))),
@@ -238,6 +255,7 @@ fn log_run(
         shown: layout.shown_states(),
         shown_inputs: layout.shown_inputs(),
         units: frame.units,
+        axes: frame.axes,
         rows: traces.iter().map(|t| t.len()).max().unwrap_or(0),
     };
     // The readings are the same for every estimator; the truth differs per
@@ -275,6 +293,8 @@ struct RunLog<'a> {
     shown_inputs: Vec<usize>,
     /// The phase view's units (see [`Frame::units`]).
     units: [f64; 2],
+    /// The phase view's axes (see [`Frame::axes`]).
+    axes: [PhaseAxis; 2],
     /// The longest trace's length: the rows of the per-quantity entities.
     rows: usize,
 }
@@ -665,16 +685,19 @@ impl RunLog<'_> {
                 .with_radii([0.012f32]),
         )?;
         let mut xy = Vec::with_capacity(2 * self.rows * traces.len());
-        let lens: Vec<usize> =
-            (0..self.rows)
-                .map(|i| {
-                    let here = traces.iter().filter(|tr| i < tr.len());
-                    xy.extend(here.clone().flat_map(|tr| {
-                        [(tr.truth[up][i] / a) as f32, (tr.truth[fo][i] / b) as f32]
-                    }));
-                    here.count()
-                })
-                .collect();
+        let lens: Vec<usize> = (0..self.rows)
+            .map(|i| {
+                let here = traces.iter().filter(|tr| i < tr.len());
+                let [ax, ay] = self.axes;
+                xy.extend(here.clone().flat_map(|tr| {
+                    [
+                        (ax.map(tr.truth[up][i]) / a) as f32,
+                        (ay.map(tr.truth[fo][i]) / b) as f32,
+                    ]
+                }));
+                here.count()
+            })
+            .collect();
         let column = crate::columns::positions(xy, &lens).map_err(|e| fail(path, e))?;
         w.rec
             .send_columns("phase", w.times(&steps_of(self.rows), dt), [column])
@@ -711,8 +734,8 @@ impl RunLog<'_> {
             let mut matrices = Vec::with_capacity(9 * rows.len());
             for &i in &rows {
                 let (t, m) = ellipse_transform(
-                    xu[i] / a,
-                    xf[i] / b,
+                    self.axes[0].map(xu[i]) / a,
+                    self.axes[1].map(xf[i]) / b,
                     puu[i] / (a * a),
                     puf.map_or(0.0, |c| c[i]) / (a * b),
                     pff[i] / (b * b),
@@ -871,6 +894,68 @@ fn sig(v: f64) -> String {
     format!("{v:.digits$}")
 }
 
+/// How the phase view places a state on its axis: as it is, or, for an angle
+/// (unit `rad`) whose values in the recording span more than a full turn (a
+/// swing-up winding through several), wrapped into one turn
+/// `[seam, seam + 2π)`, the one (of those congruent) whose centre is nearest 0. The seam is put where the run spends the fewest of its
+/// steps: at the 5° bin (of 72) with the fewest steps within 45° either side
+/// (then the fewest in the bin itself, then the first), so the wrapped orbit
+/// is cut where it is thinnest. A run within one turn, as every
+/// balancing run, is drawn as before.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct PhaseAxis {
+    /// The seam, when the axis wraps.
+    seam: Option<f64>,
+}
+
+impl PhaseAxis {
+    const TURN: f64 = std::f64::consts::TAU;
+    const BINS: usize = 72;
+    /// Bins on each side of a candidate seam that count against it (45°).
+    const SPAN: usize = 9;
+
+    /// The axis of a state with unit `unit` whose values are `values`.
+    pub(crate) fn of(unit: &str, values: impl Iterator<Item = f64> + Clone) -> Self {
+        let winds =
+            unit == "rad" && extent(values.clone()).is_some_and(|[lo, hi]| hi - lo > Self::TURN);
+        if !winds {
+            return Self { seam: None };
+        }
+        let mut count = [0usize; Self::BINS];
+        for v in values.filter(|v| v.is_finite()) {
+            let k = (v.rem_euclid(Self::TURN) / Self::TURN * Self::BINS as f64) as usize;
+            count[k.min(Self::BINS - 1)] += 1;
+        }
+        // The steps within a quarter turn of each bin (circularly), so that
+        // among the sparse bins the seam goes to the middle of the sparse arc,
+        // away from where the run crowds.
+        let near = |k: usize| -> usize {
+            (0..=2 * Self::SPAN)
+                .map(|d| count[(k + Self::BINS + d - Self::SPAN) % Self::BINS])
+                .sum()
+        };
+        let emptiest = (0..Self::BINS)
+            .min_by_key(|&k| (near(k), count[k]))
+            .unwrap_or(0);
+        // The seam, as the start of the turn whose centre is nearest 0 (so a
+        // wrapped value lies in [−2π, 2π) and keeps the sign it reads with).
+        let seam = (emptiest as f64 + 0.5) * Self::TURN / Self::BINS as f64;
+        let centre = seam + Self::TURN / 2.0;
+        let centre = centre - Self::TURN * (centre / Self::TURN).round();
+        Self {
+            seam: Some(centre - Self::TURN / 2.0),
+        }
+    }
+
+    /// `v` on this axis.
+    pub(crate) fn map(self, v: f64) -> f64 {
+        match self.seam {
+            Some(seam) => seam + (v - seam).rem_euclid(Self::TURN),
+            None => v,
+        }
+    }
+}
+
 /// The colour a multiple-model filter's sketch takes when its other modes
 /// hold all the probability: a saturated magenta, unlike every colour of the
 /// palette (its pink, 227 119 194, is the nearest).
@@ -954,5 +1039,59 @@ mod tests {
         let want = [mix(255, 255), mix(127, 0), mix(14, 255)];
         assert_eq!(at(1)[4], rgba(want, 200));
         assert_eq!(at(1)[5], rgba(want, 200));
+    }
+
+    /// An angle within one turn is drawn as it is (every balancing run); one
+    /// that winds through several is wrapped into one turn, cut where the run
+    /// spends the fewest steps, and keeps its value modulo 2π.
+    #[test]
+    fn a_winding_angle_is_wrapped_into_one_turn_cut_where_the_run_is_thinnest() {
+        let small = [0.1, -0.3, 0.25, 2.0, -2.9];
+        let axis = PhaseAxis::of("rad", small.iter().copied());
+        assert_eq!(axis, PhaseAxis { seam: None });
+        assert_eq!(axis.map(-2.9), -2.9);
+        // Not an angle: never wrapped, whatever its span.
+        let fast = [-12.0, 0.0, 12.0];
+        assert_eq!(PhaseAxis::of("rad/s", fast.iter().copied()).seam, None);
+        // A swing-up that winds to −5π: many steps near the bottom (0) and near
+        // upright (−π, −3π, −5π ≡ π), few in between; a NaN is ignored.
+        let mut winding: Vec<f64> = Vec::new();
+        for (at, n) in [
+            (0.0, 400),
+            (-std::f64::consts::PI, 300),
+            (-3.0 * std::f64::consts::PI, 300),
+            (-5.0 * std::f64::consts::PI, 300),
+        ] {
+            winding.extend((0..n).map(|k| at + 0.05 * ((k % 7) as f64 - 3.0)));
+        }
+        winding.extend((0..400).map(|k| -5.0 * std::f64::consts::PI * k as f64 / 400.0));
+        winding.push(f64::NAN);
+        let axis = PhaseAxis::of("rad", winding.iter().copied());
+        let seam = axis.seam.expect("a winding angle wraps");
+        assert!(
+            (-std::f64::consts::TAU..=0.0).contains(&seam),
+            "seam {seam}: centre not nearest 0"
+        );
+        for &v in winding.iter().filter(|v| v.is_finite()) {
+            let w = axis.map(v);
+            assert!(
+                (seam..seam + std::f64::consts::TAU).contains(&w),
+                "{v} -> {w}"
+            );
+            let turns = (v - w) / std::f64::consts::TAU;
+            assert!(
+                (turns - turns.round()).abs() < 1e-9,
+                "{v} -> {w} is not the same angle"
+            );
+        }
+        // The seam is in neither crowded place: away from 0 and from ±π.
+        let from = |c: f64| {
+            ((seam - c).rem_euclid(std::f64::consts::TAU))
+                .min((c - seam).rem_euclid(std::f64::consts::TAU))
+        };
+        assert!(
+            from(0.0) > 0.3 && from(std::f64::consts::PI) > 0.3,
+            "seam {seam}"
+        );
     }
 }
