@@ -186,12 +186,16 @@ impl Validator<'_> {
         match kinds.iter().find(|(k, _)| *k == kind) {
             Some((_, from_sections)) => from_sections(self, f, dt),
             None => {
+                // `model` (a model file written inline) is a kind too: listed
+                // in order with the built-in ones.
                 let mut known: Vec<&str> = kinds.iter().map(|(k, _)| *k).collect();
+                known.push("model");
                 known.sort_unstable();
+                known.dedup();
                 self.problem(
                     "plant.kind",
                     format!(
-                        "unknown plant `{kind}` (known: {}, model; or `file: <model file>`)",
+                        "unknown plant `{kind}` (known: {}; or `file: <model file>`)",
                         known.join(", ")
                     ),
                 );
