@@ -897,11 +897,12 @@ fn sig(v: f64) -> String {
 /// How the phase view places a state on its axis: as it is, or, for an angle
 /// (unit `rad`) whose values in the recording span more than a full turn (a
 /// swing-up winding through several), wrapped into one turn
-/// `[seam, seam + 2π)`, the one (of those congruent) whose centre is nearest 0. The seam is put where the run spends the fewest of its
-/// steps: at the 5° bin (of 72) with the fewest steps within 45° either side
-/// (then the fewest in the bin itself, then the first), so the wrapped orbit
-/// is cut where it is thinnest. A run within one turn, as every
-/// balancing run, is drawn as before.
+/// `[seam, seam + 2π)`, of the congruent ones the one whose centre is nearest
+/// 0. The seam is put where the run spends the fewest of its steps: at the 5°
+/// bin (of 72) with the fewest steps within 45° either side (then the fewest
+/// in the bin itself, then the first), so the wrapped orbit is cut where it is
+/// thinnest. A run within one turn, as every balancing run, is drawn as
+/// before.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct PhaseAxis {
     /// The seam, when the axis wraps.
