@@ -30,6 +30,18 @@ def rgba_u32(rgb, a):
     return (rgb[0] << 24) | (rgb[1] << 16) | (rgb[2] << 8) | a
 
 
+def check_series(path, name, ent, series, label, rows, runs, col):
+    """Entity `name` has a series `label` whose value at each of `rows`'
+    steps is runs.parquet's `col` there."""
+    if label not in series:
+        fail(f"{path}: no {name} series {label}: {series}")
+    a = series.index(label)
+    for i in rows:
+        got = ent["rows"][runs["step"][i]]["Scalars:scalars"][a]
+        if got != runs[col][i]:
+            fail(f"{path}: {name} {label} step {runs['step'][i]}: {got} != {runs[col][i]}")
+
+
 def check_modes(path, ents, runs, by, scenario, seed, order):
     """An IMM's mode probabilities: a series per (filter, mode) under
     /imm/mode_p equal to runs.parquet's mode_p_<i>, and its plant sketch tinted
@@ -50,13 +62,7 @@ def check_modes(path, ents, runs, by, scenario, seed, order):
             rows = [i for i in by[(scenario, seed, est)] if runs[col][i] is not None]
             if not rows:
                 continue
-            if label not in series:
-                fail(f"{path}: no /imm/mode_p series {label}: {series}")
-            a = series.index(label)
-            for i in rows:
-                got = ent["rows"][runs["step"][i]]["Scalars:scalars"][a]
-                if got != runs[col][i]:
-                    fail(f"{path}: /imm/mode_p {label} step {runs['step'][i]}: {got} != {runs[col][i]}")
+            check_series(path, "/imm/mode_p", ent, series, label, rows, runs, col)
         for i in by[(scenario, seed, est)]:
             k, mu0 = runs["step"][i], runs[modes[0]][i]
             colors = plant["rows"][k]["LineStrips2D:colors"]
@@ -296,13 +302,7 @@ def check(reports, runs_parquet, experiment, every):
                     if label in series:
                         fail(f"{path}: /adapted/r_theta has a series for {est}, which does not adapt")
                     continue
-                if label not in series:
-                    fail(f"{path}: no /adapted/r_theta series for {est}: {series}")
-                a = series.index(label)
-                for i in have:
-                    got = ent["rows"][runs["step"][i]]["Scalars:scalars"][a]
-                    if got != runs["r_theta"][i]:
-                        fail(f"{path}: /adapted/r_theta {est} step {runs['step'][i]}: {got} != {runs['r_theta'][i]}")
+                check_series(path, "/adapted/r_theta", ent, series, label, have, runs, "r_theta")
         if any(k.startswith("mode_p_") for k in runs):
             check_modes(path, ents, runs, by, scenario, seed, names[1::3])
         first = by[(scenario, seed, estimators[0])]

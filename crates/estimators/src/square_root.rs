@@ -100,6 +100,22 @@ pub fn cholesky_rank_one<const N: usize>(
     Ok(())
 }
 
+/// The Householder reflector of a row tail `x = [x0, x[1..]]` with
+/// `σ = ‖x[1..]‖² > 0`: `(‖x‖, v0, β)` with `v = [v0, x[1..]]` and
+/// `β = 2/‖v‖²`, `v0` computed as `−σ/(x0 + ‖x‖)` when `x0 > 0` so that it does
+/// not cancel. Shared by both triangularisations, which are then the same
+/// operations in the same order.
+#[inline(always)]
+fn reflector(x0: f64, sigma: f64) -> (f64, f64, f64) {
+    let norm = (x0 * x0 + sigma).sqrt();
+    let v0 = if x0 <= 0.0 {
+        x0 - norm
+    } else {
+        -sigma / (x0 + norm)
+    };
+    (norm, v0, 2.0 / (v0 * v0 + sigma))
+}
+
 /// Lower-triangularises the row-major `rows × cols` matrix `a` (`cols ≥ rows`)
 /// in place by Householder reflections applied from the right: `a ← a·Θ` with
 /// `Θ` orthogonal, so `a·aᵀ` is unchanged, and afterwards `a = [L, 0]` with `L`
@@ -135,13 +151,7 @@ pub fn lower_triangularise(a: &mut [f64], rows: usize, cols: usize) {
             }
             continue;
         }
-        let norm = (x0 * x0 + sigma).sqrt();
-        let v0 = if x0 <= 0.0 {
-            x0 - norm
-        } else {
-            -sigma / (x0 + norm)
-        };
-        let beta = 2.0 / (v0 * v0 + sigma);
+        let (norm, v0, beta) = reflector(x0, sigma);
         let v_tail = &row[i + 1..];
         for r in below.chunks_exact_mut(cols) {
             let (r_head, r_tail) = r[i..].split_at_mut(1);
@@ -230,13 +240,7 @@ impl<const K: usize> Columns<K> {
                 }
                 continue;
             }
-            let norm = (x0 * x0 + sigma).sqrt();
-            let v0 = if x0 <= 0.0 {
-                x0 - norm
-            } else {
-                -sigma / (x0 + norm)
-            };
-            let beta = 2.0 / (v0 * v0 + sigma);
+            let (norm, v0, beta) = reflector(x0, sigma);
             // Row r's dot product with v, for every row at once: a[r][i]·v0
             // plus the tail summed left to right (rows ≤ i are not used).
             let mut tail = SVector::<f64, K>::repeat(-0.0);

@@ -118,20 +118,14 @@ impl Frame {
                 t.estimate[s].clone()
             }
         };
-        let axes = [up, fo]
-            .map(|s| PhaseAxis::of(l.states[s].unit, traces.iter().flat_map(|t| col(t, s))));
-        let xs = extent(
-            traces
-                .iter()
-                .flat_map(|t| col(t, up))
-                .map(|v| axes[0].map(v)),
-        );
-        let ys = extent(
-            traces
-                .iter()
-                .flat_map(|t| col(t, fo))
-                .map(|v| axes[1].map(v)),
-        );
+        let values = |s: usize| -> Vec<f64> { traces.iter().flat_map(|t| col(t, s)).collect() };
+        let (vu, vf) = (values(up), values(fo));
+        let axes = [
+            PhaseAxis::of(l.states[up].unit, &vu),
+            PhaseAxis::of(l.states[fo].unit, &vf),
+        ];
+        let xs = extent(vu.iter().map(|&v| axes[0].map(v)));
+        let ys = extent(vf.iter().map(|&v| axes[1].map(v)));
         let (x, y) = (
             xs.map(|x| padded(x, 0.15, 0.05)),
             ys.map(|y| padded(y, 0.15, 0.05)),
@@ -916,14 +910,14 @@ impl PhaseAxis {
     const SPAN: usize = 9;
 
     /// The axis of a state with unit `unit` whose values are `values`.
-    pub(crate) fn of(unit: &str, values: impl Iterator<Item = f64> + Clone) -> Self {
-        let winds =
-            unit == "rad" && extent(values.clone()).is_some_and(|[lo, hi]| hi - lo > Self::TURN);
+    pub(crate) fn of(unit: &str, values: &[f64]) -> Self {
+        let winds = unit == "rad"
+            && extent(values.iter().copied()).is_some_and(|[lo, hi]| hi - lo > Self::TURN);
         if !winds {
             return Self { seam: None };
         }
         let mut count = [0usize; Self::BINS];
-        for v in values.filter(|v| v.is_finite()) {
+        for v in values.iter().filter(|v| v.is_finite()) {
             let k = (v.rem_euclid(Self::TURN) / Self::TURN * Self::BINS as f64) as usize;
             count[k.min(Self::BINS - 1)] += 1;
         }
@@ -1048,12 +1042,12 @@ mod tests {
     #[test]
     fn a_winding_angle_is_wrapped_into_one_turn_cut_where_the_run_is_thinnest() {
         let small = [0.1, -0.3, 0.25, 2.0, -2.9];
-        let axis = PhaseAxis::of("rad", small.iter().copied());
+        let axis = PhaseAxis::of("rad", &small);
         assert_eq!(axis, PhaseAxis { seam: None });
         assert_eq!(axis.map(-2.9), -2.9);
         // Not an angle: never wrapped, whatever its span.
         let fast = [-12.0, 0.0, 12.0];
-        assert_eq!(PhaseAxis::of("rad/s", fast.iter().copied()).seam, None);
+        assert_eq!(PhaseAxis::of("rad/s", &fast).seam, None);
         // A swing-up that winds to −5π: many steps near the bottom (0) and near
         // upright (−π, −3π, −5π ≡ π), few in between; a NaN is ignored.
         let mut winding: Vec<f64> = Vec::new();
@@ -1067,7 +1061,7 @@ mod tests {
         }
         winding.extend((0..400).map(|k| -5.0 * std::f64::consts::PI * k as f64 / 400.0));
         winding.push(f64::NAN);
-        let axis = PhaseAxis::of("rad", winding.iter().copied());
+        let axis = PhaseAxis::of("rad", &winding);
         let seam = axis.seam.expect("a winding angle wraps");
         assert!(
             (-std::f64::consts::TAU..=0.0).contains(&seam),
