@@ -43,6 +43,15 @@ bench-model-file:
     cargo build --release
     python3 tools/model_file_wall.py
 
+# The Lorenz-63/96 benchmarks: estlab's cost per observation cycle (criterion), then DAPPER 1.7.1's RMSE and time on SEEDS seeds (in a venv under target/)
+bench-lorenz SEEDS="3":
+    #!/usr/bin/env bash
+    set -euo pipefail
+    cargo bench --bench lorenz
+    venv="${CARGO_TARGET_DIR:-target}/dapper-venv"
+    test -x "$venv/bin/python" || { python3 -m venv "$venv" && "$venv/bin/pip" install -q dapper==1.7.1; }
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 "$venv/bin/python" tools/dapper_lorenz.py {{SEEDS}}
+
 # Measure what recording costs (kick --record all against none) into reports/bench/README.md
 bench-recording:
     python3 benches/report.py --recording

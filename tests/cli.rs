@@ -1030,6 +1030,21 @@ fn model_files_validate_print_and_replay_through_the_cli() {
             && err.contains("sensors.theta.rate_hz: 0 Hz"),
         "{err}"
     );
+    // A model file that is not valid YAML is reported as a model file, with
+    // the line of its syntax error (it was once read as an experiment with
+    // an unknown field `kind`).
+    let dir = scratch("model-yaml-error");
+    let broken = dir.join("broken.yaml");
+    fs::write(
+        &broken,
+        "kind: model\nname: b\nstates: [x]\nsensors:\n  s: { measure: x[0], sigma: 1 }\n",
+    )
+    .unwrap();
+    let out = estlab(&["validate", &broken.display().to_string()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("unknown field `kind`"), "{err}");
+    assert!(err.contains("broken.yaml:5:"), "{err}");
     // A replay through a model file writes its reports; a wrong column
     // mapping exits 2 and writes nothing.
     let log = root.join("data/fixtures/dfki/pd_system_identification.csv");

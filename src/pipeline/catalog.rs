@@ -45,13 +45,16 @@ pub fn list(dir: &Path) -> Result<(), Failure> {
     Ok(())
 }
 
-/// Whether `name` is a path to a model file (`kind: model`).
+/// Whether `name` is a path to a model file (`kind: model`). A file that is
+/// not valid YAML is one when a line of it reads `kind: model`, so that its
+/// syntax error is reported as the model file's (with its line) rather than
+/// as an experiment's unknown field `kind`.
 fn is_model_file(name: &str) -> bool {
     std::fs::read_to_string(name).is_ok_and(|t| {
-        serde_yaml::from_str::<serde_yaml::Value>(&t)
-            .ok()
-            .and_then(|v| v.get("kind").and_then(|k| k.as_str()).map(|k| k == "model"))
-            .unwrap_or(false)
+        match serde_yaml::from_str::<serde_yaml::Value>(&t) {
+            Ok(v) => v.get("kind").and_then(|k| k.as_str()) == Some("model"),
+            Err(_) => t.lines().any(|l| l.trim_end() == "kind: model"),
+        }
     })
 }
 

@@ -25,6 +25,8 @@ pub enum JacobianSource {
 /// x_pred = f(x_post, u)
 /// P_pred = F·P_post·Fᵀ + Q,   then symmetrised
 /// ```
+/// With `inflation` λ (per unit time, DAPPER's `ExtKF(infl)`), the predict is
+/// `P_pred = λ^dt·F·P_post·Fᵀ + Q`; without it (λ = 1) the factor is not applied.
 /// **Update** (with a measurement `z`):
 /// ```text
 /// H = ∂h/∂x (x_pred),   ν = z − h(x_pred),   S = H·P_pred·Hᵀ + R
@@ -46,6 +48,8 @@ pub struct Ekf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     r: SMatrix<f64, M, M>,
     x: SVector<f64, N>,
     p: SMatrix<f64, N, N>,
+    /// `λ^dt`, the predicted covariance's factor; `None` without inflation.
+    inflation: Option<f64>,
     innovation: Option<Innovation<M>>,
     _input: std::marker::PhantomData<[f64; U]>,
 }
@@ -71,9 +75,17 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Ekf<Md
             r,
             x: x0,
             p: p0,
+            inflation: None,
             innovation: None,
             _input: std::marker::PhantomData,
         })
+    }
+
+    /// The same filter with multiplicative inflation `per_unit_time` (λ > 0):
+    /// each predict multiplies `F·P·Fᵀ` by `λ^dt`; λ = 1 leaves it as it was.
+    pub fn with_inflation(mut self, per_unit_time: f64) -> Self {
+        self.inflation = (per_unit_time != 1.0).then(|| per_unit_time.powf(self.model.dt()));
+        self
     }
 
     /// The filters' model.
@@ -128,7 +140,11 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
         let f = self.jacobian_at(&self.x, u);
         let x_pred = self.model.transition(&self.x, u);
-        let p_pred = symmetrise(&(f * self.p * f.transpose() + self.q));
+        let fpf = f * self.p * f.transpose();
+        let p_pred = match self.inflation {
+            None => symmetrise(&(fpf + self.q)),
+            Some(a) => symmetrise(&(fpf * a + self.q)),
+        };
         check_state(Stage::Predict, &x_pred, &p_pred)?;
         self.x = x_pred;
         self.p = p_pred;
@@ -196,28 +212,68 @@ where
     )?))
 }
 
-/// `ekf-analytic`: the EKF with the model's analytical Jacobian. No parameters.
+/// `ekf-analytic`'s parameter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EkfParams {
+    /// Multiplicative inflation per unit time, λ > 0 (default 1: none).
+    pub inflation: f64,
+}
+
+impl Default for EkfParams {
+    fn default() -> Self {
+        Self { inflation: 1.0 }
+    }
+}
+
+/// `ekf-analytic`: the EKF with the model's analytical Jacobian; parameter
+/// `inflation` (per unit time, default 1).
 #[derive(Debug, Clone, Copy)]
 pub struct EkfAnalytic;
 
 impl EstimatorDef for EkfAnalytic {
     const NAME: &'static str = "ekf-analytic";
-    const SUMMARY: &'static str = "EKF, analytical Jacobian, Joseph update";
-    const PARAMS: &'static [&'static str] = &[];
-    type Params = ();
+    const SUMMARY: &'static str =
+        "EKF, analytical Jacobian, Joseph update (inflation per unit time)";
+    const PARAMS: &'static [&'static str] = &["inflation"];
+    type Params = EkfParams;
 
-    fn parse(_: &mut ParamReader<'_>, _n: usize) -> Result<(), ParamError> {
-        Ok(())
+    fn parse(p: &mut ParamReader<'_>, _n: usize) -> Result<EkfParams, ParamError> {
+        Ok(EkfParams {
+            inflation: inflation(p)?,
+        })
     }
 
     fn build<Mdl, const N: usize, const M: usize, const U: usize>(
-        _: &(),
+        params: &EkfParams,
         ctx: &BuildContext<'_, Mdl, N, M, U>,
     ) -> Result<Boxed<N, M, U>, EstimatorError>
     where
         Mdl: Model<N, M, U> + Clone + 'static,
     {
-        boxed(Self::NAME, JacobianSource::Analytic, ctx)
+        Ok(Box::new(
+            Ekf::new(
+                Self::NAME,
+                ctx.model.clone(),
+                JacobianSource::Analytic,
+                ctx.q,
+                ctx.r,
+                ctx.prior_mean,
+                ctx.prior_cov,
+            )?
+            .with_inflation(params.inflation),
+        ))
+    }
+}
+
+/// The `inflation` parameter: a finite factor > 0, default 1 (none).
+pub(crate) fn inflation(p: &ParamReader<'_>) -> Result<f64, ParamError> {
+    match p.number("inflation")? {
+        None => Ok(1.0),
+        Some(v) if v.is_finite() && v > 0.0 => Ok(v),
+        Some(v) => Err(ParamError::new(
+            "inflation",
+            format!("{v} is not allowed: a finite factor > 0 is required (1: none)"),
+        )),
     }
 }
 

@@ -2,7 +2,8 @@
 //! (Evensen 1994; Burgers, van Leeuwen & Evensen 1998).
 
 use crate::ensemble::{
-    RunningMoments, checked_moments, estimator_rng, fill_normals, normals, sample_moments, sqrt_psd,
+    RunningMoments, checked_ensemble_moments, estimator_rng, fill_normals, normals, sample_moments,
+    sqrt_psd,
 };
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
 use crate::{
@@ -13,16 +14,21 @@ use estlab_model::Model;
 use nalgebra::{SMatrix, SVector};
 use rand_chacha::ChaCha8Rng;
 
-/// The ensemble's size.
+/// The ensemble's size and inflation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EnkfParams {
     /// Members (≥ 2). Default 100.
     pub members: usize,
+    /// The anomalies' factor after each analysis, λ > 0. Default 1 (none).
+    pub inflation: f64,
 }
 
 impl Default for EnkfParams {
     fn default() -> Self {
-        Self { members: 100 }
+        Self {
+            members: 100,
+            inflation: 1.0,
+        }
     }
 }
 
@@ -33,6 +39,7 @@ impl Default for EnkfParams {
 /// update:   yᵢ = h(xᵢ),  ȳ = mean(yᵢ),  P_yy, P_xy the unbiased sample (cross) covariances
 ///           S = P_yy + R,  K = P_xy·S⁻¹
 ///           xᵢ ← xᵢ + K·(z + chol(R)·ηᵢ − yᵢ),           ηᵢ ~ N(0, I)
+///           with inflation λ ≠ 1: xᵢ ← x̄ + λ·(xᵢ − x̄)        (DAPPER's `infl`)
 /// ```
 ///
 /// The reported state and covariance are the members' sample mean and unbiased
@@ -44,12 +51,16 @@ impl Default for EnkfParams {
 /// Missing readings: their `yᵢ`, `z` and perturbations are 0 and `R`'s row and
 /// column those of the identity, so their gain columns vanish. The draws come
 /// from the estimator's own stream ([`crate::estimator_rng`]), `N_e·n` normals
-/// per predict and `N_e·m` per update whatever arrived. Members live in one
+/// per predict (none when `Q = 0`: a deterministic model adds nothing) and
+/// `N_e·m` per update whatever arrived. Members live in one
 /// buffer allocated at construction; no step allocates.
 #[derive(Debug, Clone)]
 pub struct Enkf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     model: Mdl,
     q_sqrt: SMatrix<f64, N, N>,
+    /// `Q = 0`: the predict draws no noise.
+    deterministic: bool,
+    inflation: f64,
     r: SMatrix<f64, M, M>,
     r_sqrt: SMatrix<f64, M, M>,
     members: Vec<SVector<f64, N>>,
@@ -95,9 +106,17 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Enkf<M
             .map(|_| x0 + p0_sqrt * normals::<N>(&mut rng))
             .collect();
         let (x, p) = sample_moments(&members);
+        if !(params.inflation.is_finite() && params.inflation > 0.0) {
+            return Err(EstimatorError::InvalidParameter(format!(
+                "EnKF inflation must be finite and > 0 (got {})",
+                params.inflation
+            )));
+        }
         Ok(Self {
             model,
             q_sqrt,
+            deterministic: q.iter().all(|v| *v == 0.0),
+            inflation: params.inflation,
             r,
             r_sqrt,
             predicted: vec![SVector::zeros(); params.members],
@@ -113,7 +132,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Enkf<M
 
     fn refresh(&mut self, stage: Stage) -> Result<(), EstimatorError> {
         let (x, p) = sample_moments(&self.members);
-        (self.x, self.p) = checked_moments(stage, x, p)?;
+        (self.x, self.p) = checked_ensemble_moments(stage, x, p, self.members.len())?;
         Ok(())
     }
 }
@@ -126,15 +145,22 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     }
 
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
-        fill_normals(&mut self.rng, &mut self.noise);
         let mut moments = RunningMoments::new();
-        for (x, e) in self.members.iter_mut().zip(&self.noise) {
-            *x = self.model.transition(x, u) + self.q_sqrt * e;
-            moments.add(x, 1.0);
+        if self.deterministic {
+            for x in &mut self.members {
+                *x = self.model.transition(x, u);
+                moments.add(x, 1.0);
+            }
+        } else {
+            fill_normals(&mut self.rng, &mut self.noise);
+            for (x, e) in self.members.iter_mut().zip(&self.noise) {
+                *x = self.model.transition(x, u) + self.q_sqrt * e;
+                moments.add(x, 1.0);
+            }
         }
         self.innovation = None;
         let (x, p) = moments.unbiased();
-        (self.x, self.p) = checked_moments(Stage::Predict, x, p)?;
+        (self.x, self.p) = checked_ensemble_moments(Stage::Predict, x, p, self.members.len())?;
         Ok(())
     }
 
@@ -171,6 +197,9 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
             zero_missing(present, &mut perturbed);
             *x += gain * (perturbed - y);
         }
+        if self.inflation != 1.0 {
+            inflate(&mut self.members, self.inflation);
+        }
         self.refresh(Stage::Update)?;
         let innovation = Innovation {
             nu,
@@ -201,12 +230,13 @@ pub struct EnkfDef;
 impl EstimatorDef for EnkfDef {
     const NAME: &'static str = "enkf";
     const SUMMARY: &'static str = "stochastic ensemble Kalman filter (perturbed observations)";
-    const PARAMS: &'static [&'static str] = &["members"];
+    const PARAMS: &'static [&'static str] = &["members", "inflation"];
     type Params = EnkfParams;
 
     fn parse(p: &mut ParamReader<'_>, _n: usize) -> Result<EnkfParams, ParamError> {
         Ok(EnkfParams {
             members: member_count(p, "members", EnkfParams::default().members)?,
+            inflation: crate::ekf::inflation(p)?,
         })
     }
 
@@ -226,6 +256,14 @@ impl EstimatorDef for EnkfDef {
             ctx.prior_cov,
             estimator_rng(ctx.seed, ctx.label),
         )?))
+    }
+}
+
+/// `xᵢ ← x̄ + λ·(xᵢ − x̄)`: the anomalies multiplied by `λ` about their mean.
+pub(crate) fn inflate<const N: usize>(members: &mut [SVector<f64, N>], lambda: f64) {
+    let mean = members.iter().sum::<SVector<f64, N>>() / members.len() as f64;
+    for x in members {
+        *x = mean + (*x - mean) * lambda;
     }
 }
 

@@ -154,6 +154,42 @@ pub(crate) fn checked_moments<const N: usize>(
     Ok((x, p))
 }
 
+/// [`checked_moments`] for the sample moments of `members` vectors: with more
+/// members than states the covariance must be positive definite; with at
+/// most as many it has rank `members − 1 < N` by construction (an EnKF of 24
+/// members on 40 states), and only finite entries and a non-negative diagonal
+/// are required. Its NEES is then undefined.
+pub(crate) fn checked_ensemble_moments<const N: usize>(
+    stage: Stage,
+    x: SVector<f64, N>,
+    p: SMatrix<f64, N, N>,
+    members: usize,
+) -> Result<(SVector<f64, N>, SMatrix<f64, N, N>), EstimatorError> {
+    if members > N {
+        return checked_moments(stage, x, p);
+    }
+    let p = symmetrise(&p);
+    if !x.iter().all(|v| v.is_finite()) {
+        return Err(EstimatorError::NonFinite {
+            stage,
+            what: "state",
+        });
+    }
+    if !p.iter().all(|v| v.is_finite()) {
+        return Err(EstimatorError::NonFinite {
+            stage,
+            what: "covariance",
+        });
+    }
+    if !(0..N).all(|i| p[(i, i)] >= 0.0) {
+        return Err(EstimatorError::NotPositiveDefinite {
+            stage,
+            what: "covariance",
+        });
+    }
+    Ok((x, p))
+}
+
 /// Weighted mean and covariance `Σ wᵢ(xᵢ − x̄)(xᵢ − x̄)ᵀ` (weights summing to 1).
 pub(crate) fn weighted_moments<const N: usize>(
     xs: &[SVector<f64, N>],

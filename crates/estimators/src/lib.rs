@@ -22,6 +22,8 @@
 //! | `sr-ckf` | [`SrCkf`] | square-root CKF (Arasaratnam & Haykin 2009): QR of the weighted-centred points |
 //! | `sr-ekf` | [`SrEkf`] | square-root covariance EKF, analytical Jacobian, QR array form (Morf–Kailath) |
 //! | `imm` | [`Imm`] | interacting multiple model: EKF or UKF modes differing in `Q`, Markov switching |
+//! | `etkf` | [`Etkf`] | ensemble transform Kalman filter: the symmetric square-root EnKF, inflation, random rotations |
+//! | `letkf` | [`Letkf`] | the ETKF localised on a ring of states: one local analysis per state, Gaspari–Cohn or step taper |
 //!
 //! The first four use nalgebra's fixed-size types; the faer ones allocate their
 //! buffers once, at construction. No filter step allocates (tests/no_alloc.rs);
@@ -47,9 +49,11 @@ mod ekf;
 mod ekf_faer;
 mod enkf;
 mod ensemble;
+mod etkf;
 mod iekf;
 mod imm;
 mod jacobian;
+mod letkf;
 mod naive;
 mod pf;
 pub mod registry;
@@ -63,16 +67,18 @@ mod ukf_faer;
 
 pub use adaptive::{AdaptParams, AdaptRule, AdaptiveEkf, AkhlaghiDef, SageHusaDef};
 pub use ckf::{Ckf, CkfDef};
-pub use ekf::{Ekf, EkfAnalytic, EkfFd, JacobianSource};
+pub use ekf::{Ekf, EkfAnalytic, EkfFd, EkfParams, JacobianSource};
 pub use ekf_faer::{EkfFaerDef, FaerEkf};
 pub use enkf::{Enkf, EnkfDef, EnkfParams};
 pub use ensemble::{estimator_rng, sqrt_psd};
+pub use etkf::{Etkf, EtkfDef, EtkfParams};
 pub use iekf::{Iekf, IekfDef, IekfParams};
 pub use imm::{
     DEFAULT_Q_SCALES, DEFAULT_TRANSITION, Imm, ImmDef, ImmFilter, ImmMode, ImmParams,
     stationary_distribution,
 };
 pub use jacobian::{FdScheme, fd_jacobian, fd_jacobian_with_step};
+pub use letkf::{Letkf, LetkfDef, LetkfParams, Taper, ring_distance};
 pub use naive::{NaiveDiff, NaiveDiffDef, RatePair};
 pub use pf::{Pf, PfDef, PfParams, PfScheme};
 pub use registry::{

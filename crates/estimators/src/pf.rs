@@ -37,6 +37,13 @@ pub struct PfParams {
     pub scheme: PfScheme,
     /// At most this many correction stages (≥ 1). Default 5.
     pub stages: u32,
+    /// Bootstrap only: resample when the ESS is at most `ner·N_p` (DAPPER's
+    /// `NER`). Default 1: after every update.
+    pub ner: f64,
+    /// Bootstrap only: after a resampling, each duplicated particle is
+    /// jittered by `reg·N_p^(−1/(n+4))·D·ε`, `D·Dᵀ` the weighted covariance
+    /// before it (DAPPER's `reg`, Scott's bandwidth). Default 0: no jitter.
+    pub reg: f64,
 }
 
 impl Default for PfParams {
@@ -45,6 +52,8 @@ impl Default for PfParams {
             particles: 1_000,
             scheme: PfScheme::Regularised,
             stages: 5,
+            ner: 1.0,
+            reg: 0.0,
         }
     }
 }
@@ -82,7 +91,11 @@ fn gaussian_sharpness(r: f64) -> f64 {
 ///             unless this was the last stage and ESS ≥ N_p/2:
 ///               D = chol(Σ wᵢ(xᵢ − x̄)(xᵢ − x̄)ᵀ), systematic resampling, wᵢ = 1/N_p,
 ///               xᵢ ← xᵢ + h·D·εᵢ,  h = (4/(N_p(n+2)))^{1/(n+4)}
-///           bootstrap: wᵢ ∝ wᵢ·e^{ℓᵢ}, then systematic resampling, no jitter.
+///           bootstrap: wᵢ ∝ wᵢ·e^{ℓᵢ}, then systematic resampling, no jitter;
+///             with `ner` < 1 only when ESS ≤ ner·N_p, and with `reg` > 0 each
+///             duplicate xᵢ ← xᵢ + reg·N_p^(−1/(n+4))·D·εᵢ, D·Dᵀ = Σwᵢ(xᵢ − x̄)(xᵢ − x̄)ᵀ/(1 − Σwᵢ²)
+///             before resampling (DAPPER's `PartFilt(NER, reg)`: what keeps the
+///             cloud alive in a model with no process noise)
 /// ```
 ///
 /// The reported state and covariance are the weighted mean and covariance
@@ -91,7 +104,7 @@ fn gaussian_sharpness(r: f64) -> f64 {
 /// `S = Σwᵢ(h(xᵢ) − ẑ)(h(xᵢ) − ẑ)ᵀ + R`, before the likelihood is applied.
 ///
 /// Draws come from the estimator's own stream ([`crate::estimator_rng`]): `N_p·n`
-/// normals per predict, and per resampling one uniform and (regularised)
+/// normals per predict (none when `Q = 0`), and per resampling one uniform and (regularised)
 /// `N_p·n` normals. Buffers are allocated at construction; no step allocates.
 #[derive(Debug, Clone)]
 pub struct Pf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
@@ -259,6 +272,48 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
             fill_normals(&mut self.rng, &mut self.scratch);
             for (x, e) in self.particles.iter_mut().zip(&self.scratch) {
                 *x += hd * e;
+            }
+        }
+        Ok(())
+    }
+
+    /// Systematic resampling, then each particle that is a copy of another
+    /// (its source index shared with a neighbour's) jittered by
+    /// `reg·N_p^(−1/(n+4))·D·εᵢ`, `D` a square root of the unbiased weighted
+    /// covariance before resampling.
+    fn resample_jitter_duplicates(&mut self, reg: f64) -> Result<(), EstimatorError> {
+        let n = self.particles.len();
+        let (_, cov) = weighted_moments(&self.particles, &self.weights);
+        let w2: f64 = self.weights.iter().map(|w| w * w).sum();
+        let cov = if w2 < 1.0 { cov / (1.0 - w2) } else { cov };
+        let d = sqrt_psd(&symmetrise(&cov)).ok_or(EstimatorError::NonFinite {
+            stage: Stage::Update,
+            what: "particle covariance",
+        })?;
+        let hd = d * (reg * (n as f64).powf(-1.0 / (N as f64 + 4.0)));
+        let u0: f64 = StandardUniform.sample(&mut self.rng);
+        let step = 1.0 / n as f64;
+        let mut cumulative = self.weights[0];
+        let mut j = 0;
+        // `trial` holds each new particle's source index (as f64) for the
+        // duplicate test.
+        for i in 0..n {
+            let target = (u0 + i as f64) * step;
+            while cumulative < target && j + 1 < n {
+                j += 1;
+                cumulative += self.weights[j];
+            }
+            self.scratch[i] = self.particles[j];
+            self.trial[i] = j as f64;
+        }
+        std::mem::swap(&mut self.particles, &mut self.scratch);
+        self.weights.fill(step);
+        self.resamplings += 1;
+        for i in 0..n {
+            let dup = (i > 0 && self.trial[i - 1] == self.trial[i])
+                || (i + 1 < n && self.trial[i + 1] == self.trial[i]);
+            if dup {
+                self.particles[i] += hd * normals::<N>(&mut self.rng);
             }
         }
         Ok(())
@@ -433,16 +488,24 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     }
 
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
-        fill_normals(&mut self.rng, &mut self.scratch);
         let mut moments = RunningMoments::new();
-        for ((x, e), w) in self
-            .particles
-            .iter_mut()
-            .zip(&self.scratch)
-            .zip(&self.weights)
-        {
-            *x = self.model.transition(x, u) + self.q_sqrt * e;
-            moments.add(x, *w);
+        if self.q_sqrt.iter().all(|v| *v == 0.0) {
+            // A deterministic model: no process noise to draw.
+            for (x, w) in self.particles.iter_mut().zip(&self.weights) {
+                *x = self.model.transition(x, u);
+                moments.add(x, *w);
+            }
+        } else {
+            fill_normals(&mut self.rng, &mut self.scratch);
+            for ((x, e), w) in self
+                .particles
+                .iter_mut()
+                .zip(&self.scratch)
+                .zip(&self.weights)
+            {
+                *x = self.model.transition(x, u) + self.q_sqrt * e;
+                moments.add(x, *w);
+            }
         }
         self.innovation = None;
         let (x, p) = moments.weighted();
@@ -479,7 +542,14 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
             PfScheme::Regularised => self.correct_progressively(&zm, present, &chol)?,
             PfScheme::Bootstrap => {
                 self.reweight(1.0);
-                self.resample(false)?;
+                let n = self.particles.len() as f64;
+                if self.params.ner >= 1.0 || self.ess() <= self.params.ner * n {
+                    if self.params.reg > 0.0 {
+                        self.resample_jitter_duplicates(self.params.reg)?;
+                    } else {
+                        self.resample(false)?;
+                    }
+                }
             }
         }
         self.refresh(Stage::Update)?;
@@ -506,7 +576,8 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
 }
 
 /// `pf`: [`Pf`]; parameters `particles` (default 1000), `scheme`
-/// (`regularised` | `bootstrap`), `stages` (default 5).
+/// (`regularised` | `bootstrap`), `stages` (default 5), and for the bootstrap
+/// `ner` (default 1) and `reg` (default 0).
 #[derive(Debug, Clone, Copy)]
 pub struct PfDef;
 
@@ -514,7 +585,7 @@ impl EstimatorDef for PfDef {
     const NAME: &'static str = "pf";
     const SUMMARY: &'static str =
         "particle filter: regularised with progressive correction, or scheme: bootstrap";
-    const PARAMS: &'static [&'static str] = &["particles", "scheme", "stages"];
+    const PARAMS: &'static [&'static str] = &["particles", "scheme", "stages", "ner", "reg"];
     type Params = PfParams;
 
     fn parse(p: &mut ParamReader<'_>, _n: usize) -> Result<PfParams, ParamError> {
@@ -539,10 +610,44 @@ impl EstimatorDef for PfDef {
                 ));
             }
         };
+        let ner = match p.number("ner")? {
+            None => d.ner,
+            Some(v) if v > 0.0 && v <= 1.0 => v,
+            Some(v) => {
+                return Err(ParamError::new(
+                    "ner",
+                    format!("{v} is not allowed: a fraction of the particles, 0 < ner ≤ 1"),
+                ));
+            }
+        };
+        let reg = match p.number("reg")? {
+            None => d.reg,
+            Some(v) if v.is_finite() && v >= 0.0 => v,
+            Some(v) => {
+                return Err(ParamError::new(
+                    "reg",
+                    format!("{v} is not allowed: a finite bandwidth factor ≥ 0"),
+                ));
+            }
+        };
+        if scheme != PfScheme::Bootstrap {
+            for key in ["ner", "reg"] {
+                if p.value(key).is_some() {
+                    return Err(ParamError::new(
+                        key,
+                        format!(
+                            "`{key}` applies to scheme: bootstrap only (the regularised scheme resamples and jitters by its own rule)"
+                        ),
+                    ));
+                }
+            }
+        }
         Ok(PfParams {
             particles: member_count(p, "particles", d.particles)?,
             scheme,
             stages,
+            ner,
+            reg,
         })
     }
 

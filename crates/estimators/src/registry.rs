@@ -53,8 +53,8 @@
 
 use crate::{
     AkhlaghiDef, CkfDef, EkfAnalytic, EkfFaerDef, EkfFd, EnkfDef, Estimator, EstimatorError,
-    IekfDef, ImmDef, NaiveDiffDef, PfDef, RatePair, RtsEkfDef, RtsUkfDef, SageHusaDef, SrCkfDef,
-    SrEkfDef, SrUkfDef, UkfDef, UkfFaerDef,
+    EtkfDef, IekfDef, ImmDef, LetkfDef, NaiveDiffDef, PfDef, RatePair, RtsEkfDef, RtsUkfDef,
+    SageHusaDef, SrCkfDef, SrEkfDef, SrUkfDef, UkfDef, UkfFaerDef,
 };
 use estlab_model::Model;
 use nalgebra::{SMatrix, SVector};
@@ -86,6 +86,8 @@ where
         .with::<SrCkfDef>()
         .with::<SrEkfDef>()
         .with::<ImmDef>()
+        .with::<EtkfDef>()
+        .with::<LetkfDef>()
 }
 
 /// A built estimator.
@@ -106,6 +108,9 @@ pub struct BuildContext<'a, Mdl, const N: usize, const M: usize, const U: usize>
     pub prior_cov: SMatrix<f64, N, N>,
     /// The measured positions whose rates are states (for model-free estimators).
     pub rate_pairs: &'a [RatePair],
+    /// For each reading, the state it measures directly (`x[k]` plus noise),
+    /// or `None` (an expression of the state): where a localised filter puts it.
+    pub direct: &'a [Option<usize>],
     /// The run's seed (for estimators with random numbers of their own; they key
     /// their streams by it and their label, never the plant's streams).
     pub seed: u64,
@@ -262,6 +267,9 @@ pub trait EstimatorDef: 'static {
     /// Whether it adapts `Q` and `R` and reports them ([`Estimator::noise`]);
     /// an experiment with one gets the `q_*`/`r_*` columns.
     const ADAPTS_NOISE: bool = false;
+    /// Whether every reading must measure one state directly (`x[k]` plus
+    /// noise), its location: an experiment on another plant is refused.
+    const NEEDS_DIRECT_READINGS: bool = false;
     /// Its parsed parameters.
     type Params: Clone + PartialEq + fmt::Debug + Send + Sync + 'static;
     /// Parses the parameters for a state of dimension `n` (unknown parameters
@@ -326,6 +334,8 @@ pub struct Entry<Mdl, const N: usize, const M: usize, const U: usize> {
     pub model_based: bool,
     /// Whether it adapts and reports `Q` and `R`.
     pub adapts_noise: bool,
+    /// Whether every reading must measure one state directly.
+    pub needs_direct_readings: bool,
     parse: ParseFn,
     build: BuildFn<Mdl, N, M, U>,
 }
@@ -424,6 +434,7 @@ where
             accepts: E::PARAMS,
             model_based: E::MODEL_BASED,
             adapts_noise: E::ADAPTS_NOISE,
+            needs_direct_readings: E::NEEDS_DIRECT_READINGS,
             parse: parse_as::<E>,
             build: build_as::<E, Mdl, N, M, U>,
         });

@@ -100,6 +100,31 @@ pub fn cholesky_rank_one<const N: usize>(
     Ok(())
 }
 
+/// `σ = ‖x[1..]‖²` outside this range is rescaled before the reflector is
+/// formed ([`rescale`]): below it `β = 2/‖v‖²` would overflow (a covariance
+/// whose variance in some direction decays towards 0, as a deterministic
+/// model's does), above it `‖x‖²` would. A tail still below it after the
+/// rescaling (below 10⁻¹⁴⁰ of the row's diagonal entry) is dropped: `‖x‖`
+/// rounds to `|x0|` anyway.
+const SIGMA_SAFE: std::ops::RangeInclusive<f64> = 1e-280..=1e280;
+
+/// `x·2ᵏ` in two steps, so that neither factor overflows for `|k| ≤ 2100`.
+#[inline]
+fn times_pow2(x: f64, k: i32) -> f64 {
+    let h = k / 2;
+    x * 2f64.powi(h) * 2f64.powi(k - h)
+}
+
+/// For a row whose `σ` is outside [`SIGMA_SAFE`]: the power of two `k` with
+/// `max|xⱼ|·2ᵏ ∈ [1, 2)` (`m` that maximum, positive and finite), by which
+/// the row's entries from the diagonal on are multiplied before the reflector
+/// is formed. A Householder vector's scale does not change its reflection, so
+/// the reflection is the same; its diagonal `‖x‖` is then scaled back by `2⁻ᵏ`.
+#[inline]
+fn rescale(m: f64) -> i32 {
+    -(m.log2().floor() as i32)
+}
+
 /// The Householder reflector of a row tail `x = [x0, x[1..]]` with
 /// `σ = ‖x[1..]‖² > 0`: `(‖x‖, v0, β)` with `v = [v0, x[1..]]` and
 /// `β = 2/‖v‖²`, `v0` computed as `−σ/(x0 + ‖x‖)` when `x0 > 0` so that it does
@@ -141,17 +166,47 @@ pub fn lower_triangularise(a: &mut [f64], rows: usize, cols: usize) {
         let row = &mut head[i * cols..];
         let x0 = row[i];
         let sigma: f64 = row[i + 1..].iter().map(|e| e * e).sum();
-        if sigma == 0.0 {
-            // Already [x0, 0, …]: at most a sign flip of column i.
-            if x0 < 0.0 {
-                row[i] = -x0;
-                for r in below.chunks_exact_mut(cols) {
-                    r[i] = -r[i];
+        let tail = if SIGMA_SAFE.contains(&sigma) || sigma.is_nan() {
+            f64::NAN
+        } else {
+            row[i + 1..].iter().fold(0.0f64, |m, e| m.max(e.abs()))
+        };
+        // Outside the safe range with a finite tail (an infinite entry
+        // propagates, as it always did): rescaled.
+        let (x0, sigma, k) = if !tail.is_finite() || !x0.is_finite() {
+            (x0, sigma, 0)
+        } else {
+            if tail == 0.0 {
+                // Already [x0, 0, …]: at most a sign flip of column i.
+                if x0 < 0.0 {
+                    row[i] = -x0;
+                    for r in below.chunks_exact_mut(cols) {
+                        r[i] = -r[i];
+                    }
                 }
+                continue;
             }
-            continue;
-        }
+            let k = rescale(tail.max(x0.abs()));
+            for e in row[i + 1..].iter_mut() {
+                *e = times_pow2(*e, k);
+            }
+            let sigma: f64 = row[i + 1..].iter().map(|e| e * e).sum();
+            if sigma < *SIGMA_SAFE.start() {
+                // The tail is below 10⁻¹⁴⁰ of x0: dropped, as the rounding of
+                // ‖x‖ would drop it (the reflector's β would overflow).
+                row[i + 1..].fill(0.0);
+                if x0 < 0.0 {
+                    row[i] = -x0;
+                    for r in below.chunks_exact_mut(cols) {
+                        r[i] = -r[i];
+                    }
+                }
+                continue;
+            }
+            (times_pow2(x0, k), sigma, k)
+        };
         let (norm, v0, beta) = reflector(x0, sigma);
+        let norm = if k == 0 { norm } else { times_pow2(norm, -k) };
         let v_tail = &row[i + 1..];
         for r in below.chunks_exact_mut(cols) {
             let (r_head, r_tail) = r[i..].split_at_mut(1);
@@ -232,15 +287,45 @@ impl<const K: usize> Columns<K> {
             let sigma = a[i + 1..]
                 .iter()
                 .fold(-0.0, |acc, col| acc + col[i] * col[i]);
-            if sigma == 0.0 {
-                if x0 < 0.0 {
-                    for e in a[i].iter_mut().skip(i) {
-                        *e = -*e;
+            let tail = if SIGMA_SAFE.contains(&sigma) || sigma.is_nan() {
+                f64::NAN
+            } else {
+                a[i + 1..].iter().fold(0.0f64, |m, col| m.max(col[i].abs()))
+            };
+            let (x0, sigma, k) = if !tail.is_finite() || !x0.is_finite() {
+                (x0, sigma, 0)
+            } else {
+                // As in `lower_triangularise`: row i rescaled by a power of two.
+                if tail == 0.0 {
+                    if x0 < 0.0 {
+                        for e in a[i].iter_mut().skip(i) {
+                            *e = -*e;
+                        }
                     }
+                    continue;
                 }
-                continue;
-            }
+                let k = rescale(tail.max(x0.abs()));
+                for col in a[i + 1..].iter_mut() {
+                    col[i] = times_pow2(col[i], k);
+                }
+                let sigma = a[i + 1..]
+                    .iter()
+                    .fold(-0.0, |acc, col| acc + col[i] * col[i]);
+                if sigma < *SIGMA_SAFE.start() {
+                    for col in a[i + 1..].iter_mut() {
+                        col[i] = 0.0;
+                    }
+                    if x0 < 0.0 {
+                        for e in a[i].iter_mut().skip(i) {
+                            *e = -*e;
+                        }
+                    }
+                    continue;
+                }
+                (times_pow2(x0, k), sigma, k)
+            };
             let (norm, v0, beta) = reflector(x0, sigma);
+            let norm = if k == 0 { norm } else { times_pow2(norm, -k) };
             // Row r's dot product with v, for every row at once: a[r][i]·v0
             // plus the tail summed left to right (rows ≤ i are not used).
             let mut tail = SVector::<f64, K>::repeat(-0.0);
@@ -385,7 +470,7 @@ pub(crate) fn check_triangular<const K: usize>(
 }
 
 /// The checks after a square-root step: `x` finite and the covariance factor
-/// `S` finite with a positive diagonal.
+/// `S` finite with a non-negative diagonal.
 #[inline]
 pub(crate) fn check_factor<const N: usize>(
     stage: Stage,
@@ -398,7 +483,23 @@ pub(crate) fn check_factor<const N: usize>(
             what: "state",
         });
     }
-    check_triangular(stage, s, "covariance factor S")
+    if !s.iter().all(|v| v.is_finite()) {
+        return Err(EstimatorError::NonFinite {
+            stage,
+            what: "covariance factor S",
+        });
+    }
+    // A zero on the diagonal is a singular covariance, certain in some
+    // direction: what a model with no process noise converges to where its
+    // flow contracts (Lorenz-63's stable direction). Only a negative or
+    // missing one is an error; the NEES is then undefined (NaN).
+    if !(0..N).all(|i| s[(i, i)] >= 0.0) {
+        return Err(EstimatorError::NotPositiveDefinite {
+            stage,
+            what: "covariance factor S",
+        });
+    }
+    Ok(())
 }
 
 /// The lower Cholesky factor of the prior `P₀` and the square roots of `Q`
@@ -620,5 +721,75 @@ mod tests {
                 "scale {scale:e}: {got} vs {want}"
             );
         }
+    }
+
+    /// A row scaled by `s` scales the same row of the factor (`D·A·Aᵀ·D =
+    /// (D·L)(D·L)ᵀ`, still lower triangular with a positive diagonal): at
+    /// scales whose squares underflow or overflow, both triangularisations
+    /// must still give it, to 1e-12 relative, with no NaN.
+    #[test]
+    fn a_row_at_an_extreme_scale_is_triangularised_as_at_scale_one() {
+        let base: [f64; 15] = [
+            1.2, -0.4, 0.3, 0.9, 0.1, //
+            0.5, 0.8, -1.1, 0.2, 0.7, //
+            -0.3, 0.6, 0.4, -0.5, 1.5,
+        ];
+        let factor = |a: &[f64; 15], columns: bool| -> SMatrix<f64, 3, 3> {
+            if columns {
+                let mut c = Columns::<3>::with_capacity(5);
+                c.start(5);
+                for j in 0..5 {
+                    c.set(j, &SVector::<f64, 3>::new(a[j], a[5 + j], a[10 + j]), 1.0);
+                }
+                c.triangularise()
+            } else {
+                let mut b = *a;
+                lower_triangularise(&mut b, 3, 5);
+                SMatrix::<f64, 3, 3>::from_fn(|i, j| b[i * 5 + j])
+            }
+        };
+        for columns in [false, true] {
+            let want = factor(&base, columns);
+            for row in 0..3 {
+                for scale in [1e-170, 1e-200, 1e-300, 1e170, 1e200] {
+                    let mut a = base;
+                    for v in &mut a[row * 5..row * 5 + 5] {
+                        *v *= scale;
+                    }
+                    let got = factor(&a, columns);
+                    for i in 0..3 {
+                        for j in 0..3 {
+                            let w = if i == row {
+                                want[(i, j)] * scale
+                            } else {
+                                want[(i, j)]
+                            };
+                            let g = got[(i, j)];
+                            assert!(
+                                g.is_finite()
+                                    && (g - w).abs()
+                                        <= 1e-12 * w.abs().max(scale.min(1.0) * 1e-300),
+                                "columns {columns}, row {row} × {scale:e}: L[{i},{j}] {g:e} vs {w:e}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// A tail far below its row's diagonal entry (here 1e-200 of it) is
+    /// dropped: the factor's row is `[|x0|, 0, …]` and the other rows are
+    /// those of the pre-array without it, finite.
+    #[test]
+    fn a_negligible_tail_is_dropped_not_turned_into_nan() {
+        let mut a: [f64; 6] = [-2.0, 1e-200, 0.0, 0.5, 0.7, 0.1];
+        lower_triangularise(&mut a, 2, 3);
+        assert_eq!(a[0], 2.0);
+        assert_eq!((a[1], a[2]), (0.0, 0.0));
+        assert!(a.iter().all(|v| v.is_finite()));
+        // Row 1: [−0.5 (sign follows the flipped column), √(0.7² + 0.1²), 0].
+        assert_eq!(a[3], -0.5);
+        assert!((a[4] - (0.49f64 + 0.01).sqrt()).abs() < 1e-15);
     }
 }

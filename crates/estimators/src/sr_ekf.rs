@@ -22,6 +22,8 @@ use nalgebra::{SMatrix, SVector};
 /// `S⁺·S⁺ᵀ = P⁻ − K̄·K̄ᵀ = P⁻ − P⁻Hᵀ·S⁻¹·H·P⁻`. For the optimal gain this is the
 /// Joseph form's `P⁺` too, and it is positive semi-definite by construction.
 /// Missing components are masked as in the EKF ([`crate::mask_measurement`]).
+/// With `inflation` λ (per unit time, as the EKF's) the predict's pre-array is
+/// `[√(λ^dt)·F·S, √Q]`, so `P⁻ = λ^dt·F·P·Fᵀ + Q`.
 #[derive(Debug, Clone)]
 pub struct SrEkf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     model: Mdl,
@@ -30,6 +32,8 @@ pub struct SrEkf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     r_sqrt: SMatrix<f64, M, M>,
     x: SVector<f64, N>,
     s: SMatrix<f64, N, N>,
+    /// `√(λ^dt)`; `None` without inflation.
+    inflation_sqrt: Option<f64>,
     innovation: Option<Innovation<M>>,
     work: Tria,
     _input: std::marker::PhantomData<[f64; U]>,
@@ -55,6 +59,7 @@ impl<Mdl, const N: usize, const M: usize, const U: usize> SrEkf<Mdl, N, M, U> {
             r_sqrt,
             x: x0,
             s: s0,
+            inflation_sqrt: None,
             innovation: None,
             work: Tria::with_capacity((2 * N * N).max((M + N) * (M + N))),
             _input: std::marker::PhantomData,
@@ -64,6 +69,16 @@ impl<Mdl, const N: usize, const M: usize, const U: usize> SrEkf<Mdl, N, M, U> {
     /// The lower-triangular factor `S` (non-negative diagonal), `S·Sᵀ = P`.
     pub fn factor(&self) -> SMatrix<f64, N, N> {
         self.s
+    }
+}
+
+impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> SrEkf<Mdl, N, M, U> {
+    /// The same filter with multiplicative inflation `per_unit_time` (λ > 0)
+    /// of the predicted covariance; λ = 1 leaves it as it was.
+    pub fn with_inflation(mut self, per_unit_time: f64) -> Self {
+        self.inflation_sqrt =
+            (per_unit_time != 1.0).then(|| per_unit_time.powf(self.model.dt()).sqrt());
+        self
     }
 }
 
@@ -78,7 +93,10 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         let f = self.model.transition_jacobian(&self.x, u);
         let x_pred = self.model.transition(&self.x, u);
         self.work.start(N, 2 * N);
-        self.work.put(0, 0, &(f * self.s));
+        match self.inflation_sqrt {
+            None => self.work.put(0, 0, &(f * self.s)),
+            Some(a) => self.work.put(0, 0, &(f * self.s * a)),
+        }
         self.work.put(0, N, &self.q_sqrt);
         self.work.triangularise();
         let s = self.work.block::<N, N>(0, 0);
@@ -124,7 +142,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     }
 }
 
-/// `sr-ekf`: [`SrEkf`]. No parameters.
+/// `sr-ekf`: [`SrEkf`]; parameter `inflation` (per unit time, default 1).
 #[derive(Debug, Clone, Copy)]
 pub struct SrEkfDef;
 
@@ -132,26 +150,31 @@ impl EstimatorDef for SrEkfDef {
     const NAME: &'static str = "sr-ekf";
     const SUMMARY: &'static str =
         "square-root covariance EKF, analytical Jacobian, QR array form (Morf-Kailath)";
-    const PARAMS: &'static [&'static str] = &[];
-    type Params = ();
+    const PARAMS: &'static [&'static str] = &["inflation"];
+    type Params = crate::EkfParams;
 
-    fn parse(_: &mut ParamReader<'_>, _n: usize) -> Result<(), ParamError> {
-        Ok(())
+    fn parse(p: &mut ParamReader<'_>, _n: usize) -> Result<crate::EkfParams, ParamError> {
+        Ok(crate::EkfParams {
+            inflation: crate::ekf::inflation(p)?,
+        })
     }
 
     fn build<Mdl, const N: usize, const M: usize, const U: usize>(
-        _: &(),
+        params: &crate::EkfParams,
         ctx: &BuildContext<'_, Mdl, N, M, U>,
     ) -> Result<Boxed<N, M, U>, EstimatorError>
     where
         Mdl: Model<N, M, U> + Clone + 'static,
     {
-        Ok(Box::new(SrEkf::new(
-            ctx.model.clone(),
-            ctx.q,
-            ctx.r,
-            ctx.prior_mean,
-            ctx.prior_cov,
-        )?))
+        Ok(Box::new(
+            SrEkf::new(
+                ctx.model.clone(),
+                ctx.q,
+                ctx.r,
+                ctx.prior_mean,
+                ctx.prior_cov,
+            )?
+            .with_inflation(params.inflation),
+        ))
     }
 }

@@ -618,6 +618,7 @@ fn the_registry_builds_it_and_reports_mode_probabilities() {
         prior_mean: x0,
         prior_cov: p0,
         rate_pairs: &[],
+        direct: &[],
         seed: 1,
         label: "imm",
     };

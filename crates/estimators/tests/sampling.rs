@@ -146,7 +146,10 @@ fn enkf_approaches_the_kalman_filter_as_one_over_root_n() {
     let seq = sequence();
     let (x0, p0) = prior();
     let (ex, ep) = rates(&seq, |members, seed| {
-        let params = EnkfParams { members };
+        let params = EnkfParams {
+            members,
+            ..EnkfParams::default()
+        };
         Box::new(
             Enkf::new(
                 model(),

@@ -583,6 +583,7 @@ fn the_three_are_registered_with_the_ukf_parameters_for_sr_ukf() {
         prior_mean: x0,
         prior_cov: p0,
         rate_pairs: &[],
+        direct: &[],
         seed: 1,
         label: "sr",
     };

@@ -48,6 +48,10 @@ pub struct TraceRef<'a> {
     pub focus: usize,
     /// The state whose magnitude the settling time watches.
     pub upright: usize,
+    /// The analysis steps the DAPPER averages `rmse_state_a` and `spread_a`
+    /// take: those with a reading after the burn-in, in order (any at or past
+    /// the trace's end are ignored).
+    pub analysis: Vec<usize>,
 }
 
 /// Index ranges of the metric windows.
@@ -178,7 +182,38 @@ pub fn metric_defs(layout: &estlab_model::Layout) -> Vec<MetricDef> {
     ));
     v.push(d("stayed_up".into(), "", "stayed up".into()));
     v.push(d("settling_time".into(), "s", "settling time".into()));
+    v.push(d(
+        "rmse_state_a".into(),
+        "",
+        "analysis RMSE over the states".into(),
+    ));
+    v.push(d("spread_a".into(), "", "analysis spread".into()));
     v
+}
+
+/// DAPPER's `rmse.a` and `spread.a` of one run: at each analysis step `k`,
+/// `√(mean_i (x̂_i − x_i)²)` and `√(mean_i P_ii)`, averaged over the steps
+/// (NaN without one). Steps past the trace's end are ignored.
+pub fn analysis_rmse_spread(t: &TraceRef<'_>) -> (f64, f64) {
+    let n = t.nees.len();
+    let ns = t.truth.len() as f64;
+    let (mut e_sum, mut s_sum, mut count) = (0.0, 0.0, 0usize);
+    for &k in t.analysis.iter().take_while(|&&k| k < n) {
+        let (mut e2, mut var) = (0.0, 0.0);
+        for i in 0..t.truth.len() {
+            let e = t.estimate[i][k] - t.truth[i][k];
+            e2 += e * e;
+            var += t.variance[i][k];
+        }
+        e_sum += (e2 / ns).sqrt();
+        s_sum += (var / ns).sqrt();
+        count += 1;
+    }
+    if count == 0 {
+        (f64::NAN, f64::NAN)
+    } else {
+        (e_sum / count as f64, s_sum / count as f64)
+    }
 }
 
 /// First step `k ≥ from` from which `inside[j]` holds for every `j` in
@@ -291,6 +326,9 @@ impl RunMetrics {
         v.push(upright.iter().fold(0.0f64, |m, x| m.max(x.abs())));
         v.push(if t.fell { 0.0 } else { 1.0 });
         v.push(settling);
+        let (rmse_a, spread_a) = analysis_rmse_spread(t);
+        v.push(rmse_a);
+        v.push(spread_a);
         Self {
             values: v,
             stayed_up: !t.fell,
@@ -360,6 +398,7 @@ mod tests {
             fell: false,
             focus: 1,
             upright: 0,
+            analysis: vec![2, 5, 9, 12],
         }
     }
 
@@ -439,6 +478,12 @@ mod tests {
         assert!(m.stayed_up);
         // |θ| > 0.1 last at step 5 → settled from step 6, 0.2 s after the disturbance.
         assert!((get(&m, "settling_time") - 0.2).abs() < 1e-12);
+        // Analysis steps 2, 5, 9 (12 is past the end): errors (0, 0.1), (0, 1.0),
+        // (0, 0.1); variances (1, 0.01) at each.
+        let rms = |e: f64| (e * e / 2.0f64).sqrt();
+        let expected = (rms(0.1) + rms(1.0) + rms(0.1)) / 3.0;
+        assert!((get(&m, "rmse_state_a") - expected).abs() < 1e-15);
+        assert!((get(&m, "spread_a") - (1.01f64 / 2.0).sqrt()).abs() < 1e-15);
     }
 
     #[test]

@@ -26,7 +26,8 @@ use std::ops::Range;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Condvar, Mutex, mpsc};
 
-/// A NEES above this ends the run: for a consistent filter `P(χ²(2) > 10⁶) = e^{−5·10⁵}`.
+/// A NEES above this ends the run unless the experiment sets `divergence_nees`:
+/// for a consistent filter `P(χ²(2) > 10⁶) = e^{−5·10⁵}`.
 pub const NEES_DIVERGENCE: f64 = 1e6;
 
 /// How a run ended.
@@ -500,7 +501,10 @@ where
         trace.push(&x, &z, &u_cmd, &u, &xh, &p, &cov_entries, nees, nis);
         trace.push_noise(&noise_entries, est.noise());
         trace.push_modes(est.mode_probabilities());
-        if !u.iter().all(|v| v.is_finite()) || !nees.is_finite() {
+        // With `divergence_nees: .inf` a NEES never ends a run, not even an
+        // undefined one (a deterministic model's covariance may become singular).
+        let nees_undefined = !nees.is_finite() && exp.divergence_nees.is_finite();
+        if !u.iter().all(|v| v.is_finite()) || !xh.iter().all(|v| v.is_finite()) || nees_undefined {
             diverge(
                 &mut trace,
                 k,
@@ -509,14 +513,14 @@ where
             );
             return trace;
         }
-        if nees > NEES_DIVERGENCE {
+        if nees > exp.divergence_nees {
             diverge(
                 &mut trace,
                 k,
                 Cause::Estimator,
                 format!(
-                    "{}: NEES {nees:.3e} exceeds {NEES_DIVERGENCE:e}",
-                    spec.label
+                    "{}: NEES {nees:.3e} exceeds {:e}",
+                    spec.label, exp.divergence_nees
                 ),
             );
             return trace;
@@ -668,6 +672,11 @@ where
             rate,
         })
         .collect();
+    let direct: Vec<Option<usize>> = layout
+        .sensors
+        .iter()
+        .map(|s| s.direct.then_some(s.state))
+        .collect();
     let ctx = BuildContext {
         model: &model,
         q: plant.q_true() * q_scale,
@@ -675,6 +684,7 @@ where
         prior_mean: prior_mean(sc, &layout.sensors, z0),
         prior_cov: SMatrix::<f64, N, N>::from_row_slice(&sc.prior.cov),
         rate_pairs: &pairs,
+        direct: &direct,
         seed,
         label: &spec.label,
     };

@@ -94,6 +94,10 @@ pub fn trace_ref<'a>(exp: &Experiment, limits: &'a [f64], tr: &'a RunTrace) -> T
         fell,
         focus: layout.focus,
         upright: layout.upright,
+        analysis: (exp.burn_in_steps + 1..n as u64)
+            .filter(|&k| sc.measures_at(k))
+            .map(|k| k as usize)
+            .collect(),
     }
 }
 

@@ -671,7 +671,7 @@ pub fn draw_all(
             .collect();
         let plot = TimeSeries {
             title: format!("{}: RMS {} error across runs", sc.name, fs.symbol),
-            y_label: format!("RMS {} error ({})", fs.symbol, fs.unit),
+            y_label: with_unit(format!("RMS {} error", fs.symbol), fs.unit),
             exp,
             series: err_focus,
             band: None,
@@ -699,7 +699,7 @@ pub fn draw_all(
                 "{}: RMSE {} per estimator (mean ± 95 % CI)",
                 sc.name, fs.symbol
             ),
-            y_label: format!("RMSE {} ({})", fs.symbol, fs.unit),
+            y_label: with_unit(format!("RMSE {}", fs.symbol), fs.unit),
             items,
         };
         let name = format!("rmse_{}_{}", fs.name, sc.name);
@@ -888,4 +888,13 @@ pub fn draw_profile(
     mut stage: impl FnMut(&str) -> Result<std::path::PathBuf, TableError>,
 ) -> Result<String, TableError> {
     both(plot, stem, &mut stage)
+}
+
+/// `label (unit)`, or the label alone for a dimensionless quantity.
+fn with_unit(label: String, unit: &str) -> String {
+    if unit.is_empty() {
+        label
+    } else {
+        format!("{label} ({unit})")
+    }
 }

@@ -489,3 +489,83 @@ fn the_imm_line_names_its_gain_and_cost() {
     let v = summary::verdict(&exp, &c, &t);
     assert!(!v.contains("gains and costs"), "{v}");
 }
+
+/// `published:` prints each named estimator beside its published value: the
+/// ratio, whether its mean (here without a CI) is within 1.1× of it, and how
+/// many runs were above twice it (none: no per-run rows here).
+#[test]
+fn the_published_values_are_set_beside_estlabs() {
+    let exp = synthetic(
+        "description: d\nruns: 10\nestimators: [ekf-analytic, ukf, ckf]\npublished:\n  source: Somebody (2012), Table 1\n  metric: rmse_state_a\n  values: { ekf-analytic: 0.5, ukf: 0.5 }\nscenarios:\n  - name: a\n",
+    );
+    let t = Tables {
+        summary: vec![
+            row(
+                &exp,
+                "ekf-analytic",
+                (10, 10),
+                0.54,
+                (0.5, 2.0),
+                [1.0; 4],
+                [1.0; 4],
+            ),
+            row(&exp, "ukf", (10, 10), 0.6, (0.5, 2.0), [1.0; 4], [1.0; 4]),
+            row(&exp, "ckf", (10, 10), 0.1, (0.5, 2.0), [1.0; 4], [1.0; 4]),
+        ],
+        paired: Vec::new(),
+        baseline: 0,
+        adapted: Vec::new(),
+    };
+    let s = summary::published_section(&exp, &Collector::new(&exp), &t);
+    assert!(s.contains("Source: Somebody (2012), Table 1."), "{s}");
+    assert!(
+        s.contains("| `ekf-analytic` | 0.500 | 0.540 (of 10 runs) | 1.080 | yes | 0 |"),
+        "{s}"
+    );
+    assert!(
+        s.contains("| `ukf` | 0.500 | 0.600 (of 10 runs) | 1.200 | no: up to 20 % above | 0 |"),
+        "{s}"
+    );
+    assert!(
+        !s.contains("`ckf`"),
+        "an estimator with no published value: {s}"
+    );
+    // Without `published:` there is no section.
+    let plain = synthetic(
+        "description: d\nruns: 10\nestimators: [ekf-analytic]\nscenarios:\n  - name: a\n",
+    );
+    assert_eq!(
+        summary::published_section(&plain, &Collector::new(&plain), &t),
+        ""
+    );
+}
+
+/// An estimator whose NEES is undefined in every run (a singular covariance)
+/// is said to be so, not put in a consistency group by a NaN comparison.
+#[test]
+fn an_undefined_nees_is_named_not_judged() {
+    let exp = synthetic(
+        "description: d\nruns: 10\nestimators: [ekf-analytic, enkf]\nscenarios:\n  - name: a\n",
+    );
+    let nan = [f64::NAN; 4];
+    let v = verdict_of_rows(
+        &exp,
+        vec![
+            row(
+                &exp,
+                "ekf-analytic",
+                (10, 10),
+                0.2,
+                (0.8, 1.2),
+                [0.95; 4],
+                [1.0; 4],
+            ),
+            row(&exp, "enkf", (10, 10), 0.2, (0.8, 1.2), nan, nan),
+        ],
+    );
+    let consistent = line(&v, "- **Consistent:**");
+    assert_eq!(
+        consistent,
+        "- **Consistent:** `ekf-analytic`; NEES undefined (a singular covariance): `enkf`."
+    );
+}

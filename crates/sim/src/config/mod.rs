@@ -53,6 +53,16 @@ pub struct ExperimentFile {
     /// Simulated time per run in seconds (default 10).
     #[serde(default = "defaults::duration")]
     pub duration_s: f64,
+    /// Time left out of the analysis averages `rmse_state_a` and `spread_a`
+    /// (DAPPER's `BurnIn`): they average the steps with a reading at
+    /// `t > burn_in_s` (default 0 s).
+    #[serde(default)]
+    pub burn_in_s: f64,
+    /// A NEES above this ends a run as the estimator's divergence (default
+    /// 10⁶; `.inf`: never, for deterministic systems whose filters are judged
+    /// by their error alone, as DAPPER's benchmarks are).
+    #[serde(default)]
+    pub divergence_nees: Option<f64>,
     /// Filter/controller and sensor rates.
     #[serde(default)]
     pub rates: RatesCfg,
@@ -85,8 +95,36 @@ pub struct ExperimentFile {
     /// Optional parameter sweep, expanded into one estimator per value.
     #[serde(default)]
     pub sweep: Option<SweepCfg>,
+    /// A published table to set the results beside (summary.md prints both).
+    #[serde(default)]
+    pub published: Option<PublishedCfg>,
     /// The scenarios; each runs every estimator on the same random numbers.
     pub scenarios: Vec<ScenarioCfg>,
+}
+
+/// `published:` — values from the literature for some estimators, to be
+/// printed beside estlab's.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PublishedCfg {
+    /// Where the values come from, in words (paper, table, tool and version).
+    pub source: String,
+    /// The metric they are values of (a column of `metrics.parquet`, e.g.
+    /// `rmse_state_a`).
+    pub metric: String,
+    /// Estimator label → published value.
+    pub values: serde_yaml::Mapping,
+}
+
+/// A checked `published:` section.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Published {
+    /// Where the values come from.
+    pub source: String,
+    /// The metric.
+    pub metric: String,
+    /// `(estimator index, value)`, in the file's order.
+    pub values: Vec<(usize, f64)>,
 }
 
 /// Rates in Hz.
@@ -479,6 +517,13 @@ pub struct Experiment {
     pub steps: u64,
     /// Filter step (s).
     pub dt: f64,
+    /// The analysis averages count the steps after this one
+    /// (`burn_in_s / dt`, rounded).
+    pub burn_in_steps: u64,
+    /// A NEES above this ends a run ([`crate::runner::NEES_DIVERGENCE`] unless set).
+    pub divergence_nees: f64,
+    /// A published table to compare with.
+    pub published: Option<Published>,
     /// The plant (what the filters believe, the controller, the noise).
     pub plant: PlantSpec,
     /// The estimators.

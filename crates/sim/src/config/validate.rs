@@ -3,7 +3,7 @@
 
 use super::{
     DropoutCfg, EntryHandle, EstimatorSpec, EventCfg, Experiment, ExperimentFile, Kick, MAX_ROWS,
-    Prior, PriorCfg, Scenario, ScenarioCfg, Sensor, SensorCfg,
+    Prior, PriorCfg, Published, Scenario, ScenarioCfg, Sensor, SensorCfg,
 };
 use crate::plants::{ModelPlant, ModelSpec, PendulumPlant, PlantSpec};
 use crate::problems::Problem;
@@ -345,6 +345,33 @@ impl Validator<'_> {
         } else {
             1
         };
+        let burn_in_steps = if f.burn_in_s == 0.0 {
+            0
+        } else if f.burn_in_s.is_finite() && f.burn_in_s > 0.0 && f.burn_in_s < f.duration_s {
+            (f.burn_in_s / dt).round() as u64
+        } else {
+            self.problem(
+                "burn_in_s",
+                format!(
+                    "{} s is not allowed: give 0 ≤ burn_in_s < duration_s = {} s",
+                    f.burn_in_s, f.duration_s
+                ),
+            );
+            0
+        };
+        let divergence_nees = match f.divergence_nees {
+            None => crate::runner::NEES_DIVERGENCE,
+            Some(v) if v > 0.0 && !v.is_nan() => v,
+            Some(v) => {
+                self.problem(
+                    "divergence_nees",
+                    format!(
+                        "{v} is not allowed: give a NEES > 0 (or .inf: never end a run on NEES)"
+                    ),
+                );
+                crate::runner::NEES_DIVERGENCE
+            }
+        };
         let plant = self.plant(&f, dt, base);
         let layout = plant.layout();
         let mut f = f;
@@ -474,6 +501,45 @@ impl Validator<'_> {
                 i
             }
         };
+        let published = f.published.as_ref().map(|pb| {
+            let defs = estlab_metrics::run::metric_defs(layout);
+            if !defs.iter().any(|d| d.name == pb.metric) {
+                self.problem(
+                    "published.metric",
+                    format!(
+                        "`{}` is not a metric of this plant (e.g. rmse_state_a, spread_a, rmse_{})",
+                        pb.metric, layout.states[0].name
+                    ),
+                );
+            }
+            if pb.source.trim().is_empty() {
+                self.problem(
+                    "published.source",
+                    "is empty: name the paper, table and tool the values come from",
+                );
+            }
+            let mut values = Vec::new();
+            for (k, v) in &pb.values {
+                let label = k.as_str().unwrap_or_default().to_string();
+                let path = format!("published.values.{label}");
+                match (find(&label), v.as_f64()) {
+                    (Some(i), Some(x)) if x.is_finite() && x > 0.0 => values.push((i, x)),
+                    (None, _) => self.problem(
+                        &path,
+                        format!(
+                            "`{label}` is not an estimator label of this experiment (labels: {})",
+                            labels(&estimators)
+                        ),
+                    ),
+                    _ => self.problem(&path, "is not a finite number > 0"),
+                }
+            }
+            Published {
+                source: pb.source.trim().to_string(),
+                metric: pb.metric.clone(),
+                values,
+            }
+        });
         let experiment = Experiment {
             name: name.to_string(),
             description: f.description.trim().to_string(),
@@ -481,6 +547,9 @@ impl Validator<'_> {
             seed: f.seed,
             steps,
             dt,
+            burn_in_steps,
+            divergence_nees,
+            published,
             plant,
             estimators,
             scenarios,
@@ -597,6 +666,18 @@ impl Validator<'_> {
             let r_scale = e.r_scale.unwrap_or(1.0);
             if e.r_scale.is_some() {
                 self.positive(&format!("{path}.r_scale"), r_scale, "");
+            }
+            if entry.needs_direct_readings
+                && let Some(s) = layout.sensors.iter().find(|s| !s.direct)
+            {
+                self.problem(
+                    &format!("{path}.name"),
+                    format!(
+                        "`{}` needs every reading to measure one state of a ring of states (a model file's family `x[i]` read as `measure: \"x[k]\"`, as plants/lorenz96.yaml): the {} plant's reading `{}` does not",
+                        e.name, layout.plant, s.name
+                    ),
+                );
+                continue;
             }
             let given = param_values(&e.params);
             match entry.parse(&given, layout.n()) {

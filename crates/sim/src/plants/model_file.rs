@@ -27,6 +27,8 @@ plant_table_rows! {
     Model2x1x1(ModelPlant<2, 1, 1>; 2, 1, 1; model_2x1x1; ""; "A model file with 2 states, 1 reading and 1 input."),
     Model3x2x2(ModelPlant<3, 2, 2>; 3, 2, 2; model_3x2x2; ""; "A model file with 3 states, 2 readings and 2 inputs."),
     Model4x2x1(ModelPlant<4, 2, 1>; 4, 2, 1; model_4x2x1; ""; "A model file with 4 states, 2 readings and 1 input."),
+    Model3x3x0(ModelPlant<3, 3, 0>; 3, 3, 0; model_3x3x0; ""; "A model file with 3 states, 3 readings and no input (Lorenz-63)."),
+    Model40x40x0(ModelPlant<40, 40, 0>; 40, 40, 0; model_40x40x0; ""; "A model file with 40 states, 40 readings and no input (Lorenz-96)."),
 }
 
 /// `discretisation:` of a model file.
@@ -170,6 +172,10 @@ pub struct ModelFileCfg {
     /// Two states the recordings plot against each other.
     #[serde(default)]
     pub phase: Option<[String; 2]>,
+    /// The states the Markdown tables and the recordings' time series show
+    /// (default: all; Parquet files always have every state).
+    #[serde(default)]
+    pub shown: Option<Vec<String>>,
 }
 
 /// The most states a model file may have: its Jacobian's n² entries are
@@ -1090,6 +1096,28 @@ impl ModelSpec {
                 }
             }
         });
+        let shown = cfg.shown.as_ref().map(|list| {
+            let mut idx = Vec::new();
+            for (k, name) in list.iter().enumerate() {
+                match names.iter().position(|x| x == name) {
+                    Some(i) if !idx.contains(&i) => idx.push(i),
+                    Some(_) => {
+                        cx.problem(&format!("shown[{k}]"), format!("`{name}` is listed twice"))
+                    }
+                    None => cx.problem(
+                        &format!("shown[{k}]"),
+                        format!("`{name}` is not a state ({})", names.join(", ")),
+                    ),
+                }
+            }
+            if list.is_empty() {
+                cx.problem(
+                    "shown",
+                    "is empty: list at least one state, or leave it out to show all",
+                );
+            }
+            idx
+        });
         if let Some(q) = cfg.q_scale
             && !(q.is_finite() && q > 0.0)
         {
@@ -1295,7 +1323,7 @@ impl ModelSpec {
             cov_names: None,
             z_names: None,
             cov_block: None,
-            shown: None,
+            shown,
             phase,
             inputs_by_name: true,
         }));

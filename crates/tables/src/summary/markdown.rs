@@ -58,6 +58,76 @@ fn ci(m: &MeanCi) -> String {
     }
 }
 
+/// A published value is *reproduced* when estlab's mean with its 95 % CI is
+/// at most this many times the published one (within 10 %, or better).
+pub const REPRODUCED_WITHIN: f64 = 1.1;
+
+/// `## Against the published values`: for each estimator the experiment's
+/// `published:` names, in each scenario, estlab's mean ± 95 % CI of the metric
+/// over its completed runs beside the published value, their ratio, whether
+/// it is reproduced ([`REPRODUCED_WITHIN`]), and the runs more than twice the
+/// published value (a filter that lost the trajectory). Empty without one.
+pub fn published_section(exp: &Experiment, c: &Collector, t: &Tables) -> String {
+    let Some(pb) = &exp.published else {
+        return String::new();
+    };
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "## Against the published values\n\n`{}` per run, mean ± 95 % CI over the completed runs, beside the published value. Source: {}.\n",
+        pb.metric, pb.source
+    );
+    let column = metric_defs(exp).iter().position(|d| d.name == pb.metric);
+    for (si, sc) in exp.scenarios.iter().enumerate() {
+        if exp.scenarios.len() > 1 {
+            let _ = writeln!(out, "**{}**\n", sc.name);
+        }
+        out.push_str("| estimator | published | estlab | estlab ÷ published | reproduced (≤ 1.1× with CI) | runs above 2× published |\n|---|---:|---:|---:|---|---:|\n");
+        for &(e, value) in &pb.values {
+            let label = &exp.estimators[e].label;
+            let Some(row) = t
+                .summary
+                .iter()
+                .find(|r| r.scenario == sc.name && &r.estimator == label)
+            else {
+                continue;
+            };
+            let m = row.ci(&pb.metric);
+            let per_run: Vec<f64> = c
+                .rows
+                .iter()
+                .filter(|r| r.scenario == si && r.estimator == e)
+                .filter(|r| r.outcome == estlab_sim::Outcome::Completed)
+                .filter_map(|r| column.map(|i| r.metrics.values[i]))
+                .collect();
+            let far = per_run.iter().filter(|v| **v > 2.0 * value).count();
+            let upper = m.mean
+                + if m.half_width.is_finite() {
+                    m.half_width
+                } else {
+                    0.0
+                };
+            let verdict = if !m.mean.is_finite() {
+                "no completed run".to_string()
+            } else if upper <= REPRODUCED_WITHIN * value {
+                "yes".to_string()
+            } else {
+                format!("no: up to {:.0} % above", 100.0 * (upper / value - 1.0))
+            };
+            let _ = writeln!(
+                out,
+                "| `{label}` | {} | {} (of {} runs) | {} | {verdict} | {far} |",
+                num(value),
+                ci(&m),
+                row.completed,
+                num(m.mean / value),
+            );
+        }
+        out.push('\n');
+    }
+    out
+}
+
 /// The error and consistency tables in Markdown (also printed to the terminal).
 pub fn markdown_tables(exp: &Experiment, t: &Tables) -> String {
     let mut out = String::new();
@@ -78,7 +148,11 @@ pub fn markdown_tables(exp: &Experiment, t: &Tables) -> String {
             .collect();
         out.push_str("| estimator | runs | diverged |");
         for st in &shown {
-            let _ = write!(out, " RMSE {} ({}) |", st.symbol, st.unit);
+            if st.unit.is_empty() {
+                let _ = write!(out, " RMSE {} |", st.symbol);
+            } else {
+                let _ = write!(out, " RMSE {} ({}) |", st.symbol, st.unit);
+            }
         }
         if has_dist {
             let _ = write!(
@@ -90,12 +164,12 @@ pub fn markdown_tables(exp: &Experiment, t: &Tables) -> String {
         for st in &shown {
             let _ = write!(out, " 2σ cov. {} |", st.symbol);
         }
-        let input = &layout.inputs[0];
-        let _ = write!(
-            out,
-            " RMS u ({}) | saturated |\n|---|---:|---:|",
-            input.unit
-        );
+        // An autonomous plant (no input) has no input columns.
+        let input = layout.inputs.first();
+        if let Some(input) = input {
+            let _ = write!(out, " RMS u ({}) | saturated |", input.unit);
+        }
+        out.push_str("\n|---|---:|---:|");
         for _ in &shown {
             out.push_str("---:|");
         }
@@ -105,7 +179,11 @@ pub fn markdown_tables(exp: &Experiment, t: &Tables) -> String {
         for _ in &shown {
             out.push_str("---:|");
         }
-        out.push_str("---:|---:|\n");
+        out.push_str(if input.is_some() {
+            "---:|---:|\n"
+        } else {
+            "\n"
+        });
         for r in &rows {
             let _ = write!(out, "| `{}` | {} | {} |", r.estimator, r.runs, r.diverged);
             for st in &shown {
@@ -123,21 +201,26 @@ pub fn markdown_tables(exp: &Experiment, t: &Tables) -> String {
             for st in &shown {
                 let _ = write!(out, " {} |", pct(r.mean(&format!("coverage_{}", st.name))));
             }
-            let _ = writeln!(
-                out,
-                " {} | {} |",
-                num(r.mean(&format!("rms_{}", input.name))),
-                pct(r.mean("saturated_share"))
-            );
+            match input {
+                Some(input) => {
+                    let _ = writeln!(
+                        out,
+                        " {} | {} |",
+                        num(r.mean(&format!("rms_{}", input.name))),
+                        pct(r.mean("saturated_share"))
+                    );
+                }
+                None => out.push('\n'),
+            }
         }
         if shown.len() < layout.n() {
             let names: Vec<&str> = shown.iter().map(|s| s.symbol).collect();
+            let input = input.map_or(String::new(), |i| format!(", and the input `{}`", i.name));
             let _ = writeln!(
                 out,
-                "\nShown: {} of the {} states, and the input `{}`; `summary.csv` has every state and input.",
+                "\nShown: {} of the {} states{input}; `summary.csv` has every state and input.",
                 names.join(", "),
                 layout.n(),
-                input.name
             );
         }
         let n = rows.first().map_or(0, |r| r.completed);
@@ -298,6 +381,7 @@ pub fn summary_markdown(
     );
     out.push_str("## Verdict\n\n");
     out.push_str(&verdict(exp, c, t));
+    out.push_str(&published_section(exp, c, t));
     let _ = writeln!(out, "Plant: {}.\n", exp.plant.describe());
     let units: Vec<&str> = {
         let l = exp.layout();
@@ -309,6 +393,7 @@ pub fn summary_markdown(
             .chain(l.inputs.iter().map(|i| i.unit))
             .collect();
         u.dedup();
+        u.retain(|u| !u.is_empty());
         u
     };
     let _ = write!(out, "## Tables\n\nUnits: {}.", units.join(", "));

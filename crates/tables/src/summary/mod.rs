@@ -14,7 +14,9 @@ mod verdict;
 pub use frames::{
     consistency_frame, metrics_frame, paired_frame, summary_frame, write_csv, write_parquet,
 };
-pub use markdown::{adapted_markdown, markdown_tables, num, summary_markdown};
+pub use markdown::{
+    REPRODUCED_WITHIN, adapted_markdown, markdown_tables, num, published_section, summary_markdown,
+};
 pub use verdict::{CONSISTENT_SHARE, verdict};
 
 use crate::collect::{Collector, MetricsRow};

@@ -174,8 +174,14 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
         // Consistency, judged outside the disturbance window, against each
         // estimator's own band (its number of completed runs sets the band).
         let same_n = rows.windows(2).all(|w| w[0].completed == w[1].completed);
-        let (mut ok, mut low, mut high, mut mixed, mut none) =
-            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut ok, mut low, mut high, mut mixed, mut none, mut undefined) = (
+            Vec::new(),
+            Vec::new(),
+            Vec::new(),
+            Vec::new(),
+            Vec::new(),
+            Vec::new(),
+        );
         for r in &rows {
             if r.completed == 0 {
                 none.push(format!("`{}`", r.estimator));
@@ -199,7 +205,12 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
                 num(quiet),
                 pct(share)
             );
-            if share >= CONSISTENT_SHARE {
+            if !quiet.is_finite() {
+                // No completed run had a NEES at every step: a singular
+                // covariance (an ensemble of at most n members, a
+                // deterministic model's square-root filter) has none.
+                undefined.push(format!("`{}`", r.estimator));
+            } else if share >= CONSISTENT_SHARE {
                 ok.push(label);
             } else if quiet < r.anees_band.0 {
                 low.push(label);
@@ -237,7 +248,7 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
             }
         };
         answers.push(format!(
-            "- **Consistent:** {}{}{}{}.",
+            "- **Consistent:** {}{}{}{}{}.",
             if ok.is_empty() {
                 "none".to_string()
             } else {
@@ -246,6 +257,7 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
             group("in the band on average only", &mixed),
             group("overconfident", &high),
             group("conservative", &low),
+            group("NEES undefined (a singular covariance)", &undefined),
         ));
         let mut parts = Vec::new();
         for (name, v) in [
@@ -254,6 +266,10 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
             ("overconfident or biased (above it)", &high),
             ("in the band on average but not step by step", &mixed),
             ("no completed run to judge", &none),
+            (
+                "NEES undefined in every completed run (its covariance became singular)",
+                &undefined,
+            ),
         ] {
             if !v.is_empty() || name == "consistent" {
                 parts.push(format!(
