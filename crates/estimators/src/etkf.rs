@@ -385,6 +385,25 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     }
 }
 
+/// The most members of the transform filters: their update works on
+/// `N_e × N_e` matrices (an eigen-decomposition per update; 10⁴ members are
+/// 800 MB), where the EnKF's work grows only linearly.
+pub const MAX_TRANSFORM_MEMBERS: usize = 10_000;
+
+/// `members` of `etkf` and `letkf`: 2 to [`MAX_TRANSFORM_MEMBERS`].
+pub(crate) fn transform_members(p: &ParamReader<'_>, default: usize) -> Result<usize, ParamError> {
+    let m = member_count(p, "members", default)?;
+    if m > MAX_TRANSFORM_MEMBERS {
+        return Err(ParamError::new(
+            "members",
+            format!(
+                "{m} is not allowed: from 2 to {MAX_TRANSFORM_MEMBERS} (the update works on members × members matrices)"
+            ),
+        ));
+    }
+    Ok(m)
+}
+
 /// The `rotate` parameter: true or false, default false.
 pub(crate) fn rotate_param(p: &ParamReader<'_>) -> Result<bool, ParamError> {
     match p.value("rotate") {
@@ -411,7 +430,7 @@ impl EstimatorDef for EtkfDef {
 
     fn parse(p: &mut ParamReader<'_>, _n: usize) -> Result<EtkfParams, ParamError> {
         Ok(EtkfParams {
-            members: member_count(p, "members", EtkfParams::default().members)?,
+            members: transform_members(p, EtkfParams::default().members)?,
             inflation: crate::ekf::inflation(p)?,
             rotate: rotate_param(p)?,
         })

@@ -1,7 +1,6 @@
 //! `letkf`: the local ensemble transform Kalman filter (Hunt, Kostelich &
 //! Szunyogh 2007; DAPPER's `LETKF`) on a ring of states. `docs/estimators.md`.
 
-use crate::enkf::member_count;
 use crate::ensemble::{checked_ensemble_moments, estimator_rng, normals, sample_moments, sqrt_psd};
 use crate::etkf::{post_process, predict_members, rotate_param, transform, whiten};
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
@@ -14,8 +13,8 @@ use rand_chacha::ChaCha8Rng;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Taper {
     /// Gaspari & Cohn (1999) eq. 4.10, the fifth-order piecewise rational
-    /// function, with its half-support `c = 1.82·radius` (DAPPER's
-    /// scaling: weight e^−½ at the radius), zero beyond `2c`.
+    /// function, with its half-support `c = 1.82·radius` (DAPPER's scaling,
+    /// meant to give about e^−½ at the radius; it gives 0.63), zero beyond `2c`.
     GaspariCohn,
     /// Weight 1 within the radius, 0 beyond.
     Step,
@@ -138,6 +137,11 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Letkf<
         mut rng: ChaCha8Rng,
     ) -> Result<Self, EstimatorError> {
         check_start(&x0, &p0, &q, &r)?;
+        if (0..M).any(|i| (0..M).any(|j| i != j && r[(i, j)] != 0.0)) {
+            return Err(EstimatorError::InvalidParameter(
+                "the LETKF localises each reading by its row of R^(-1/2)·Y: it needs a diagonal R (uncorrelated readings)".into(),
+            ));
+        }
         if params.members < 2
             || !(params.inflation.is_finite() && params.inflation > 0.0)
             || !(params.radius.is_finite() && params.radius > 0.0)
@@ -174,6 +178,13 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Letkf<
             innovation: None,
             _input: std::marker::PhantomData,
         })
+    }
+}
+
+impl<Mdl, const N: usize, const M: usize, const U: usize> Letkf<Mdl, N, M, U> {
+    /// The members.
+    pub fn members(&self) -> &[SVector<f64, N>] {
+        &self.members
     }
 }
 
@@ -314,7 +325,7 @@ impl EstimatorDef for LetkfDef {
             }
         };
         Ok(LetkfParams {
-            members: member_count(p, "members", d.members)?,
+            members: crate::etkf::transform_members(p, d.members)?,
             inflation: crate::ekf::inflation(p)?,
             rotate: rotate_param(p)?,
             radius,

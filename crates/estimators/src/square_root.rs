@@ -108,7 +108,8 @@ pub fn cholesky_rank_one<const N: usize>(
 /// rounds to `|x0|` anyway.
 const SIGMA_SAFE: std::ops::RangeInclusive<f64> = 1e-280..=1e280;
 
-/// `x·2ᵏ` in two steps, so that neither factor overflows for `|k| ≤ 2100`.
+/// `x·2ᵏ` in two steps, so that neither factor overflows for `|k| ≤ 2046`
+/// (the rescaling's `k` is at most 1074 in size).
 #[inline]
 fn times_pow2(x: f64, k: i32) -> f64 {
     let h = k / 2;
@@ -171,8 +172,8 @@ pub fn lower_triangularise(a: &mut [f64], rows: usize, cols: usize) {
         } else {
             row[i + 1..].iter().fold(0.0f64, |m, e| m.max(e.abs()))
         };
-        // Outside the safe range with a finite tail (an infinite entry
-        // propagates, as it always did): rescaled.
+        // Outside the safe range with a finite tail: rescaled. (An infinite
+        // entry propagates to the factor, which the filters' checks report.)
         let (x0, sigma, k) = if !tail.is_finite() || !x0.is_finite() {
             (x0, sigma, 0)
         } else {

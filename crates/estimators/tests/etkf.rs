@@ -161,7 +161,8 @@ fn inflation_scales_the_anomalies_and_the_rotation_keeps_both_moments() {
 
 #[test]
 fn the_letkf_with_every_reading_at_full_weight_is_the_etkf() {
-    // A ring of 5 states, each read directly (C = I), with correlated R.
+    // A ring of 5 states, each read directly (C = I), R diagonal (the LETKF
+    // needs uncorrelated readings).
     let a = SMatrix::<f64, 5, 5>::from_fn(|i, k| {
         if i == k {
             0.97
@@ -254,4 +255,91 @@ fn the_tapers_and_the_ring_distance() {
     assert!((gc.weight(c, 4.0) - 5.0 / 24.0).abs() < 1e-12);
     assert_eq!(Taper::Step.weight(4.0, 4.0), 1.0);
     assert_eq!(Taper::Step.weight(4.01, 4.0), 0.0);
+}
+
+/// Each state's local analysis is an ETKF whose reading `j` has the variance
+/// `R_jj/ρ_j`: so, state by state, the LETKF's analysis mean and variance are
+/// those of the Kalman update of the forecast sample moments with that R
+/// (over the readings with ρ > 10⁻³), which is computed here independently.
+#[test]
+fn each_local_analysis_is_the_kalman_update_with_the_tapered_variances() {
+    const N: usize = 8;
+    let a = SMatrix::<f64, N, N>::from_fn(|i, k| {
+        if i == k {
+            0.95
+        } else if (i + 1) % N == k {
+            0.08
+        } else {
+            0.0
+        }
+    });
+    let model = LinearModel {
+        a,
+        b: SVector::<f64, N>::zeros(),
+        c: SMatrix::<f64, N, N>::identity(),
+        dt: 0.05,
+    };
+    let r_diag: [f64; N] = [0.3, 0.5, 0.2, 0.4, 0.6, 0.3, 0.25, 0.45];
+    let r = SMatrix::<f64, N, N>::from_fn(|i, k| if i == k { r_diag[i] } else { 0.0 });
+    let x0 = SVector::<f64, N>::from_fn(|i, _| (i as f64 * 0.7).sin());
+    let p0 = SMatrix::<f64, N, N>::from_fn(|i, k| if i == k { 0.5 } else { 0.1 });
+    let z =
+        SVector::<f64, N>::from_fn(|i, _| (i as f64 * 0.7).sin() + 0.3 * (i as f64 - 3.5) / 4.0);
+    let (radius, taper) = (1.0, Taper::GaspariCohn);
+    let mut l = Letkf::new(
+        model,
+        LetkfParams {
+            members: 12,
+            radius,
+            taper,
+            ..LetkfParams::default()
+        },
+        std::array::from_fn(|j| j),
+        SMatrix::zeros(),
+        r,
+        x0,
+        p0,
+        estimator_rng(3, "l"),
+    )
+    .unwrap();
+    l.predict(&SVector::<f64, 1>::zeros()).unwrap();
+    let (xf, pf) = moments(l.members());
+    l.update(&z).unwrap();
+    let (xa, pa) = moments(l.members());
+    for k in 0..N {
+        // The readings in range of state k and their tapered variances.
+        let near: Vec<(usize, f64)> = (0..N)
+            .map(|j| (j, taper.weight(ring_distance(k, j, N), radius)))
+            .filter(|&(_, rho)| rho > 1e-3)
+            .collect();
+        assert!(near.len() < N, "the radius should leave some readings out");
+        let h = nalgebra::DMatrix::from_fn(
+            near.len(),
+            N,
+            |i, c| if c == near[i].0 { 1.0 } else { 0.0 },
+        );
+        let rt = nalgebra::DMatrix::from_fn(near.len(), near.len(), |i, c| {
+            if i == c {
+                r_diag[near[i].0] / near[i].1
+            } else {
+                0.0
+            }
+        });
+        let p = nalgebra::DMatrix::from_column_slice(N, N, pf.as_slice());
+        let s = &h * &p * h.transpose() + rt;
+        let gain = &p * h.transpose() * s.try_inverse().unwrap();
+        let nu = nalgebra::DVector::from_fn(near.len(), |i, _| z[near[i].0] - xf[near[i].0]);
+        let mean = xf[k] + (&gain * nu)[k];
+        let var = ((nalgebra::DMatrix::identity(N, N) - &gain * &h) * &p)[(k, k)];
+        assert!(
+            (xa[k] - mean).abs() < 1e-12,
+            "state {k}: mean {} vs {mean}",
+            xa[k]
+        );
+        assert!(
+            (pa[(k, k)] - var).abs() < 1e-12,
+            "state {k}: variance {} vs {var}",
+            pa[(k, k)]
+        );
+    }
 }

@@ -130,11 +130,22 @@ fn the_bootstrap_resamples_below_ner_and_jitters_only_copies() {
     plain.update(&sharp).unwrap();
     assert_eq!(plain.resamplings(), 1);
     assert!(distinct(&plain) < 400, "resampling made no copies");
-    // reg > 0: every copy is moved, so all 400 are distinct again.
+    // reg > 0: every copy is moved, so all 400 are distinct again, and the
+    // particles drawn once are left where they were (bit for bit).
     let mut reg = pf(1.0, 0.9);
+    let bits = |x: &nalgebra::Vector2<f64>| [x[0].to_bits(), x[1].to_bits()];
+    let before: std::collections::HashSet<[u64; 2]> = reg.cloud().0.iter().map(bits).collect();
     reg.update(&sharp).unwrap();
     assert_eq!(reg.resamplings(), 1);
     assert_eq!(distinct(&reg), 400);
+    let kept = reg
+        .cloud()
+        .0
+        .iter()
+        .filter(|x| before.contains(&bits(x)))
+        .count();
+    assert!(kept > 0, "no particle was drawn exactly once");
+    assert!(kept < 400, "no copy was jittered");
     // ner = 0.2 with a likelihood nearly flat over the cloud (R = 100 against
     // the prior's spread of about 0.1): the ESS stays near N, above 0.2·N,
     // so there is no resampling; a reading 0.4 (7 σ_z) off leaves few

@@ -15,7 +15,7 @@ fn every_bad_file_is_rejected_with_its_expected_message() {
         .collect();
     files.sort();
     // Exactly the corpus: a file deleted by mistake fails here.
-    assert_eq!(files.len(), 59, "the corpus has {} files", files.len());
+    assert_eq!(files.len(), 61, "the corpus has {} files", files.len());
     let mut failures = Vec::new();
     for f in files {
         let text = std::fs::read_to_string(&f).unwrap();

@@ -67,7 +67,9 @@ fn check(name: &str, reproduced: &[&str]) -> (config::Experiment, Collector) {
         }
     }
     // The plain EKF breaks on both (no process noise: its covariance loses
-    // positive definiteness); its square-root form is the table's EKF.
+    // positive definiteness); its square-root form is the table's EKF. This
+    // backs what README.md and docs/estimators.md say: a change that lets
+    // ekf-analytic run here must say so there too.
     let ekf = exp
         .estimators
         .iter()

@@ -519,7 +519,9 @@ fn the_published_values_are_set_beside_estlabs() {
     let s = summary::published_section(&exp, &Collector::new(&exp), &t);
     assert!(s.contains("Source: Somebody (2012), Table 1."), "{s}");
     assert!(
-        s.contains("| `ekf-analytic` | 0.500 | 0.540 (of 10 runs) | 1.080 | yes | 0 |"),
+        s.contains(
+            "| `ekf-analytic` | 0.500 | 0.540 (of 10 runs) | 1.080 | yes, on its mean (no CI) | 0 |"
+        ),
         "{s}"
     );
     assert!(

@@ -348,7 +348,9 @@ impl Validator<'_> {
         let burn_in_steps = if f.burn_in_s == 0.0 {
             0
         } else if f.burn_in_s.is_finite() && f.burn_in_s > 0.0 && f.burn_in_s < f.duration_s {
-            (f.burn_in_s / dt).round() as u64
+            // The steps k with t_k = k·dt > burn_in_s are those past
+            // ⌊burn_in_s/dt⌋ (a whole number of steps, up to round-off).
+            (f.burn_in_s / dt + 1e-9).floor() as u64
         } else {
             self.problem(
                 "burn_in_s",
@@ -501,6 +503,51 @@ impl Validator<'_> {
                 i
             }
         };
+        if burn_in_steps > 0
+            && let Some(every) = scenarios
+                .iter()
+                .flat_map(|s| s.sensors.iter().map(|x| x.every))
+                .min()
+            && every > 0
+            && (steps.saturating_sub(1) / every) * every <= burn_in_steps
+        {
+            self.problem(
+                "burn_in_s",
+                format!(
+                    "{} s leaves no reading after it in a run of {} s: the analysis averages would have no step; shorten it",
+                    f.burn_in_s, f.duration_s
+                ),
+            );
+        }
+        if divergence_nees.is_finite() {
+            for (i, e) in estimators.iter().enumerate() {
+                let members = e
+                    .params
+                    .get::<estlab_estimators::EnkfParams>()
+                    .map(|p| p.members)
+                    .or_else(|| {
+                        e.params
+                            .get::<estlab_estimators::EtkfParams>()
+                            .map(|p| p.members)
+                    })
+                    .or_else(|| {
+                        e.params
+                            .get::<estlab_estimators::LetkfParams>()
+                            .map(|p| p.members)
+                    });
+                if let Some(m) = members
+                    && m <= layout.n()
+                {
+                    self.problem(
+                        &format!("estimators[{i}].members"),
+                        format!(
+                            "{m} members for {} states give a singular covariance, whose NEES is undefined, so every run would end at its first step: use more members than states, or set `divergence_nees: .inf` (the error alone judges it, as in experiments/lorenz96.yaml)",
+                            layout.n()
+                        ),
+                    );
+                }
+            }
+        }
         let published = f.published.as_ref().map(|pb| {
             let defs = estlab_metrics::run::metric_defs(layout);
             if !defs.iter().any(|d| d.name == pb.metric) {
@@ -520,7 +567,15 @@ impl Validator<'_> {
             }
             let mut values = Vec::new();
             for (k, v) in &pb.values {
-                let label = k.as_str().unwrap_or_default().to_string();
+                let label = k.as_str().map_or_else(
+                    || {
+                        serde_yaml::to_string(k)
+                            .unwrap_or_default()
+                            .trim()
+                            .to_string()
+                    },
+                    str::to_string,
+                );
                 let path = format!("published.values.{label}");
                 match (find(&label), v.as_f64()) {
                     (Some(i), Some(x)) if x.is_finite() && x > 0.0 => values.push((i, x)),

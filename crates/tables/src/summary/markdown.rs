@@ -109,6 +109,8 @@ pub fn published_section(exp: &Experiment, c: &Collector, t: &Tables) -> String 
                 };
             let verdict = if !m.mean.is_finite() {
                 "no completed run".to_string()
+            } else if !m.half_width.is_finite() && upper <= REPRODUCED_WITHIN * value {
+                "yes, on its mean (no CI)".to_string()
             } else if upper <= REPRODUCED_WITHIN * value {
                 "yes".to_string()
             } else {
@@ -223,10 +225,20 @@ pub fn markdown_tables(exp: &Experiment, t: &Tables) -> String {
                 layout.n(),
             );
         }
+        // The runs the consistency is over: every estimator's completed runs
+        // (the NEES of a run that diverged is not averaged in).
         let n = rows.first().map_or(0, |r| r.completed);
+        let over = if rows.iter().all(|r| r.completed == n) {
+            format!("{n} completed runs")
+        } else {
+            format!(
+                "each estimator's completed runs, up to {}",
+                rows.iter().map(|r| r.completed).max().unwrap_or(0)
+            )
+        };
         let _ = writeln!(
             out,
-            "\n### {} — consistency (Monte-Carlo over {n} completed runs)\n",
+            "\n### {} — consistency (Monte-Carlo over {over})\n",
             sc.name
         );
         if has_dist {
