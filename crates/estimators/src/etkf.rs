@@ -140,12 +140,21 @@ pub(crate) fn rotate<const N: usize>(members: &mut [SVector<f64, N>], o: &DMatri
 /// in ensemble space (`N_e × N_e` heap matrices, allocated per update).
 #[derive(Debug, Clone)]
 pub struct Etkf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
-    model: Mdl,
+    core: SqrtEnsemble<Mdl, N, M, U>,
     params: EtkfParams,
+}
+
+/// What the square-root ensemble filters (`etkf`, `letkf`) share: the model,
+/// the noise, the members and their moments, the filter's own random stream,
+/// the predict, the whitening of the readings and what follows an analysis.
+#[derive(Debug, Clone)]
+pub(crate) struct SqrtEnsemble<Mdl, const N: usize, const M: usize, const U: usize> {
+    pub(crate) model: Mdl,
     q_sqrt: SMatrix<f64, N, N>,
+    /// `Q = 0`: the predict draws no noise.
     deterministic: bool,
     r: SMatrix<f64, M, M>,
-    members: Vec<SVector<f64, N>>,
+    pub(crate) members: Vec<SVector<f64, N>>,
     noise: Vec<SVector<f64, N>>,
     predicted: Vec<SVector<f64, M>>,
     x: SVector<f64, N>,
@@ -153,6 +162,115 @@ pub struct Etkf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     rng: ChaCha8Rng,
     innovation: Option<Innovation<M>>,
     _input: std::marker::PhantomData<[f64; U]>,
+}
+
+impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize>
+    SqrtEnsemble<Mdl, N, M, U>
+{
+    /// `members` members drawn from `N(x0, p0)` with `rng`, after the checks
+    /// every filter makes when it starts.
+    pub(crate) fn new(
+        model: Mdl,
+        members: usize,
+        q: SMatrix<f64, N, N>,
+        r: SMatrix<f64, M, M>,
+        x0: SVector<f64, N>,
+        p0: SMatrix<f64, N, N>,
+        mut rng: ChaCha8Rng,
+    ) -> Result<Self, EstimatorError> {
+        check_start(&x0, &p0, &q, &r)?;
+        let sqrt = |what| EstimatorError::NotPositiveDefinite {
+            stage: Stage::Init,
+            what,
+        };
+        let q_sqrt = sqrt_psd(&q).ok_or(sqrt("process noise Q"))?;
+        let p0_sqrt = sqrt_psd(&p0).ok_or(sqrt("prior covariance"))?;
+        let drawn: Vec<_> = (0..members)
+            .map(|_| x0 + p0_sqrt * normals::<N>(&mut rng))
+            .collect();
+        let (x, p) = sample_moments(&drawn);
+        Ok(Self {
+            model,
+            q_sqrt,
+            deterministic: q.iter().all(|v| *v == 0.0),
+            r,
+            predicted: vec![SVector::zeros(); members],
+            noise: vec![SVector::zeros(); members],
+            members: drawn,
+            x,
+            p: symmetrise(&p),
+            rng,
+            innovation: None,
+            _input: std::marker::PhantomData,
+        })
+    }
+
+    /// Every member through the model, plus `chol(Q)·εᵢ` unless the model
+    /// is deterministic; the moments are the members', checked.
+    pub(crate) fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
+        self.innovation = None;
+        let mut moments = RunningMoments::new();
+        if self.deterministic {
+            for x in self.members.iter_mut() {
+                *x = self.model.transition(x, u);
+                moments.add(x, 1.0);
+            }
+        } else {
+            fill_normals(&mut self.rng, &mut self.noise);
+            for (x, e) in self.members.iter_mut().zip(self.noise.iter()) {
+                *x = self.model.transition(x, u) + self.q_sqrt * e;
+                moments.add(x, 1.0);
+            }
+        }
+        let (x, p) = moments.unbiased();
+        (self.x, self.p) = checked_ensemble_moments(Stage::Predict, x, p, self.members.len())?;
+        Ok(())
+    }
+
+    /// The whitened readings of the members ([`Whitened`]).
+    pub(crate) fn whiten(
+        &mut self,
+        z: &SVector<f64, M>,
+        present: &[bool; M],
+    ) -> Result<Whitened<M>, EstimatorError> {
+        whiten(
+            &self.model,
+            &self.members,
+            &mut self.predicted,
+            &self.r,
+            z,
+            present,
+        )
+    }
+
+    /// After an analysis: inflation, the rotation, the members' moments
+    /// (checked), and the innovation kept.
+    pub(crate) fn finish(
+        &mut self,
+        innovation: Innovation<M>,
+        inflation: f64,
+        rotation: bool,
+    ) -> Result<Innovation<M>, EstimatorError> {
+        post_process(&mut self.members, inflation, rotation, &mut self.rng);
+        let (x, p) = sample_moments(&self.members);
+        (self.x, self.p) = checked_ensemble_moments(Stage::Update, x, p, self.members.len())?;
+        self.innovation = Some(innovation);
+        Ok(innovation)
+    }
+}
+
+impl<Mdl, const N: usize, const M: usize, const U: usize> SqrtEnsemble<Mdl, N, M, U> {
+    pub(crate) fn state(&self) -> SVector<f64, N> {
+        self.x
+    }
+
+    pub(crate) fn covariance(&self) -> SMatrix<f64, N, N> {
+        self.p
+    }
+
+    pub(crate) fn last_innovation(&self) -> Option<Innovation<M>> {
+        self.innovation
+    }
 }
 
 impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Etkf<Mdl, N, M, U> {
@@ -167,7 +285,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Etkf<M
         r: SMatrix<f64, M, M>,
         x0: SVector<f64, N>,
         p0: SMatrix<f64, N, N>,
-        mut rng: ChaCha8Rng,
+        rng: ChaCha8Rng,
     ) -> Result<Self, EstimatorError> {
         check_start(&x0, &p0, &q, &r)?;
         if params.members < 2 || !(params.inflation.is_finite() && params.inflation > 0.0) {
@@ -176,72 +294,18 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Etkf<M
                 params.members, params.inflation
             )));
         }
-        let sqrt = |what| EstimatorError::NotPositiveDefinite {
-            stage: Stage::Init,
-            what,
-        };
-        let q_sqrt = sqrt_psd(&q).ok_or(sqrt("process noise Q"))?;
-        let p0_sqrt = sqrt_psd(&p0).ok_or(sqrt("prior covariance"))?;
-        let members: Vec<_> = (0..params.members)
-            .map(|_| x0 + p0_sqrt * normals::<N>(&mut rng))
-            .collect();
-        let (x, p) = sample_moments(&members);
         Ok(Self {
-            model,
+            core: SqrtEnsemble::new(model, params.members, q, r, x0, p0, rng)?,
             params,
-            q_sqrt,
-            deterministic: q.iter().all(|v| *v == 0.0),
-            r,
-            predicted: vec![SVector::zeros(); params.members],
-            noise: vec![SVector::zeros(); params.members],
-            members,
-            x,
-            p: symmetrise(&p),
-            rng,
-            innovation: None,
-            _input: std::marker::PhantomData,
         })
-    }
-
-    /// The members.
-    pub fn members(&self) -> &[SVector<f64, N>] {
-        &self.members
     }
 }
 
-/// The shared predict of the square-root ensemble filters: every member
-/// through the model, plus `chol(Q)·εᵢ` unless the model is deterministic;
-/// returns the members' mean and unbiased covariance, checked.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn predict_members<
-    Mdl: Model<N, M, U>,
-    const N: usize,
-    const M: usize,
-    const U: usize,
->(
-    model: &Mdl,
-    members: &mut [SVector<f64, N>],
-    noise: &mut [SVector<f64, N>],
-    q_sqrt: &SMatrix<f64, N, N>,
-    deterministic: bool,
-    rng: &mut ChaCha8Rng,
-    u: &SVector<f64, U>,
-) -> Result<(SVector<f64, N>, SMatrix<f64, N, N>), EstimatorError> {
-    let mut moments = RunningMoments::new();
-    if deterministic {
-        for x in members.iter_mut() {
-            *x = model.transition(x, u);
-            moments.add(x, 1.0);
-        }
-    } else {
-        fill_normals(rng, noise);
-        for (x, e) in members.iter_mut().zip(noise.iter()) {
-            *x = model.transition(x, u) + q_sqrt * e;
-            moments.add(x, 1.0);
-        }
+impl<Mdl, const N: usize, const M: usize, const U: usize> Etkf<Mdl, N, M, U> {
+    /// The members.
+    pub fn members(&self) -> &[SVector<f64, N>] {
+        &self.core.members
     }
-    let (x, p) = moments.unbiased();
-    checked_ensemble_moments(Stage::Predict, x, p, members.len())
 }
 
 /// What the square-root ensemble filters' updates start from: the members'
@@ -254,7 +318,7 @@ pub(crate) struct Whitened<const M: usize> {
     pub(crate) dw: DVector<f64>,
 }
 
-pub(crate) fn whiten<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize>(
+fn whiten<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize>(
     model: &Mdl,
     members: &[SVector<f64, N>],
     predicted: &mut [SVector<f64, M>],
@@ -298,7 +362,7 @@ pub(crate) fn whiten<Mdl: Model<N, M, U>, const N: usize, const M: usize, const 
 }
 
 /// After an analysis: inflation, then the random rotation.
-pub(crate) fn post_process<const N: usize>(
+fn post_process<const N: usize>(
     members: &mut [SVector<f64, N>],
     inflation: f64,
     rotation: bool,
@@ -321,17 +385,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     }
 
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
-        self.innovation = None;
-        (self.x, self.p) = predict_members(
-            &self.model,
-            &mut self.members,
-            &mut self.noise,
-            &self.q_sqrt,
-            self.deterministic,
-            &mut self.rng,
-            u,
-        )?;
-        Ok(())
+        self.core.predict(u)
     }
 
     fn update_masked(
@@ -339,49 +393,35 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         z: &SVector<f64, M>,
         present: &[bool; M],
     ) -> Result<Innovation<M>, EstimatorError> {
-        let wh = whiten(
-            &self.model,
-            &self.members,
-            &mut self.predicted,
-            &self.r,
-            z,
-            present,
-        )?;
+        let wh = self.core.whiten(z, present)?;
         let weights = transform(&wh.yw, &wh.dw).ok_or(EstimatorError::NonFinite {
             stage: Stage::Update,
             what: "ensemble transform",
         })?;
-        let mean = self.members.iter().sum::<SVector<f64, N>>() / self.members.len() as f64;
-        let anomalies: Vec<SVector<f64, N>> = self.members.iter().map(|x| x - mean).collect();
-        for (i, x) in self.members.iter_mut().enumerate() {
+        let members = &mut self.core.members;
+        let mean = members.iter().sum::<SVector<f64, N>>() / members.len() as f64;
+        let anomalies: Vec<SVector<f64, N>> = members.iter().map(|x| x - mean).collect();
+        for (i, x) in members.iter_mut().enumerate() {
             let mut acc = mean;
             for (j, a) in anomalies.iter().enumerate() {
                 acc += a * weights[(j, i)];
             }
             *x = acc;
         }
-        post_process(
-            &mut self.members,
-            self.params.inflation,
-            self.params.rotate,
-            &mut self.rng,
-        );
-        let (x, p) = sample_moments(&self.members);
-        (self.x, self.p) = checked_ensemble_moments(Stage::Update, x, p, self.members.len())?;
-        self.innovation = Some(wh.innovation);
-        Ok(wh.innovation)
+        self.core
+            .finish(wh.innovation, self.params.inflation, self.params.rotate)
     }
 
     fn state(&self) -> SVector<f64, N> {
-        self.x
+        self.core.state()
     }
 
     fn covariance(&self) -> SMatrix<f64, N, N> {
-        self.p
+        self.core.covariance()
     }
 
     fn last_innovation(&self) -> Option<Innovation<M>> {
-        self.innovation
+        self.core.last_innovation()
     }
 }
 

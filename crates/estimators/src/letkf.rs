@@ -1,10 +1,10 @@
 //! `letkf`: the local ensemble transform Kalman filter (Hunt, Kostelich &
 //! Szunyogh 2007; DAPPER's `LETKF`) on a ring of states. `docs/estimators.md`.
 
-use crate::ensemble::{checked_ensemble_moments, estimator_rng, normals, sample_moments, sqrt_psd};
-use crate::etkf::{post_process, predict_members, rotate_param, transform, whiten};
+use crate::ensemble::estimator_rng;
+use crate::etkf::{SqrtEnsemble, rotate_param, transform};
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
-use crate::{Estimator, EstimatorError, Innovation, Stage, check_start, symmetrise};
+use crate::{Estimator, EstimatorError, Innovation, Stage, check_start};
 use estlab_model::Model;
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 use rand_chacha::ChaCha8Rng;
@@ -103,21 +103,10 @@ pub fn ring_distance(a: usize, b: usize, n: usize) -> f64 {
 /// states together, with the mean of their distances.
 #[derive(Debug, Clone)]
 pub struct Letkf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
-    model: Mdl,
+    core: SqrtEnsemble<Mdl, N, M, U>,
     params: LetkfParams,
     /// The state each reading measures.
     locations: [usize; M],
-    q_sqrt: SMatrix<f64, N, N>,
-    deterministic: bool,
-    r: SMatrix<f64, M, M>,
-    members: Vec<SVector<f64, N>>,
-    noise: Vec<SVector<f64, N>>,
-    predicted: Vec<SVector<f64, M>>,
-    x: SVector<f64, N>,
-    p: SMatrix<f64, N, N>,
-    rng: ChaCha8Rng,
-    innovation: Option<Innovation<M>>,
-    _input: std::marker::PhantomData<[f64; U]>,
 }
 
 impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Letkf<Mdl, N, M, U> {
@@ -134,7 +123,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Letkf<
         r: SMatrix<f64, M, M>,
         x0: SVector<f64, N>,
         p0: SMatrix<f64, N, N>,
-        mut rng: ChaCha8Rng,
+        rng: ChaCha8Rng,
     ) -> Result<Self, EstimatorError> {
         check_start(&x0, &p0, &q, &r)?;
         if (0..M).any(|i| (0..M).any(|j| i != j && r[(i, j)] != 0.0)) {
@@ -152,31 +141,10 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Letkf<
                 params.members, params.inflation, params.radius
             )));
         }
-        let sqrt = |what| EstimatorError::NotPositiveDefinite {
-            stage: Stage::Init,
-            what,
-        };
-        let q_sqrt = sqrt_psd(&q).ok_or(sqrt("process noise Q"))?;
-        let p0_sqrt = sqrt_psd(&p0).ok_or(sqrt("prior covariance"))?;
-        let members: Vec<_> = (0..params.members)
-            .map(|_| x0 + p0_sqrt * normals::<N>(&mut rng))
-            .collect();
-        let (x, p) = sample_moments(&members);
         Ok(Self {
-            model,
+            core: SqrtEnsemble::new(model, params.members, q, r, x0, p0, rng)?,
             params,
             locations,
-            q_sqrt,
-            deterministic: q.iter().all(|v| *v == 0.0),
-            r,
-            predicted: vec![SVector::zeros(); params.members],
-            noise: vec![SVector::zeros(); params.members],
-            members,
-            x,
-            p: symmetrise(&p),
-            rng,
-            innovation: None,
-            _input: std::marker::PhantomData,
         })
     }
 }
@@ -184,7 +152,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Letkf<
 impl<Mdl, const N: usize, const M: usize, const U: usize> Letkf<Mdl, N, M, U> {
     /// The members.
     pub fn members(&self) -> &[SVector<f64, N>] {
-        &self.members
+        &self.core.members
     }
 }
 
@@ -196,17 +164,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     }
 
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
-        self.innovation = None;
-        (self.x, self.p) = predict_members(
-            &self.model,
-            &mut self.members,
-            &mut self.noise,
-            &self.q_sqrt,
-            self.deterministic,
-            &mut self.rng,
-            u,
-        )?;
-        Ok(())
+        self.core.predict(u)
     }
 
     fn update_masked(
@@ -214,17 +172,11 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         z: &SVector<f64, M>,
         present: &[bool; M],
     ) -> Result<Innovation<M>, EstimatorError> {
-        let wh = whiten(
-            &self.model,
-            &self.members,
-            &mut self.predicted,
-            &self.r,
-            z,
-            present,
-        )?;
-        let ne = self.members.len();
-        let mean = self.members.iter().sum::<SVector<f64, N>>() / ne as f64;
-        let anomalies: Vec<SVector<f64, N>> = self.members.iter().map(|x| x - mean).collect();
+        let wh = self.core.whiten(z, present)?;
+        let members = &mut self.core.members;
+        let ne = members.len();
+        let mean = members.iter().sum::<SVector<f64, N>>() / ne as f64;
+        let anomalies: Vec<SVector<f64, N>> = members.iter().map(|x| x - mean).collect();
         let mut local: Vec<(usize, f64)> = Vec::with_capacity(M);
         for k in 0..N {
             local.clear();
@@ -255,7 +207,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
                 stage: Stage::Update,
                 what: "local ensemble transform",
             })?;
-            for (i, x) in self.members.iter_mut().enumerate() {
+            for (i, x) in members.iter_mut().enumerate() {
                 let mut acc = mean[k];
                 for (j, a) in anomalies.iter().enumerate() {
                     acc += a[k] * weights[(j, i)];
@@ -263,28 +215,20 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
                 x[k] = acc;
             }
         }
-        post_process(
-            &mut self.members,
-            self.params.inflation,
-            self.params.rotate,
-            &mut self.rng,
-        );
-        let (x, p) = sample_moments(&self.members);
-        (self.x, self.p) = checked_ensemble_moments(Stage::Update, x, p, self.members.len())?;
-        self.innovation = Some(wh.innovation);
-        Ok(wh.innovation)
+        self.core
+            .finish(wh.innovation, self.params.inflation, self.params.rotate)
     }
 
     fn state(&self) -> SVector<f64, N> {
-        self.x
+        self.core.state()
     }
 
     fn covariance(&self) -> SMatrix<f64, N, N> {
-        self.p
+        self.core.covariance()
     }
 
     fn last_innovation(&self) -> Option<Innovation<M>> {
-        self.innovation
+        self.core.last_innovation()
     }
 }
 
