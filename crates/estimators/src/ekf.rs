@@ -193,15 +193,15 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
 }
 
 /// The EKF of a run: the context's model, noise and prior, the given Jacobian.
-fn boxed<Mdl, const N: usize, const M: usize, const U: usize>(
+fn of_context<Mdl, const N: usize, const M: usize, const U: usize>(
     name: &'static str,
     jacobian: JacobianSource,
     ctx: &BuildContext<'_, Mdl, N, M, U>,
-) -> Result<Boxed<N, M, U>, EstimatorError>
+) -> Result<Ekf<Mdl, N, M, U>, EstimatorError>
 where
     Mdl: Model<N, M, U> + Clone + 'static,
 {
-    Ok(Box::new(Ekf::new(
+    Ekf::new(
         name,
         ctx.model.clone(),
         jacobian,
@@ -209,7 +209,7 @@ where
         ctx.r,
         ctx.prior_mean,
         ctx.prior_cov,
-    )?))
+    )
 }
 
 /// `ekf-analytic`'s parameter.
@@ -251,16 +251,7 @@ impl EstimatorDef for EkfAnalytic {
         Mdl: Model<N, M, U> + Clone + 'static,
     {
         Ok(Box::new(
-            Ekf::new(
-                Self::NAME,
-                ctx.model.clone(),
-                JacobianSource::Analytic,
-                ctx.q,
-                ctx.r,
-                ctx.prior_mean,
-                ctx.prior_cov,
-            )?
-            .with_inflation(params.inflation),
+            of_context(Self::NAME, JacobianSource::Analytic, ctx)?.with_inflation(params.inflation),
         ))
     }
 }
@@ -306,6 +297,10 @@ impl EstimatorDef for EkfFd {
     where
         Mdl: Model<N, M, U> + Clone + 'static,
     {
-        boxed(Self::NAME, JacobianSource::FiniteDifference(*scheme), ctx)
+        Ok(Box::new(of_context(
+            Self::NAME,
+            JacobianSource::FiniteDifference(*scheme),
+            ctx,
+        )?))
     }
 }

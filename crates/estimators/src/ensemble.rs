@@ -1,7 +1,7 @@
 //! What the sampling estimators (`enkf`, `pf`) share: their own random
 //! streams, square roots of noise covariances, and sample moments.
 
-use crate::{EstimatorError, Stage, check_state, symmetrise};
+use crate::{EstimatorError, Stage, check_finite, check_state, symmetrise};
 use nalgebra::{Cholesky, DMatrix, SMatrix, SVector, SymmetricEigen};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -78,6 +78,39 @@ pub(crate) fn fill_normals<const K: usize>(rng: &mut ChaCha8Rng, out: &mut [SVec
             *c = StandardNormal.sample(rng);
         }
     }
+}
+
+/// Every member through the model, plus `chol(Q)·εᵢ` (drawn into `noise`
+/// first, [`fill_normals`]) unless the model is `deterministic` (Q = 0: no
+/// draw); returns the moments summed on the way. The predict of `enkf`,
+/// `etkf` and `letkf`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn propagate<Mdl, const N: usize, const M: usize, const U: usize>(
+    model: &Mdl,
+    members: &mut [SVector<f64, N>],
+    noise: &mut [SVector<f64, N>],
+    q_sqrt: &SMatrix<f64, N, N>,
+    deterministic: bool,
+    rng: &mut ChaCha8Rng,
+    u: &SVector<f64, U>,
+) -> RunningMoments<N>
+where
+    Mdl: estlab_model::Model<N, M, U>,
+{
+    let mut moments = RunningMoments::new();
+    if deterministic {
+        for x in members.iter_mut() {
+            *x = model.transition(x, u);
+            moments.add(x, 1.0);
+        }
+    } else {
+        fill_normals(rng, noise);
+        for (x, e) in members.iter_mut().zip(noise.iter()) {
+            *x = model.transition(x, u) + q_sqrt * e;
+            moments.add(x, 1.0);
+        }
+    }
+    moments
 }
 
 /// Sample mean and unbiased sample covariance (`1/(N−1)`) of `xs`.
@@ -169,18 +202,7 @@ pub(crate) fn checked_ensemble_moments<const N: usize>(
         return checked_moments(stage, x, p);
     }
     let p = symmetrise(&p);
-    if !x.iter().all(|v| v.is_finite()) {
-        return Err(EstimatorError::NonFinite {
-            stage,
-            what: "state",
-        });
-    }
-    if !p.iter().all(|v| v.is_finite()) {
-        return Err(EstimatorError::NonFinite {
-            stage,
-            what: "covariance",
-        });
-    }
+    check_finite(stage, &x, &p)?;
     if !(0..N).all(|i| p[(i, i)] >= 0.0) {
         return Err(EstimatorError::NotPositiveDefinite {
             stage,

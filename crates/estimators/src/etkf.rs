@@ -4,8 +4,7 @@
 
 use crate::enkf::{inflate, member_count};
 use crate::ensemble::{
-    RunningMoments, checked_ensemble_moments, estimator_rng, fill_normals, normals, sample_moments,
-    sqrt_psd,
+    checked_ensemble_moments, estimator_rng, normals, propagate, sample_moments, sqrt_psd,
 };
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader, ParamValue};
 use crate::{
@@ -209,19 +208,15 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize>
     /// is deterministic; the moments are the members', checked.
     pub(crate) fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
         self.innovation = None;
-        let mut moments = RunningMoments::new();
-        if self.deterministic {
-            for x in self.members.iter_mut() {
-                *x = self.model.transition(x, u);
-                moments.add(x, 1.0);
-            }
-        } else {
-            fill_normals(&mut self.rng, &mut self.noise);
-            for (x, e) in self.members.iter_mut().zip(self.noise.iter()) {
-                *x = self.model.transition(x, u) + self.q_sqrt * e;
-                moments.add(x, 1.0);
-            }
-        }
+        let moments = propagate(
+            &self.model,
+            &mut self.members,
+            &mut self.noise,
+            &self.q_sqrt,
+            self.deterministic,
+            &mut self.rng,
+            u,
+        );
         let (x, p) = moments.unbiased();
         (self.x, self.p) = checked_ensemble_moments(Stage::Predict, x, p, self.members.len())?;
         Ok(())

@@ -361,6 +361,23 @@ pub(crate) fn check_state<const N: usize>(
     x: &SVector<f64, N>,
     p: &SMatrix<f64, N, N>,
 ) -> Result<(), EstimatorError> {
+    check_finite(stage, x, p)?;
+    if !is_positive_definite(p) {
+        return Err(EstimatorError::NotPositiveDefinite {
+            stage,
+            what: "covariance",
+        });
+    }
+    Ok(())
+}
+
+/// Checks that `x` and `P` are finite.
+#[inline]
+pub(crate) fn check_finite<const N: usize>(
+    stage: Stage,
+    x: &SVector<f64, N>,
+    p: &SMatrix<f64, N, N>,
+) -> Result<(), EstimatorError> {
     if !x.iter().all(|v| v.is_finite()) {
         return Err(EstimatorError::NonFinite {
             stage,
@@ -369,12 +386,6 @@ pub(crate) fn check_state<const N: usize>(
     }
     if !p.iter().all(|v| v.is_finite()) {
         return Err(EstimatorError::NonFinite {
-            stage,
-            what: "covariance",
-        });
-    }
-    if !is_positive_definite(p) {
-        return Err(EstimatorError::NotPositiveDefinite {
             stage,
             what: "covariance",
         });

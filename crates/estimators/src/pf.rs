@@ -111,6 +111,8 @@ pub struct Pf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     model: Mdl,
     params: PfParams,
     q_sqrt: SMatrix<f64, N, N>,
+    /// `Q = 0`: the predict draws no noise.
+    deterministic: bool,
     r: SMatrix<f64, M, M>,
     particles: Vec<SVector<f64, N>>,
     weights: Vec<f64>,
@@ -165,6 +167,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
             model,
             params,
             q_sqrt,
+            deterministic: q.iter().all(|v| *v == 0.0),
             r,
             scratch: particles.clone(),
             particles,
@@ -238,6 +241,31 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
         1.0 / self.weights.iter().map(|w| w * w).sum::<f64>()
     }
 
+    /// Systematic resampling (one uniform): the particles become copies of
+    /// the old ones, in order, weights `1/N_p`. With `sources`, `trial[i]`
+    /// is the index particle `i` was copied from (as `f64`).
+    fn systematic(&mut self, sources: bool) {
+        let n = self.particles.len();
+        let u0: f64 = StandardUniform.sample(&mut self.rng);
+        let step = 1.0 / n as f64;
+        let mut cumulative = self.weights[0];
+        let mut j = 0;
+        for i in 0..n {
+            let target = (u0 + i as f64) * step;
+            while cumulative < target && j + 1 < n {
+                j += 1;
+                cumulative += self.weights[j];
+            }
+            self.scratch[i] = self.particles[j];
+            if sources {
+                self.trial[i] = j as f64;
+            }
+        }
+        std::mem::swap(&mut self.particles, &mut self.scratch);
+        self.weights.fill(step);
+        self.resamplings += 1;
+    }
+
     /// Systematic resampling (one uniform), then, if `jitter`, the kernel
     /// jitter `h·D·εᵢ` with `D` from the weighted covariance before resampling.
     fn resample(&mut self, jitter: bool) -> Result<(), EstimatorError> {
@@ -251,21 +279,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
         } else {
             SMatrix::zeros()
         };
-        let u0: f64 = StandardUniform.sample(&mut self.rng);
-        let step = 1.0 / n as f64;
-        let mut cumulative = self.weights[0];
-        let mut j = 0;
-        for i in 0..n {
-            let target = (u0 + i as f64) * step;
-            while cumulative < target && j + 1 < n {
-                j += 1;
-                cumulative += self.weights[j];
-            }
-            self.scratch[i] = self.particles[j];
-        }
-        std::mem::swap(&mut self.particles, &mut self.scratch);
-        self.weights.fill(step);
-        self.resamplings += 1;
+        self.systematic(false);
         if jitter {
             let h = (4.0 / (n as f64 * (N as f64 + 2.0))).powf(1.0 / (N as f64 + 4.0));
             let hd = d * h;
@@ -291,24 +305,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
             what: "particle covariance",
         })?;
         let hd = d * (reg * (n as f64).powf(-1.0 / (N as f64 + 4.0)));
-        let u0: f64 = StandardUniform.sample(&mut self.rng);
-        let step = 1.0 / n as f64;
-        let mut cumulative = self.weights[0];
-        let mut j = 0;
-        // `trial` holds each new particle's source index (as f64) for the
-        // duplicate test.
-        for i in 0..n {
-            let target = (u0 + i as f64) * step;
-            while cumulative < target && j + 1 < n {
-                j += 1;
-                cumulative += self.weights[j];
-            }
-            self.scratch[i] = self.particles[j];
-            self.trial[i] = j as f64;
-        }
-        std::mem::swap(&mut self.particles, &mut self.scratch);
-        self.weights.fill(step);
-        self.resamplings += 1;
+        self.systematic(true);
         for i in 0..n {
             let dup = (i > 0 && self.trial[i - 1] == self.trial[i])
                 || (i + 1 < n && self.trial[i + 1] == self.trial[i]);
@@ -489,7 +486,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
 
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
         let mut moments = RunningMoments::new();
-        if self.q_sqrt.iter().all(|v| *v == 0.0) {
+        if self.deterministic {
             // A deterministic model: no process noise to draw.
             for (x, w) in self.particles.iter_mut().zip(&self.weights) {
                 *x = self.model.transition(x, u);
