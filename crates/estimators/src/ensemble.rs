@@ -98,15 +98,15 @@ where
     Mdl: estlab_model::Model<N, M, U>,
 {
     let mut moments = RunningMoments::new();
+    model.transition_all(members, u);
     if deterministic {
-        for x in members.iter_mut() {
-            *x = model.transition(x, u);
+        for x in members.iter() {
             moments.add(x, 1.0);
         }
     } else {
         fill_normals(rng, noise);
         for (x, e) in members.iter_mut().zip(noise.iter()) {
-            *x = model.transition(x, u) + q_sqrt * e;
+            *x += q_sqrt * e;
             moments.add(x, 1.0);
         }
     }

@@ -85,7 +85,7 @@ pub use registry::{
     BuildContext, EstimatorDef, ParamError, ParamReader, ParamValue, Params, Registry, builtin,
 };
 pub use rts::{ForwardStep, Rts, RtsEkfDef, RtsUkfDef, SmoothableFilter, rts_smooth};
-pub use square_root::{RankOne, cholesky_rank_one, lower_triangularise};
+pub use square_root::{RankOne, cholesky_rank_one, lower_triangularise, lower_triangularise_led};
 pub use sr_ckf::{SrCkf, SrCkfDef};
 pub use sr_ekf::{SrEkf, SrEkfDef};
 pub use sr_ukf::{SrUkf, SrUkfDef};

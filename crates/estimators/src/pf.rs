@@ -486,10 +486,10 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
 
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
         let mut moments = RunningMoments::new();
+        self.model.transition_all(&mut self.particles, u);
         if self.deterministic {
             // A deterministic model: no process noise to draw.
-            for (x, w) in self.particles.iter_mut().zip(&self.weights) {
-                *x = self.model.transition(x, u);
+            for (x, w) in self.particles.iter().zip(&self.weights) {
                 moments.add(x, *w);
             }
         } else {
@@ -500,7 +500,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
                 .zip(&self.scratch)
                 .zip(&self.weights)
             {
-                *x = self.model.transition(x, u) + self.q_sqrt * e;
+                *x += self.q_sqrt * e;
                 moments.add(x, *w);
             }
         }

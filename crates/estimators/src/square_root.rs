@@ -157,20 +157,37 @@ fn reflector(x0: f64, sigma: f64) -> (f64, f64, f64) {
 /// # Panics
 /// If `cols < rows` or `a` is shorter than `rows·cols` (a programming error).
 pub fn lower_triangularise(a: &mut [f64], rows: usize, cols: usize) {
+    lower_triangularise_led(a, rows, cols, 0);
+}
+
+/// [`lower_triangularise`] of a pre-array whose first `lead` rows hold a
+/// lower-triangular block in its first `lead` columns, with zeros below it
+/// in those columns: the update's `[[√R, H·S], [0, S]]` with `lead = m`.
+/// Row `i < lead`'s reflector then has zeros in columns `i + 1 … lead − 1`,
+/// and every reflection keeps them zero in the rows below, so they are
+/// skipped: the same reflections, their sums without the zero terms, at
+/// `m + n + 1` instead of up to `2(m + n)` entries a row for the first
+/// `lead` rows. `lead = 0` is [`lower_triangularise`].
+///
+/// # Panics
+/// As [`lower_triangularise`], or if `lead > rows`.
+pub fn lower_triangularise_led(a: &mut [f64], rows: usize, cols: usize, lead: usize) {
     assert!(
-        cols >= rows && a.len() >= rows * cols,
-        "lower_triangularise: {rows} × {cols} in {} entries",
+        cols >= rows && a.len() >= rows * cols && lead <= rows,
+        "lower_triangularise: {rows} × {cols} in {} entries, lead {lead}",
         a.len()
     );
     for i in 0..rows {
+        // Where the reflector's tail starts: past the zeros of a led row.
+        let t0 = if i < lead { lead } else { i + 1 };
         let (head, below) = a[..rows * cols].split_at_mut((i + 1) * cols);
         let row = &mut head[i * cols..];
         let x0 = row[i];
-        let sigma: f64 = row[i + 1..].iter().map(|e| e * e).sum();
+        let sigma: f64 = row[t0..].iter().map(|e| e * e).sum();
         let tail = if SIGMA_SAFE.contains(&sigma) || sigma.is_nan() {
             f64::NAN
         } else {
-            row[i + 1..].iter().fold(0.0f64, |m, e| m.max(e.abs()))
+            row[t0..].iter().fold(0.0f64, |m, e| m.max(e.abs()))
         };
         // Outside the safe range with a finite tail: rescaled. (An infinite
         // entry propagates to the factor, which the filters' checks report.)
@@ -188,14 +205,14 @@ pub fn lower_triangularise(a: &mut [f64], rows: usize, cols: usize) {
                 continue;
             }
             let k = rescale(tail.max(x0.abs()));
-            for e in row[i + 1..].iter_mut() {
+            for e in row[t0..].iter_mut() {
                 *e = times_pow2(*e, k);
             }
-            let sigma: f64 = row[i + 1..].iter().map(|e| e * e).sum();
+            let sigma: f64 = row[t0..].iter().map(|e| e * e).sum();
             if sigma < *SIGMA_SAFE.start() {
                 // The tail is below 10⁻¹⁴⁰ of x0: dropped, as the rounding of
                 // ‖x‖ would drop it (the reflector's β would overflow).
-                row[i + 1..].fill(0.0);
+                row[t0..].fill(0.0);
                 if x0 < 0.0 {
                     row[i] = -x0;
                     for r in below.chunks_exact_mut(cols) {
@@ -208,9 +225,9 @@ pub fn lower_triangularise(a: &mut [f64], rows: usize, cols: usize) {
         };
         let (norm, v0, beta) = reflector(x0, sigma);
         let norm = if k == 0 { norm } else { times_pow2(norm, -k) };
-        let v_tail = &row[i + 1..];
+        let v_tail = &row[t0..];
         for r in below.chunks_exact_mut(cols) {
-            let (r_head, r_tail) = r[i..].split_at_mut(1);
+            let (r_head, r_tail) = r[i..].split_at_mut(t0 - i);
             let dot = r_head[0] * v0 + r_tail.iter().zip(v_tail).map(|(a, b)| a * b).sum::<f64>();
             let f = beta * dot;
             if f != 0.0 {
@@ -221,7 +238,7 @@ pub fn lower_triangularise(a: &mut [f64], rows: usize, cols: usize) {
             }
         }
         row[i] = norm;
-        row[i + 1..].fill(0.0);
+        row[t0..].fill(0.0);
     }
 }
 
@@ -418,6 +435,11 @@ impl Tria {
     /// Lower-triangularises the pre-array.
     pub(crate) fn triangularise(&mut self) {
         lower_triangularise(&mut self.buf, self.rows, self.cols);
+    }
+
+    /// [`lower_triangularise_led`] with `lead` leading rows.
+    pub(crate) fn triangularise_led(&mut self, lead: usize) {
+        lower_triangularise_led(&mut self.buf, self.rows, self.cols, lead);
     }
 
     /// The `R × C` block at `(r0, c0)`.

@@ -28,6 +28,9 @@ use nalgebra::{SMatrix, SVector};
 pub struct SrEkf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     model: Mdl,
     q_sqrt: SMatrix<f64, N, N>,
+    /// `Q = 0`: the predict's pre-array is `F·S` alone (its `√Q` block would
+    /// be zeros, which the reflections leave zero and add nothing to).
+    noiseless: bool,
     r: SMatrix<f64, M, M>,
     r_sqrt: SMatrix<f64, M, M>,
     x: SVector<f64, N>,
@@ -54,6 +57,7 @@ impl<Mdl, const N: usize, const M: usize, const U: usize> SrEkf<Mdl, N, M, U> {
         let (s0, q_sqrt, r_sqrt) = start_factors(&x0, &p0, &q, &r)?;
         Ok(Self {
             model,
+            noiseless: q_sqrt.iter().all(|v| *v == 0.0),
             q_sqrt,
             r,
             r_sqrt,
@@ -92,12 +96,15 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
         let f = self.model.transition_jacobian(&self.x, u);
         let x_pred = self.model.transition(&self.x, u);
-        self.work.start(N, 2 * N);
+        let noiseless = self.noiseless;
+        self.work.start(N, if noiseless { N } else { 2 * N });
         match self.inflation_sqrt {
             None => self.work.put(0, 0, &(f * self.s)),
             Some(a) => self.work.put(0, 0, &(f * self.s * a)),
         }
-        self.work.put(0, N, &self.q_sqrt);
+        if !noiseless {
+            self.work.put(0, N, &self.q_sqrt);
+        }
         self.work.triangularise();
         let s = self.work.block::<N, N>(0, 0);
         check_factor(Stage::Predict, &x_pred, &s)?;
@@ -121,7 +128,8 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         self.work.put(0, 0, &r_sqrt);
         self.work.put(0, M, &(h * self.s));
         self.work.put(M, M, &self.s);
-        self.work.triangularise();
+        // `√R` is lower triangular and the block below it zero.
+        self.work.triangularise_led(M);
         let (x_post, s_post, innovation) = array_update(&self.work, &self.x, nu, present)?;
         self.x = x_post;
         self.s = s_post;

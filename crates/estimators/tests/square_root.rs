@@ -9,6 +9,7 @@ use common::{DT, SIGMA_Z, assert_close, prior, rng};
 use estlab_estimators::{
     BuildContext, Ckf, Ekf, Estimator, EstimatorError, JacobianSource, ParamValue, RankOne, SrCkf,
     SrEkf, SrUkf, Stage, Ukf, UkfParams, builtin, cholesky_rank_one, lower_triangularise,
+    lower_triangularise_led,
 };
 use estlab_model::{
     CartPole, Discretisation, Discretised, LinearModel, Model, Pendulum, PendulumParams, dlqr,
@@ -607,5 +608,51 @@ fn the_three_are_registered_with_the_ukf_parameters_for_sr_ukf() {
         let e = reg.get(name).unwrap();
         let est = e.build(&e.parse(&[], 2).unwrap(), &ctx).unwrap();
         assert_eq!(est.name(), name);
+    }
+}
+
+/// The update's pre-array `[[√R, B], [0, S]]` (√R lower triangular, m × m)
+/// triangularised with its `m` leading rows skipped where they are zero
+/// (`lower_triangularise_led`, what `sr-ekf`'s update runs) is the generic
+/// triangularisation's result, entry for entry, for m = 1…6 and n = 1…5,
+/// from a lower-triangular √R and from a diagonal one.
+#[test]
+fn the_led_triangularisation_is_the_generic_one() {
+    let mut rng = rng(11);
+    let mut normal = || -> f64 { StandardNormal.sample(&mut rng) };
+    for m in 1..=6 {
+        for n in 1..=5 {
+            for diagonal in [false, true] {
+                let k = m + n;
+                let mut a = vec![0.0; k * k];
+                for r in 0..m {
+                    for c in 0..=r {
+                        if c == r || !diagonal {
+                            a[r * k + c] = if c == r {
+                                0.1 + normal().abs()
+                            } else {
+                                normal()
+                            };
+                        }
+                    }
+                    for c in m..k {
+                        a[r * k + c] = normal();
+                    }
+                }
+                for r in 0..n {
+                    for c in 0..=r {
+                        a[(m + r) * k + m + c] = if c == r {
+                            0.1 + normal().abs()
+                        } else {
+                            normal()
+                        };
+                    }
+                }
+                let (mut generic, mut led) = (a.clone(), a);
+                lower_triangularise(&mut generic, k, k);
+                lower_triangularise_led(&mut led, k, k, m);
+                assert_eq!(generic, led, "m = {m}, n = {n}, diagonal √R: {diagonal}");
+            }
+        }
     }
 }

@@ -19,7 +19,7 @@
 //! RK4 stages a step, owns its register files and writes only the states and
 //! inputs before each call.
 
-use crate::expr::Program;
+use crate::expr::{LANES, Program};
 use crate::{Discretisation, Discretised, Dynamics, DynamicsJacobian, Model};
 use nalgebra::{SMatrix, SVector};
 use std::cell::RefCell;
@@ -66,9 +66,27 @@ impl Programs {
     pub fn bind(self: &Arc<Self>, params: &[f64]) -> Bound {
         let mut slots = vec![0.0; self.slots()];
         slots[self.n + self.u..self.n + self.u + self.p].copy_from_slice(params);
+        let g = self.g.bind(&slots);
+        let a = self.a.bind(&slots);
+        // `A`'s entries that are zero at every (x, u): static outputs bound to 0.
+        let nonzero: Vec<Vec<usize>> = (0..self.n)
+            .map(|i| {
+                (0..self.n)
+                    .filter(|&j| {
+                        let k = i * self.n + j;
+                        !(self.a.static_output(k) && self.a.output(&a, k) == 0.0)
+                    })
+                    .collect()
+            })
+            .collect();
+        let count: usize = nonzero.iter().map(Vec::len).sum();
         Bound {
-            g: self.g.bind(&slots),
-            a: self.a.bind(&slots),
+            id: NEXT_BOUND.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
+            g_lanes: g.iter().flat_map(|&v| [v; LANES]).collect(),
+            g,
+            // Worth it where at most a quarter of `A` can be non-zero.
+            a_rows: (4 * count <= self.n * self.n).then_some(nonzero),
+            a,
             h: self.h.bind(&slots),
             hh: self.hh.bind(&slots),
             programs: Arc::clone(self),
@@ -76,18 +94,50 @@ impl Programs {
     }
 }
 
+/// Numbers the [`Bound`]s of a process, for the per-thread register files.
+static NEXT_BOUND: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+
 /// [`Programs`] bound to one parameter set: their register templates.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct Bound {
+    /// Which bind this is (its clones share it): a thread's register file
+    /// filled from this bind's template is reused while it is the last
+    /// one the thread ran ([`Bound::run`]).
+    id: u64,
     programs: Arc<Programs>,
     g: Vec<f64>,
+    /// `g`'s template with every register repeated [`LANES`] times, for
+    /// [`Program::run_lanes`].
+    g_lanes: Vec<f64>,
+    /// Per row of `A`, the columns that can be non-zero, where `A` is sparse
+    /// enough for [`DynamicsJacobian::derivative_jacobian_times`] to skip
+    /// the others.
+    a_rows: Option<Vec<Vec<usize>>>,
     a: Vec<f64>,
     h: Vec<f64>,
     hh: Vec<f64>,
 }
 
+/// Two binds are equal when their programs and templates are (whichever
+/// bind made them).
+impl PartialEq for Bound {
+    fn eq(&self, o: &Self) -> bool {
+        self.programs == o.programs
+            && self.g == o.g
+            && self.a == o.a
+            && self.h == o.h
+            && self.hh == o.hh
+    }
+}
+
 thread_local! {
     static REGS: RefCell<Vec<f64>> = const { RefCell::new(Vec::new()) };
+    /// Per program (`g`, `A`, `h`, `h` and `H`), the register file of the
+    /// bind (its id) this thread ran last, for programs too large for the stack.
+    static KEPT: RefCell<[(u64, Vec<f64>); 4]> = const {
+        RefCell::new([(0, Vec::new()), (0, Vec::new()), (0, Vec::new()), (0, Vec::new())])
+    };
+    static LANE_REGS: RefCell<Vec<f64>> = const { RefCell::new(Vec::new()) };
 }
 
 /// Register files up to this size live on the stack; larger ones in a
@@ -210,7 +260,26 @@ impl Bound {
             2 => (&self.programs.h, &self.h),
             _ => (&self.programs.hh, &self.hh),
         };
-        eval_with(program, template, |regs| set_slots(regs, x, u), read)
+        if template.len() <= STACK_REGS {
+            return eval_with(program, template, |regs| set_slots(regs, x, u), read);
+        }
+        // A call writes only the dynamic slots and registers, so the static
+        // ones its template set are still in place from this bind's last
+        // call on this thread: the template is copied only when another
+        // bind ran the program here since (a Jacobian's template holds its
+        // n² entries, most of them constant).
+        KEPT.with(|cell| {
+            let mut kept = cell.borrow_mut();
+            let (id, regs) = &mut kept[usize::from(which.min(3))];
+            if *id != self.id || regs.len() != template.len() {
+                regs.clear();
+                regs.extend_from_slice(template);
+                *id = self.id;
+            }
+            set_slots(regs, x, u);
+            program.run(regs);
+            read(program, regs)
+        })
     }
 }
 
@@ -235,6 +304,37 @@ impl<const N: usize, const U: usize> DynamicsJacobian<N, U> for CompiledDynamics
     fn derivative_jacobian(&self, x: &SVector<f64, N>, u: &SVector<f64, U>) -> SMatrix<f64, N, N> {
         self.bound.run(1, x.as_slice(), u.as_slice(), |p, r| {
             SMatrix::<f64, N, N>::from_fn(|i, j| p.output(r, i * N + j))
+        })
+    }
+
+    /// `A·B` over `A`'s entries that can be non-zero, each row's products
+    /// summed in ascending column order as the dense product sums them.
+    fn derivative_jacobian_times(
+        &self,
+        x: &SVector<f64, N>,
+        u: &SVector<f64, U>,
+        b: &SMatrix<f64, N, N>,
+    ) -> SMatrix<f64, N, N> {
+        let Some(rows) = &self.bound.a_rows else {
+            return self.derivative_jacobian(x, u) * b;
+        };
+        self.bound.run(1, x.as_slice(), u.as_slice(), |p, r| {
+            let mut out = SMatrix::<f64, N, N>::zeros();
+            let mut row = [0.0; N];
+            for (i, cols) in rows.iter().enumerate() {
+                for (v, &k) in row.iter_mut().zip(cols) {
+                    *v = p.output(r, i * N + k);
+                }
+                let row = &row[..cols.len()];
+                for c in 0..N {
+                    let col = b.column(c);
+                    let mut terms = row.iter().zip(cols).map(|(a, &k)| a * col[k]);
+                    if let Some(first) = terms.next() {
+                        out[(i, c)] = terms.fold(first, |s, p| p + s);
+                    }
+                }
+            }
+            out
         })
     }
 }
@@ -274,6 +374,86 @@ impl<const N: usize, const M: usize, const U: usize> Model<N, M, U> for Compiled
     #[inline]
     fn transition_jacobian(&self, x: &SVector<f64, N>, u: &SVector<f64, U>) -> SMatrix<f64, N, N> {
         Model::<N, 0, U>::transition_jacobian(&self.discretised, x, u)
+    }
+
+    /// The members [`LANES`] at a time through one run of `g`'s program per
+    /// stage ([`Program::run_lanes`]), the discretisation written out per
+    /// component in [`transition`](Model::transition)'s order of
+    /// operations (Euler's `x + g·dt`; [`crate::rk4`]'s stages): bit for bit
+    /// what each member's own call gives.
+    fn transition_all(&self, xs: &mut [SVector<f64, N>], u: &SVector<f64, U>) {
+        let d = &self.discretised;
+        let bound = &d.dynamics.bound;
+        let program = &bound.programs.g;
+        LANE_REGS.with(|cell| {
+            let mut regs = cell.borrow_mut();
+            regs.clear();
+            regs.extend_from_slice(&bound.g_lanes);
+            for (j, v) in u.iter().enumerate() {
+                regs[(N + j) * LANES..(N + j + 1) * LANES].fill(*v);
+            }
+            // `g` at the lanes' states `x[i][l]`, into `out`.
+            let mut g = |x: &[[f64; LANES]; N], out: &mut [[f64; LANES]; N]| {
+                for (i, xi) in x.iter().enumerate() {
+                    regs[i * LANES..(i + 1) * LANES].copy_from_slice(xi);
+                }
+                program.run_lanes(&mut regs);
+                for (i, o) in out.iter_mut().enumerate() {
+                    let r = program.output_register(i) * LANES;
+                    o.copy_from_slice(&regs[r..r + LANES]);
+                }
+            };
+            let lanes2 =
+                |a: &[[f64; LANES]; N], b: &[[f64; LANES]; N], f: &dyn Fn(f64, f64) -> f64| {
+                    let mut out = [[0.0; LANES]; N];
+                    for i in 0..N {
+                        for l in 0..LANES {
+                            out[i][l] = f(a[i][l], b[i][l]);
+                        }
+                    }
+                    out
+                };
+            for chunk in xs.chunks_mut(LANES) {
+                // Lanes past the chunk's members repeat its last one.
+                let mut x = [[0.0; LANES]; N];
+                for (i, xi) in x.iter_mut().enumerate() {
+                    for (l, v) in xi.iter_mut().enumerate() {
+                        *v = chunk[l.min(chunk.len() - 1)][i];
+                    }
+                }
+                let mut k1 = [[0.0; LANES]; N];
+                match d.scheme {
+                    Discretisation::Euler => {
+                        g(&x, &mut k1);
+                        let dt = d.dt;
+                        x = lanes2(&x, &k1, &|x, k| x + k * dt);
+                    }
+                    Discretisation::Rk4 { substeps } => {
+                        let substeps = substeps.max(1);
+                        let h = d.dt / f64::from(substeps);
+                        let (mut k2, mut k3, mut k4) = (k1, k1, k1);
+                        for _ in 0..substeps {
+                            g(&x, &mut k1);
+                            g(&lanes2(&x, &k1, &|x, k| x + k * (h / 2.0)), &mut k2);
+                            g(&lanes2(&x, &k2, &|x, k| x + k * (h / 2.0)), &mut k3);
+                            g(&lanes2(&x, &k3, &|x, k| x + k * h), &mut k4);
+                            for i in 0..N {
+                                for l in 0..LANES {
+                                    x[i][l] +=
+                                        (k1[i][l] + k2[i][l] * 2.0 + k3[i][l] * 2.0 + k4[i][l])
+                                            * (h / 6.0);
+                                }
+                            }
+                        }
+                    }
+                }
+                for (l, member) in chunk.iter_mut().enumerate() {
+                    for (i, v) in member.iter_mut().enumerate() {
+                        *v = x[i][l];
+                    }
+                }
+            }
+        });
     }
 
     #[inline]

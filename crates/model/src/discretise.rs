@@ -89,20 +89,22 @@ where
                 let g = &self.dynamics;
                 let mut x = *x;
                 let mut phi = id;
-                for _ in 0..substeps {
+                for step in 0..substeps {
                     let k1 = g.derivative(&x, u);
                     let j1 = g.derivative_jacobian(&x, u);
                     let x2 = x + k1 * (h / 2.0);
                     let k2 = g.derivative(&x2, u);
-                    let j2 = g.derivative_jacobian(&x2, u) * (id + j1 * (h / 2.0));
+                    let j2 = g.derivative_jacobian_times(&x2, u, &(id + j1 * (h / 2.0)));
                     let x3 = x + k2 * (h / 2.0);
                     let k3 = g.derivative(&x3, u);
-                    let j3 = g.derivative_jacobian(&x3, u) * (id + j2 * (h / 2.0));
+                    let j3 = g.derivative_jacobian_times(&x3, u, &(id + j2 * (h / 2.0)));
                     let x4 = x + k3 * h;
                     let k4 = g.derivative(&x4, u);
-                    let j4 = g.derivative_jacobian(&x4, u) * (id + j3 * h);
+                    let j4 = g.derivative_jacobian_times(&x4, u, &(id + j3 * h));
                     x += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
-                    phi = (id + (j1 + j2 * 2.0 + j3 * 2.0 + j4) * (h / 6.0)) * phi;
+                    let this = id + (j1 + j2 * 2.0 + j3 * 2.0 + j4) * (h / 6.0);
+                    // The first substep's product with `I` is itself.
+                    phi = if step == 0 { this } else { this * phi };
                 }
                 phi
             }

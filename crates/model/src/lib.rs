@@ -60,6 +60,16 @@ pub trait Model<const N: usize, const M: usize, const U: usize = 1>: Send + Sync
     fn dt(&self) -> f64;
     /// Transition `f(x, u)` over one filter step.
     fn transition(&self, x: &SVector<f64, N>, u: &SVector<f64, U>) -> SVector<f64, N>;
+    /// [`transition`](Self::transition) of every member of an ensemble, in
+    /// place, all with the same `u`: bit for bit what it gives member by
+    /// member, which is what the default does. A model whose cost per call
+    /// is mostly dispatch (a model file's interpreter, [`compiled`]) runs
+    /// the members side by side instead.
+    fn transition_all(&self, xs: &mut [SVector<f64, N>], u: &SVector<f64, U>) {
+        for x in xs {
+            *x = self.transition(x, u);
+        }
+    }
     /// Analytical Jacobian `F = ∂f/∂x` evaluated at `(x, u)`.
     fn transition_jacobian(&self, x: &SVector<f64, N>, u: &SVector<f64, U>) -> SMatrix<f64, N, N>;
     /// Measurement `h(x)`.
@@ -79,6 +89,18 @@ pub trait Dynamics<const N: usize, const U: usize = 1> {
 pub trait DynamicsJacobian<const N: usize, const U: usize = 1>: Dynamics<N, U> {
     /// `A = ∂g/∂x` at `(x, u)`.
     fn derivative_jacobian(&self, x: &SVector<f64, N>, u: &SVector<f64, U>) -> SMatrix<f64, N, N>;
+    /// `A(x, u)·B`, the product RK4's chain rule takes at each stage
+    /// ([`Discretisation::Rk4`]). The default multiplies the dense `A`; dynamics
+    /// whose `A` has entries that are zero at every `(x, u)` may skip them,
+    /// summing the same products in the same order without the zero terms.
+    fn derivative_jacobian_times(
+        &self,
+        x: &SVector<f64, N>,
+        u: &SVector<f64, U>,
+        b: &SMatrix<f64, N, N>,
+    ) -> SMatrix<f64, N, N> {
+        self.derivative_jacobian(x, u) * b
+    }
 }
 
 /// Classic fourth-order Runge–Kutta over `dt`, split into `substeps` equal steps,

@@ -515,3 +515,130 @@ fn cart_pole_file_is_the_builtin_cart_pole_for_every_estimator() {
         }
     }
 }
+
+/// The filters' model of `exp`'s model file, for the shape `$variant`.
+macro_rules! model_of {
+    ($exp:expr, $variant:ident) => {{
+        let estlab_sim::plants::PlantSpec::$variant(plant) = &$exp.plant else {
+            panic!("{} is not a {}", $exp.name, stringify!($variant));
+        };
+        estlab_sim::plants::Plant::model(plant)
+    }};
+}
+
+/// `transition_all` of `model` against `transition`, member by member, bit
+/// for bit, for member counts around the lane width (`estlab_model::expr::LANES`).
+fn assert_side_by_side<Mdl, const N: usize, const M: usize, const U: usize>(
+    model: &Mdl,
+    u: nalgebra::SVector<f64, U>,
+    scale: f64,
+    what: &str,
+) where
+    Mdl: estlab_model::Model<N, M, U>,
+{
+    let lanes = estlab_model::expr::LANES;
+    for count in [1, lanes - 1, lanes, lanes + 1, 2 * lanes + 3, 100] {
+        let xs: Vec<nalgebra::SVector<f64, N>> = (0..count)
+            .map(|i| nalgebra::SVector::from_fn(|r, _| ((i * N + r) as f64 * 0.37).sin() * scale))
+            .collect();
+        let mut all = xs.clone();
+        model.transition_all(&mut all, &u);
+        for (i, (x, y)) in xs.iter().zip(&all).enumerate() {
+            let one = model.transition(x, &u);
+            for r in 0..N {
+                assert_eq!(
+                    one[r].to_bits(),
+                    y[r].to_bits(),
+                    "{what}: {count} members, member {i}, state {r}: {} vs {}",
+                    one[r],
+                    y[r]
+                );
+            }
+        }
+    }
+}
+
+/// A model file's members side by side (`Model::transition_all`, the
+/// predict of the ensemble filters and the particle filter) are bit for bit
+/// each member's own transition: Lorenz-63 and Lorenz-96 under RK4, and the
+/// pendulum file, with its input, under Euler and under RK4 with 4 substeps.
+#[test]
+fn the_members_side_by_side_are_each_members_own_transition() {
+    let reg = Registry::builtin();
+    let experiments = format!("{}/../../experiments", env!("CARGO_MANIFEST_DIR"));
+    let load = |name: &str| {
+        config::load(
+            std::path::Path::new(&format!("{experiments}/{name}.yaml")),
+            &reg,
+        )
+        .unwrap_or_else(|e| panic!("{e}"))
+    };
+    let l63 = load("lorenz63");
+    let l96 = load("lorenz96");
+    let none = nalgebra::SVector::<f64, 0>::zeros();
+    assert_side_by_side(&model_of!(l63, Model3x3x0), none, 20.0, "lorenz63");
+    assert_side_by_side(&model_of!(l96, Model40x40x0), none, 8.0, "lorenz96");
+    for (tag, edits) in [
+        ("euler", vec![]),
+        (
+            "rk4",
+            vec![(
+                "filter: euler, filter_substeps: 1",
+                "filter: rk4, filter_substeps: 4",
+            )],
+        ),
+    ] {
+        let file = edited_pendulum(&format!("lanes-{tag}"), &edits);
+        let text = format!(
+            "description: p\nruns: 1\nplant: {{ file: {} }}\nestimators: [enkf]\nscenarios:\n  - name: s\n",
+            file.display()
+        );
+        let exp = config::parse("p", &text, &reg).unwrap_or_else(|e| panic!("{e:#?}"));
+        let u = nalgebra::SVector::<f64, 1>::new(3.5);
+        assert_side_by_side(&model_of!(exp, Model2x1x1), u, 1.0, tag);
+    }
+}
+
+/// Lorenz-96's `A = ∂g/∂x` has four entries a row that can be non-zero: the
+/// RK4 chain rule's products `A·B` over those alone
+/// (`derivative_jacobian_times`) are the dense products' values, and the
+/// discrete Jacobian `F` they build is the transition's central differences
+/// to 1e-7.
+#[test]
+fn a_sparse_jacobians_products_are_the_dense_ones() {
+    use estlab_model::{DynamicsJacobian, Model};
+    let reg = Registry::builtin();
+    let path = format!(
+        "{}/../../experiments/lorenz96.yaml",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let exp = config::load(std::path::Path::new(&path), &reg).unwrap_or_else(|e| panic!("{e}"));
+    let model = model_of!(exp, Model40x40x0);
+    let none = nalgebra::SVector::<f64, 0>::zeros();
+    for s in 0..20 {
+        let x =
+            nalgebra::SVector::<f64, 40>::from_fn(|r, _| ((s * 40 + r) as f64 * 0.61).sin() * 8.0);
+        let b = nalgebra::SMatrix::<f64, 40, 40>::from_fn(|r, c| {
+            ((s * 1600 + r * 40 + c) as f64 * 0.17).cos()
+        });
+        let dense = model.dynamics().derivative_jacobian(&x, &none) * b;
+        let sparse = model.dynamics().derivative_jacobian_times(&x, &none, &b);
+        assert_eq!(dense, sparse, "seed {s}");
+        let f = model.transition_jacobian(&x, &none);
+        for c in 0..40 {
+            let h = 1e-6;
+            let (mut xp, mut xm) = (x, x);
+            xp[c] += h;
+            xm[c] -= h;
+            let col = (model.transition(&xp, &none) - model.transition(&xm, &none)) / (2.0 * h);
+            for r in 0..40 {
+                assert!(
+                    (col[r] - f[(r, c)]).abs() <= 1e-7 * f[(r, c)].abs().max(1.0),
+                    "F[{r},{c}] {} against {}",
+                    f[(r, c)],
+                    col[r]
+                );
+            }
+        }
+    }
+}

@@ -15,7 +15,7 @@ mod program;
 
 pub use graph::{Bi, Graph, Id, Node, Un};
 pub use parse::{Ast, BinOp, ParseError, Span, parse};
-pub use program::Program;
+pub use program::{LANES, Program};
 
 use std::collections::BTreeMap;
 

@@ -52,6 +52,23 @@ impl Ins {
     }
 }
 
+/// The register files [`Program::run_lanes`] runs side by side.
+pub const LANES: usize = 8;
+
+#[inline(always)]
+fn map1(out: &mut [f64], a: &[f64; LANES], f: impl Fn(f64) -> f64) {
+    for (o, x) in out.iter_mut().zip(a) {
+        *o = f(*x);
+    }
+}
+
+#[inline(always)]
+fn map2(out: &mut [f64], a: &[f64; LANES], b: &[f64; LANES], f: impl Fn(f64, f64) -> f64) {
+    for ((o, x), y) in out.iter_mut().zip(a).zip(b) {
+        *o = f(*x, *y);
+    }
+}
+
 /// A compiled program.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Program {
@@ -184,6 +201,56 @@ impl Program {
             };
             regs[first + i] = v;
         }
+    }
+
+    /// Runs the dynamic instructions on [`LANES`] register files side by
+    /// side, stored register-major: register `r` of lane `l` is
+    /// `regs[r·LANES + l]` (a [`bind`](Self::bind) result with each register
+    /// repeated `LANES` times, whose dynamic slots the caller has set). Each
+    /// lane computes what [`run`](Self::run) computes on its own, by the
+    /// same operations in the same order, so bit for bit the same; the
+    /// loop dispatches once per instruction for all the lanes.
+    #[inline]
+    pub fn run_lanes(&self, regs: &mut [f64]) {
+        let first = self.slots + self.statics;
+        assert!(regs.len() >= self.registers() * LANES);
+        for (i, ins) in self.code[self.statics..].iter().enumerate() {
+            let dst = (first + i) * LANES;
+            // Every operand is a slot or an earlier instruction's register.
+            let (src, out) = regs.split_at_mut(dst);
+            let out = &mut out[..LANES];
+            let lane = |a: u32| -> &[f64; LANES] {
+                let a = a as usize * LANES;
+                src[a..a + LANES].try_into().expect("LANES registers")
+            };
+            match *ins {
+                Ins::Const(c) => out.fill(c),
+                Ins::Copy(a) => out.copy_from_slice(lane(a)),
+                Ins::Neg(a) => map1(out, lane(a), |x| -x),
+                Ins::Sin(a) => map1(out, lane(a), f64::sin),
+                Ins::Cos(a) => map1(out, lane(a), f64::cos),
+                Ins::Powi(a, n) => map1(out, lane(a), |x| x.powi(n)),
+                Ins::Un(op, a) => map1(out, lane(a), |x| op.apply(x)),
+                Ins::Add(a, b) => map2(out, lane(a), lane(b), |x, y| x + y),
+                Ins::Sub(a, b) => map2(out, lane(a), lane(b), |x, y| x - y),
+                Ins::Mul(a, b) => map2(out, lane(a), lane(b), |x, y| x * y),
+                Ins::Div(a, b) => map2(out, lane(a), lane(b), |x, y| x / y),
+                Ins::Bin(op, a, b) => map2(out, lane(a), lane(b), |x, y| op.apply(x, y)),
+            }
+        }
+    }
+
+    /// Whether output `k` is fixed once the static slots are bound (it
+    /// depends on parameters and constants only): its value is then the
+    /// same in every call, the one [`bind`](Self::bind) left in its register.
+    pub fn static_output(&self, k: usize) -> bool {
+        (self.outputs[k] as usize) < self.slots + self.statics
+    }
+
+    /// The register of output `k` (for reading a lane of [`run_lanes`](Self::run_lanes)).
+    #[inline]
+    pub fn output_register(&self, k: usize) -> usize {
+        self.outputs[k] as usize
     }
 
     /// Output `k` after [`run`](Self::run).
