@@ -12,6 +12,8 @@ duration_s: 250
 burn_in_s: 16
 # DAPPER judges these filters by their error alone: a NEES, however large, ends no run.
 divergence_nees: .inf
+# Each estimator's wall time per observation cycle, into reports/<name>/timing.md.
+timing: true
 rates: { filter_hz: 100, sensor_hz: 4 }
 plant: { file: ../plants/lorenz63.yaml }
 estimators:

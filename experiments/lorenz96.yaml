@@ -11,6 +11,8 @@ duration_s: 50
 burn_in_s: 20
 # DAPPER judges these filters by their error alone: a NEES, however large, ends no run.
 divergence_nees: .inf
+# Each estimator's wall time per observation cycle, into reports/<name>/timing.md.
+timing: true
 rates: { filter_hz: 20, sensor_hz: 20 }
 plant: { file: ../plants/lorenz96.yaml }
 estimators:

@@ -101,7 +101,7 @@ pub fn aggregate(args: &AggregateArgs) -> Result<(), Failure> {
         args.experiment
     );
     let (text, tables) =
-        write_tables(&exp, &collector, &layout, &staging, &command).map_err(Failure::Run)?;
+        write_tables(&exp, &collector, &layout, &staging, &command, None).map_err(Failure::Run)?;
     write_summary_recording(&exp, &collector, &layout, &staging, &tables, false)
         .map_err(Failure::Run)?;
     // Run recordings were written by the shards themselves: keep them.

@@ -248,7 +248,8 @@ pub(super) fn run(
             .map_err(Failure::Run)?
     } else {
         let (text, tables) =
-            write_tables(&exp, &collector, &layout, &staging, command).map_err(Failure::Run)?;
+            write_tables(&exp, &collector, &layout, &staging, command, Some(writers))
+                .map_err(Failure::Run)?;
         timing.tables = t.elapsed();
         let t = Instant::now();
         write_summary_recording(&exp, &collector, &layout, &staging, &tables, args.live)

@@ -183,14 +183,17 @@ fn write_summary_recording(
     Ok(())
 }
 
-/// Writes metrics, consistency, summary, paired tables and plots into staging;
-/// returns the text to print and the tables (for the summary recording).
+/// Writes metrics, consistency, summary, paired tables and plots into staging,
+/// and with `timing: true` the wall times measured on `threads` workers
+/// (`None`: aggregated, not measured); returns the text to print and the
+/// tables (for the summary recording).
 fn write_tables(
     exp: &Experiment,
     c: &Collector,
     layout: &Layout,
     staging: &Staging,
     command: &str,
+    threads: Option<usize>,
 ) -> anyhow::Result<(String, summary::Tables)> {
     let stage = |p: PathBuf| {
         staging
@@ -225,6 +228,10 @@ fn write_tables(
     })?;
     let md = summary::summary_markdown(exp, c, &tables, command, &plots);
     std::fs::write(stage(layout.reports.join("summary.md"))?, &md).context("writing summary.md")?;
+    if let Some(timing) = summary::timing_markdown(exp, c, threads) {
+        std::fs::write(stage(layout.reports.join("timing.md"))?, timing)
+            .context("writing timing.md")?;
+    }
     let text = format!(
         "## Verdict\n\n{}{}",
         summary::verdict(exp, c, &tables),

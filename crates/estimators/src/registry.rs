@@ -270,6 +270,9 @@ pub trait EstimatorDef: 'static {
     /// Whether every reading must measure one state directly (`x[k]` plus
     /// noise), its location: an experiment on another plant is refused.
     const NEEDS_DIRECT_READINGS: bool = false;
+    /// Whether the estimates it reports are smoothed: each uses readings
+    /// after its step, so the filtering Cramér–Rao bound does not bound it.
+    const SMOOTHS: bool = false;
     /// Its parsed parameters.
     type Params: Clone + PartialEq + fmt::Debug + Send + Sync + 'static;
     /// Parses the parameters for a state of dimension `n` (unknown parameters
@@ -336,6 +339,8 @@ pub struct Entry<Mdl, const N: usize, const M: usize, const U: usize> {
     pub adapts_noise: bool,
     /// Whether every reading must measure one state directly.
     pub needs_direct_readings: bool,
+    /// Whether its estimates are smoothed ([`EstimatorDef::SMOOTHS`]).
+    pub smooths: bool,
     parse: ParseFn,
     build: BuildFn<Mdl, N, M, U>,
 }
@@ -435,6 +440,7 @@ where
             model_based: E::MODEL_BASED,
             adapts_noise: E::ADAPTS_NOISE,
             needs_direct_readings: E::NEEDS_DIRECT_READINGS,
+            smooths: E::SMOOTHS,
             parse: parse_as::<E>,
             build: build_as::<E, Mdl, N, M, U>,
         });

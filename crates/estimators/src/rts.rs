@@ -176,6 +176,7 @@ pub struct RtsEkfDef;
 
 impl EstimatorDef for RtsEkfDef {
     const NAME: &'static str = "rts-ekf";
+    const SMOOTHS: bool = true;
     const SUMMARY: &'static str =
         "RTS smoother over the EKF (offline: the run's estimates are the smoothed ones)";
     const PARAMS: &'static [&'static str] = &[];
@@ -212,6 +213,7 @@ pub struct RtsUkfDef;
 
 impl EstimatorDef for RtsUkfDef {
     const NAME: &'static str = "rts-ukf";
+    const SMOOTHS: bool = true;
     const SUMMARY: &'static str =
         "unscented RTS smoother over the UKF (offline: the run's estimates are the smoothed ones)";
     const PARAMS: &'static [&'static str] = &["alpha", "beta", "kappa"];

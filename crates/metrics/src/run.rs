@@ -52,6 +52,9 @@ pub struct TraceRef<'a> {
     /// take: those with a reading after the burn-in, in order (any at or past
     /// the trace's end are ignored).
     pub analysis: Vec<usize>,
+    /// The posterior Cramér–Rao bound's diagonal along the truth, per state
+    /// (`J_k⁻¹`, `estlab_sim::pcrb`); empty where there is none (a replay).
+    pub bound: Vec<&'a [f64]>,
 }
 
 /// Index ranges of the metric windows.
@@ -188,7 +191,33 @@ pub fn metric_defs(layout: &estlab_model::Layout) -> Vec<MetricDef> {
         "analysis RMSE over the states".into(),
     ));
     v.push(d("spread_a".into(), "", "analysis spread".into()));
+    for (suffix, words) in [
+        ("", ""),
+        ("_pre", " before"),
+        ("_post", " first 1 s after"),
+        ("_rest", " rest"),
+    ] {
+        for s in &layout.states {
+            v.push(d(
+                format!("pcrb_{}{suffix}", s.name),
+                s.unit,
+                format!("bound {}{words}", s.symbol),
+            ));
+        }
+    }
     v
+}
+
+/// The bound's RMS over `range`: `√(mean_k B_k,ii)`, the error an estimator
+/// at the bound at every step would have as its RMSE there; NaN for an empty
+/// window or without a bound.
+pub fn bound_rms(bound: &[f64], range: &std::ops::Range<usize>) -> f64 {
+    let r = range.start.min(bound.len())..range.end.min(bound.len());
+    if r.is_empty() {
+        f64::NAN
+    } else {
+        (bound[r.clone()].iter().sum::<f64>() / r.len() as f64).sqrt()
+    }
 }
 
 /// DAPPER's `rmse.a` and `spread.a` of one run: at each analysis step `k`,
@@ -329,6 +358,15 @@ impl RunMetrics {
         let (rmse_a, spread_a) = analysis_rmse_spread(t);
         v.push(rmse_a);
         v.push(spread_a);
+        let whole = Some(0..n);
+        for win in [&whole, &w.pre, &w.post, &w.rest] {
+            for s in 0..ns {
+                v.push(match (win, t.bound.get(s)) {
+                    (Some(r), Some(b)) => bound_rms(b, r),
+                    _ => f64::NAN,
+                });
+            }
+        }
         Self {
             values: v,
             stayed_up: !t.fell,
@@ -352,6 +390,8 @@ mod tests {
         nis: Vec<Option<f64>>,
         u: Vec<f64>,
         u_cmd: Vec<f64>,
+        b_tt: Vec<f64>,
+        b_oo: Vec<f64>,
     }
 
     fn fixture() -> Fixture {
@@ -379,6 +419,8 @@ mod tests {
             ],
             u: vec![3.0, -4.0, 0.0, 0.0, 15.0, 15.0, 0.0, 0.0, 0.0, 0.0],
             u_cmd: vec![3.0, -4.0, 0.0, 0.0, 20.0, 16.0, 0.0, 0.0, 0.0, 0.0],
+            b_tt: vec![0.5; n],
+            b_oo: (0..n).map(|k| 0.01 * (k + 1) as f64).collect(),
         }
     }
 
@@ -399,6 +441,7 @@ mod tests {
             focus: 1,
             upright: 0,
             analysis: vec![2, 5, 9, 12],
+            bound: vec![&f.b_tt, &f.b_oo],
         }
     }
 
@@ -484,6 +527,18 @@ mod tests {
         let expected = (rms(0.1) + rms(1.0) + rms(0.1)) / 3.0;
         assert!((get(&m, "rmse_state_a") - expected).abs() < 1e-15);
         assert!((get(&m, "spread_a") - (1.01f64 / 2.0).sqrt()).abs() < 1e-15);
+        // The bound: √(mean B_ii) per window; B_ωω = 0.01·(k + 1).
+        assert!((get(&m, "pcrb_theta") - 0.5f64.sqrt()).abs() < 1e-15);
+        let b = |r: std::ops::Range<usize>| {
+            (r.clone().map(|k| 0.01 * (k + 1) as f64).sum::<f64>() / r.len() as f64).sqrt()
+        };
+        assert!((get(&m, "pcrb_omega") - b(0..10)).abs() < 1e-15);
+        assert!((get(&m, "pcrb_omega_pre") - b(0..4)).abs() < 1e-15);
+        assert!((get(&m, "pcrb_omega_post") - b(4..10)).abs() < 1e-15);
+        assert!(
+            get(&m, "pcrb_omega_rest").is_nan(),
+            "the rest window is empty"
+        );
     }
 
     #[test]

@@ -5,6 +5,7 @@
 //! * [`registry`] — estimator names → estimators ([`registry::Registry`]).
 //! * [`noise`] — common random numbers: named, independent, seeded streams.
 //! * [`output`] — staged writes: temporary names, then atomic renames under a lock.
+//! * [`pcrb`] — the posterior Cramér–Rao bound along a run's truth.
 //! * [`runner`] — one step in the order `docs/runner.md` fixes, one run, and a
 //!   parallel driver whose output does not depend on the thread count.
 //! * [`style`] — one colour per estimator, for plots and recordings.
@@ -21,6 +22,7 @@ pub mod config;
 pub mod log;
 pub mod noise;
 pub mod output;
+pub mod pcrb;
 pub mod problems;
 pub mod refilter;
 pub mod registry;

@@ -139,6 +139,38 @@ pub struct RunTrace {
     pub modes: Vec<Vec<Option<f64>>>,
     /// How the run ended.
     pub outcome: Outcome,
+    /// The estimator's wall time, with `timing: true` (else zero).
+    pub wall: WallTime,
+}
+
+/// Wall time spent in an estimator's updates and predicts over one run, and
+/// the updates (observation cycles) among them. It is a measurement of the
+/// machine, not part of what the run computed: any two compare equal, so
+/// traces are equal by their numbers alone, whatever the machine's load.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct WallTime {
+    /// Seconds in `update_masked` and `predict`.
+    pub seconds: f64,
+    /// Updates.
+    pub cycles: u64,
+}
+
+impl PartialEq for WallTime {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+/// Times `f` into `wall` when `on`.
+#[inline]
+fn timed<R>(on: bool, wall: &mut WallTime, f: impl FnOnce() -> R) -> R {
+    if !on {
+        return f();
+    }
+    let start = std::time::Instant::now();
+    let r = f();
+    wall.seconds += start.elapsed().as_secs_f64();
+    r
 }
 
 impl RunTrace {
@@ -478,7 +510,10 @@ where
         }
         let mut nis = None;
         if present.iter().any(|p| *p) {
-            match est.update_masked(&zv, &present) {
+            trace.wall.cycles += 1;
+            match timed(exp.timing, &mut trace.wall, || {
+                est.update_masked(&zv, &present)
+            }) {
                 Ok(innov) => nis = innov.nis(),
                 Err(e) => {
                     trace.push_undefined(&x, &z);
@@ -543,7 +578,7 @@ where
             kicks.next();
         }
         // 5. predict
-        if let Err(e) = est.predict(&u) {
+        if let Err(e) = timed(exp.timing, &mut trace.wall, || est.predict(&u)) {
             pending = Some(format!("{}: {e}", spec.label));
         }
     }

@@ -32,6 +32,11 @@ pub struct Series {
     /// run's time average over its last third ([`adapted_average`]); empty
     /// for an estimator that does not adapt.
     pub adapted: Vec<Vec<f64>>,
+    /// The estimator's wall time summed over the completed runs
+    /// (`timing: true`; zero otherwise).
+    pub wall: estlab_sim::runner::WallTime,
+    /// The completed runs in `wall`.
+    pub timed_runs: usize,
 }
 
 /// A run's time average of an adapted noise entry over the steps
@@ -59,16 +64,29 @@ pub struct Collector {
     estimators: usize,
 }
 
-/// The metric view of a trace, without a divergence row's undefined values.
-pub fn trace_ref<'a>(exp: &Experiment, limits: &'a [f64], tr: &'a RunTrace) -> TraceRef<'a> {
-    let sc = &exp.scenarios[tr.scenario];
-    let layout = exp.layout();
-    let n = match tr.outcome {
+/// The steps of a trace its metrics are over: all of them, except a
+/// divergence row without an estimate.
+pub fn metric_steps(tr: &RunTrace) -> usize {
+    match tr.outcome {
         Outcome::Diverged { .. } if !tr.has_estimate(tr.len().saturating_sub(1)) => {
             tr.len().saturating_sub(1)
         }
         _ => tr.len(),
-    };
+    }
+}
+
+/// The metric view of a trace, without a divergence row's undefined values;
+/// `bound` is the Cramér–Rao bound's diagonal along its truth
+/// ([`estlab_sim::pcrb::bound_diagonal`], empty without one).
+pub fn trace_ref<'a>(
+    exp: &Experiment,
+    limits: &'a [f64],
+    tr: &'a RunTrace,
+    bound: &'a [Vec<f64>],
+) -> TraceRef<'a> {
+    let sc = &exp.scenarios[tr.scenario];
+    let layout = exp.layout();
+    let n = metric_steps(tr);
     let fell = matches!(
         &tr.outcome,
         Outcome::Diverged {
@@ -98,6 +116,7 @@ pub fn trace_ref<'a>(exp: &Experiment, limits: &'a [f64], tr: &'a RunTrace) -> T
             .filter(|&k| sc.measures_at(k))
             .map(|k| k as usize)
             .collect(),
+        bound: bound.iter().map(|c| &c[..n.min(c.len())]).collect(),
     }
 }
 
@@ -116,6 +135,8 @@ impl Collector {
                     consistency: ConsistencyAcc::with_dof(steps, ns, dof),
                     sq_err: vec![vec![0.0; steps]; ns],
                     adapted: vec![Vec::new(); entries],
+                    wall: Default::default(),
+                    timed_runs: 0,
                 }
             })
             .collect();
@@ -139,13 +160,17 @@ impl Collector {
         let limits = exp.plant.limits();
         out.traces
             .iter()
-            .map(|tr| MetricsRow {
-                scenario: tr.scenario,
-                estimator: tr.estimator,
-                run: tr.run,
-                seed: tr.seed,
-                outcome: tr.outcome.clone(),
-                metrics: RunMetrics::compute(&trace_ref(exp, &limits, tr)),
+            .map(|tr| {
+                let bound =
+                    estlab_sim::pcrb::bound_diagonal(exp, tr, metric_steps(tr)).unwrap_or_default();
+                MetricsRow {
+                    scenario: tr.scenario,
+                    estimator: tr.estimator,
+                    run: tr.run,
+                    seed: tr.seed,
+                    outcome: tr.outcome.clone(),
+                    metrics: RunMetrics::compute(&trace_ref(exp, &limits, tr, &bound)),
+                }
             })
             .collect()
     }
@@ -157,6 +182,9 @@ impl Collector {
         for tr in &out.traces {
             if tr.outcome == Outcome::Completed {
                 let s = &mut self.series[tr.scenario * self.estimators + tr.estimator];
+                s.wall.seconds += tr.wall.seconds;
+                s.wall.cycles += tr.wall.cycles;
+                s.timed_runs += 1;
                 for (acc, col) in s.adapted.iter_mut().zip(&tr.noise) {
                     acc.extend(adapted_average(col));
                 }
@@ -184,6 +212,12 @@ impl Collector {
         self.series[scenario * self.estimators + estimator]
             .consistency
             .finish()
+    }
+
+    /// The wall time of (scenario, estimator) over its completed runs.
+    pub fn wall(&self, scenario: usize, estimator: usize) -> (estlab_sim::runner::WallTime, usize) {
+        let s = &self.series[scenario * self.estimators + estimator];
+        (s.wall, s.timed_runs)
     }
 
     /// RMS error of every state per step across the completed runs of

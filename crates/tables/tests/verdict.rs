@@ -33,9 +33,10 @@ fn one_line_per_question_then_the_details() {
         "- **Angle (θ):** `ekf-analytic`",
         "- **Consistent:** none; overconfident: `naive-diff`; conservative: `ekf-analytic`, `ekf-fd`, `ukf`.",
         "- **What naive differencing costs:** ",
+        "- **Against the Cramér–Rao bound:** ",
         "- **Diverged:** no run.",
     ];
-    for (line, head) in lines[1..6].iter().zip(heads) {
+    for (line, head) in lines[1..7].iter().zip(heads) {
         assert!(line.starts_with(head), "expected `{head}…`, got `{line}`");
     }
     assert!(
@@ -44,9 +45,15 @@ fn one_line_per_question_then_the_details() {
         lines[1]
     );
     assert!(
-        lines[6].starts_with("Details: Lowest velocity error"),
+        lines[7].starts_with("Details: Lowest velocity error"),
         "{}",
-        lines[6]
+        lines[7]
+    );
+    // The bound's line is about ω before the kick, which the bound knows nothing of.
+    assert!(
+        lines[5].contains("on ω before the disturbance (t < 6 s)"),
+        "{}",
+        lines[5]
     );
     // The cost of differencing is a ratio above 1.
     let ratio: f64 = lines[4]

@@ -63,6 +63,11 @@ pub struct ExperimentFile {
     /// by their error alone, as DAPPER's benchmarks are).
     #[serde(default)]
     pub divergence_nees: Option<f64>,
+    /// Measure each estimator's wall time per observation cycle into
+    /// `reports/<name>/timing.md` (default false): a measurement of this
+    /// machine, kept out of the outputs that are bit-identical run to run.
+    #[serde(default)]
+    pub timing: bool,
     /// Filter/controller and sensor rates.
     #[serde(default)]
     pub rates: RatesCfg,
@@ -471,6 +476,8 @@ pub struct EstimatorSpec {
     pub model_based: bool,
     /// Whether it adapts `Q` and `R` (and reports them).
     pub adapts_noise: bool,
+    /// Whether its estimates are smoothed (use later readings).
+    pub smooths: bool,
     /// `Q = q_scale · Q_true`.
     pub q_scale: f64,
     /// `R = r_scale · R` of the plant's sensors.
@@ -488,6 +495,7 @@ impl PartialEq for EstimatorSpec {
             && self.params == o.params
             && self.model_based == o.model_based
             && self.adapts_noise == o.adapts_noise
+            && self.smooths == o.smooths
             && self.q_scale == o.q_scale
             && self.r_scale == o.r_scale
     }
@@ -522,6 +530,8 @@ pub struct Experiment {
     pub burn_in_steps: u64,
     /// A NEES above this ends a run ([`crate::runner::NEES_DIVERGENCE`] unless set).
     pub divergence_nees: f64,
+    /// Whether the runner times the estimators ([`crate::runner::WallTime`]).
+    pub timing: bool,
     /// A published table to compare with.
     pub published: Option<Published>,
     /// The plant (what the filters believe, the controller, the noise).

@@ -284,6 +284,151 @@ pub fn markdown_tables(exp: &Experiment, t: &Tables) -> String {
     out
 }
 
+/// `### Against the Cramér–Rao bound`: per scenario, each causal estimator's
+/// bound (the RMS of the posterior Cramér–Rao bound along its runs' truth,
+/// mean over its completed runs) and its RMSE ÷ bound ([`super::bound_ratio`])
+/// for the shown states, and for the focus state before the disturbance
+/// where there is one. Smoothers are left out: they use later readings,
+/// which the filtering bound does not. Empty for a replay (no truth).
+pub fn bound_markdown(exp: &Experiment, c: &Collector, t: &Tables) -> String {
+    let mut out = String::new();
+    if exp.is_replay() {
+        return out;
+    }
+    let layout = exp.layout();
+    let fs = &layout.states[layout.focus];
+    let shown: Vec<_> = layout
+        .shown_states()
+        .into_iter()
+        .map(|k| &layout.states[k])
+        .collect();
+    let smoothers: Vec<String> = exp
+        .estimators
+        .iter()
+        .filter(|e| e.smooths)
+        .map(|e| format!("`{}`", e.label))
+        .collect();
+    let _ = writeln!(
+        out,
+        "### Against the Cramér–Rao bound\n\nThe posterior Cramér–Rao bound along each run's own truth, on the filters' model with the truth's noise (docs/consistency.md): the mean squared error no estimator can beat. “Bound” is its RMS over the window, mean over the estimator's completed runs; “÷ bound” each run's RMSE over its bound, mean ± 95 % CI over the runs. 1 is the best possible.{}\n",
+        if smoothers.is_empty() {
+            String::new()
+        } else {
+            format!(
+                " Left out: {}, which smooth with later readings, where the filtering bound does not hold.",
+                smoothers.join(", ")
+            )
+        }
+    );
+    let unit = |u: &str| {
+        if u.is_empty() {
+            String::new()
+        } else {
+            format!(" ({u})")
+        }
+    };
+    for (s, sc) in exp.scenarios.iter().enumerate() {
+        if exp.scenarios.len() > 1 {
+            let _ = writeln!(out, "**{}**\n", sc.name);
+        }
+        let pre = sc.disturbance_step().is_some();
+        out.push_str("| estimator |");
+        for st in &shown {
+            let _ = write!(
+                out,
+                " bound {0}{1} | RMSE {0} ÷ bound |",
+                st.symbol,
+                unit(st.unit)
+            );
+        }
+        if pre {
+            let _ = write!(
+                out,
+                " bound {0} before{1} | RMSE {0} before ÷ bound |",
+                fs.symbol,
+                unit(fs.unit)
+            );
+        }
+        out.push_str("\n|---|");
+        for _ in 0..shown.len() + usize::from(pre) {
+            out.push_str("---:|---:|");
+        }
+        out.push('\n');
+        for (e, es) in exp.estimators.iter().enumerate() {
+            if es.smooths {
+                continue;
+            }
+            let Some(row) = t
+                .summary
+                .iter()
+                .find(|r| r.scenario == sc.name && r.estimator == es.label)
+            else {
+                continue;
+            };
+            let _ = write!(out, "| `{}` |", es.label);
+            let mut cells = |name: &str, suffix: &str| {
+                let _ = write!(
+                    out,
+                    " {} | {} |",
+                    num(row.mean(&format!("pcrb_{name}{suffix}"))),
+                    ci(&super::bound_ratio(exp, c, s, e, name, suffix))
+                );
+            };
+            for st in &shown {
+                cells(st.name, "");
+            }
+            if pre {
+                cells(fs.name, "_pre");
+            }
+            out.push('\n');
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// `timing.md` (`timing: true`): each estimator's wall time per observation
+/// cycle (its updates and predicts over the completed runs, divided by their
+/// updates), measured on this machine with `threads` workers; `None` without
+/// `timing`. Not bit-identical from run to run, which is why it is a file of
+/// its own.
+pub fn timing_markdown(exp: &Experiment, c: &Collector, threads: Option<usize>) -> Option<String> {
+    if !exp.timing {
+        return None;
+    }
+    let mut out = String::new();
+    let Some(threads) = threads else {
+        let _ = writeln!(
+            out,
+            "# {} — wall time per observation cycle\n\nNot measured here: these tables were aggregated from shards' runs.parquet files, which hold no timing. Run `estlab experiment {0}` on one machine to measure it.",
+            exp.name
+        );
+        return Some(out);
+    };
+    let _ = writeln!(
+        out,
+        "# {} — wall time per observation cycle\n\nThe time each estimator spent in its updates and predicts, summed over its completed runs and divided by their observation cycles (updates), on this machine with {threads} worker thread(s) sharing its cores. A measurement, not a result: it changes from run to run, so it is here and not in summary.md. The benchmark `just bench-lorenz` times the same cycles on their own, beside DAPPER (reports/bench/README.md).\n",
+        exp.name
+    );
+    for (s, sc) in exp.scenarios.iter().enumerate() {
+        if exp.scenarios.len() > 1 {
+            let _ = writeln!(out, "**{}**\n", sc.name);
+        }
+        out.push_str("| estimator | completed runs | cycles | wall time per cycle (µs) |\n|---|---:|---:|---:|\n");
+        for (e, es) in exp.estimators.iter().enumerate() {
+            let (wall, runs) = c.wall(s, e);
+            let per = if wall.cycles > 0 {
+                num(1e6 * wall.seconds / wall.cycles as f64)
+            } else {
+                "—".into()
+            };
+            let _ = writeln!(out, "| `{}` | {runs} | {} | {per} |", es.label, wall.cycles);
+        }
+        out.push('\n');
+    }
+    Some(out)
+}
+
 fn paired_markdown(exp: &Experiment, t: &Tables) -> String {
     let defs = metric_defs(exp);
     let mut out = String::new();
@@ -394,6 +539,9 @@ pub fn summary_markdown(
     out.push_str("## Verdict\n\n");
     out.push_str(&verdict(exp, c, t));
     out.push_str(&published_section(exp, c, t));
+    if exp.timing {
+        out.push_str("Each estimator's wall time per observation cycle on the machine that ran this: [timing.md](timing.md) (a measurement, kept out of this file, which is bit-identical from run to run).\n\n");
+    }
     let _ = writeln!(out, "Plant: {}.\n", exp.plant.describe());
     let units: Vec<&str> = {
         let l = exp.layout();
@@ -411,6 +559,7 @@ pub fn summary_markdown(
     let _ = write!(out, "## Tables\n\nUnits: {}.", units.join(", "));
     out.push_str(" Coverage: share of steps with the error inside the filter's own ±2σ (≈ 95 % for an honest filter). Windows: before the disturbance, its first second, the rest.\n\n");
     out.push_str(&markdown_tables(exp, t));
+    out.push_str(&bound_markdown(exp, c, t));
     out.push_str("### Paired comparisons\n\n");
     out.push_str(&paired_markdown(exp, t));
     out.push_str(&adapted_markdown(exp, &t.adapted));

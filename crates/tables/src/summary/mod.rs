@@ -15,7 +15,8 @@ pub use frames::{
     consistency_frame, metrics_frame, paired_frame, summary_frame, write_csv, write_parquet,
 };
 pub use markdown::{
-    REPRODUCED_WITHIN, adapted_markdown, markdown_tables, num, published_section, summary_markdown,
+    REPRODUCED_WITHIN, adapted_markdown, bound_markdown, markdown_tables, num, published_section,
+    summary_markdown, timing_markdown,
 };
 pub use verdict::{CONSISTENT_SHARE, verdict};
 
@@ -302,6 +303,38 @@ pub fn tables(exp: &Experiment, c: &Collector) -> Tables {
         baseline: base,
         adapted: adapted_rows(exp, |pair| &c.series[pair].adapted),
     }
+}
+
+/// An estimator's RMSE of `state` in a window (`suffix`: `""` for the whole
+/// run, `_pre`, `_post`, `_rest`) over the posterior Cramér–Rao bound's RMS
+/// there along the same run's truth, `rmse_<state><suffix> ÷
+/// pcrb_<state><suffix>`: each completed run's ratio, mean with its 95 % CI
+/// over the runs where both are finite and the bound positive. 1 is the best
+/// any estimator can do on the filters' model.
+pub fn bound_ratio(
+    exp: &Experiment,
+    c: &Collector,
+    s: usize,
+    e: usize,
+    state: &str,
+    suffix: &str,
+) -> MeanCi {
+    let defs = metric_defs(exp);
+    let col = |name: String| defs.iter().position(|d| d.name == name);
+    let (Some(err), Some(bound)) = (
+        col(format!("rmse_{state}{suffix}")),
+        col(format!("pcrb_{state}{suffix}")),
+    ) else {
+        return mean_ci(&[]);
+    };
+    let ratios: Vec<f64> = c
+        .rows
+        .iter()
+        .filter(|r| r.scenario == s && r.estimator == e && r.outcome == Outcome::Completed)
+        .filter(|r| r.metrics.values[bound] > 0.0)
+        .map(|r| r.metrics.values[err] / r.metrics.values[bound])
+        .collect();
+    mean_ci(&ratios)
 }
 
 /// The per-seed difference `a − b` of metric `name` in scenario `s`, over the

@@ -318,6 +318,7 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
                 ));
             }
         }
+        answers.extend(bound_line(exp, c, s));
         answers.extend(multiple_model_lines(exp, c, t, s, &rows));
         let diverged: Vec<String> = rows
             .iter()
@@ -343,6 +344,78 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
         out.push_str(&across_scenarios(exp, t));
     }
     out
+}
+
+/// How close a causal estimator's RMSE comes to within this factor of
+/// the Cramér–Rao bound for the verdict to say none can do much better.
+pub const NEAR_BOUND: f64 = 1.1;
+
+/// The estimator closest to the posterior Cramér–Rao bound on the focus
+/// state, before the disturbance where there is one (the bound knows no
+/// kick), else over the run: its RMSE ÷ bound with the CI, and what that
+/// says. Smoothers are left out (the filtering bound does not hold for
+/// them); nothing for a replay or without a finite ratio.
+fn bound_line(exp: &Experiment, c: &Collector, s: usize) -> Option<String> {
+    if exp.is_replay() {
+        return None;
+    }
+    let layout = exp.layout();
+    let fs = &layout.states[layout.focus];
+    let sc = &exp.scenarios[s];
+    let (suffix, window) = match sc.disturbance_step() {
+        Some(d) => {
+            let t = format!("{:.3}", exp.time(d));
+            let t = t.trim_end_matches('0').trim_end_matches('.');
+            ("_pre", format!(" before the disturbance (t < {t} s)"))
+        }
+        None => ("", String::new()),
+    };
+    let ratios: Vec<(usize, estlab_metrics::stats::MeanCi)> = exp
+        .estimators
+        .iter()
+        .enumerate()
+        .filter(|(_, es)| !es.smooths)
+        .map(|(e, _)| (e, super::bound_ratio(exp, c, s, e, fs.name, suffix)))
+        .filter(|(_, r)| r.mean.is_finite())
+        .collect();
+    let &(e, r) = ratios.iter().min_by(|a, b| a.1.mean.total_cmp(&b.1.mean))?;
+    // The others whose ratio lies inside the closest one's CI.
+    let tied: Vec<String> = ratios
+        .iter()
+        .filter(|(o, q)| *o != e && r.half_width.is_finite() && q.mean <= r.hi())
+        .map(|(o, _)| format!("`{}`", exp.estimators[*o].label))
+        .collect();
+    let tied = if tied.is_empty() {
+        String::new()
+    } else {
+        format!(" ({} as close, within its CI)", tied.join(", "))
+    };
+    let ci = if r.half_width.is_finite() {
+        format!(" [{}, {}]", num(r.lo()), num(r.hi()))
+    } else {
+        String::new()
+    };
+    let meaning = if r.half_width.is_finite() && r.hi() < 1.0 {
+        "below the bound: the truth is not the filters' model, whose bound this is".to_string()
+    } else if r.mean <= 1.0 {
+        "at the bound within its CI: no estimator can do much better here".to_string()
+    } else if r.mean <= NEAR_BOUND {
+        format!(
+            "within {:.0} % of the bound: no estimator can do much better here",
+            (100.0 * (r.mean - 1.0)).ceil()
+        )
+    } else {
+        format!(
+            "{:.0} % above the bound: a better estimator may exist, if the bound can be reached here",
+            100.0 * (r.mean - 1.0)
+        )
+    };
+    Some(format!(
+        "- **Against the Cramér–Rao bound:** `{}` comes closest on {}{window}, RMSE {}×{ci} the bound{tied}; {meaning}.",
+        exp.estimators[e].label,
+        fs.symbol,
+        num(r.mean),
+    ))
 }
 
 /// For each `imm` of the experiment (not itself the baseline), in a scenario
@@ -496,6 +569,7 @@ fn across_scenarios(exp: &Experiment, t: &Tables) -> String {
     let baseline = &exp.estimators[t.baseline].label;
     let n = exp.scenarios.len();
     let mut lines = Vec::new();
+    let mut any_pays = false;
     for (e, es) in exp.estimators.iter().enumerate() {
         if e == t.baseline || !es.model_based {
             continue;
@@ -513,6 +587,9 @@ fn across_scenarios(exp: &Experiment, t: &Tables) -> String {
             .iter()
             .filter(|p| p.significant() && p.diff.mean > 0.0)
             .collect();
+        any_pays |= rows
+            .iter()
+            .any(|p| p.diff.hi() / p.baseline_mean <= -PAYS_OFF);
         let extreme = |v: &[&&crate::summary::PairedRow], pick: fn(f64, f64) -> bool| {
             v.iter()
                 .copied()
@@ -545,8 +622,14 @@ fn across_scenarios(exp: &Experiment, t: &Tables) -> String {
     if lines.is_empty() {
         return String::new();
     }
+    // Where none does, say where the estimators do part ways.
+    let elsewhere = if any_pays {
+        ""
+    } else {
+        "\n\nNo filter pays off here. Where they do part ways: the field's published benchmarks, `lorenz63` and `lorenz96` (`just experiment lorenz63`, `just experiment lorenz96`), where the particle filter's analysis RMSE on Lorenz-63 is below the EnKF's and the EKF's, and the LETKF with 7 members matches the 40-member EnKF on Lorenz-96."
+    };
     format!(
-        "**Across the {n} scenarios**: RMSE {} against `{baseline}` on the same runs (`paired_rmse_{}.svg`).\n\n{}\n\n",
+        "**Across the {n} scenarios**: RMSE {} against `{baseline}` on the same runs (`paired_rmse_{}.svg`).\n\n{}{elsewhere}\n\n",
         fs.symbol,
         fs.name,
         lines.join("\n")
