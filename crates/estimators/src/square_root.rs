@@ -142,6 +142,40 @@ fn reflector(x0: f64, sigma: f64) -> (f64, f64, f64) {
     (norm, v0, 2.0 / (v0 * v0 + sigma))
 }
 
+/// `Σ aᵢ·bᵢ` over the shorter of the two, placed after `skip` zero terms:
+/// the terms at positions `p = skip + i` of the whole sum go to four partial
+/// sums by `p mod 4` over its complete groups of four, added as
+/// `(s₀ + s₁) + (s₂ + s₃)`, then the last `len mod 4` terms in order. A fixed
+/// order the compiler can vectorise; with `skip` the same sums as with those
+/// zero terms written out (adding `0` leaves a partial sum as it was), which
+/// is what keeps [`lower_triangularise_led`] the generic triangularisation to
+/// the bit. `Columns::triangularise` adds its terms in the same order.
+#[inline]
+fn dot(a: &[f64], b: &[f64], skip: usize) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let full = (n + skip) / 4 * 4;
+    let split = full.saturating_sub(skip).min(n);
+    let head = ((4 - skip % 4) % 4).min(split);
+    let mut s = [0.0f64; 4];
+    for j in 0..head {
+        s[(j + skip) % 4] += a[j] * b[j];
+    }
+    for (x, y) in a[head..split]
+        .chunks_exact(4)
+        .zip(b[head..split].chunks_exact(4))
+    {
+        for l in 0..4 {
+            s[l] += x[l] * y[l];
+        }
+    }
+    let mut total = (s[0] + s[1]) + (s[2] + s[3]);
+    for j in split..n {
+        total += a[j] * b[j];
+    }
+    total
+}
+
 /// Lower-triangularises the row-major `rows × cols` matrix `a` (`cols ≥ rows`)
 /// in place by Householder reflections applied from the right: `a ← a·Θ` with
 /// `Θ` orthogonal, so `a·aᵀ` is unchanged, and afterwards `a = [L, 0]` with `L`
@@ -180,10 +214,12 @@ pub fn lower_triangularise_led(a: &mut [f64], rows: usize, cols: usize, lead: us
     for i in 0..rows {
         // Where the reflector's tail starts: past the zeros of a led row.
         let t0 = if i < lead { lead } else { i + 1 };
+        // The zeros skipped before the tail (a led row's).
+        let skip = t0 - (i + 1);
         let (head, below) = a[..rows * cols].split_at_mut((i + 1) * cols);
         let row = &mut head[i * cols..];
         let x0 = row[i];
-        let sigma: f64 = row[t0..].iter().map(|e| e * e).sum();
+        let sigma = dot(&row[t0..], &row[t0..], skip);
         let tail = if SIGMA_SAFE.contains(&sigma) || sigma.is_nan() {
             f64::NAN
         } else {
@@ -208,7 +244,7 @@ pub fn lower_triangularise_led(a: &mut [f64], rows: usize, cols: usize, lead: us
             for e in row[t0..].iter_mut() {
                 *e = times_pow2(*e, k);
             }
-            let sigma: f64 = row[t0..].iter().map(|e| e * e).sum();
+            let sigma = dot(&row[t0..], &row[t0..], skip);
             if sigma < *SIGMA_SAFE.start() {
                 // The tail is below 10⁻¹⁴⁰ of x0: dropped, as the rounding of
                 // ‖x‖ would drop it (the reflector's β would overflow).
@@ -228,8 +264,8 @@ pub fn lower_triangularise_led(a: &mut [f64], rows: usize, cols: usize, lead: us
         let v_tail = &row[t0..];
         for r in below.chunks_exact_mut(cols) {
             let (r_head, r_tail) = r[i..].split_at_mut(t0 - i);
-            let dot = r_head[0] * v0 + r_tail.iter().zip(v_tail).map(|(a, b)| a * b).sum::<f64>();
-            let f = beta * dot;
+            let proj = r_head[0] * v0 + dot(r_tail, v_tail, skip);
+            let f = beta * proj;
             if f != 0.0 {
                 r_head[0] -= f * v0;
                 for (e, vj) in r_tail.iter_mut().zip(v_tail) {
@@ -302,9 +338,7 @@ impl<const K: usize> Columns<K> {
         let a = &mut self.cols[..self.len];
         for i in 0..K {
             let x0 = a[i][i];
-            let sigma = a[i + 1..]
-                .iter()
-                .fold(-0.0, |acc, col| acc + col[i] * col[i]);
+            let sigma = column_sum(&a[i + 1..], 0.0, |col| col[i] * col[i]);
             let tail = if SIGMA_SAFE.contains(&sigma) || sigma.is_nan() {
                 f64::NAN
             } else {
@@ -326,9 +360,7 @@ impl<const K: usize> Columns<K> {
                 for col in a[i + 1..].iter_mut() {
                     col[i] = times_pow2(col[i], k);
                 }
-                let sigma = a[i + 1..]
-                    .iter()
-                    .fold(-0.0, |acc, col| acc + col[i] * col[i]);
+                let sigma = column_sum(&a[i + 1..], 0.0, |col| col[i] * col[i]);
                 if sigma < *SIGMA_SAFE.start() {
                     for col in a[i + 1..].iter_mut() {
                         col[i] = 0.0;
@@ -346,10 +378,7 @@ impl<const K: usize> Columns<K> {
             let norm = if k == 0 { norm } else { times_pow2(norm, -k) };
             // Row r's dot product with v, for every row at once: a[r][i]·v0
             // plus the tail summed left to right (rows ≤ i are not used).
-            let mut tail = SVector::<f64, K>::repeat(-0.0);
-            for col in &a[i + 1..] {
-                tail += col * col[i];
-            }
+            let tail = column_sum(&a[i + 1..], SVector::<f64, K>::zeros(), |col| col * col[i]);
             // f_r = β·(row r · v) for the rows below i; 0 for the others, which
             // the reflection leaves as they are (their entries from column i on
             // are zeros, and row i is set below).
@@ -369,6 +398,29 @@ impl<const K: usize> Columns<K> {
         }
         SMatrix::<f64, K, K>::from_fn(|r, c| a[c][r])
     }
+}
+
+/// `Σ term(c)` over `cols` in [`dot`]'s order (no terms skipped): four
+/// partial sums by position mod 4 over the complete groups of four, added
+/// `(s₀ + s₁) + (s₂ + s₃)`, then the rest in order; for a scalar or, with
+/// every row at once, a column vector.
+#[inline]
+fn column_sum<T, C>(cols: &[C], zero: T, term: impl Fn(&C) -> T) -> T
+where
+    T: Copy + std::ops::Add<Output = T> + std::ops::AddAssign,
+{
+    let full = cols.len() / 4 * 4;
+    let mut s = [zero; 4];
+    for group in cols[..full].chunks_exact(4) {
+        for l in 0..4 {
+            s[l] += term(&group[l]);
+        }
+    }
+    let mut total = (s[0] + s[1]) + (s[2] + s[3]);
+    for c in &cols[full..] {
+        total += term(c);
+    }
+    total
 }
 
 /// A pre-array workspace: a row-major buffer allocated once, filled block by

@@ -13,8 +13,11 @@
 //! parameters alone.
 //!
 //! A filter model's call fills a register file from its program's bound
-//! template ([`eval_with`]): on the stack for up to 64 registers, else in one
-//! buffer per thread; no allocation per call after a thread's first. The
+//! template: on the stack for up to 64 registers ([`eval_with`]), else in a
+//! buffer per thread and program, refilled only when another bind ran that
+//! program there since (`Bound::run`); no allocation per call after a
+//! thread's first. An ensemble's members go through `g` sixteen at a time
+//! ([`Program::run_lanes`], `CompiledModel::transition_all`). The
 //! truth ([`TruthDynamics`]), which one run drives on one thread through 40
 //! RK4 stages a step, owns its register files and writes only the states and
 //! inputs before each call.
@@ -339,6 +342,22 @@ impl<const N: usize, const U: usize> DynamicsJacobian<N, U> for CompiledDynamics
     }
 }
 
+/// `f(a, b)` lane by lane, state by state.
+#[inline(always)]
+fn lanes2<const N: usize>(
+    a: &[[f64; LANES]; N],
+    b: &[[f64; LANES]; N],
+    f: impl Fn(f64, f64) -> f64,
+) -> [[f64; LANES]; N] {
+    let mut out = [[0.0; LANES]; N];
+    for ((o, x), y) in out.iter_mut().zip(a).zip(b) {
+        for l in 0..LANES {
+            o[l] = f(x[l], y[l]);
+        }
+    }
+    out
+}
+
 /// A model file as the filters' model: its dynamics discretised over `dt`,
 /// measured by its compiled `h`.
 #[derive(Debug, Clone, PartialEq)]
@@ -403,16 +422,6 @@ impl<const N: usize, const M: usize, const U: usize> Model<N, M, U> for Compiled
                     o.copy_from_slice(&regs[r..r + LANES]);
                 }
             };
-            let lanes2 =
-                |a: &[[f64; LANES]; N], b: &[[f64; LANES]; N], f: &dyn Fn(f64, f64) -> f64| {
-                    let mut out = [[0.0; LANES]; N];
-                    for i in 0..N {
-                        for l in 0..LANES {
-                            out[i][l] = f(a[i][l], b[i][l]);
-                        }
-                    }
-                    out
-                };
             for chunk in xs.chunks_mut(LANES) {
                 // Lanes past the chunk's members repeat its last one.
                 let mut x = [[0.0; LANES]; N];
@@ -426,7 +435,7 @@ impl<const N: usize, const M: usize, const U: usize> Model<N, M, U> for Compiled
                     Discretisation::Euler => {
                         g(&x, &mut k1);
                         let dt = d.dt;
-                        x = lanes2(&x, &k1, &|x, k| x + k * dt);
+                        x = lanes2(&x, &k1, |x, k| x + k * dt);
                     }
                     Discretisation::Rk4 { substeps } => {
                         let substeps = substeps.max(1);
@@ -434,9 +443,9 @@ impl<const N: usize, const M: usize, const U: usize> Model<N, M, U> for Compiled
                         let (mut k2, mut k3, mut k4) = (k1, k1, k1);
                         for _ in 0..substeps {
                             g(&x, &mut k1);
-                            g(&lanes2(&x, &k1, &|x, k| x + k * (h / 2.0)), &mut k2);
-                            g(&lanes2(&x, &k2, &|x, k| x + k * (h / 2.0)), &mut k3);
-                            g(&lanes2(&x, &k3, &|x, k| x + k * h), &mut k4);
+                            g(&lanes2(&x, &k1, |x, k| x + k * (h / 2.0)), &mut k2);
+                            g(&lanes2(&x, &k2, |x, k| x + k * (h / 2.0)), &mut k3);
+                            g(&lanes2(&x, &k3, |x, k| x + k * h), &mut k4);
                             for i in 0..N {
                                 for l in 0..LANES {
                                     x[i][l] +=

@@ -18,6 +18,9 @@
 //! B⁻ = F_k·B_k·F_kᵀ + Q,   then for each reading j:  B ← B − B·h_jᵀ·h_j·B / (h_j·B·h_jᵀ + σ_j²)
 //! ```
 //!
+//! (the update computed in Joseph's form, which keeps a reading far more
+//! precise than `B` from cancelling to zero or below)
+//!
 //! which is the same matrix by the matrix inversion lemma, needs no inverse,
 //! and stays defined when `Q = 0` makes `J` unbounded in the directions a
 //! deterministic model contracts. The readings are independent (the truth
@@ -74,7 +77,15 @@ pub fn pcrb_path<Mo, const N: usize, const M: usize, const U: usize>(
             let bh: SVector<f64, N> = b * row.transpose();
             let s = (row * bh)[0] + r;
             if s > 0.0 && s.is_finite() {
-                b -= bh * bh.transpose() / s;
+                // Joseph's form, in O(n²) for one reading: C = (I − k·h)·B,
+                // then B ← C·(I − k·h)ᵀ + σ²·k·kᵀ. The same matrix as
+                // B − B·hᵀ·h·B/s, but without its cancellation when σ² is
+                // far below h·B·hᵀ (precision.yaml's 3e-10 rad against a
+                // prior of 0.1 rad), where that form leaves 0 or less.
+                let k = bh / s;
+                let c = b - k * bh.transpose();
+                let ch = c * row.transpose();
+                b = c - ch * k.transpose() + k * k.transpose() * r;
             }
         }
         b = (b + b.transpose()) * 0.5;

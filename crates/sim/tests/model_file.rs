@@ -642,3 +642,51 @@ fn a_sparse_jacobians_products_are_the_dense_ones() {
         }
     }
 }
+
+/// Two binds of one program too large for the stack (Lorenz-96's `A`, with
+/// F = 8 and F = 10) called in turn on one thread give what each gives on
+/// its own: the register file a thread keeps between calls is refilled
+/// from the template when another bind ran it since.
+#[test]
+fn two_binds_in_turn_on_one_thread_do_not_share_their_registers() {
+    use estlab_model::Model;
+    let reg = Registry::builtin();
+    let dir = std::env::temp_dir().join(format!("estlab-binds-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = std::fs::read_to_string(format!("{}/lorenz96.yaml", plants_dir())).unwrap();
+    assert!(text.contains("parameters: { F: 8.0 }"));
+    let ten = dir.join("lorenz96-f10.yaml");
+    std::fs::write(
+        &ten,
+        text.replace("parameters: { F: 8.0 }", "parameters: { F: 10.0 }"),
+    )
+    .unwrap();
+    let load = |plant: String| {
+        let yaml = format!(
+            "description: b\nruns: 1\nrates: {{ filter_hz: 20, sensor_hz: 20 }}\nplant: {{ file: {plant} }}\nestimators: [sr-ekf]\nscenarios:\n  - name: s\n"
+        );
+        config::parse("b", &yaml, &reg).unwrap_or_else(|e| panic!("{e:#?}"))
+    };
+    let eight = load(format!("{}/lorenz96.yaml", plants_dir()));
+    let ten = load(ten.display().to_string());
+    let (a, b) = (model_of!(eight, Model40x40x0), model_of!(ten, Model40x40x0));
+    let none = nalgebra::SVector::<f64, 0>::zeros();
+    let xs: Vec<nalgebra::SVector<f64, 40>> = (0..6)
+        .map(|s| nalgebra::SVector::from_fn(|r, _| ((s * 40 + r) as f64 * 0.61).sin() * 8.0))
+        .collect();
+    let alone_a: Vec<_> = xs.iter().map(|x| a.transition_jacobian(x, &none)).collect();
+    let alone_b: Vec<_> = xs.iter().map(|x| b.transition_jacobian(x, &none)).collect();
+    assert_ne!(alone_a[0], alone_b[0], "F = 8 and F = 10 differ");
+    for (i, x) in xs.iter().enumerate() {
+        assert_eq!(
+            a.transition_jacobian(x, &none),
+            alone_a[i],
+            "F = 8, state {i}"
+        );
+        assert_eq!(
+            b.transition_jacobian(x, &none),
+            alone_b[i],
+            "F = 10, state {i}"
+        );
+    }
+}

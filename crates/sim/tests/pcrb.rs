@@ -177,3 +177,109 @@ fn one_reading_shrinks_the_bound_by_the_scalar_update() {
     let f = model.transition_jacobian(&Vector2::zeros(), &Vector1::zeros());
     assert!(rel_diff(&bounds[1], &(f * expected * f.transpose())) < 1e-15);
 }
+
+/// `precision.yaml`'s angle, σ = 3e-10 rad against a prior variance of
+/// 0.01 rad²: after the first reading the bound on θ is
+/// `σ²·P₀/(P₀ + σ²)` to 1e-9 relative (the plain `B − B·hᵀ·h·B/s` leaves
+/// 0 or less there), and read at every step for 100 steps it stays positive
+/// and at most σ², with ω's positive.
+#[test]
+fn a_reading_far_more_precise_than_the_prior_does_not_cancel_the_bound() {
+    let dt = 0.02;
+    let model = Pendulum::new(PendulumParams::default(), dt);
+    let sigma = 3e-10_f64;
+    let p0 = SMatrix::<f64, 2, 2>::new(0.01, 0.0, 0.0, 0.25);
+    let mut bounds = Vec::new();
+    pcrb_path::<_, 2, 1, 1>(
+        &model,
+        &white_accel_q(0.05, dt),
+        &p0,
+        100,
+        |k| Vector2::new(0.1 * (0.3 * k as f64).sin(), 0.0),
+        |_| Vector1::zeros(),
+        |_, _| Some(sigma * sigma),
+        |_, b| bounds.push(*b),
+    );
+    let s2 = sigma * sigma;
+    let first = s2 * 0.01 / (0.01 + s2);
+    assert!(
+        ((bounds[0][(0, 0)] - first) / first).abs() < 1e-9,
+        "{:e} against {first:e}",
+        bounds[0][(0, 0)]
+    );
+    for (k, b) in bounds.iter().enumerate() {
+        assert!(
+            b[(0, 0)] > 0.0 && b[(0, 0)] <= s2 * (1.0 + 1e-9) && b[(1, 1)] > 0.0,
+            "step {k}: {b}"
+        );
+    }
+}
+
+/// The bound of a simulated run (`bound_diagonal`), on the unicycle model
+/// file, whose `F` depends on the input (the speed) and whose `H` (range and
+/// bearing to a landmark) on the state: against the recursion written out
+/// here in one batch per step, `B⁻ = F(x_{k−1}, u_{k−1})·B·Fᵀ + Q_true`,
+/// `K = B⁻·Hᵀ·(H·B⁻·Hᵀ + R)⁻¹`, `B = (I − K·H)·B⁻` with `H` at `x_k` and
+/// `R` the truth's σ² of the readings that arrived, to 1e-9 relative over
+/// the run. Taking `F` at the step's own input or `H` at the previous state
+/// fails it.
+#[test]
+// `k` is the step: it indexes the truth, the inputs, the readings and the bound.
+#[allow(clippy::needless_range_loop)]
+fn a_runs_bound_is_the_recursion_along_its_truth_and_inputs() {
+    use estlab_sim::plants::{Plant, PlantSpec};
+    let path = format!(
+        "{}/../../experiments/unicycle.yaml",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let exp = estlab_sim::config::load(
+        std::path::Path::new(&path),
+        &estlab_sim::Registry::builtin(),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let PlantSpec::Model3x2x2(plant) = &exp.plant else {
+        panic!("the unicycle is a model file of 3 states, 2 readings, 2 inputs");
+    };
+    let run = estlab_sim::simulate_run(&exp, 0);
+    let trace = &run.traces[0];
+    assert_eq!(trace.outcome, estlab_sim::Outcome::Completed);
+    let steps = trace.len();
+    let got = estlab_sim::pcrb::bound_diagonal(&exp, trace, steps).unwrap();
+    let model = plant.model();
+    let sc = &exp.scenarios[trace.scenario];
+    let x = |k: usize| Vector3::from_fn(|i, _| trace.truth[i][k]);
+    let u = |k: usize| SVector::<f64, 2>::from_fn(|i, _| trace.u[i][k]);
+    let mut b = SMatrix::<f64, 3, 3>::from_row_slice(&sc.prior.cov);
+    let q = plant.q_true();
+    let mut worst = 0.0f64;
+    let mut readings = 0;
+    for k in 0..steps {
+        if k > 0 {
+            let f = model.transition_jacobian(&x(k - 1), &u(k - 1));
+            b = f * b * f.transpose() + q;
+        }
+        let present: Vec<usize> = (0..2).filter(|&j| trace.z[j][k].is_some()).collect();
+        if !present.is_empty() {
+            readings += 1;
+            let h_all = model.measurement_jacobian(&x(k));
+            let h = nalgebra::DMatrix::from_fn(present.len(), 3, |r, c| h_all[(present[r], c)]);
+            let r = nalgebra::DMatrix::from_fn(present.len(), present.len(), |i, j| {
+                if i == j {
+                    sc.sensor_at(present[i], k as u64).sigma.powi(2)
+                } else {
+                    0.0
+                }
+            });
+            let bd = nalgebra::DMatrix::from_fn(3, 3, |i, j| b[(i, j)]);
+            let s = &h * &bd * h.transpose() + r;
+            let gain = &bd * h.transpose() * s.try_inverse().unwrap();
+            let post = (nalgebra::DMatrix::identity(3, 3) - gain * &h) * &bd;
+            b = SMatrix::<f64, 3, 3>::from_fn(|i, j| 0.5 * (post[(i, j)] + post[(j, i)]));
+        }
+        for i in 0..3 {
+            worst = worst.max((got[i][k] - b[(i, i)]).abs() / b[(i, i)]);
+        }
+    }
+    assert!(readings > 50, "{readings} steps with readings");
+    assert!(worst < 1e-9, "largest relative difference {worst:e}");
+}

@@ -32,8 +32,8 @@ pub struct Series {
     /// run's time average over its last third ([`adapted_average`]); empty
     /// for an estimator that does not adapt.
     pub adapted: Vec<Vec<f64>>,
-    /// The estimator's wall time summed over the completed runs
-    /// (`timing: true`; zero otherwise).
+    /// The estimator's wall time and observation cycles summed over the
+    /// completed runs (the seconds are zero without `timing: true`).
     pub wall: estlab_sim::runner::WallTime,
     /// The completed runs in `wall`.
     pub timed_runs: usize,

@@ -69,3 +69,30 @@ fn on_the_kick_the_bound_holds_before_it_and_is_far_after() {
     let v = summary::verdict(&exp, &c, &t);
     assert!(v.contains("on ω before the disturbance (t < 6 s)"), "{v}");
 }
+
+/// The pooled ratio `√(Σ rmse² / Σ pcrb²)` and its jackknife interval, by
+/// hand for three runs: R = √(14/6); leave-one-out ratios √(10/5), √(5/2),
+/// √(13/5); pseudo-values 3R − 2R₋ᵢ, whose t₂ interval's half width is
+/// t₂(0.975)·sd/√3.
+#[test]
+fn the_pooled_ratio_and_its_jackknife_interval_by_hand() {
+    let r = summary::pooled_ratio(&[(4.0, 1.0), (9.0, 4.0), (1.0, 1.0)]);
+    let big = (14.0f64 / 6.0).sqrt();
+    assert!((r.mean - big).abs() < 1e-15);
+    let pseudo: Vec<f64> = [10.0f64 / 5.0, 5.0 / 2.0, 13.0 / 5.0]
+        .iter()
+        .map(|v| 3.0 * big - 2.0 * v.sqrt())
+        .collect();
+    let m = pseudo.iter().sum::<f64>() / 3.0;
+    let sd = (pseudo.iter().map(|p| (p - m).powi(2)).sum::<f64>() / 2.0).sqrt();
+    let half = 4.302_652_729_911_275 * sd / 3.0f64.sqrt();
+    assert!(
+        (r.half_width - half).abs() < 1e-9,
+        "{} against {half}",
+        r.half_width
+    );
+    assert_eq!(r.n, 3);
+    let one = summary::pooled_ratio(&[(4.0, 1.0)]);
+    assert_eq!(one.mean, 2.0);
+    assert!(one.half_width.is_nan());
+}

@@ -53,7 +53,7 @@ impl Ins {
 }
 
 /// The register files [`Program::run_lanes`] runs side by side.
-pub const LANES: usize = 8;
+pub const LANES: usize = 16;
 
 #[inline(always)]
 fn map1(out: &mut [f64], a: &[f64; LANES], f: impl Fn(f64) -> f64) {

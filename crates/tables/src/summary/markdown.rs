@@ -310,7 +310,7 @@ pub fn bound_markdown(exp: &Experiment, c: &Collector, t: &Tables) -> String {
         .collect();
     let _ = writeln!(
         out,
-        "### Against the Cramér–Rao bound\n\nThe posterior Cramér–Rao bound along each run's own truth, on the filters' model with the truth's noise (docs/consistency.md): the mean squared error no estimator can beat. “Bound” is its RMS over the window, mean over the estimator's completed runs; “÷ bound” each run's RMSE over its bound, mean ± 95 % CI over the runs. 1 is the best possible.{}\n",
+        "### Against the Cramér–Rao bound\n\nThe posterior Cramér–Rao bound along each run's own truth, on the filters' model with the truth's noise (docs/consistency.md): the mean squared error no estimator can beat there, to the extent that the filters' model is the truth's and is close to linear over the errors. “Bound” is its RMS over the window, mean over the estimator's completed runs; “÷ bound” the RMSE over the bound pooled over those runs (the root of the mean squared error over the bound's mean) ± its jackknife 95 % CI over runs. An estimator at the bound has 1.{}\n",
         if smoothers.is_empty() {
             String::new()
         } else {

@@ -307,10 +307,14 @@ pub fn tables(exp: &Experiment, c: &Collector) -> Tables {
 
 /// An estimator's RMSE of `state` in a window (`suffix`: `""` for the whole
 /// run, `_pre`, `_post`, `_rest`) over the posterior Cramér–Rao bound's RMS
-/// there along the same run's truth, `rmse_<state><suffix> ÷
-/// pcrb_<state><suffix>`: each completed run's ratio, mean with its 95 % CI
-/// over the runs where both are finite and the bound positive. 1 is the best
-/// any estimator can do on the filters' model.
+/// there along the same runs' truth, pooled over its completed runs where
+/// both are finite and the bound positive: `√(Σ_r rmse_r² / Σ_r pcrb_r²)`,
+/// the root of the mean squared error over the bound's mean, since a
+/// completed run's windows all have the same steps. (A mean of per-run
+/// ratios would be pulled below 1 by `E√X ≤ √EX`, most in short windows.)
+/// Its 95 % interval is the jackknife's over runs: `mean` is the pooled
+/// ratio, `half_width` the t-quantile times the leave-one-run-out standard
+/// error (NaN below two runs). An estimator at the bound has 1.
 pub fn bound_ratio(
     exp: &Experiment,
     c: &Collector,
@@ -327,14 +331,43 @@ pub fn bound_ratio(
     ) else {
         return mean_ci(&[]);
     };
-    let ratios: Vec<f64> = c
+    let pairs: Vec<(f64, f64)> = c
         .rows
         .iter()
         .filter(|r| r.scenario == s && r.estimator == e && r.outcome == Outcome::Completed)
-        .filter(|r| r.metrics.values[bound] > 0.0)
-        .map(|r| r.metrics.values[err] / r.metrics.values[bound])
+        .map(|r| (r.metrics.values[err], r.metrics.values[bound]))
+        .filter(|(x, b)| x.is_finite() && b.is_finite() && *b > 0.0)
+        .map(|(x, b)| (x * x, b * b))
         .collect();
-    mean_ci(&ratios)
+    pooled_ratio(&pairs)
+}
+
+/// `√(Σ aᵢ / Σ bᵢ)` with its jackknife 95 % interval over the pairs (see
+/// [`bound_ratio`]).
+pub fn pooled_ratio(pairs: &[(f64, f64)]) -> MeanCi {
+    let n = pairs.len();
+    let (sa, sb) = pairs
+        .iter()
+        .fold((0.0, 0.0), |(a, b), (x, y)| (a + x, b + y));
+    let ratio = (sa / sb).sqrt();
+    if n == 0 {
+        return mean_ci(&[]);
+    }
+    // Jackknife pseudo-values n·R − (n − 1)·R₋ᵢ: their t-interval's half
+    // width is the t-quantile times the jackknife standard error.
+    let pseudo: Vec<f64> = pairs
+        .iter()
+        .map(|(x, y)| n as f64 * ratio - (n - 1) as f64 * ((sa - x) / (sb - y)).sqrt())
+        .collect();
+    MeanCi {
+        n,
+        mean: ratio,
+        half_width: if n < 2 {
+            f64::NAN
+        } else {
+            mean_ci(&pseudo).half_width
+        },
+    }
 }
 
 /// The per-seed difference `a − b` of metric `name` in scenario `s`, over the

@@ -379,7 +379,7 @@ fn bound_line(exp: &Experiment, c: &Collector, s: usize) -> Option<String> {
         .filter(|(_, r)| r.mean.is_finite())
         .collect();
     let &(e, r) = ratios.iter().min_by(|a, b| a.1.mean.total_cmp(&b.1.mean))?;
-    // The others whose ratio lies inside the closest one's CI.
+    // The others whose ratio lies inside the lowest one's CI.
     let tied: Vec<String> = ratios
         .iter()
         .filter(|(o, q)| *o != e && r.half_width.is_finite() && q.mean <= r.hi())
@@ -388,30 +388,34 @@ fn bound_line(exp: &Experiment, c: &Collector, s: usize) -> Option<String> {
     let tied = if tied.is_empty() {
         String::new()
     } else {
-        format!(" ({} as close, within its CI)", tied.join(", "))
+        format!(" ({} within its CI)", tied.join(", "))
     };
     let ci = if r.half_width.is_finite() {
         format!(" [{}, {}]", num(r.lo()), num(r.hi()))
     } else {
         String::new()
     };
+    let excess = 100.0 * (r.mean - 1.0);
     let meaning = if r.half_width.is_finite() && r.hi() < 1.0 {
-        "below the bound: the truth is not the filters' model, whose bound this is".to_string()
+        // Taken along each run's truth on the filters' model, the bound is
+        // not a strict limit where the truth is another model or the
+        // dynamics are far from linear over the errors.
+        "below the bound beyond noise: here it is not a strict limit (the truth is not the filters' model, or the dynamics are far from linear over the errors)".to_string()
     } else if r.mean <= 1.0 {
-        "at the bound within its CI: no estimator can do much better here".to_string()
+        if r.half_width.is_finite() {
+            "at the bound within its CI: no estimator can do much better here".to_string()
+        } else {
+            "at the bound (one run, no CI): no estimator can do much better here".to_string()
+        }
     } else if r.mean <= NEAR_BOUND {
-        format!(
-            "within {:.0} % of the bound: no estimator can do much better here",
-            (100.0 * (r.mean - 1.0)).ceil()
-        )
+        format!("{excess:.1} % above the bound: no estimator can do much better here")
     } else {
         format!(
-            "{:.0} % above the bound: a better estimator may exist, if the bound can be reached here",
-            100.0 * (r.mean - 1.0)
+            "{excess:.1} % above the bound: a better estimator may exist, if the bound can be reached here"
         )
     };
     Some(format!(
-        "- **Against the Cramér–Rao bound:** `{}` comes closest on {}{window}, RMSE {}×{ci} the bound{tied}; {meaning}.",
+        "- **Against the Cramér–Rao bound:** `{}` has the lowest RMSE relative to it on {}{window}, {}×{ci} the bound{tied}; {meaning}.",
         exp.estimators[e].label,
         fs.symbol,
         num(r.mean),
@@ -626,7 +630,7 @@ fn across_scenarios(exp: &Experiment, t: &Tables) -> String {
     let elsewhere = if any_pays {
         ""
     } else {
-        "\n\nNo filter pays off here. Where they do part ways: the field's published benchmarks, `lorenz63` and `lorenz96` (`just experiment lorenz63`, `just experiment lorenz96`), where the particle filter's analysis RMSE on Lorenz-63 is below the EnKF's and the EKF's, and the LETKF with 7 members matches the 40-member EnKF on Lorenz-96."
+        "\n\nNo filter pays off here. Where estimators do part ways: the field's published benchmarks, `lorenz63` and `lorenz96` (`just experiment lorenz63`, `just experiment lorenz96`)."
     };
     format!(
         "**Across the {n} scenarios**: RMSE {} against `{baseline}` on the same runs (`paired_rmse_{}.svg`).\n\n{}{elsewhere}\n\n",
