@@ -143,37 +143,35 @@ fn reflector(x0: f64, sigma: f64) -> (f64, f64, f64) {
 }
 
 /// `Σ aᵢ·bᵢ` over the shorter of the two, placed after `skip` zero terms:
-/// the terms at positions `p = skip + i` of the whole sum go to four partial
-/// sums by `p mod 4` over its complete groups of four, added as
-/// `(s₀ + s₁) + (s₂ + s₃)`, then the last `len mod 4` terms in order. A fixed
-/// order the compiler can vectorise; with `skip` the same sums as with those
-/// zero terms written out (adding `0` leaves a partial sum as it was), which
-/// is what keeps [`lower_triangularise_led`] the generic triangularisation to
-/// the bit. `Columns::triangularise` adds its terms in the same order.
+/// the term at position `p = skip + i` of the whole sum goes to partial sum
+/// `p mod 4`, and the four are added as `(s₀ + s₁) + (s₂ + s₃)`. A fixed
+/// order the compiler can vectorise, in which zero terms change nothing
+/// (a partial sum starts at +0 and adding ±0 leaves it as it was), wherever
+/// they are: leading ones given by `skip`, which keeps
+/// [`lower_triangularise_led`] the generic triangularisation to the bit,
+/// and trailing ones, which keeps `[F·S, 0]`'s factor `[F·S]`'s.
+/// `Columns::triangularise` adds its terms in the same order.
 #[inline]
 fn dot(a: &[f64], b: &[f64], skip: usize) -> f64 {
     let n = a.len().min(b.len());
     let (a, b) = (&a[..n], &b[..n]);
-    let full = (n + skip) / 4 * 4;
-    let split = full.saturating_sub(skip).min(n);
-    let head = ((4 - skip % 4) % 4).min(split);
+    // Terms before the first position that is a multiple of 4.
+    let head = ((4 - skip % 4) % 4).min(n);
     let mut s = [0.0f64; 4];
     for j in 0..head {
         s[(j + skip) % 4] += a[j] * b[j];
     }
-    for (x, y) in a[head..split]
-        .chunks_exact(4)
-        .zip(b[head..split].chunks_exact(4))
-    {
+    let (ca, cb) = (a[head..].chunks_exact(4), b[head..].chunks_exact(4));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
         for l in 0..4 {
             s[l] += x[l] * y[l];
         }
     }
-    let mut total = (s[0] + s[1]) + (s[2] + s[3]);
-    for j in split..n {
-        total += a[j] * b[j];
+    for (l, (x, y)) in ra.iter().zip(rb).enumerate() {
+        s[l] += x * y;
     }
-    total
+    (s[0] + s[1]) + (s[2] + s[3])
 }
 
 /// Lower-triangularises the row-major `rows × cols` matrix `a` (`cols ≥ rows`)
@@ -400,10 +398,10 @@ impl<const K: usize> Columns<K> {
     }
 }
 
-/// `Σ term(c)` over `cols` in [`dot`]'s order (no terms skipped): four
-/// partial sums by position mod 4 over the complete groups of four, added
-/// `(s₀ + s₁) + (s₂ + s₃)`, then the rest in order; for a scalar or, with
-/// every row at once, a column vector.
+/// `Σ term(c)` over `cols` in [`dot`]'s order (no terms skipped): the
+/// term at position `p` to partial sum `p mod 4`, the four added
+/// `(s₀ + s₁) + (s₂ + s₃)`; for a scalar or, with every row at once, a
+/// column vector.
 #[inline]
 fn column_sum<T, C>(cols: &[C], zero: T, term: impl Fn(&C) -> T) -> T
 where
@@ -416,11 +414,10 @@ where
             s[l] += term(&group[l]);
         }
     }
-    let mut total = (s[0] + s[1]) + (s[2] + s[3]);
-    for c in &cols[full..] {
-        total += term(c);
+    for (l, c) in cols[full..].iter().enumerate() {
+        s[l] += term(c);
     }
-    total
+    (s[0] + s[1]) + (s[2] + s[3])
 }
 
 /// A pre-array workspace: a row-major buffer allocated once, filled block by

@@ -615,14 +615,16 @@ fn the_three_are_registered_with_the_ukf_parameters_for_sr_ukf() {
 /// triangularised with its `m` leading rows skipped where they are zero
 /// (`lower_triangularise_led`, what `sr-ekf`'s update runs) is the generic
 /// triangularisation's result, entry for entry, for m = 1…6 and n = 1…5,
-/// from a lower-triangular √R and from a diagonal one.
+/// from a lower-triangular √R and from a diagonal one, and with every entry
+/// scaled by 1e-150 or 1e150, which takes the rows through the rescaling
+/// (their σ outside the safe range).
 #[test]
 fn the_led_triangularisation_is_the_generic_one() {
     let mut rng = rng(11);
     let mut normal = || -> f64 { StandardNormal.sample(&mut rng) };
     for m in 1..=6 {
         for n in 1..=5 {
-            for diagonal in [false, true] {
+            for (diagonal, scale) in [(false, 1.0), (true, 1.0), (false, 1e-150), (true, 1e150)] {
                 let k = m + n;
                 let mut a = vec![0.0; k * k];
                 for r in 0..m {
@@ -648,11 +650,48 @@ fn the_led_triangularisation_is_the_generic_one() {
                         };
                     }
                 }
+                for v in a.iter_mut() {
+                    *v *= scale;
+                }
                 let (mut generic, mut led) = (a.clone(), a);
                 lower_triangularise(&mut generic, k, k);
                 lower_triangularise_led(&mut led, k, k, m);
-                assert_eq!(generic, led, "m = {m}, n = {n}, diagonal √R: {diagonal}");
+                assert!(generic.iter().all(|v| v.is_finite()));
+                assert_eq!(
+                    generic, led,
+                    "m = {m}, n = {n}, diagonal √R: {diagonal}, scale {scale:e}"
+                );
             }
+        }
+    }
+}
+
+/// What `sr-ekf`'s predict relies on with `Q = 0`: `[F·S, 0]` (n × 2n)
+/// triangularises to the factor `[F·S]` (n × n) alone does, entry for entry.
+#[test]
+fn a_zero_block_adds_nothing_to_a_triangularisation() {
+    let mut rng = rng(12);
+    let mut normal = || -> f64 { StandardNormal.sample(&mut rng) };
+    for n in 1..=7 {
+        let a: Vec<f64> = (0..n * n).map(|_| normal()).collect();
+        let mut padded = vec![0.0; n * 2 * n];
+        for r in 0..n {
+            padded[r * 2 * n..r * 2 * n + n].copy_from_slice(&a[r * n..(r + 1) * n]);
+        }
+        let mut alone = a;
+        lower_triangularise(&mut alone, n, n);
+        lower_triangularise(&mut padded, n, 2 * n);
+        for r in 0..n {
+            assert_eq!(
+                alone[r * n..(r + 1) * n],
+                padded[r * 2 * n..r * 2 * n + n],
+                "n = {n}, row {r}"
+            );
+            assert!(
+                padded[r * 2 * n + n..(r + 1) * 2 * n]
+                    .iter()
+                    .all(|v| *v == 0.0)
+            );
         }
     }
 }

@@ -82,10 +82,10 @@ pub fn pcrb_path<Mo, const N: usize, const M: usize, const U: usize>(
                 // B − B·hᵀ·h·B/s, but without its cancellation when σ² is
                 // far below h·B·hᵀ (precision.yaml's 3e-10 rad against a
                 // prior of 0.1 rad), where that form leaves 0 or less.
-                let k = bh / s;
-                let c = b - k * bh.transpose();
+                let gain = bh / s;
+                let c = b - gain * bh.transpose();
                 let ch = c * row.transpose();
-                b = c - ch * k.transpose() + k * k.transpose() * r;
+                b = c - ch * gain.transpose() + gain * gain.transpose() * r;
             }
         }
         b = (b + b.transpose()) * 0.5;
