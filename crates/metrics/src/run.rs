@@ -132,21 +132,25 @@ pub fn metric_defs(layout: &estlab_model::Layout) -> Vec<MetricDef> {
         unit: unit.to_string(),
         label,
     };
-    let mut v = Vec::new();
-    for (suffix, words) in [
-        ("", ""),
-        ("_pre", " before"),
-        ("_post", " first 1 s after"),
-        ("_rest", " rest"),
-    ] {
-        for s in &layout.states {
-            v.push(d(
-                format!("rmse_{}{suffix}", s.name),
-                s.unit,
-                format!("RMSE {}{words}", s.symbol),
-            ));
+    // `<prefix>_<state>` per state over the run, then per window.
+    let per_window = |v: &mut Vec<MetricDef>, prefix: &str, label: &str| {
+        for (suffix, words) in [
+            ("", ""),
+            ("_pre", " before"),
+            ("_post", " first 1 s after"),
+            ("_rest", " rest"),
+        ] {
+            for s in &layout.states {
+                v.push(d(
+                    format!("{prefix}_{}{suffix}", s.name),
+                    s.unit,
+                    format!("{label} {}{words}", s.symbol),
+                ));
+            }
         }
-    }
+    };
+    let mut v = Vec::new();
+    per_window(&mut v, "rmse", "RMSE");
     let f = &layout.states[layout.focus];
     v.push(d(
         format!("peak_{}_error", f.name),
@@ -191,20 +195,7 @@ pub fn metric_defs(layout: &estlab_model::Layout) -> Vec<MetricDef> {
         "analysis RMSE over the states".into(),
     ));
     v.push(d("spread_a".into(), "", "analysis spread".into()));
-    for (suffix, words) in [
-        ("", ""),
-        ("_pre", " before"),
-        ("_post", " first 1 s after"),
-        ("_rest", " rest"),
-    ] {
-        for s in &layout.states {
-            v.push(d(
-                format!("pcrb_{}{suffix}", s.name),
-                s.unit,
-                format!("bound {}{words}", s.symbol),
-            ));
-        }
-    }
+    per_window(&mut v, "pcrb", "bound");
     v
 }
 

@@ -377,6 +377,13 @@ impl<const N: usize, const M: usize, const U: usize> CompiledModel<N, M, U> {
     pub fn dynamics(&self) -> &CompiledDynamics<N, U> {
         &self.discretised.dynamics
     }
+
+    /// Whether RK4's chain rule skips `A`'s entries that are zero at every
+    /// state ([`DynamicsJacobian::derivative_jacobian_times`]): where at most
+    /// a quarter of `A` can be non-zero.
+    pub fn sparse_jacobian(&self) -> bool {
+        self.discretised.dynamics.bound.a_rows.is_some()
+    }
 }
 
 impl<const N: usize, const M: usize, const U: usize> Model<N, M, U> for CompiledModel<N, M, U> {

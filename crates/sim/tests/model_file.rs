@@ -614,6 +614,10 @@ fn a_sparse_jacobians_products_are_the_dense_ones() {
     );
     let exp = config::load(std::path::Path::new(&path), &reg).unwrap_or_else(|e| panic!("{e}"));
     let model = model_of!(exp, Model40x40x0);
+    assert!(
+        model.sparse_jacobian(),
+        "4 of 40 entries a row: the sparse products"
+    );
     let none = nalgebra::SVector::<f64, 0>::zeros();
     for s in 0..20 {
         let x =
