@@ -9,6 +9,17 @@ experiment NAME *ARGS:
 tune NAME *ARGS:
     cargo run --release -- tune {{NAME}} {{ARGS}}
 
+# Fit the plant's parameters to an experiment's runs or to logs (flags go to estlab identify)
+identify +ARGS:
+    cargo run --release -- identify {{ARGS}}
+
+# The DFKI rig's five parameters on its three logs jointly, then leave-one-out (reports/identify-dfki*/)
+identify-dfki:
+    cargo run --release -- identify data/fixtures/dfki/energy_shaping_swingup.csv data/fixtures/dfki/ddp_swingup.csv data/fixtures/dfki/pd_system_identification.csv --params inertia,mass_offset,viscous,coulomb,offset --name identify-dfki
+    cargo run --release -- identify data/fixtures/dfki/ddp_swingup.csv data/fixtures/dfki/pd_system_identification.csv --params inertia,mass_offset,viscous,coulomb,offset --validate data/fixtures/dfki/energy_shaping_swingup.csv --name identify-dfki-loo-energy
+    cargo run --release -- identify data/fixtures/dfki/energy_shaping_swingup.csv data/fixtures/dfki/pd_system_identification.csv --params inertia,mass_offset,viscous,coulomb,offset --validate data/fixtures/dfki/ddp_swingup.csv --name identify-dfki-loo-ddp
+    cargo run --release -- identify data/fixtures/dfki/energy_shaping_swingup.csv data/fixtures/dfki/ddp_swingup.csv --params inertia,mass_offset,viscous,coulomb,offset --validate data/fixtures/dfki/pd_system_identification.csv --name identify-dfki-loo-pd
+
 # Run the whole test suite (the README's test command)
 test:
     cargo test --workspace --release

@@ -52,6 +52,10 @@ enum Command {
     /// Choose each model-based estimator's noise scales (q_scale, r_scale) from
     /// the data, with 95 % intervals: reports/<exp>/tuning.md and tuning.csv.
     Tune(pipeline::TuneArgs),
+    /// Fit the plant's parameters to logs or runs (prediction-error method),
+    /// with 95 % profile-likelihood intervals, checked on held-out logs:
+    /// reports/<name>/identification.md, .csv and identified-plant.yaml.
+    Identify(pipeline::IdentifyArgs),
 }
 
 /// How a command failed.
@@ -77,6 +81,7 @@ fn main() -> ExitCode {
         Command::Plan(args) => pipeline::plan(&args),
         Command::Replay(args) => pipeline::replay(&args),
         Command::Tune(args) => pipeline::tune(&args),
+        Command::Identify(args) => pipeline::identify(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

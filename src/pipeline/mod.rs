@@ -6,6 +6,7 @@
 mod aggregate;
 mod catalog;
 mod experiment;
+mod identify;
 mod manifest;
 mod plan;
 mod replay;
@@ -15,6 +16,7 @@ mod tune;
 pub use aggregate::{AggregateArgs, aggregate};
 pub use catalog::{list, plant, validate};
 pub use experiment::{ExperimentArgs, experiment};
+pub use identify::{IdentifyArgs, identify};
 pub use plan::{PlanArgs, plan};
 pub use replay::{ReplayArgs, replay};
 pub use tune::{TuneArgs, tune};

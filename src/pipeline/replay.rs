@@ -203,24 +203,55 @@ fn model_columns(args: &ReplayArgs) -> Result<ModelColumns, Failure> {
     })
 }
 
-/// `estlab replay`.
-pub fn replay(args: &ReplayArgs) -> Result<(), Failure> {
-    let name = match &args.name {
-        Some(n) => n.clone(),
-        None => safe_name(
-            &args
-                .log
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_default(),
-        ),
+/// How a log's columns map to the plant: the flags `estlab replay` and
+/// `estlab identify` share.
+pub(super) struct LogColumns<'a> {
+    /// `--plant`: a built-in kind, a model file or a plant file.
+    pub plant: &'a str,
+    /// `--time`.
+    pub time: &'a str,
+    /// `--measure`.
+    pub measure: &'a str,
+    /// `--input`.
+    pub input: &'a str,
+    /// `--reference`.
+    pub reference: &'a str,
+}
+
+/// The experiment `estlab replay` runs on `logs` (one scenario per log,
+/// `(name, file)`), as YAML text: the DFKI defaults, `runs` noise seeds from
+/// `seed`.
+pub(super) fn logs_experiment_text(
+    logs: &[(String, PathBuf)],
+    cols: &LogColumns<'_>,
+    runs: u64,
+    seed: u64,
+) -> Result<String, Failure> {
+    let args = ReplayArgs {
+        log: PathBuf::new(),
+        plant: cols.plant.to_string(),
+        time: cols.time.to_string(),
+        measure: cols.measure.to_string(),
+        input: cols.input.to_string(),
+        reference: cols.reference.to_string(),
+        runs,
+        seed,
+        out: PathBuf::new(),
+        name: None,
+        record: Record::None,
+        threads: 0,
+        quiet: true,
     };
-    let file = std::path::absolute(&args.log)
-        .map_err(|e| Failure::BadInput(anyhow!("{}: {e}", args.log.display())))?;
-    let model = is_model_path(&args.plant)
-        .then(|| model_columns(args))
+    // A plant file of a built-in kind (what `estlab identify` writes) is
+    // replayed as that kind, with its values.
+    let plant_file = is_model_path(cols.plant)
+        .then(|| std::path::absolute(cols.plant).ok())
+        .flatten()
+        .filter(|p| config::builtin_plant_file(p).is_some());
+    let model = (is_model_path(cols.plant) && plant_file.is_none())
+        .then(|| model_columns(&args))
         .transpose()?;
-    let reference = match (&model, args.reference.as_str()) {
+    let reference = match (&model, cols.reference) {
         (_, "none") => "{}".to_string(),
         (Some(m), _) => m.reference.clone(),
         (None, r) => format!("{{ omega: {} }}", quote(r)),
@@ -233,51 +264,88 @@ pub fn replay(args: &ReplayArgs) -> Result<(), Failure> {
             m.estimators.clone(),
         ),
         None => (
-            format!("{{ kind: {} }}", quote(&args.plant)),
-            format!("[{}]", quote(&args.measure)),
-            format!("[{}]", quote(&args.input)),
+            match &plant_file {
+                Some(f) => format!("{{ file: {} }}", quote(&f.display().to_string())),
+                None => format!("{{ kind: {} }}", quote(cols.plant)),
+            },
+            format!("[{}]", quote(cols.measure)),
+            format!("[{}]", quote(cols.input)),
             "[ekf-analytic, ekf-fd, ukf, naive-diff]".to_string(),
         ),
     };
-    let text = format!(
-        "description: Every estimator over the log {file}, open loop (estlab replay).\n\
+    let files: Vec<String> = logs.iter().map(|(_, f)| f.display().to_string()).collect();
+    let mut text = format!(
+        "description: Every estimator over the log{s} {files}, open loop (estlab replay).\n\
          runs: {runs}\nseed: {seed}\nrates: {{ filter_hz: 50, sensor_hz: 10 }}\n\
          plant: {plant_yaml}\nfilter: {{ q_scale: 1 }}\n\
          estimators: {estimators}\n\
-         scenarios:\n  - name: {name}\n    description: the log {file}\n    \
-         log: {{ file: {qfile}, time: {time}, measure: {measure}, input: {input}, reference: {reference} }}\n",
-        file = file.display(),
-        runs = args.runs,
-        seed = args.seed,
-        name = quote(&name),
-        qfile = quote(&file.display().to_string()),
-        time = quote(&args.time),
+         scenarios:\n",
+        s = if logs.len() == 1 { "" } else { "s" },
+        files = files.join(", "),
     );
-    let exp = config::parse_in(&name, &text, &Registry::builtin(), Path::new(".")).map_err(
-        |problems| {
-            let lines: Vec<String> = problems
-                .iter()
-                .map(|p| {
-                    // The generated YAML's line numbers mean nothing to the user:
-                    // name the flag behind each field instead.
-                    let flag = match p.path.rsplit('.').next().unwrap_or("") {
-                        "time" => " (--time)",
-                        "file" => "",
-                        s if s.starts_with("measure") => " (--measure)",
-                        s if s.starts_with("input") => " (--input)",
-                        s if s.starts_with("omega") || s.starts_with("reference") => {
-                            " (--reference)"
-                        }
-                        "kind" => " (--plant)",
-                        "runs" => " (--runs)",
-                        _ => "",
-                    };
-                    format!("{}{flag}: {}", p.path, p.message)
-                })
-                .collect();
-            Failure::BadInput(anyhow!("{}", lines.join("\n")))
-        },
-    )?;
+    for (name, file) in logs {
+        text += &format!(
+            "  - name: {name}\n    description: the log {file}\n    \
+             log: {{ file: {qfile}, time: {time}, measure: {measure}, input: {input}, reference: {reference} }}\n",
+            name = quote(name),
+            file = file.display(),
+            qfile = quote(&file.display().to_string()),
+            time = quote(cols.time),
+        );
+    }
+    Ok(text)
+}
+
+/// Checks a generated replay experiment; its problems name the flag behind
+/// each field (the generated YAML's line numbers mean nothing to the user).
+pub(super) fn parse_generated(name: &str, text: &str) -> Result<Experiment, Failure> {
+    config::parse_in(name, text, &Registry::builtin(), Path::new(".")).map_err(|problems| {
+        let lines: Vec<String> = problems
+            .iter()
+            .map(|p| {
+                let flag = match p.path.rsplit('.').next().unwrap_or("") {
+                    "time" => " (--time)",
+                    "file" => "",
+                    s if s.starts_with("measure") => " (--measure)",
+                    s if s.starts_with("input") => " (--input)",
+                    s if s.starts_with("omega") || s.starts_with("reference") => " (--reference)",
+                    "kind" => " (--plant)",
+                    "runs" => " (--runs)",
+                    _ => "",
+                };
+                format!("{}{flag}: {}", p.path, p.message)
+            })
+            .collect();
+        Failure::BadInput(anyhow!("{}", lines.join("\n")))
+    })
+}
+
+/// A safe scenario name for a log file.
+pub(super) fn log_name(log: &Path) -> String {
+    safe_name(
+        &log.file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+    )
+}
+
+/// `estlab replay`.
+pub fn replay(args: &ReplayArgs) -> Result<(), Failure> {
+    let name = match &args.name {
+        Some(n) => n.clone(),
+        None => log_name(&args.log),
+    };
+    let file = std::path::absolute(&args.log)
+        .map_err(|e| Failure::BadInput(anyhow!("{}: {e}", args.log.display())))?;
+    let cols = LogColumns {
+        plant: &args.plant,
+        time: &args.time,
+        measure: &args.measure,
+        input: &args.input,
+        reference: &args.reference,
+    };
+    let text = logs_experiment_text(&[(name.clone(), file)], &cols, args.runs, args.seed)?;
+    let exp = parse_generated(&name, &text)?;
     let run_args = ExperimentArgs {
         experiment: name.clone(),
         runs: None,

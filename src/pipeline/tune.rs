@@ -336,6 +336,7 @@ pub fn tune(args: &TuneArgs) -> Result<(), Failure> {
                         thresholds: t.thresholds.clone(),
                         value: f.value,
                         interval: (f.lo, f.hi),
+                        log_x: true,
                     };
                     let svg = plots::draw_profile(&plot, &stem, &stage)
                         .map_err(|e| Failure::Run(anyhow!("{e}")))?;

@@ -26,6 +26,9 @@ pub struct Scores {
     pub nis_dof: usize,
     /// Updates.
     pub updates: usize,
+    /// Σ of the squared innovations' components present: the one-update-ahead
+    /// prediction errors of the readings.
+    pub innovation_sq_sum: f64,
     /// Σ NEES over the steps with a finite truth.
     pub nees_sum: f64,
     /// Steps in `nees_sum`.
@@ -44,10 +47,21 @@ impl Scores {
         self.nis_sum += o.nis_sum;
         self.nis_dof += o.nis_dof;
         self.updates += o.updates;
+        self.innovation_sq_sum += o.innovation_sq_sum;
         self.nees_sum += o.nees_sum;
         self.nees_steps += o.nees_steps;
         self.focus_sq_sum += o.focus_sq_sum;
         self.focus_steps += o.focus_steps;
+    }
+
+    /// RMS one-update-ahead prediction error of the readings (NaN without
+    /// an update).
+    pub fn prediction_rms(&self) -> f64 {
+        if self.nis_dof == 0 {
+            f64::NAN
+        } else {
+            (self.innovation_sq_sum / self.nis_dof as f64).sqrt()
+        }
     }
 
     /// RMSE of the focus state (NaN without a reference).
@@ -159,6 +173,10 @@ where
             s.nis_sum += nis;
             s.nis_dof += m;
             s.updates += 1;
+            s.innovation_sq_sum += (0..M)
+                .filter(|&j| present[j])
+                .map(|j| innov.nu[j] * innov.nu[j])
+                .sum::<f64>();
         }
         let x = SVector::<f64, N>::from_fn(|i, _| trace.truth[i][k]);
         if x.iter().all(|v| v.is_finite())

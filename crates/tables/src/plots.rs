@@ -785,6 +785,8 @@ pub struct ProfilePlot {
     pub value: f64,
     /// The interval's ends, shaded (`None`: unbounded on that side).
     pub interval: (Option<f64>, Option<f64>),
+    /// A log x axis (a scale, or a positive parameter); linear otherwise.
+    pub log_x: bool,
 }
 
 impl ProfilePlot {
@@ -808,12 +810,20 @@ impl Plot for ProfilePlot {
         root: &DrawingArea<DB, Shift>,
         path: &Path,
     ) -> Result<(), TableError> {
-        let xs = self.points.iter().map(|p| p.0).filter(|v| *v > 0.0);
-        let (x0, x1) = xs.fold((f64::INFINITY, 0.0f64), |(a, b), v| (a.min(v), b.max(v)));
+        let xs = self
+            .points
+            .iter()
+            .map(|p| p.0)
+            .filter(|v| v.is_finite() && (!self.log_x || *v > 0.0));
+        let (x0, x1) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
         let (x0, x1) = if x0.is_finite() && x1 > x0 {
             (x0, x1)
-        } else {
+        } else if self.log_x {
             (self.value / 10.0, self.value * 10.0)
+        } else {
+            (self.value - 1.0, self.value + 1.0)
         };
         let ys = self
             .points
@@ -826,58 +836,175 @@ impl Plot for ProfilePlot {
         let (y0, y1) = (y0, y1 * 1.05);
         root.fill(&WHITE).map_err(|e| err(path, e))?;
         let (plot, side) = root.split_horizontally(PLOT_W);
+        let mut builder = ChartBuilder::on(&plot);
+        builder
+            .caption(&self.title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(44)
+            .y_label_area_size(76);
+        // The same drawing on either x axis.
+        macro_rules! draw_on {
+            ($x:expr) => {{
+                let mut chart = builder
+                    .build_cartesian_2d($x, y0..y1)
+                    .map_err(|e| err(path, e))?;
+                chart
+                    .configure_mesh()
+                    .x_desc(&self.x_label)
+                    .y_desc(&self.y_label)
+                    .label_style(("sans-serif", 14))
+                    .axis_desc_style(("sans-serif", 15))
+                    .x_label_formatter(&|v| tick(*v))
+                    .y_label_formatter(&|v| tick(*v))
+                    .draw()
+                    .map_err(|e| err(path, e))?;
+                let (lo, hi) = (
+                    self.interval.0.unwrap_or(x0).max(x0),
+                    self.interval.1.unwrap_or(x1).min(x1),
+                );
+                chart
+                    .draw_series([Rectangle::new([(lo, y0), (hi, y1)], band_fill().filled())])
+                    .map_err(|e| err(path, e))?;
+                for &t in &self.thresholds {
+                    chart
+                        .draw_series(LineSeries::new([(x0, t), (x1, t)], BLACK.stroke_width(1)))
+                        .map_err(|e| err(path, e))?;
+                }
+                chart
+                    .draw_series(LineSeries::new(
+                        [(self.value, y0), (self.value, y1)],
+                        rgb(3).stroke_width(2),
+                    ))
+                    .map_err(|e| err(path, e))?;
+                chart
+                    .draw_series(LineSeries::new(
+                        self.points
+                            .iter()
+                            .filter(|p| p.1.is_finite() && p.1 <= y1)
+                            .copied(),
+                        rgb(0).stroke_width(2),
+                    ))
+                    .map_err(|e| err(path, e))?;
+            }};
+        }
+        if self.log_x {
+            draw_on!(
+                (x0..x1)
+                    .log_scale()
+                    .with_key_points(log_ticks(x0, x1))
+                    .with_light_points(log_ticks_light(x0, x1))
+            );
+        } else {
+            draw_on!(x0..x1);
+        }
+        legend(&side, path, 60, &self.entries())
+    }
+}
+
+/// The normalised innovations' sample autocorrelation against the lag, one
+/// line per series (before and after a fit), with the white-noise band
+/// `±1.96/√k` shaded.
+pub struct AutocorrelationPlot {
+    /// The plot's title.
+    pub title: String,
+    /// `(label, r_1 … r_L)` per line.
+    pub series: Vec<(String, Vec<f64>)>,
+    /// The band's half-width.
+    pub band: f64,
+}
+
+impl AutocorrelationPlot {
+    fn entries(&self) -> Vec<(Key, String)> {
+        let mut v: Vec<(Key, String)> = self
+            .series
+            .iter()
+            .enumerate()
+            .map(|(i, (l, _))| (Key::Line(rgb(i), 2), l.clone()))
+            .collect();
+        v.push((Key::Fill(band_fill()), "white-noise 95 % band".to_string()));
+        v
+    }
+}
+
+impl Plot for AutocorrelationPlot {
+    fn size(&self) -> (u32, u32) {
+        (PLOT_W + legend_width(&self.entries()), 440)
+    }
+
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, Shift>,
+        path: &Path,
+    ) -> Result<(), TableError> {
+        let lags = self
+            .series
+            .iter()
+            .map(|s| s.1.len())
+            .max()
+            .unwrap_or(1)
+            .max(1);
+        let m = self
+            .series
+            .iter()
+            .flat_map(|s| s.1.iter().copied())
+            .chain([self.band])
+            .filter(|v| v.is_finite())
+            .fold(0.0f64, |a, v| a.max(v.abs()));
+        let y = (m * 1.15).clamp(0.05, 1.0);
+        root.fill(&WHITE).map_err(|e| err(path, e))?;
+        let (plot, side) = root.split_horizontally(PLOT_W);
         let mut chart = ChartBuilder::on(&plot)
             .caption(&self.title, ("sans-serif", 20))
             .margin(12)
             .x_label_area_size(44)
             .y_label_area_size(76)
-            .build_cartesian_2d(
-                (x0..x1)
-                    .log_scale()
-                    .with_key_points(log_ticks(x0, x1))
-                    .with_light_points(log_ticks_light(x0, x1)),
-                y0..y1,
-            )
+            .build_cartesian_2d(0.5f64..lags as f64 + 0.5, -y..y)
             .map_err(|e| err(path, e))?;
         chart
             .configure_mesh()
-            .x_desc(&self.x_label)
-            .y_desc(&self.y_label)
+            .x_desc("lag (updates)")
+            .y_desc("autocorrelation of ν/√S")
             .label_style(("sans-serif", 14))
             .axis_desc_style(("sans-serif", 15))
             .x_label_formatter(&|v| tick(*v))
             .y_label_formatter(&|v| tick(*v))
             .draw()
             .map_err(|e| err(path, e))?;
-        let (lo, hi) = (
-            self.interval.0.unwrap_or(x0).max(x0),
-            self.interval.1.unwrap_or(x1).min(x1),
-        );
         chart
-            .draw_series([Rectangle::new([(lo, y0), (hi, y1)], band_fill().filled())])
+            .draw_series([Rectangle::new(
+                [(0.5, -self.band), (lags as f64 + 0.5, self.band)],
+                band_fill().filled(),
+            )])
             .map_err(|e| err(path, e))?;
-        for &t in &self.thresholds {
+        chart
+            .draw_series(LineSeries::new(
+                [(0.5, 0.0), (lags as f64 + 0.5, 0.0)],
+                BLACK.stroke_width(1),
+            ))
+            .map_err(|e| err(path, e))?;
+        for (i, (_, r)) in self.series.iter().enumerate() {
             chart
-                .draw_series(LineSeries::new([(x0, t), (x1, t)], BLACK.stroke_width(1)))
+                .draw_series(LineSeries::new(
+                    r.iter()
+                        .enumerate()
+                        .filter(|(_, v)| v.is_finite())
+                        .map(|(k, v)| ((k + 1) as f64, *v)),
+                    rgb(i).stroke_width(2),
+                ))
                 .map_err(|e| err(path, e))?;
         }
-        chart
-            .draw_series(LineSeries::new(
-                [(self.value, y0), (self.value, y1)],
-                rgb(3).stroke_width(2),
-            ))
-            .map_err(|e| err(path, e))?;
-        chart
-            .draw_series(LineSeries::new(
-                self.points
-                    .iter()
-                    .filter(|p| p.1.is_finite() && p.1 <= y1)
-                    .copied(),
-                rgb(0).stroke_width(2),
-            ))
-            .map_err(|e| err(path, e))?;
         legend(&side, path, 60, &self.entries())
     }
+}
+
+/// Writes an [`AutocorrelationPlot`] as `<stem>.svg` and `<stem>.png`;
+/// returns the SVG's file name.
+pub fn draw_autocorrelation(
+    plot: &AutocorrelationPlot,
+    stem: &str,
+    mut stage: impl FnMut(&str) -> Result<std::path::PathBuf, TableError>,
+) -> Result<String, TableError> {
+    both(plot, stem, &mut stage)
 }
 
 /// Writes a [`ProfilePlot`] as `<stem>.svg` and `<stem>.png`; returns the

@@ -25,6 +25,8 @@ use estlab_sim::refilter::{Scores, refilter};
 use estlab_sim::{Experiment, RunTrace};
 use rayon::prelude::*;
 
+pub mod identify;
+
 /// The search range of every scale: `[10⁻³, 10³]` times the truth's.
 pub const LN_BOUND: f64 = 6.907_755_278_982_137;
 /// `χ²₁(0.95)`: the profile-likelihood threshold of a 95 % interval.

@@ -17,7 +17,7 @@ pub mod sweep;
 mod validate;
 
 pub use crate::problems::{Problem, locate};
-pub use validate::{check_model_text, is_safe_name};
+pub use validate::{builtin_plant_file, check_model_text, check_model_text_with, is_safe_name};
 
 use crate::plants::{PlantSpec, Truth};
 use crate::registry::Registry;
@@ -755,6 +755,49 @@ pub fn load(path: &Path, registry: &Registry) -> Result<Experiment, ConfigError>
         file: path.to_path_buf(),
         problems,
     })
+}
+
+/// Sets parameters of the filters' model in an experiment document (its
+/// `plant:` section as YAML): a built-in plant's `plant.<name>`, a model
+/// file's `plant.parameters.<name>`. A `plant: { file: … }` of a built-in kind
+/// is inlined first (relative to `base`). Problems in the values are left to
+/// the experiment's own check.
+pub fn set_plant_values(
+    doc: &mut serde_yaml::Value,
+    base: &Path,
+    values: &[(String, f64)],
+) -> Result<(), String> {
+    use serde_yaml::{Mapping, Value};
+    let root = doc
+        .as_mapping_mut()
+        .ok_or("the experiment is not a YAML map")?;
+    let plant = root
+        .entry(Value::from("plant"))
+        .or_insert_with(|| Value::Mapping(Mapping::new()));
+    if plant.is_null() {
+        *plant = Value::Mapping(Mapping::new());
+    }
+    if let Some(file) = plant.get("file").and_then(Value::as_str)
+        && let Some(section) = builtin_plant_file(&base.join(file))
+    {
+        *plant = section;
+    }
+    let is_model =
+        plant.get("file").is_some() || plant.get("kind").and_then(Value::as_str) == Some("model");
+    let map = plant.as_mapping_mut().ok_or("`plant:` is not a map")?;
+    let target = if is_model {
+        let p = map
+            .entry(Value::from("parameters"))
+            .or_insert_with(|| Value::Mapping(Mapping::new()));
+        p.as_mapping_mut()
+            .ok_or("`plant.parameters` is not a map")?
+    } else {
+        map
+    };
+    for (name, v) in values {
+        target.insert(Value::from(name.as_str()), Value::from(*v));
+    }
+    Ok(())
 }
 
 /// Parses and validates experiment text; `name` names the experiment.

@@ -147,6 +147,27 @@ impl Validator<'_> {
 
     /// The plant, from `plant.kind` and the plant's own sections.
     fn plant(&mut self, f: &ExperimentFile, dt: f64, base: &std::path::Path) -> PlantSpec {
+        // `plant: { file: … }` naming a file of a built-in kind (what `estlab
+        // identify` writes for one): the file is the `plant:` section.
+        if let Some(file) = f
+            .plant
+            .as_ref()
+            .and_then(|p| p.get("file"))
+            .and_then(|p| p.as_str())
+            && let Some(section) = builtin_plant_file(&base.join(file))
+        {
+            if let Some(map) = f.plant.as_ref().and_then(|p| p.as_mapping())
+                && map.len() > 1
+            {
+                self.problem(
+                    "plant",
+                    format!("`file: {file}` is a `kind: {}` plant file: its values are set in the file, so nothing goes next to `file`", section.get("kind").and_then(|k| k.as_str()).unwrap_or("?")),
+                );
+            }
+            let mut inner = f.clone();
+            inner.plant = Some(section);
+            return self.plant(&inner, dt, base);
+        }
         if let Some(value) = f.plant.as_ref().filter(|p| {
             p.get("file").is_some() || p.get("kind").and_then(|k| k.as_str()) == Some("model")
         }) {
@@ -216,13 +237,33 @@ impl Validator<'_> {
         base: &std::path::Path,
         dt: f64,
     ) -> Option<ModelSpec> {
+        let mut overrides = Vec::new();
         if let Some(map) = value.as_mapping() {
-            for k in map.keys() {
+            for (k, val) in map {
                 let key = k.as_str().unwrap_or("?");
-                if key != "file" {
+                if key == "parameters" {
+                    match val.as_mapping() {
+                        Some(m) => {
+                            for (name, x) in m {
+                                let name = name.as_str().unwrap_or("?").to_string();
+                                match x.as_f64().filter(|x| x.is_finite()) {
+                                    Some(x) => overrides.push((name, x)),
+                                    None => self.problem(
+                                        &format!("plant.parameters.{name}"),
+                                        "is not a finite number",
+                                    ),
+                                }
+                            }
+                        }
+                        None => self.problem(
+                            "plant.parameters",
+                            "is not a map `{ name: value }` of the model file's parameters",
+                        ),
+                    }
+                } else if key != "file" {
                     self.problem(
                         &format!("plant.{key}"),
-                        format!("`{key}` next to `file`: a model file's values are set in the file (parameters in `model_mismatch` events change the truth's)"),
+                        format!("`{key}` next to `file`: a model file's values are set in the file, its parameters' in `parameters: {{ name: value }}` (parameters in `model_mismatch` events change the truth's)"),
                     );
                 }
             }
@@ -242,7 +283,8 @@ impl Validator<'_> {
                 return None;
             }
         };
-        let (spec, problems) = check_model_text(&text, &path.display().to_string(), dt);
+        let (spec, problems) =
+            check_model_text_with(&text, &path.display().to_string(), dt, &overrides);
         for p in problems {
             let at = match (p.line, p.column) {
                 (Some(l), Some(c)) => format!(":{l}:{c}"),
@@ -1164,11 +1206,64 @@ fn divisors_hint(filter_hz: f64) -> String {
 /// `plant: { file: … }`): the compiled model, or every problem with its line
 /// and column in `text`. `dt` is the filter step the noise is discretised over.
 pub fn check_model_text(text: &str, origin: &str, dt: f64) -> (Option<ModelSpec>, Vec<Problem>) {
-    let value: serde_yaml::Value = match serde_yaml::from_str(text) {
+    check_model_text_with(text, origin, dt, &[])
+}
+
+/// The `plant:` section a file of a built-in kind holds (`kind:` other than
+/// `model`); `None` for a model file or a file that does not read as YAML (the
+/// model-file check then reports it).
+pub fn builtin_plant_file(path: &std::path::Path) -> Option<serde_yaml::Value> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let value: serde_yaml::Value = serde_yaml::from_str(&text).ok()?;
+    let kind = value.get("kind")?.as_str()?;
+    (kind != "model" && value.get("file").is_none()).then_some(value)
+}
+
+/// [`check_model_text`] with some of the file's `parameters` given other
+/// values (`plant: { file: …, parameters: { … } }`); a name the file does not
+/// declare is a problem at `parameters.<name>`.
+pub fn check_model_text_with(
+    text: &str,
+    origin: &str,
+    dt: f64,
+    overrides: &[(String, f64)],
+) -> (Option<ModelSpec>, Vec<Problem>) {
+    let mut value: serde_yaml::Value = match serde_yaml::from_str(text) {
         Ok(v) => v,
         Err(e) => return (None, vec![super::yaml_problem(&e)]),
     };
     let mut v = Validator::new(text);
+    if !overrides.is_empty() {
+        let declared: Vec<String> = value
+            .get("parameters")
+            .and_then(|p| p.as_mapping())
+            .map(|m| {
+                m.keys()
+                    .filter_map(|k| k.as_str().map(String::from))
+                    .collect()
+            })
+            .unwrap_or_default();
+        for (name, x) in overrides {
+            if !declared.contains(name) {
+                v.problem(
+                    &format!("parameters.{name}"),
+                    format!(
+                        "`{name}` is not a parameter of {origin} (parameters: {})",
+                        if declared.is_empty() {
+                            "none".to_string()
+                        } else {
+                            declared.join(", ")
+                        }
+                    ),
+                );
+            } else if let Some(m) = value.get_mut("parameters").and_then(|p| p.as_mapping_mut()) {
+                m.insert(
+                    serde_yaml::Value::from(name.as_str()),
+                    serde_yaml::Value::from(*x),
+                );
+            }
+        }
+    }
     let spec = ModelSpec::check(&mut v, text, "", &value, origin, dt);
     v.problems.sort_by_key(|p| p.line.unwrap_or(usize::MAX));
     if v.problems.is_empty() {

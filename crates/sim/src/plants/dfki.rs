@@ -284,6 +284,18 @@ impl super::PlantDef for DfkiPlant {
     fn layout_of(&self) -> &'static Layout {
         &LAYOUT
     }
+    fn parameters(&self) -> Vec<super::PlantParameter> {
+        use super::PlantParameter as P;
+        let p = &self.params;
+        vec![
+            P::new("inertia", "kg·m²", p.inertia, true),
+            P::new("mass_offset", "kg·m", p.mass_offset, true),
+            P::new("viscous", "N·m·s", p.viscous, true),
+            P::new("coulomb", "N·m", p.coulomb, true),
+            P::new("coulomb_slope", "s/rad", p.coulomb_slope, true),
+            P::new("offset", "N·m", p.offset, false),
+        ]
+    }
     fn limits_of(&self) -> Vec<f64> {
         super::limits_of(self)
     }

@@ -169,6 +169,11 @@ pub(crate) trait PlantDef {
     fn scenery(&self) -> Vec<Vec<[f32; 2]>> {
         Vec::new()
     }
+    /// The filters' model's parameters that `estlab identify` can fit, by
+    /// their YAML keys (default: none).
+    fn parameters(&self) -> Vec<PlantParameter> {
+        Vec::new()
+    }
     /// One line describing the plant and the filters' discretisation.
     fn describe(&self) -> String;
     /// The model file, for a plant written as one.
@@ -304,6 +309,37 @@ impl PlantSpec {
     /// The model file, for a plant written as one.
     pub fn model_spec(&self) -> Option<&ModelSpec> {
         self.def().model_spec()
+    }
+
+    /// The filters' model's parameters that `estlab identify` can fit.
+    pub fn parameters(&self) -> Vec<PlantParameter> {
+        self.def().parameters()
+    }
+}
+
+/// A parameter of the filters' model, by its YAML key: a built-in plant's
+/// `plant:` field, or a model file's `parameters:` entry.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantParameter {
+    /// The YAML key.
+    pub name: String,
+    /// Its unit (empty for a model file's, which carry none).
+    pub unit: String,
+    /// Its value in the filters' model.
+    pub value: f64,
+    /// Its domain is `> 0` (fitted on a log scale); otherwise any real.
+    pub positive: bool,
+}
+
+impl PlantParameter {
+    /// A built-in plant's parameter.
+    pub(crate) fn new(name: &str, unit: &str, value: f64, positive: bool) -> Self {
+        Self {
+            name: name.into(),
+            unit: unit.into(),
+            value,
+            positive,
+        }
     }
 }
 

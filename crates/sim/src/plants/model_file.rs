@@ -2081,4 +2081,19 @@ impl<const N: usize, const M: usize, const U: usize> super::PlantDef for ModelPl
     fn model_spec(&self) -> Option<&ModelSpec> {
         Some(&self.spec)
     }
+    /// Every parameter of the file; one whose value is positive is taken to be
+    /// positive (fitted on a log scale), any other may take any sign.
+    fn parameters(&self) -> Vec<super::PlantParameter> {
+        self.spec
+            .parameter_names
+            .iter()
+            .zip(&self.spec.parameters)
+            .map(|(n, &v)| super::PlantParameter {
+                name: n.clone(),
+                unit: String::new(),
+                value: v,
+                positive: v > 0.0,
+            })
+            .collect()
+    }
 }

@@ -327,6 +327,15 @@ impl super::PlantDef for PendulumPlant {
     fn layout_of(&self) -> &'static Layout {
         &LAYOUT
     }
+    fn parameters(&self) -> Vec<super::PlantParameter> {
+        use super::PlantParameter as P;
+        let p = &self.params;
+        vec![
+            P::new("length", "m", p.length, true),
+            P::new("mass", "kg", p.mass, true),
+            P::new("damping", "1/s", p.damping, true),
+        ]
+    }
     fn limits_of(&self) -> Vec<f64> {
         super::limits_of(self)
     }
