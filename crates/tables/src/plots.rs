@@ -909,7 +909,7 @@ pub struct AutocorrelationPlot {
     pub title: String,
     /// `(label, r_1 … r_L)` per line.
     pub series: Vec<(String, Vec<f64>)>,
-    /// The band's half-width.
+    /// The band's half-width, `1.96/√k` for the shortest series' `k`.
     pub band: f64,
 }
 
@@ -967,7 +967,8 @@ impl Plot for AutocorrelationPlot {
             .label_style(("sans-serif", 14))
             .axis_desc_style(("sans-serif", 15))
             .x_label_formatter(&|v| tick(*v))
-            .y_label_formatter(&|v| tick(*v))
+            // The symmetric range puts a tick a rounding error off 0.
+            .y_label_formatter(&|v| tick(if v.abs() < 1e-9 * y { 0.0 } else { *v }))
             .draw()
             .map_err(|e| err(path, e))?;
         chart
