@@ -138,6 +138,74 @@ fn a_known_truth_is_recovered_within_its_intervals() {
     );
 }
 
+/// The least-squares objective (one-sensor-period-ahead prediction error)
+/// finds the known length too, within its interval, and at another value
+/// than the likelihood does (it is a different objective, not a relabelled
+/// one).
+#[test]
+fn the_prediction_objective_recovers_the_length() {
+    let dir = scratch("prediction");
+    let mut values = Vec::new();
+    for objective in ["prediction", "likelihood"] {
+        let out = dir.join(objective);
+        run_ok(&[
+            "identify",
+            "identify-known",
+            "--params",
+            "length",
+            "--objective",
+            objective,
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ]);
+        let rep = out.join("reports/identify-identify-known");
+        let r = rows(&fs::read_to_string(rep.join("identification.csv")).unwrap());
+        let (lo, hi) = (r[0].2.unwrap(), r[0].3.unwrap());
+        assert!(
+            lo <= 1.2 && 1.2 <= hi,
+            "{objective}: 1.2 not in [{lo}, {hi}]"
+        );
+        values.push(r[0].1);
+    }
+    assert!(values[0] != values[1], "{values:?}");
+}
+
+/// A log's noise seeds are one log's data: with 8 seeds instead of 2 the
+/// interval keeps its width (summed, it would narrow by half).
+#[test]
+fn more_seeds_of_a_log_do_not_narrow_its_interval() {
+    let dir = scratch("seeds");
+    let pd = log("pd_system_identification.csv");
+    let mut widths = Vec::new();
+    for runs in ["2", "8"] {
+        let out = dir.join(runs);
+        run_ok(&[
+            "identify",
+            &pd,
+            "--params",
+            "inertia",
+            "--runs",
+            runs,
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ]);
+        let r = rows(
+            &fs::read_to_string(
+                out.join("reports/identify-pd_system_identification/identification.csv"),
+            )
+            .unwrap(),
+        );
+        widths.push((r[0].3.unwrap() / r[0].2.unwrap()).ln());
+    }
+    let ratio = widths[1] / widths[0];
+    assert!(
+        (0.75..1.33).contains(&ratio),
+        "8 seeds' interval is {ratio:.3} of 2 seeds' (log widths {widths:?})"
+    );
+}
+
 /// On a real log: the same numbers on one thread and two, and the identified
 /// DFKI plant file replays the log as `--plant`.
 #[test]
@@ -199,8 +267,9 @@ fn a_log_fit_is_thread_independent_and_its_plant_file_replays() {
         fs::read_to_string(dir.join("replayed/reports/pd_system_identification/summary.md"))
             .unwrap();
     assert!(
-        summary.contains(&format!("{:.4}", r[0].1)) || summary.contains("J = "),
-        "{summary}"
+        summary.contains(&format!("J = {} kg·m²", r[0].1))
+            && summary.contains(&format!("offset = {} N·m", r[1].1)),
+        "the replay did not use the identified plant: {summary}"
     );
     // The likelihood at the identified values is at least the start's.
     let md = fs::read_to_string(rep.join("identification.md")).unwrap();

@@ -84,18 +84,9 @@ pub struct IdentifyArgs {
     /// Base seed.
     #[arg(long)]
     pub seed: Option<u64>,
-    /// For logs: the time column (s).
-    #[arg(long, default_value = "time")]
-    pub time: String,
-    /// For logs: the measured column(s), as for `estlab replay`.
-    #[arg(long, default_value = "position")]
-    pub measure: String,
-    /// For logs: the applied-input column(s).
-    #[arg(long, default_value = "torque")]
-    pub input: String,
-    /// For logs: the held-out reference column(s) (`none`: no reference).
-    #[arg(long, default_value = "velocity")]
-    pub reference: String,
+    /// For logs: their columns, as for `estlab replay`.
+    #[command(flatten)]
+    pub columns: LogColumns,
     /// Worker threads (0: all cores). Results do not depend on it.
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
@@ -363,11 +354,10 @@ fn num(v: f64) -> String {
     }
 }
 
-/// The experiment document the fit starts from, its folder and a display
-/// name of the data, from the command's sources.
-fn source_doc(
-    args: &IdentifyArgs,
-) -> Result<(Value, PathBuf, String, Option<LogColumns<'_>>), Failure> {
+/// The experiment document the fit starts from, its folder, a display name of
+/// the data and whether they are logs (their column flags then matter), from
+/// the command's sources.
+fn source_doc(args: &IdentifyArgs) -> Result<(Value, PathBuf, String, bool), Failure> {
     let all_logs = args
         .sources
         .iter()
@@ -391,7 +381,7 @@ fn source_doc(
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "experiment".into());
-        return Ok((doc, base, stem, None));
+        return Ok((doc, base, stem, false));
     }
     if !all_logs {
         return Err(bad(format!(
@@ -399,13 +389,6 @@ fn source_doc(
             args.sources.join(" ")
         )));
     }
-    let cols = LogColumns {
-        plant: args.plant.as_deref().unwrap_or("dfki-pendulum"),
-        time: &args.time,
-        measure: &args.measure,
-        input: &args.input,
-        reference: &args.reference,
-    };
     let mut logs: Vec<(String, PathBuf)> = Vec::new();
     for s in &args.sources {
         let p = std::path::absolute(s).map_err(|e| bad(format!("{s}: {e}")))?;
@@ -420,17 +403,18 @@ fn source_doc(
     }
     // Five noise seeds per log by default: the seeds only average the
     // emulated sensor noise (the objective is their mean per log).
-    let text = logs_experiment_text(&logs, &cols, 5, 2026)?;
+    let plant = args.plant.as_deref().unwrap_or("dfki-pendulum");
+    let text = logs_experiment_text(&logs, plant, &args.columns, 5, 2026)?;
     // The logs as replayed must fit the plant before anything else.
     parse_generated(&logs[0].0, &text)?;
     let doc: Value = serde_yaml::from_str(&text).map_err(|e| Failure::Run(anyhow!("{e}")))?;
-    Ok((doc, PathBuf::from("."), logs[0].0.clone(), Some(cols)))
+    Ok((doc, PathBuf::from("."), logs[0].0.clone(), true))
 }
 
 /// `estlab identify`.
 pub fn identify(args: &IdentifyArgs) -> Result<(), Failure> {
     let started = Instant::now();
-    let (mut doc, base, source, cols) = source_doc(args)?;
+    let (mut doc, base, source, from_logs) = source_doc(args)?;
     let name = args
         .name
         .clone()
@@ -711,17 +695,8 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), Failure> {
                 .join(" ")
         );
     }
-    if let Some(c) = &cols {
-        for (flag, value, default) in [
-            ("--time", c.time, "time"),
-            ("--measure", c.measure, "position"),
-            ("--input", c.input, "torque"),
-            ("--reference", c.reference, "velocity"),
-        ] {
-            if value != default {
-                command += &format!(" {flag} {value}");
-            }
-        }
+    if from_logs {
+        command += &args.columns.changed_flags();
     }
     command += &format!(" --runs {} --seed {}", exp0.runs, exp0.seed);
     if args.name.is_some() {
@@ -938,14 +913,11 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), Failure> {
     }
     // Plots: the profiles and the innovations' autocorrelation.
     let mut images = Vec::new();
-    for (p, profile) in fitted.params.iter().zip(&fitted.profiles) {
+    // `fit` returns the parameters in the order of `specs`.
+    for ((p, profile), spec) in fitted.params.iter().zip(&fitted.profiles).zip(&specs) {
         if profile.is_empty() {
             continue;
         }
-        let spec = specs
-            .iter()
-            .find(|s| s.name == p.name)
-            .expect("a fitted parameter is one asked for");
         let plot = plots::ProfilePlot {
             title: format!("{name}: profile likelihood of {}", p.name),
             x_label: p.name.clone(),

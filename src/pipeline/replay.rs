@@ -17,21 +17,9 @@ pub struct ReplayArgs {
     /// file (`plants/<name>.yaml`).
     #[arg(long, default_value = "dfki-pendulum")]
     pub plant: String,
-    /// The time column (s).
-    #[arg(long, default_value = "time")]
-    pub time: String,
-    /// The measured column (the plant's sensor); for a model file with
-    /// several readings, `reading=column,…` for each.
-    #[arg(long, default_value = "position")]
-    pub measure: String,
-    /// The applied-input column; for a model file with several inputs,
-    /// `input=column,…` for each.
-    #[arg(long, default_value = "torque")]
-    pub input: String,
-    /// The held-out reference of the velocity (`none`: no reference); for a
-    /// model file, `state=column,…` (a bare column: the model's focus state).
-    #[arg(long, default_value = "velocity")]
-    pub reference: String,
+    /// The log's columns.
+    #[command(flatten)]
+    pub columns: LogColumns,
     /// Noise seeds (runs).
     #[arg(long, default_value_t = 20)]
     pub runs: u64,
@@ -53,6 +41,46 @@ pub struct ReplayArgs {
     /// No progress bar, no tables on the terminal.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// How a log's columns map to the plant: the flags `estlab replay` and
+/// `estlab identify` share (the DFKI logs' names by default).
+#[derive(Debug, Clone, clap::Args)]
+pub struct LogColumns {
+    /// The time column (s).
+    #[arg(long, default_value = "time")]
+    pub time: String,
+    /// The measured column (the plant's sensor); for a model file with
+    /// several readings, `reading=column,…` for each.
+    #[arg(long, default_value = "position")]
+    pub measure: String,
+    /// The applied-input column; for a model file with several inputs,
+    /// `input=column,…` for each.
+    #[arg(long, default_value = "torque")]
+    pub input: String,
+    /// The held-out reference of the velocity (`none`: no reference); for a
+    /// model file, `state=column,…` (a bare column: the model's focus state).
+    #[arg(long, default_value = "velocity")]
+    pub reference: String,
+}
+
+impl LogColumns {
+    /// The flags that differ from their defaults, each ` --flag value`, for a
+    /// command line to reproduce a run.
+    pub(super) fn changed_flags(&self) -> String {
+        let mut out = String::new();
+        for (flag, value, default) in [
+            ("--time", &self.time, "time"),
+            ("--measure", &self.measure, "position"),
+            ("--input", &self.input, "torque"),
+            ("--reference", &self.reference, "velocity"),
+        ] {
+            if value != default {
+                out += &format!(" {flag} {value}");
+            }
+        }
+        out
+    }
 }
 
 /// A safe output name from a file stem: lower case, `-` for anything else.
@@ -133,22 +161,19 @@ fn mapping(flag: &str, given: &str, names: &[&str], what: &str) -> Result<Vec<St
         .collect()
 }
 
-fn model_columns(args: &ReplayArgs) -> Result<ModelColumns, Failure> {
-    let path = std::path::absolute(&args.plant)
-        .map_err(|e| Failure::BadInput(anyhow!("--plant {}: {e}", args.plant)))?;
+fn model_columns(plant: &str, args: &LogColumns) -> Result<ModelColumns, Failure> {
+    let path = std::path::absolute(plant)
+        .map_err(|e| Failure::BadInput(anyhow!("--plant {plant}: {e}")))?;
     let text = std::fs::read_to_string(&path).map_err(|e| {
-        Failure::BadInput(anyhow!(
-            "--plant {}: cannot read the model file: {e}",
-            args.plant
-        ))
+        Failure::BadInput(anyhow!("--plant {plant}: cannot read the model file: {e}"))
     })?;
-    let spec = match config::check_model_text(&text, &args.plant, 1.0 / 50.0) {
+    let spec = match config::check_model_text(&text, plant, 1.0 / 50.0) {
         (Some(spec), _) => spec,
         (None, problems) => {
             return Err(Failure::BadInput(anyhow!(
                 "{}",
                 config::ConfigError {
-                    file: args.plant.clone().into(),
+                    file: plant.into(),
                     problems,
                 }
             )));
@@ -203,55 +228,27 @@ fn model_columns(args: &ReplayArgs) -> Result<ModelColumns, Failure> {
     })
 }
 
-/// How a log's columns map to the plant: the flags `estlab replay` and
-/// `estlab identify` share.
-pub(super) struct LogColumns<'a> {
-    /// `--plant`: a built-in kind, a model file or a plant file.
-    pub plant: &'a str,
-    /// `--time`.
-    pub time: &'a str,
-    /// `--measure`.
-    pub measure: &'a str,
-    /// `--input`.
-    pub input: &'a str,
-    /// `--reference`.
-    pub reference: &'a str,
-}
-
 /// The experiment `estlab replay` runs on `logs` (one scenario per log,
-/// `(name, file)`), as YAML text: the DFKI defaults, `runs` noise seeds from
-/// `seed`.
+/// `(name, file)`) with the filters' model `plant` (a built-in kind, a model
+/// file or a plant file), as YAML text: the DFKI defaults, `runs` noise seeds
+/// from `seed`.
 pub(super) fn logs_experiment_text(
     logs: &[(String, PathBuf)],
-    cols: &LogColumns<'_>,
+    plant: &str,
+    cols: &LogColumns,
     runs: u64,
     seed: u64,
 ) -> Result<String, Failure> {
-    let args = ReplayArgs {
-        log: PathBuf::new(),
-        plant: cols.plant.to_string(),
-        time: cols.time.to_string(),
-        measure: cols.measure.to_string(),
-        input: cols.input.to_string(),
-        reference: cols.reference.to_string(),
-        runs,
-        seed,
-        out: PathBuf::new(),
-        name: None,
-        record: Record::None,
-        threads: 0,
-        quiet: true,
-    };
     // A plant file of a built-in kind (what `estlab identify` writes) is
     // replayed as that kind, with its values.
-    let plant_file = is_model_path(cols.plant)
-        .then(|| std::path::absolute(cols.plant).ok())
+    let plant_file = is_model_path(plant)
+        .then(|| std::path::absolute(plant).ok())
         .flatten()
         .filter(|p| config::builtin_plant_file(p).is_some());
-    let model = (is_model_path(cols.plant) && plant_file.is_none())
-        .then(|| model_columns(&args))
+    let model = (is_model_path(plant) && plant_file.is_none())
+        .then(|| model_columns(plant, cols))
         .transpose()?;
-    let reference = match (&model, cols.reference) {
+    let reference = match (&model, cols.reference.as_str()) {
         (_, "none") => "{}".to_string(),
         (Some(m), _) => m.reference.clone(),
         (None, r) => format!("{{ omega: {} }}", quote(r)),
@@ -266,10 +263,10 @@ pub(super) fn logs_experiment_text(
         None => (
             match &plant_file {
                 Some(f) => format!("{{ file: {} }}", quote(&f.display().to_string())),
-                None => format!("{{ kind: {} }}", quote(cols.plant)),
+                None => format!("{{ kind: {} }}", quote(plant)),
             },
-            format!("[{}]", quote(cols.measure)),
-            format!("[{}]", quote(cols.input)),
+            format!("[{}]", quote(&cols.measure)),
+            format!("[{}]", quote(&cols.input)),
             "[ekf-analytic, ekf-fd, ukf, naive-diff]".to_string(),
         ),
     };
@@ -290,7 +287,7 @@ pub(super) fn logs_experiment_text(
             name = quote(name),
             file = file.display(),
             qfile = quote(&file.display().to_string()),
-            time = quote(cols.time),
+            time = quote(&cols.time),
         );
     }
     Ok(text)
@@ -337,14 +334,13 @@ pub fn replay(args: &ReplayArgs) -> Result<(), Failure> {
     };
     let file = std::path::absolute(&args.log)
         .map_err(|e| Failure::BadInput(anyhow!("{}: {e}", args.log.display())))?;
-    let cols = LogColumns {
-        plant: &args.plant,
-        time: &args.time,
-        measure: &args.measure,
-        input: &args.input,
-        reference: &args.reference,
-    };
-    let text = logs_experiment_text(&[(name.clone(), file)], &cols, args.runs, args.seed)?;
+    let text = logs_experiment_text(
+        &[(name.clone(), file)],
+        &args.plant,
+        &args.columns,
+        args.runs,
+        args.seed,
+    )?;
     let exp = parse_generated(&name, &text)?;
     let run_args = ExperimentArgs {
         experiment: name.clone(),
@@ -362,16 +358,7 @@ pub fn replay(args: &ReplayArgs) -> Result<(), Failure> {
         args.log.display(),
         args.plant
     );
-    for (flag, value, default) in [
-        ("--time", &args.time, "time"),
-        ("--measure", &args.measure, "position"),
-        ("--input", &args.input, "torque"),
-        ("--reference", &args.reference, "velocity"),
-    ] {
-        if value != default {
-            command += &format!(" {flag} {value}");
-        }
-    }
+    command += &args.columns.changed_flags();
     command += &format!(" --runs {} --seed {}", args.runs, args.seed);
     super::experiment::run(exp, &run_args, &command)
 }

@@ -544,11 +544,13 @@ where
     let mut params = Vec::new();
     let mut profiles = Vec::new();
     for (i, spec) in specs.iter().enumerate() {
-        let others_from = std::cell::RefCell::new({
+        // The other coordinates at the optimum: where each walk starts.
+        let at_optimum = || {
             let mut o = y.clone();
             o.remove(i);
             o
-        });
+        };
+        let others_from = std::cell::RefCell::new(at_optimum());
         let other_steps: Vec<f64> = steps
             .iter()
             .enumerate()
@@ -601,11 +603,7 @@ where
             spec.step()
         };
         let lo = walk_out(&g, y[i], a, first)?;
-        *others_from.borrow_mut() = {
-            let mut o = y.clone();
-            o.remove(i);
-            o
-        };
+        *others_from.borrow_mut() = at_optimum();
         let hi = walk_out(&g, y[i], b, first)?;
         // The plotted range: twice the interval's width beyond each end.
         let width = |end: Option<f64>, bound: f64| end.map_or(bound, |e| e + 2.0 * (e - y[i]));
@@ -614,22 +612,15 @@ where
         let mut flat = lo.is_none() && hi.is_none();
         if opts.plot_points >= 2 || flat {
             let n = opts.plot_points.max(11);
-            *others_from.borrow_mut() = {
-                let mut o = y.clone();
-                o.remove(i);
-                o
-            };
-            // From the optimum outwards on each side, warm-starting each point.
+            // From the optimum outwards on each side, warm-starting each
+            // point; `2·(ℓ̂ − ℓ_p) = χ² − 2·g`, and points seen before
+            // (the optimum itself) come from `g`'s memory.
             let mut pts: Vec<(f64, f64)> = Vec::new();
             for (from, to) in [(y[i], pa), (y[i], pb)] {
-                *others_from.borrow_mut() = {
-                    let mut o = y.clone();
-                    o.remove(i);
-                    o
-                };
+                *others_from.borrow_mut() = at_optimum();
                 for k in 0..=n / 2 {
                     let v = from + (to - from) * k as f64 / (n / 2) as f64;
-                    pts.push((spec.to_value(v), 2.0 * (best - profiled(v))));
+                    pts.push((spec.to_value(v), CHI2_1_95 - 2.0 * g(v)));
                 }
             }
             pts.sort_by(|a, b| a.0.total_cmp(&b.0));
