@@ -65,6 +65,78 @@ fn log(name: &str) -> String {
         .to_string()
 }
 
+/// A motor that gives 80 % of the commanded torque behind a 40 ms lag, which
+/// the filters do not know: `--params actuator.gain,actuator.lag` finds both
+/// within their intervals, and the identified plant file carries the fitted
+/// actuator, known to the filters, where an experiment takes it.
+#[test]
+fn a_known_actuator_is_recovered_within_its_intervals() {
+    let dir = scratch("actuator");
+    let exp = dir.join("motor.yaml");
+    fs::write(
+        &exp,
+        "description: a weak, slow motor\nruns: 20\nfilter: { q_scale: 1 }\nestimators: [ekf-analytic]\nplant: { kind: pendulum, actuator: { lag: 0.01 } }\nscenarios:\n  - name: motor\n    actuator: { gain: 0.8, lag: 0.04, filters_know_actuator: false }\n",
+    )
+    .unwrap();
+    let out = dir.to_str().unwrap();
+    run_ok(&[
+        "identify",
+        exp.to_str().unwrap(),
+        "--params",
+        "actuator.gain,actuator.lag",
+        "--out",
+        out,
+        "--quiet",
+    ]);
+    let rep = dir.join("reports/identify-motor");
+    let r = rows(&fs::read_to_string(rep.join("identification.csv")).unwrap());
+    // 20 runs pin the gain to ±2 % ([0.785, 0.812] on these seeds) and the
+    // lag to a factor of about 2.5 ([0.019, 0.047]).
+    for ((name, value, lo, hi), (truth, widest)) in r.iter().zip([(0.8, 1.1), (0.04, 3.0)]) {
+        let (lo, hi) = (lo.expect("bounded below"), hi.expect("bounded above"));
+        assert!(
+            lo <= truth && truth <= hi,
+            "{name}: {truth} not in [{lo}, {hi}] (value {value})"
+        );
+        assert!(hi / lo < widest, "{name}: [{lo}, {hi}] is too wide");
+    }
+    let plant = fs::read_to_string(rep.join("identified-plant.yaml")).unwrap();
+    let doc: serde_yaml::Value = serde_yaml::from_str(&plant).unwrap();
+    assert_eq!(doc["kind"].as_str(), Some("pendulum"));
+    assert_eq!(doc["actuator"]["gain"].as_f64(), Some(r[0].1));
+    assert_eq!(doc["actuator"]["lag"].as_f64(), Some(r[1].1));
+    assert_eq!(
+        doc["actuator"]["filters_know_actuator"].as_bool(),
+        Some(true)
+    );
+    let uses = dir.join("uses-it.yaml");
+    fs::write(
+        &uses,
+        format!(
+            "description: the identified motor\nruns: 2\nduration_s: 1.0\nplant: {{ file: '{}' }}\nscenarios:\n  - name: quiet\n",
+            rep.join("identified-plant.yaml").display()
+        ),
+    )
+    .unwrap();
+    run_ok(&["validate", uses.to_str().unwrap()]);
+    // A field that cannot start where it is (no dead zone to scale) is refused.
+    let bad = estlab(&[
+        "identify",
+        exp.to_str().unwrap(),
+        "--params",
+        "actuator.dead_zone",
+        "--out",
+        out,
+        "--quiet",
+    ]);
+    assert_eq!(bad.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("actuator.dead_zone") && err.contains("actuator: { dead_zone: … }"),
+        "{err}"
+    );
+}
+
 /// The pendulum 20 % longer and three times as damped as the filters
 /// believe: the fit finds both within their 95 % intervals, the intervals
 /// are finite and tight (each within ±25 % of the truth), and the

@@ -19,7 +19,7 @@ use estlab_metrics::stats::mean_ci;
 use estlab_metrics::whiteness::{
     LAGS, autocorrelation_band, ljung_box, sample_autocorrelation, whiteness_rejected,
 };
-use estlab_sim::config::{self, set_plant_values};
+use estlab_sim::config::{self, set_actuator_values, set_plant_values};
 use estlab_sim::output::Staging;
 use estlab_sim::refilter::{Scores, refilter, refilter_innovations};
 use estlab_sim::{Experiment, Registry, RunOutput, RunTrace, simulate_run};
@@ -41,6 +41,15 @@ pub enum IdObjective {
     Likelihood,
     /// The one-sensor-period-ahead prediction error (least squares).
     Prediction,
+}
+
+/// How the 95 % intervals are found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum IdIntervals {
+    /// Profile likelihood: `2·(ℓ̂ − ℓ_p) ≤ χ²₁(0.95)`.
+    Profile,
+    /// Wald: the information matrix's standard errors.
+    Wald,
 }
 
 /// The filter whose innovations are scored.
@@ -75,6 +84,11 @@ pub struct IdentifyArgs {
     /// The filter whose innovations are scored.
     #[arg(long, value_enum, default_value_t = IdEstimator::Ekf)]
     pub estimator: IdEstimator,
+    /// The intervals: profile likelihood (each parameter's profile searched
+    /// and plotted), or Wald (from the information matrix at the optimum,
+    /// `ŷ ± 1.96·se` on the fitted scale: no profile, far fewer evaluations).
+    #[arg(long, value_enum, default_value_t = IdIntervals::Profile)]
+    pub intervals: IdIntervals,
     /// Logs the fit never sees, scored before and after with the same columns.
     #[arg(long, num_args = 1..)]
     pub validate: Vec<PathBuf>,
@@ -105,6 +119,9 @@ fn bad(msg: impl std::fmt::Display) -> Failure {
     Failure::BadInput(anyhow!("{msg}"))
 }
 
+/// The actuator's fields are fitted as `actuator.<field>` (docs/actuator.md).
+const ACTUATOR_PREFIX: &str = "actuator.";
+
 /// Builds the experiment of a parameter set: the document with the values set.
 struct Builder {
     doc: Value,
@@ -118,13 +135,19 @@ struct Builder {
 impl Builder {
     fn doc_at(&self, theta: &[f64]) -> Result<Value, String> {
         let mut d = self.doc.clone();
-        let values: Vec<(String, f64)> = self
+        type Values = Vec<(String, f64)>;
+        let (actuator, plant): (Values, Values) = self
             .plant
             .iter()
             .cloned()
             .zip(theta.iter().copied())
+            .partition(|(name, _)| name.starts_with(ACTUATOR_PREFIX));
+        set_plant_values(&mut d, &self.base, &plant)?;
+        let actuator: Vec<(String, f64)> = actuator
+            .into_iter()
+            .map(|(n, v)| (n[ACTUATOR_PREFIX.len()..].to_string(), v))
             .collect();
-        set_plant_values(&mut d, &self.base, &values)?;
+        set_actuator_values(&mut d, &self.base, &actuator)?;
         Ok(d)
     }
 
@@ -473,7 +496,21 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), Failure> {
                 .collect::<Vec<_>>()
                 .join("\n"))
         })?;
-    let available = exp0.plant.parameters();
+    let mut available = exp0.plant.parameters();
+    // The actuator's fields, for a plant with inputs: from the first
+    // scenario's actuator (the ideal one without).
+    let layout0 = exp0.layout();
+    if let Some(input) = layout0.inputs.first() {
+        let a = filters_actuator(&doc, &base, &exp0);
+        for (field, unit, positive) in estlab_sim::actuator::FIELDS {
+            available.push(estlab_sim::plants::PlantParameter {
+                name: format!("{ACTUATOR_PREFIX}{field}"),
+                unit: unit.replace("input", input.unit),
+                value: a.field(field).unwrap_or(f64::NAN),
+                positive,
+            });
+        }
+    }
     let kind = exp0.layout().plant;
     let list = || {
         available
@@ -492,9 +529,13 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), Failure> {
     let mut units = Vec::new();
     for p in &seen {
         let Some(a) = available.iter().find(|a| a.name == *p) else {
-            return Err(bad(if available.is_empty() {
+            let own = available
+                .iter()
+                .any(|a| !a.name.starts_with(ACTUATOR_PREFIX));
+            return Err(bad(if !own {
                 format!(
-                    "--params {p}: the plant `{kind}` has no parameters identify can fit; write it as a model file (docs/plants/model-files.md) and identify that"
+                    "--params {p}: the plant `{kind}` has no parameters identify can fit but its actuator's ({}); write it as a model file (docs/plants/model-files.md) and identify that",
+                    list()
                 )
             } else {
                 format!(
@@ -503,11 +544,17 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), Failure> {
                 )
             }));
         };
-        if a.positive && a.value <= 0.0 {
-            return Err(bad(format!(
-                "--params {p}: its start value {} is outside its domain (> 0; it is fitted on a log scale): give the plant a positive `{p}` to start from",
-                a.value
-            )));
+        if a.positive && !(a.value > 0.0 && a.value.is_finite()) {
+            return Err(bad(match p.strip_prefix(ACTUATOR_PREFIX) {
+                Some(field) => format!(
+                    "--params {p}: its start value {} is outside its domain (finite and > 0; it is fitted on a log scale): give the actuator a start, `actuator: {{ {field}: … }}` in the plant section or plant file (docs/actuator.md)",
+                    a.value
+                ),
+                None => format!(
+                    "--params {p}: its start value {} is outside its domain (> 0; it is fitted on a log scale): give the plant a positive `{p}` to start from",
+                    a.value
+                ),
+            }));
         }
         specs.push(ParamSpec {
             name: a.name.clone(),
@@ -634,7 +681,14 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), Failure> {
         let exp = builder.at(theta).ok()?;
         pool.install(|| data.objective(&exp, args.objective))
     };
-    let fitted = fit(ll, &specs, &FitOptions::default());
+    let fitted = fit(
+        ll,
+        &specs,
+        &FitOptions {
+            profiles: args.intervals == IdIntervals::Profile,
+            ..FitOptions::default()
+        },
+    );
     bar.finish_and_clear();
     if cancel.load(Ordering::SeqCst) {
         return Err(Failure::Interrupted("nothing was written".into()));
@@ -684,6 +738,9 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), Failure> {
     }
     if args.estimator != IdEstimator::Ekf {
         command += " --estimator ukf";
+    }
+    if args.intervals != IdIntervals::Profile {
+        command += " --intervals wald";
     }
     if !args.validate.is_empty() {
         command += &format!(
@@ -782,12 +839,21 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), Failure> {
     let dl = fitted.log_likelihood - fitted.start_log_likelihood;
     let _ = writeln!(
         md,
-        "\nObjective at the start {}, at the optimum {} (Δ = {}; {} evaluations). The interval is the profile-likelihood set 2·(ℓ̂ − ℓ_p) ≤ χ²₁(0.95) = {}.\n",
+        "\nObjective at the start {}, at the optimum {} (Δ = {}; {} evaluations). {}\n",
         num(fitted.start_log_likelihood),
         num(fitted.log_likelihood),
         num(dl),
         fitted.evaluations,
-        num(CHI2_1_95)
+        match args.intervals {
+            IdIntervals::Profile => format!(
+                "The interval is the profile-likelihood set 2·(ℓ̂ − ℓ_p) ≤ χ²₁(0.95) = {}.",
+                num(CHI2_1_95)
+            ),
+            IdIntervals::Wald => format!(
+                "The interval is Wald's, ŷ ± {}·se on the fitted scale (ln of a positive parameter) from the information matrix at the optimum (`--intervals wald`: no profile was searched, so none is plotted; it is the profile interval where the log-likelihood is quadratic).",
+                num(CHI2_1_95.sqrt())
+            ),
+        }
     );
     if fitted.params.len() > 1 {
         let _ = writeln!(
@@ -981,7 +1047,42 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), Failure> {
         let p = stage(file).map_err(|e| Failure::Run(anyhow!("{e}")))?;
         std::fs::write(&p, text).map_err(|e| Failure::Run(anyhow!("{}: {e}", p.display())))
     };
+    // The before/after figures of identification.md, machine-readable.
+    let focus_name = {
+        let l = exp0.layout();
+        l.states[l.focus].name
+    };
+    let mut checks = format!(
+        "log,data,parameters,loglik_per_reading,nis,nis_band_lo,nis_band_hi,whiteness_rejected,whiteness_runs,rmse_{focus_name},rmse_{focus_name}_ci95,prediction_rms,failed_runs\n"
+    );
+    let mut check_rows = |role: &str, b: &[Row], a: &[Row]| {
+        for (rb, ra) in b.iter().zip(a) {
+            for (what, r) in [("start", rb), ("identified", ra)] {
+                let v = |x: f64| if x.is_finite() { x.to_string() } else { String::new() };
+                let _ = writeln!(
+                    checks,
+                    "{},{role},{what},{},{},{},{},{},{},{},{},{},{}",
+                    r.scenario,
+                    v(r.loglik_per_reading),
+                    v(r.nis),
+                    r.nis_band.map_or(String::new(), |b| v(b.0)),
+                    r.nis_band.map_or(String::new(), |b| v(b.1)),
+                    r.white.0,
+                    r.white.1,
+                    v(r.rmse.mean),
+                    v(r.rmse.half_width),
+                    v(r.prediction_rms),
+                    r.failed
+                );
+            }
+        }
+    };
+    check_rows("fitted", &before, &after);
+    if let Some((vb, va)) = &vrows {
+        check_rows("validation", vb, va);
+    }
     write("identification.csv", &csv)?;
+    write("identification_checks.csv", &checks)?;
     write("identification.md", &md)?;
     write("identified-plant.yaml", &plant_yaml)?;
     if cancel.load(Ordering::SeqCst) {
@@ -999,6 +1100,25 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), Failure> {
 
 /// The identified plant as a file: a built-in plant's `plant:` section with
 /// the values, or the model file with its parameters replaced.
+/// The actuator in the filters' model, where a fit of its fields starts: the
+/// first scenario's if the filters know it, else the plant section's (a
+/// scenario's unknown actuator is the truth's alone), else the ideal one.
+fn filters_actuator(doc: &Value, base: &Path, exp0: &Experiment) -> estlab_sim::actuator::Actuator {
+    use estlab_sim::actuator::{Actuator, ActuatorCfg};
+    if let Some(a) = exp0.scenarios[0].actuator.filter(|a| a.filters_know) {
+        return a;
+    }
+    let mut d = doc.clone();
+    if set_plant_values(&mut d, base, &[]).is_err() {
+        return Actuator::IDEAL;
+    }
+    d.get("plant")
+        .and_then(|p| p.get("actuator"))
+        .and_then(|a| serde_yaml::from_value::<ActuatorCfg>(a.clone()).ok())
+        .and_then(|cfg| Actuator::check(&cfg, "plant.actuator").ok())
+        .unwrap_or(Actuator::IDEAL)
+}
+
 fn identified_plant(b: &Builder, theta: &[f64], command: &str) -> Result<String, String> {
     let d = b.doc_at(theta)?;
     let mut plant = d.get("plant").cloned().unwrap_or(Value::Null);
@@ -1026,6 +1146,10 @@ fn identified_plant(b: &Builder, theta: &[f64], command: &str) -> Result<String,
             .ok_or_else(|| format!("{}: no parameters", path.display()))?;
         for (k, v) in overrides {
             params.insert(k, v);
+        }
+        // The fitted actuator goes into the model file's own `actuator:`.
+        if let (Some(a), Some(m)) = (map.get("actuator"), model.as_mapping_mut()) {
+            m.insert(Value::from("actuator"), a.clone());
         }
         model
     } else {

@@ -132,6 +132,33 @@ pub fn rk4<const N: usize, const U: usize, D: Dynamics<N, U> + ?Sized>(
     x
 }
 
+/// [`rk4`] with an input that varies over the step: `u(s)` at `s` seconds
+/// into it, taken at each stage's time (`s`, `s + h/2`, `s + h`). With a
+/// constant `u` it is [`rk4`]; with `u(s)` the exact solution of a linear
+/// input filter it is the Runge–Kutta method of the system with the filter's
+/// state appended (that state integrated exactly).
+pub fn rk4_varying<const N: usize, const U: usize, D: Dynamics<N, U> + ?Sized>(
+    dynamics: &D,
+    x: &SVector<f64, N>,
+    u: impl Fn(f64) -> SVector<f64, U>,
+    dt: f64,
+    substeps: u32,
+) -> SVector<f64, N> {
+    let substeps = substeps.max(1);
+    let h = dt / f64::from(substeps);
+    let mut x = *x;
+    for i in 0..substeps {
+        let s = f64::from(i) * h;
+        let (ua, um, ub) = (u(s), u(s + h / 2.0), u(s + h));
+        let k1 = dynamics.derivative(&x, &ua);
+        let k2 = dynamics.derivative(&(x + k1 * (h / 2.0)), &um);
+        let k3 = dynamics.derivative(&(x + k2 * (h / 2.0)), &um);
+        let k4 = dynamics.derivative(&(x + k3 * h), &ub);
+        x += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+    }
+    x
+}
+
 /// Exact discretisation over `dt` of white angular-acceleration noise with
 /// spectral density `q` (rad²/s³) acting on a `[θ, ω]` pair:
 ///

@@ -1,5 +1,7 @@
 //! # estlab-sim — experiments, scenarios and the closed-loop runner
 //!
+//! * [`actuator`] — gain, offset, dead zone, rate limit and lag between the
+//!   controller's command and the plant's input.
 //! * [`config`] — the YAML experiment schema, its validation with file/line/field
 //!   messages, and the checked [`config::Experiment`].
 //! * [`registry`] — estimator names → estimators ([`registry::Registry`]).
@@ -18,6 +20,7 @@
 #[macro_use]
 pub mod plants;
 
+pub mod actuator;
 pub mod config;
 pub mod log;
 pub mod noise;

@@ -134,6 +134,13 @@ where
         .position(|&r| r == focus)
         .filter(|_| exp.is_replay())
         .map_or(&trace.truth[focus], |k| &trace.reference[k]);
+    // The filters' inputs: the recorded ones, or, with an actuator, what
+    // this experiment's filters make of the commands (docs/actuator.md).
+    let sc = &exp.scenarios[trace.scenario];
+    let inputs = sc
+        .actuator
+        .filter(|a| a.filters_know || !exp.is_replay())
+        .map(|a| crate::actuator::filter_inputs(&a, &trace.u_cmd, &plant.limits(), exp.dt));
     let ln_2pi = (2.0 * std::f64::consts::PI).ln();
     // Rows with an estimate: a diverged run's last row has none (and no input).
     let rows = (0..trace.len())
@@ -191,7 +198,10 @@ where
             s.focus_steps += 1;
         }
         if k + 1 < rows {
-            let u = SVector::<f64, U>::from_fn(|i, _| trace.u[i][k]);
+            let u = inputs.as_ref().map_or_else(
+                || SVector::<f64, U>::from_fn(|i, _| trace.u[i][k]),
+                |v| v[k],
+            );
             est.predict(&u).map_err(|e| format!("step {k}: {e}"))?;
         }
     }

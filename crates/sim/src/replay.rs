@@ -136,6 +136,7 @@ where
             return trace;
         }
     };
+    let known = logged_filter_inputs(exp, plant, scenario, steps);
     for k in 0..steps {
         let t = log.time(k, dt);
         let x = logged(t);
@@ -167,10 +168,12 @@ where
         }
         let (xh, p) = (est.state(), est.covariance());
         // 2. the logged input, held from the latest row at or before t
+        // (through the actuator the filters know, if any)
         let row = log.row_at(t);
-        let u = SVector::<f64, U>::from_fn(|r, _| log.input[r][row]);
+        let logged_u = SVector::<f64, U>::from_fn(|r, _| log.input[r][row]);
+        let u = known.as_ref().map_or(logged_u, |v| v[k as usize]);
         // 3. record
-        trace.push(&x, &z, &u, &u, &xh, &p, &cov_entries, f64::NAN, nis);
+        trace.push(&x, &z, &logged_u, &u, &xh, &p, &cov_entries, f64::NAN, nis);
         trace.push_noise(&noise_entries, est.noise());
         trace.push_modes(est.mode_probabilities());
         push_refs(&mut trace, t);
@@ -250,13 +253,17 @@ where
         return None;
     }
     let watched = layout.sensors[0].state;
+    let known = logged_filter_inputs(exp, plant, scenario, sc.steps);
     let (mut sum, mut n) = (0.0, 0usize);
     let mut k = 0;
     while k + every < sc.steps {
         let mut x = state_at(log.time(k, dt))?;
         for s in k..k + every {
             let row = log.row_at(log.time(s, dt));
-            let u = SVector::<f64, U>::from_fn(|r, _| log.input[r][row]);
+            let u = known.as_ref().map_or_else(
+                || SVector::<f64, U>::from_fn(|r, _| log.input[r][row]),
+                |v| v[s as usize],
+            );
             x = model.transition(&x, &u);
         }
         let want = log.interpolate(&log.measured[0], log.time(k + every, dt));
@@ -265,4 +272,33 @@ where
         k += every;
     }
     (n > 0).then(|| ((sum / n as f64).sqrt(), n))
+}
+
+/// A log's inputs through the actuator the filters know (docs/actuator.md),
+/// one per step; `None` without one (the logged inputs as they are).
+fn logged_filter_inputs<P, const N: usize, const M: usize, const U: usize>(
+    exp: &Experiment,
+    plant: &P,
+    scenario: usize,
+    steps: u64,
+) -> Option<Vec<SVector<f64, U>>>
+where
+    P: Plant<N, M, U>,
+{
+    let sc = &exp.scenarios[scenario];
+    let a = sc.actuator.filter(|a| a.filters_know)?;
+    let log = sc.log.as_ref()?;
+    let commands: Vec<Vec<f64>> = (0..U)
+        .map(|r| {
+            (0..steps)
+                .map(|k| log.input[r][log.row_at(log.time(k, exp.dt))])
+                .collect()
+        })
+        .collect();
+    Some(crate::actuator::filter_inputs(
+        &a,
+        &commands,
+        &plant.limits(),
+        exp.dt,
+    ))
 }

@@ -3,7 +3,8 @@
 //!
 //! One step `k` (`t_k = k·dt`):
 //! 1. if a reading `z_k` arrives, the estimator updates (`x̂_{k|k}`, `P_{k|k}`);
-//! 2. the plant's controller computes `u_k` from the estimate, clipped to its limits;
+//! 2. the plant's controller computes `u_k` from the estimate, clipped to its limits
+//!    (or through the scenario's actuator, `crate::actuator`);
 //! 3. the row for step `k` is recorded (truth, `z_k`, `u`, estimate, `P`, NEES, NIS);
 //! 4. truth: `x_{k+1} = RK4(x_k, u_k, dt) + w_k`, plus any kick at `k + 1`;
 //! 5. the estimator predicts with the applied `u_k`.
@@ -19,7 +20,7 @@ use crate::noise::NoiseTape;
 use crate::plants::{Plant, PlantEntry};
 use estlab_estimators::registry::{Boxed, BuildContext};
 use estlab_estimators::{EstimatorError, RatePair, mahalanobis_sq, sqrt_psd};
-use estlab_model::rk4;
+use estlab_model::{rk4, rk4_varying};
 use nalgebra::{SMatrix, SVector};
 use std::collections::BTreeMap;
 use std::ops::Range;
@@ -479,6 +480,7 @@ where
         }
     };
     let limits = plant.limits();
+    let mut actuator = crate::actuator::ActuatorState::<U>::default();
     let mut pending: Option<String> = None;
     let mut kicks = sc.kicks.iter().peekable();
     for k in 0..exp.steps {
@@ -530,7 +532,19 @@ where
         let (xh, p) = (est.state(), est.covariance());
         // 2. control
         let u_cmd = plant.control(&xh, exp.time(k));
-        let u = SVector::<f64, U>::from_fn(|r, _| u_cmd[r].clamp(-limits[r], limits[r]));
+        let mut u = SVector::<f64, U>::from_fn(|r, _| u_cmd[r].clamp(-limits[r], limits[r]));
+        // With an actuator (docs/actuator.md) the truth feels its output and
+        // the filters predict with its step mean if they know it, else with
+        // the clipped command; `u` records what the truth feels (its mean).
+        let mut u_filter = u;
+        let applied = sc.actuator.map(|a| {
+            let out = actuator.step(&a, &u_cmd, &limits, dt);
+            u = out.mean(dt);
+            if a.filters_know {
+                u_filter = u;
+            }
+            out
+        });
         // 3. record
         let nees = mahalanobis_sq(&(x - xh), &p).unwrap_or(f64::NAN);
         trace.push(&x, &z, &u_cmd, &u, &xh, &p, &cov_entries, nees, nis);
@@ -569,7 +583,12 @@ where
         }
         // 4. truth
         let w = q_chol * SVector::<f64, N>::from_column_slice(&tape.process[i * N..(i + 1) * N]);
-        x = rk4(&truth, &x, &u, dt, plant.truth_substeps()) + w;
+        x = match applied {
+            Some(a) if a.lag > 0.0 => {
+                rk4_varying(&truth, &x, |s| a.at(s), dt, plant.truth_substeps()) + w
+            }
+            _ => rk4(&truth, &x, &u, dt, plant.truth_substeps()) + w,
+        };
         while let Some(kick) = kicks.peek() {
             if kick.step > k + 1 {
                 break;
@@ -578,7 +597,7 @@ where
             kicks.next();
         }
         // 5. predict
-        if let Err(e) = timed(exp.timing, &mut trace.wall, || est.predict(&u)) {
+        if let Err(e) = timed(exp.timing, &mut trace.wall, || est.predict(&u_filter)) {
             pending = Some(format!("{}: {e}", spec.label));
         }
     }

@@ -110,7 +110,7 @@ scenarios:
         .unwrap_or_else(|| panic!("no problem at `plant`: {err:?}"));
     for want in [
         "the model decay has 1 states, 1 readings and 0 inputs",
-        "the shapes (2, 1, 1), (3, 2, 2), (4, 2, 1), (3, 3, 0), (40, 40, 0) only",
+        "the shapes (2, 1, 1), (3, 1, 1), (3, 2, 2), (4, 2, 1), (3, 3, 0), (40, 40, 0) only",
         "add the row `Model1x1x0(ModelPlant<1, 1, 0>; 1, 1, 0; model_1x1x0; \"\"; \"…\")` to the `plant_table_rows!` block of crates/sim/src/plants/model_file.rs",
     ] {
         assert!(

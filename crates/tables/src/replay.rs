@@ -43,6 +43,11 @@ pub struct RunStats {
     pub ljung_box: Option<LjungBox>,
     /// Normalised autocorrelation at lags 1…[`LAGS`].
     pub rho: Vec<f64>,
+    /// The innovations' Gaussian log-likelihood per reading,
+    /// `Σ −½(ln det 2πS + ν'S⁻¹ν) / Σ m`, of the run's filter replayed
+    /// ([`estlab_sim::refilter`], the score `estlab tune` and `estlab
+    /// identify` maximise); NaN for a diverged run.
+    pub loglik_per_reading: f64,
 }
 
 impl RunStats {
@@ -74,17 +79,27 @@ impl RunStats {
             nis.iter().sum::<f64>() / nis.len() as f64
         };
         let e: Vec<f64> = tr.innovation.iter().flatten().copied().collect();
+        let completed = tr.outcome == Outcome::Completed;
+        let spec = &exp.estimators[tr.estimator];
+        let loglik_per_reading = completed
+            .then(|| {
+                estlab_sim::refilter::refilter(exp, tr, spec.q_scale, spec.r_scale, usize::MAX).ok()
+            })
+            .flatten()
+            .filter(|s| s.nis_dof > 0)
+            .map_or(f64::NAN, |s| s.log_likelihood / s.nis_dof as f64);
         Self {
             scenario: tr.scenario,
             estimator: tr.estimator,
             run: tr.run,
             seed: tr.seed,
-            completed: tr.outcome == Outcome::Completed,
+            completed,
             rmse_ref,
             updates: nis.len(),
             tanis,
             ljung_box: whiteness::ljung_box(&e, LAGS),
             rho: whiteness::normalised_autocorrelation(&e, LAGS),
+            loglik_per_reading,
         }
     }
 }
@@ -219,6 +234,8 @@ pub struct ReplayRow {
     pub rho: Vec<f64>,
     /// The ±1.96/√K band of `rho`.
     pub rho_band: f64,
+    /// The mean over completed runs of [`RunStats::loglik_per_reading`].
+    pub loglik_per_reading: f64,
 }
 
 /// The median of the finite values (NaN if none).
@@ -305,6 +322,13 @@ pub fn rows(exp: &Experiment, c: &ReplayCollector) -> Vec<ReplayRow> {
                     .map(|j| median(&done.iter().map(|r| r.rho[j]).collect::<Vec<_>>()))
                     .collect(),
                 rho_band: whiteness::autocorrelation_band(k.max(1)),
+                loglik_per_reading: mean_ci(
+                    &done
+                        .iter()
+                        .map(|r| r.loglik_per_reading)
+                        .collect::<Vec<_>>(),
+                )
+                .mean,
             });
         }
     }
@@ -428,6 +452,10 @@ pub fn summary_frame(
         )
         .into(),
         f(&fit),
+    ));
+    cols.push(Column::new(
+        "loglik_per_reading".into(),
+        f(&|r| r.loglik_per_reading),
     ));
     DataFrame::new(n, cols).ctx(|| "building the replay summary frame".into())
 }

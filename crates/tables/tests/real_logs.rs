@@ -53,6 +53,36 @@ fn the_three_logs_replay_through_every_estimator() {
         let r = get(sc, "ekf-analytic");
         assert!(r.anis > r.anis_band.unwrap().hi, "{sc}: ANIS {}", r.anis);
     }
+    // One reading a step (m = 1): ℓ per reading = −½·(ln 2π + mean ln S +
+    // mean NIS), so w = ℓ + ½·ANIS + ½·ln 2π is −½·(mean ln S). Each update's
+    // S = R + H·P·Hᵀ ≥ R bounds it above by −½·ln R (2.81 for σ = 0.06 rad);
+    // a filter whose S stays below e⁻² rad² puts it above 1. Without the
+    // ln det S term w would be 0; with its sign flipped, negative.
+    for r in &rows {
+        if r.estimator == "naive-diff" {
+            continue;
+        }
+        let (s, e) = (
+            exp.scenarios
+                .iter()
+                .position(|s| s.name == r.scenario)
+                .unwrap(),
+            exp.estimators
+                .iter()
+                .position(|e| e.label == r.estimator)
+                .unwrap(),
+        );
+        let big_r = exp.estimators[e].r_scale * exp.scenarios[s].sensors[0].sigma.powi(2);
+        let w = r.loglik_per_reading + 0.5 * r.anis + 0.5 * (2.0 * std::f64::consts::PI).ln();
+        assert!(
+            w > 1.0 && w <= -0.5 * big_r.ln() + 1e-9,
+            "{} on {}: ℓ per reading {}, ANIS {}: −½·mean ln S = {w}",
+            r.estimator,
+            r.scenario,
+            r.loglik_per_reading,
+            r.anis
+        );
+    }
     let facts = replay::log_facts(&exp);
     assert_eq!(facts.len(), 3);
     for f in &facts {
@@ -75,6 +105,7 @@ fn the_three_logs_replay_through_every_estimator() {
         "ljung_box_q",
         "ljung_box_p",
         "whiteness_reject_share",
+        "loglik_per_reading",
     ] {
         assert!(frame.column(col).is_ok(), "summary.csv has no {col}");
     }

@@ -578,3 +578,72 @@ fn an_undefined_nees_is_named_not_judged() {
         "- **Consistent:** `ekf-analytic`; NEES undefined (a singular covariance): `enkf`."
     );
 }
+
+/// `experiments/actuator.yaml` (30 runs): the actuator's cost is each
+/// estimator's RMSE ω against its own with the ideal actuator on the same
+/// runs. Naive differencing never uses the input, so the lag costs it the same
+/// whether the filters know it or not; a known lag costs the model-based
+/// filters nothing (within 1 %), an unknown 20 % gain loss more than 10 %; and
+/// the table's ratio is the per-run ratio's mean, recomputed here.
+#[test]
+fn the_actuators_cost_is_the_paired_ratio_to_the_ideal_actuator() {
+    let path = manifest_dir().join("../../experiments/actuator.yaml");
+    let text = std::fs::read_to_string(path)
+        .unwrap()
+        .replace("runs: 100", "runs: 30");
+    let exp =
+        config::parse("actuator", &text, &Registry::builtin()).unwrap_or_else(|p| panic!("{p:?}"));
+    let mut c = Collector::new(&exp);
+    for run in 0..exp.runs {
+        c.add(&exp, &simulate_run(&exp, run));
+    }
+    let t = summary::tables(&exp, &c);
+    let v = summary::verdict(&exp, &c, &t);
+    let table: Vec<&str> = v
+        .lines()
+        .skip_while(|l| !l.starts_with("**The actuator's cost**"))
+        .filter(|l| l.starts_with("| "))
+        .collect();
+    assert_eq!(
+        table[0], "| scenario | actuator | `ekf-analytic` | `ekf-fd` | `ukf` | `naive-diff` |",
+        "{v}"
+    );
+    let ratio = |scenario: &str, col: usize| -> f64 {
+        let row = table
+            .iter()
+            .find(|l| l.starts_with(&format!("| {scenario} |")))
+            .unwrap_or_else(|| panic!("no row {scenario}: {v}"));
+        let cell = row.split('|').nth(col + 3).unwrap().trim();
+        cell.split('×').next().unwrap().parse().unwrap()
+    };
+    assert_eq!(ratio("lag-ignored", 3), ratio("lag-modelled", 3));
+    for col in 0..3 {
+        assert!((ratio("lag-modelled", col) - 1.0).abs() < 0.01, "{v}");
+        assert!(ratio("gain", col) > 1.1, "{v}");
+        assert!(
+            ratio("lag-ignored", col) > ratio("lag-modelled", col),
+            "{v}"
+        );
+    }
+    // The EKF's gain ratio, by hand from the per-run metrics.
+    let col = summary::metric_defs(&exp)
+        .iter()
+        .position(|d| d.name == "rmse_omega")
+        .unwrap();
+    let at = |s: usize, run: u64| {
+        c.rows
+            .iter()
+            .find(|r| r.scenario == s && r.estimator == 0 && r.run == run)
+            .unwrap()
+            .metrics
+            .values[col]
+    };
+    let gain = exp.scenarios.iter().position(|s| s.name == "gain").unwrap();
+    let by_hand = (0..exp.runs).map(|r| at(gain, r) / at(0, r)).sum::<f64>() / exp.runs as f64;
+    assert!(
+        (ratio("gain", 0) - by_hand).abs() < 1e-3,
+        "{} vs {by_hand}",
+        ratio("gain", 0)
+    );
+    assert!(v.contains("- **Survive:** "), "{v}");
+}

@@ -18,7 +18,7 @@
 //! negated central-difference Hessian of `ℓ` in `y`, and the correlation
 //! matrix is that of its inverse.
 
-use crate::{CHI2_1_95, TuneError, crossing};
+use crate::{CHI2_1_95, TuneError, crossing_to};
 use argmin::core::{CostFunction, Error, Executor, State, TerminationReason, TerminationStatus};
 use argmin::solver::neldermead::NelderMead;
 use nalgebra::{DMatrix, SymmetricEigen};
@@ -131,6 +131,11 @@ pub struct FitOptions {
     pub plot_points: usize,
     /// Nelder–Mead iterations per parameter and search.
     pub iterations_per_param: u64,
+    /// Profile-likelihood intervals (true), or the Wald intervals of the
+    /// information matrix at the optimum, `ŷ ± z₀.₉₇₅·se` on the fitted scale
+    /// (false: no profile is searched, a fit of many parameters is the
+    /// optimum's cost alone).
+    pub profiles: bool,
 }
 
 impl Default for FitOptions {
@@ -138,6 +143,7 @@ impl Default for FitOptions {
         Self {
             plot_points: 11,
             iterations_per_param: 400,
+            profiles: true,
         }
     }
 }
@@ -320,13 +326,15 @@ fn maximise<F: Fn(&[f64]) -> Option<f64>>(
 }
 
 /// The negated Hessian of `ℓ` in `y` at `y` by central differences (step
-/// `h` per coordinate); `None` where a point fails.
+/// `h` per coordinate) over the coordinates `free`, in their order; `None`
+/// where a point fails.
 fn information<F: Fn(&[f64]) -> Option<f64>>(
     problem: &Negated<'_, F>,
     y: &[f64],
     h: &[f64],
+    free: &[usize],
 ) -> Option<DMatrix<f64>> {
-    let p = y.len();
+    let p = free.len();
     let f = |d: &[(usize, f64)]| -> Option<f64> {
         let mut z = y.to_vec();
         for &(i, s) in d {
@@ -337,17 +345,17 @@ fn information<F: Fn(&[f64]) -> Option<f64>>(
     };
     let f0 = f(&[])?;
     let mut m = DMatrix::zeros(p, p);
-    for i in 0..p {
+    for (a, &i) in free.iter().enumerate() {
         // −ℓ's second derivative is the information.
-        m[(i, i)] = (f(&[(i, 1.0)])? - 2.0 * f0 + f(&[(i, -1.0)])?) / (h[i] * h[i]);
-        for j in 0..i {
+        m[(a, a)] = (f(&[(i, 1.0)])? - 2.0 * f0 + f(&[(i, -1.0)])?) / (h[i] * h[i]);
+        for (b, &j) in free.iter().enumerate().take(a) {
             let v = (f(&[(i, 1.0), (j, 1.0)])?
                 - f(&[(i, 1.0), (j, -1.0)])?
                 - f(&[(i, -1.0), (j, 1.0)])?
                 + f(&[(i, -1.0), (j, -1.0)])?)
                 / (4.0 * h[i] * h[j]);
-            m[(i, j)] = v;
-            m[(j, i)] = v;
+            m[(a, b)] = v;
+            m[(b, a)] = v;
         }
     }
     Some(m)
@@ -357,7 +365,7 @@ fn information<F: Fn(&[f64]) -> Option<f64>>(
 /// walking out in doubling steps from `first` (so that each inner search
 /// starts next to the last) and bracketing the crossing for Brent; `None`
 /// where it stays positive up to the bound or jumps across 0 (a filter
-/// failure or a cliff, as [`crossing`] judges).
+/// failure or a cliff, as [`crate::crossing`] judges).
 fn walk_out(
     g: &impl Fn(f64) -> f64,
     x0: f64,
@@ -373,7 +381,10 @@ fn walk_out(
             x0 + dir * d
         };
         if g(cur) < 0.0 {
-            return crossing(g, prev, cur);
+            // To 1e-4 of the first step (the standard error where there is
+            // one): below what the interval is reported to, and below the
+            // noise of the warm-started inner searches.
+            return crossing_to(g, prev, cur, 1e-4 * first.abs());
         }
         if cur == bound {
             return Ok(None);
@@ -472,9 +483,30 @@ where
             }
         })
         .collect();
-    let info = information(&full, &y, &h);
+    // A parameter the optimum leaves at a search bound (within a difference
+    // step of it: the data push it there) has no two-sided derivative: the
+    // information, the correlation and the standard errors are the other
+    // parameters', with it held at the bound.
+    let free: Vec<usize> = (0..p)
+        .filter(|&i| {
+            let (a, b) = specs[i].bounds();
+            y[i] - h[i] >= a && y[i] + h[i] <= b
+        })
+        .collect();
     let mut warnings = Vec::new();
-    let (correlation, condition, se) = match info.as_ref().and_then(|m| {
+    for i in (0..p).filter(|i| !free.contains(i)) {
+        let (a, b) = specs[i].value_bounds();
+        let (lo, _) = specs[i].bounds();
+        warnings.push(format!(
+            "`{}` sits at its search bound {} ({:.4e}): the data push it there; the information, correlation and standard errors are the others', with it held there",
+            specs[i].name,
+            if (y[i] - lo).abs() <= h[i] { "below" } else { "above" },
+            if (y[i] - lo).abs() <= h[i] { a } else { b }
+        ));
+    }
+    let info = information(&full, &y, &h, &free);
+    let q = free.len();
+    let (correlation, condition, se) = match info.as_ref().filter(|_| q > 0).and_then(|m| {
         let eig = SymmetricEigen::new(m.clone());
         let (lo, hi) = eig
             .eigenvalues
@@ -487,11 +519,16 @@ where
         Some((m, eig, cond)) => {
             let cov = m
                 .try_inverse()
-                .unwrap_or_else(|| DMatrix::from_element(p, p, f64::NAN));
+                .unwrap_or_else(|| DMatrix::from_element(q, q, f64::NAN));
+            // Back to all p parameters: NaN for those at a bound.
+            let at = |i: usize| free.iter().position(|&f| f == i);
             let corr = (0..p)
                 .map(|i| {
                     (0..p)
-                        .map(|j| cov[(i, j)] / (cov[(i, i)] * cov[(j, j)]).sqrt())
+                        .map(|j| match (at(i), at(j)) {
+                            (Some(a), Some(b)) => cov[(a, b)] / (cov[(a, a)] * cov[(b, b)]).sqrt(),
+                            _ => f64::NAN,
+                        })
                         .collect()
                 })
                 .collect();
@@ -503,37 +540,40 @@ where
                     },
                 );
                 let v = eig.eigenvectors.column(k);
-                let involved: Vec<String> = (0..p)
-                    .filter(|&i| v[i].abs() > 0.2)
-                    .map(|i| format!("`{}`", specs[i].name))
+                let involved: Vec<String> = (0..q)
+                    .filter(|&a| v[a].abs() > 0.2)
+                    .map(|a| format!("`{}`", specs[free[a]].name))
                     .collect();
                 warnings.push(format!(
                     "the information matrix's condition number is {cond:.2e}, above {MAX_CONDITION:.0e}: {} cannot be told apart by these data (their poorly determined combination is {})",
                     involved.join(", "),
-                    (0..p)
-                        .filter(|&i| v[i].abs() > 0.2)
-                        .map(|i| format!(
+                    (0..q)
+                        .filter(|&a| v[a].abs() > 0.2)
+                        .map(|a| format!(
                             "{:+.2}·{}{}",
-                            v[i],
-                            if specs[i].log_scale { "ln " } else { "" },
-                            specs[i].name
+                            v[a],
+                            if specs[free[a]].log_scale { "ln " } else { "" },
+                            specs[free[a]].name
                         ))
                         .collect::<Vec<_>>()
                         .join(" ")
                 ));
             }
-            let se: Vec<f64> = (0..p).map(|i| cov[(i, i)].sqrt()).collect();
+            let se: Vec<f64> = (0..p)
+                .map(|i| at(i).map_or(f64::NAN, |a| cov[(a, a)].sqrt()))
+                .collect();
             (corr, cond, se)
         }
         None => {
-            warnings.push(format!(
-                "the information matrix at the optimum is not positive definite: the likelihood is flat or ridged in some direction of {} (no correlation matrix)",
-                specs
-                    .iter()
-                    .map(|s| format!("`{}`", s.name))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ));
+            if q > 0 {
+                warnings.push(format!(
+                    "the information matrix at the optimum is not positive definite: the likelihood is flat or ridged in some direction of {} (no correlation matrix)",
+                    free.iter()
+                        .map(|&i| format!("`{}`", specs[i].name))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ));
+            }
             (vec![vec![f64::NAN; p]; p], f64::INFINITY, vec![f64::NAN; p])
         }
     };
@@ -544,6 +584,35 @@ where
     let mut params = Vec::new();
     let mut profiles = Vec::new();
     for (i, spec) in specs.iter().enumerate() {
+        if !opts.profiles {
+            // Wald: ŷ ± z·se on the fitted scale, cut at the search bounds.
+            let (a, b) = spec.bounds();
+            let z = CHI2_1_95.sqrt();
+            let end = |sign: f64, bound: f64| {
+                let e = y[i] + sign * z * se[i];
+                (e.is_finite() && (e - bound) * sign < 0.0).then(|| spec.to_value(e))
+            };
+            let (lo, hi) = (end(-1.0, a), end(1.0, b));
+            if se[i].is_finite() && (lo.is_none() || hi.is_none()) {
+                warnings.push(format!(
+                    "`{}`: its 95 % Wald interval reaches the search bound {}",
+                    spec.name,
+                    if lo.is_none() { "below" } else { "above" }
+                ));
+            }
+            params.push(FittedParam {
+                name: spec.name.clone(),
+                start: spec.start,
+                value: spec.to_value(y[i]),
+                lo,
+                hi,
+                // A parameter at a bound is bounded on its other side by
+                // nothing the information can say: open, not flat.
+                flat: !se[i].is_finite() && free.contains(&i),
+            });
+            profiles.push(Vec::new());
+            continue;
+        }
         // The other coordinates at the optimum: where each walk starts.
         let at_optimum = || {
             let mut o = y.clone();
@@ -698,9 +767,57 @@ mod tests {
         let half = CHI2_1_95.sqrt() * sigma / n.sqrt();
         let p = &f.params[0];
         assert!((p.value - mean).abs() < 1e-4, "{} vs {mean}", p.value);
-        assert!((p.lo.unwrap() - (mean - half)).abs() < 1e-5);
-        assert!((p.hi.unwrap() - (mean + half)).abs() < 1e-5);
+        // The ends are found to 1e-4 standard errors.
+        let tol = 1e-4 * sigma / n.sqrt();
+        assert!((p.lo.unwrap() - (mean - half)).abs() < tol);
+        assert!((p.hi.unwrap() - (mean + half)).abs() < tol);
         assert!(f.warnings.is_empty(), "{:?}", f.warnings);
+    }
+
+    /// A likelihood that keeps falling as `a` shrinks puts it at its lower
+    /// search bound: that is said, and `b`'s interval, standard error and
+    /// correlation are still found (profile and Wald alike), not lost to a
+    /// derivative across the bound.
+    #[test]
+    fn a_parameter_pushed_to_its_bound_leaves_the_others_intervals() {
+        let ll = |t: &[f64]| Some(-t[0] * 100.0 - (t[1] - 0.3).powi(2) / (2.0 * 0.02 * 0.02));
+        let specs = [
+            ParamSpec {
+                name: "a".into(),
+                start: 0.05,
+                log_scale: true,
+            },
+            ParamSpec {
+                name: "b".into(),
+                start: 0.25,
+                log_scale: false,
+            },
+        ];
+        let z = CHI2_1_95.sqrt();
+        for profiles in [true, false] {
+            let f = fit(
+                ll,
+                &specs,
+                &FitOptions {
+                    profiles,
+                    ..FitOptions::default()
+                },
+            )
+            .unwrap();
+            let (a, b) = (&f.params[0], &f.params[1]);
+            assert!((a.value / 5e-5 - 1.0).abs() < 0.05, "{}", a.value);
+            assert!(
+                f.warnings.iter().any(|w| w.contains("`a` sits at its search bound below")),
+                "{:?}",
+                f.warnings
+            );
+            assert!(!a.identifiable());
+            assert!((b.value - 0.3).abs() < 1e-4);
+            assert!((b.lo.unwrap() - (0.3 - z * 0.02)).abs() < 1e-4, "{profiles}: {:?}", b.lo);
+            assert!((b.hi.unwrap() - (0.3 + z * 0.02)).abs() < 1e-4, "{profiles}: {:?}", b.hi);
+            assert!((f.correlation[1][1] - 1.0).abs() < 1e-12);
+            assert!(f.correlation[0][1].is_nan());
+        }
     }
 
     /// A bivariate Gaussian likelihood in (ln a, b) with correlation ρ: the
@@ -732,6 +849,36 @@ mod tests {
         assert!((a.hi.unwrap().ln() - (ma + z * sa)).abs() < 1e-4);
         assert!((b.lo.unwrap() - (mb - z * sb)).abs() < 1e-5);
         assert!((b.hi.unwrap() - (mb + z * sb)).abs() < 1e-5);
+        // On a Gaussian likelihood the Wald interval is the profile one.
+        let w = fit(
+            ll,
+            &specs,
+            &FitOptions {
+                profiles: false,
+                ..FitOptions::default()
+            },
+        )
+        .unwrap();
+        for (p, q) in w.params.iter().zip(&f.params) {
+            assert!((p.value - q.value).abs() < 1e-6, "{}", p.name);
+            assert!(
+                (p.lo.unwrap() - q.lo.unwrap()).abs() < 1e-4,
+                "{} lo",
+                p.name
+            );
+            assert!(
+                (p.hi.unwrap() - q.hi.unwrap()).abs() < 1e-4,
+                "{} hi",
+                p.name
+            );
+            assert!(p.identifiable());
+        }
+        assert!(
+            w.evaluations < f.evaluations / 2,
+            "{} vs {}",
+            w.evaluations,
+            f.evaluations
+        );
         assert!(
             (f.correlation[0][1] - rho).abs() < 1e-3,
             "{:?}",
@@ -808,6 +955,7 @@ mod tests {
         let opts = FitOptions {
             plot_points: 0,
             iterations_per_param: 3,
+            profiles: true,
         };
         match fit(ll, &specs, &opts) {
             Err(FitError::NotConverged { last, .. }) => assert!(last.contains("x = ")),

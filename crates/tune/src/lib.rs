@@ -217,7 +217,12 @@ fn minimise(f: impl Fn(f64) -> f64, a: f64, b: f64) -> Result<f64, TuneError> {
 /// The root of `f` in `[a, b]`, where `f(a)` and `f(b)` differ in sign
 /// (argmin's Brent root finder).
 fn root(f: impl Fn(f64) -> f64, a: f64, b: f64) -> Result<f64, TuneError> {
-    let res = Executor::new(Scalar(f), BrentRoot::new(a, b, 1e-6))
+    root_to(f, a, b, 1e-6)
+}
+
+/// [`root`] to the tolerance `tol` in `x`.
+fn root_to(f: impl Fn(f64) -> f64, a: f64, b: f64, tol: f64) -> Result<f64, TuneError> {
+    let res = Executor::new(Scalar(f), BrentRoot::new(a, b, tol))
         .configure(|s| s.max_iters(200))
         .run()
         .map_err(|e| TuneError::Optimiser(e.to_string()))?;
@@ -230,6 +235,16 @@ fn root(f: impl Fn(f64) -> f64, a: f64, b: f64) -> Result<f64, TuneError> {
 /// Where `g` (decreasing away from `x0` on that side) crosses 0 between `x0`
 /// and `bound`; `None` if it stays above up to the bound (not bounded there).
 fn crossing(g: &impl Fn(f64) -> f64, x0: f64, bound: f64) -> Result<Option<f64>, TuneError> {
+    crossing_to(g, x0, bound, 1e-6)
+}
+
+/// [`crossing`] with the root found to `tol` in `x`.
+fn crossing_to(
+    g: &impl Fn(f64) -> f64,
+    x0: f64,
+    bound: f64,
+    tol: f64,
+) -> Result<Option<f64>, TuneError> {
     if g(x0) <= 0.0 {
         return Err(TuneError::Optimiser(
             "the objective at the chosen value is not above the interval's threshold: the optimiser did not converge there (a multimodal or failing objective)".into(),
@@ -239,7 +254,7 @@ fn crossing(g: &impl Fn(f64) -> f64, x0: f64, bound: f64) -> Result<Option<f64>,
         return Ok(None);
     }
     let (a, b) = if bound < x0 { (bound, x0) } else { (x0, bound) };
-    let r = root(g, a, b)?;
+    let r = root_to(g, a, b, tol)?;
     // A "crossing" where the objective jumps (the filter fails on a run, or
     // falls off a cliff) is no bound the data give: 0.1 % further on, a
     // smooth objective has moved by far less than 1.

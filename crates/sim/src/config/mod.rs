@@ -266,6 +266,10 @@ pub struct ScenarioCfg {
     /// one scenario per combination ([`sweep`](self::sweep)).
     #[serde(default)]
     pub sweep: Option<serde_yaml::Mapping>,
+    /// This scenario's actuator, in place of the plant section's
+    /// (docs/actuator.md).
+    #[serde(default)]
+    pub actuator: Option<crate::actuator::ActuatorCfg>,
 }
 
 /// A scenario event. Written as a one-key map, e.g. `- kick: { t: 6.0, delta_omega: 2.2 }`.
@@ -405,6 +409,9 @@ pub struct Scenario {
     pub steps: u64,
     /// The log it replays, open loop, instead of simulating.
     pub log: Option<std::sync::Arc<crate::log::Log>>,
+    /// The actuator between the command and the applied input (`None`: the
+    /// plant's limits alone, as before actuators existed).
+    pub actuator: Option<crate::actuator::Actuator>,
 }
 
 impl Scenario {
@@ -796,6 +803,55 @@ pub fn set_plant_values(
     };
     for (name, v) in values {
         target.insert(Value::from(name.as_str()), Value::from(*v));
+    }
+    Ok(())
+}
+
+/// Sets fields of the filters' actuator (docs/actuator.md) in an experiment
+/// document: `values` are `(field, value)` with the fields of
+/// [`crate::actuator::FIELDS`], written into `plant.actuator` (a built-in
+/// kind's plant file is inlined first, as [`set_plant_values`] does) and into
+/// every scenario's own `actuator:`, each with `filters_know_actuator: true`
+/// (a fitted actuator is the filters' model).
+pub fn set_actuator_values(
+    doc: &mut serde_yaml::Value,
+    base: &Path,
+    values: &[(String, f64)],
+) -> Result<(), String> {
+    use serde_yaml::{Mapping, Value};
+    if values.is_empty() {
+        return Ok(());
+    }
+    set_plant_values(doc, base, &[])?;
+    let set = |section: &mut Value| -> Result<(), String> {
+        if section.is_null() {
+            *section = Value::Mapping(Mapping::new());
+        }
+        let m = section
+            .as_mapping_mut()
+            .ok_or("an `actuator:` section is not a map")?;
+        for (name, v) in values {
+            m.insert(Value::from(name.as_str()), Value::from(*v));
+        }
+        m.insert(Value::from("filters_know_actuator"), Value::from(true));
+        Ok(())
+    };
+    let root = doc
+        .as_mapping_mut()
+        .ok_or("the experiment is not a YAML map")?;
+    let plant = root
+        .get_mut("plant")
+        .and_then(Value::as_mapping_mut)
+        .ok_or("`plant:` is not a map")?;
+    set(plant
+        .entry(Value::from("actuator"))
+        .or_insert_with(|| Value::Mapping(Mapping::new())))?;
+    if let Some(scenarios) = root.get_mut("scenarios").and_then(Value::as_sequence_mut) {
+        for s in scenarios {
+            if let Some(a) = s.get_mut("actuator") {
+                set(a)?;
+            }
+        }
     }
     Ok(())
 }

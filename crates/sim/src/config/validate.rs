@@ -146,6 +146,79 @@ impl Validator<'_> {
     }
 
     /// The plant, from `plant.kind` and the plant's own sections.
+    /// `actuator:` in the plant section (inline, next to a model file's
+    /// `file:`, or in a plant file of a built-in kind), taken out of the
+    /// section and checked; a built-in kind's plant file becomes the section.
+    fn plant_actuator(
+        &mut self,
+        mut f: ExperimentFile,
+        base: &std::path::Path,
+    ) -> (ExperimentFile, Option<crate::actuator::Actuator>) {
+        let Some(plant) = f.plant.as_mut() else {
+            return (f, None);
+        };
+        let file = plant
+            .get("file")
+            .and_then(|p| p.as_str())
+            .map(str::to_string);
+        let (raw, at) = match file
+            .as_deref()
+            .and_then(|file| Some((file, builtin_plant_file(&base.join(file))?)))
+        {
+            Some((file, mut section)) => {
+                if plant.as_mapping().is_some_and(|m| m.len() > 1) {
+                    self.problem(
+                        "plant",
+                        format!("`file: {file}` is a `kind: {}` plant file: its values are set in the file (its actuator too), so nothing goes next to `file`", section.get("kind").and_then(|k| k.as_str()).unwrap_or("?")),
+                    );
+                }
+                let raw = section.as_mapping_mut().and_then(|m| m.remove("actuator"));
+                *plant = section;
+                (raw, "plant.actuator".to_string())
+            }
+            None => match plant.as_mapping_mut().and_then(|m| m.remove("actuator")) {
+                Some(raw) => (Some(raw), "plant.actuator".to_string()),
+                // A model file's own `actuator:`, unless one is next to `file:`.
+                None => (
+                    file.as_deref().and_then(|file| {
+                        let text = std::fs::read_to_string(base.join(file)).ok()?;
+                        let doc: serde_yaml::Value = serde_yaml::from_str(&text).ok()?;
+                        doc.get("actuator").cloned()
+                    }),
+                    "plant.actuator".to_string(),
+                ),
+            },
+        };
+        let actuator = raw.and_then(|raw| match serde_yaml::from_value(raw) {
+            Ok(cfg) => self.actuator(&cfg, &at),
+            Err(e) => {
+                self.problem(
+                    "plant.actuator",
+                    format!("{e} (fields: gain, offset, dead_zone, rate_limit, lag, filters_know_actuator)"),
+                );
+                None
+            }
+        });
+        (f, actuator)
+    }
+
+    /// A checked actuator section at `at`.
+    fn actuator(
+        &mut self,
+        cfg: &crate::actuator::ActuatorCfg,
+        at: &str,
+    ) -> Option<crate::actuator::Actuator> {
+        match crate::actuator::Actuator::check(cfg, at) {
+            Ok(a) => Some(a),
+            Err(errors) => {
+                for (path, msg) in errors {
+                    self.problem(&path, msg);
+                }
+                None
+            }
+        }
+    }
+
     fn plant(&mut self, f: &ExperimentFile, dt: f64, base: &std::path::Path) -> PlantSpec {
         // `plant: { file: … }` naming a file of a built-in kind (what `estlab
         // identify` writes for one): the file is the `plant:` section.
@@ -416,6 +489,7 @@ impl Validator<'_> {
                 crate::runner::NEES_DIVERGENCE
             }
         };
+        let (f, plant_actuator) = self.plant_actuator(f, base);
         let plant = self.plant(&f, dt, base);
         let layout = plant.layout();
         let mut f = f;
@@ -486,6 +560,10 @@ impl Validator<'_> {
                 dropouts: Vec::new(),
                 steps,
                 log: None,
+                actuator: match &s.actuator {
+                    Some(cfg) => self.actuator(cfg, &format!("{path}.actuator")),
+                    None => plant_actuator,
+                },
             };
             if let Some(lc) = &s.log {
                 let limits = plant.limits();
@@ -1233,6 +1311,17 @@ pub fn check_model_text_with(
         Err(e) => return (None, vec![super::yaml_problem(&e)]),
     };
     let mut v = Validator::new(text);
+    // A model file's own `actuator:` (docs/actuator.md) is the plant
+    // section's, read by the experiment ([`Validator::plant_actuator`]);
+    // checked here, it is no part of the model.
+    if let Some(raw) = value.as_mapping_mut().and_then(|m| m.remove("actuator")) {
+        match serde_yaml::from_value::<crate::actuator::ActuatorCfg>(raw) {
+            Ok(cfg) => {
+                v.actuator(&cfg, "actuator");
+            }
+            Err(e) => v.problem("actuator", e.to_string()),
+        }
+    }
     if !overrides.is_empty() {
         let declared: Vec<String> = value
             .get("parameters")

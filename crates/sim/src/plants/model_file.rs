@@ -25,6 +25,7 @@ use std::sync::Arc;
 // (and a rebuild): every estimator is compiled for each shape.
 plant_table_rows! {
     Model2x1x1(ModelPlant<2, 1, 1>; 2, 1, 1; model_2x1x1; ""; "A model file with 2 states, 1 reading and 1 input."),
+    Model3x1x1(ModelPlant<3, 1, 1>; 3, 1, 1; model_3x1x1; ""; "A model file with 3 states, 1 reading and 1 input (plants/pendulum-motor-lag.yaml: an actuator's state)."),
     Model3x2x2(ModelPlant<3, 2, 2>; 3, 2, 2; model_3x2x2; ""; "A model file with 3 states, 2 readings and 2 inputs."),
     Model4x2x1(ModelPlant<4, 2, 1>; 4, 2, 1; model_4x2x1; ""; "A model file with 4 states, 2 readings and 1 input."),
     Model3x3x0(ModelPlant<3, 3, 0>; 3, 3, 0; model_3x3x0; ""; "A model file with 3 states, 3 readings and no input (Lorenz-63)."),

@@ -343,7 +343,122 @@ pub fn verdict(exp: &Experiment, c: &Collector, t: &Tables) -> String {
     if exp.scenarios.len() > 1 {
         out.push_str(&across_scenarios(exp, t));
     }
+    out.push_str(&actuator_costs(exp, c));
     out
+}
+
+/// For an experiment whose scenarios put actuators (docs/actuator.md) between
+/// command and plant: each estimator's RMSE on the focus state in each such
+/// scenario against its own in the first scenario without one, as the mean
+/// of the per-run ratios over the runs completed in both (the scenarios
+/// share their random numbers run by run), and which runs diverged.
+fn actuator_costs(exp: &Experiment, c: &Collector) -> String {
+    let Some(reference) = exp.scenarios.iter().position(|s| s.actuator.is_none()) else {
+        return String::new();
+    };
+    let faulty: Vec<usize> = (0..exp.scenarios.len())
+        .filter(|&s| exp.scenarios[s].actuator.is_some())
+        .collect();
+    if faulty.is_empty() {
+        return String::new();
+    }
+    let layout = exp.layout();
+    let fs = &layout.states[layout.focus];
+    let defs = metric_defs(exp);
+    let Some(col) = defs
+        .iter()
+        .position(|d| d.name == format!("rmse_{}", fs.name))
+    else {
+        return String::new();
+    };
+    let value = |s: usize, e: usize, run: u64| {
+        c.rows
+            .iter()
+            .find(|r| r.scenario == s && r.estimator == e && r.run == run)
+            .filter(|r| matches!(r.outcome, estlab_sim::Outcome::Completed))
+            .map(|r| r.metrics.values[col])
+    };
+    let ref_name = &exp.scenarios[reference].name;
+    let mut table = format!(
+        "| scenario | actuator | {} |\n|---|---|{}\n",
+        exp.estimators
+            .iter()
+            .map(|e| format!("`{}`", e.label))
+            .collect::<Vec<_>>()
+            .join(" | "),
+        "---:|".repeat(exp.estimators.len())
+    );
+    let mut worst: Option<(f64, String)> = None;
+    let mut lost: Vec<String> = Vec::new();
+    for &s in &faulty {
+        let sc = &exp.scenarios[s];
+        let mut cells = Vec::new();
+        for (e, es) in exp.estimators.iter().enumerate() {
+            let ratios: Vec<f64> = (0..exp.runs)
+                .filter_map(|run| Some(value(s, e, run)? / value(reference, e, run)?))
+                .collect();
+            let ended = |plant: bool| {
+                c.rows
+                    .iter()
+                    .filter(|r| r.scenario == s && r.estimator == e)
+                    .filter(|r| {
+                        matches!(r.outcome, estlab_sim::Outcome::Diverged { cause, .. }
+                            if (cause == estlab_sim::Cause::PlantFailure) == plant)
+                    })
+                    .count()
+            };
+            let (fell, failed) = (ended(true), ended(false));
+            let diverged = fell + failed;
+            let m = estlab_metrics::stats::mean_ci(&ratios);
+            for (k, why) in [(fell, "the plant fell"), (failed, "the estimator failed")] {
+                if k > 0 {
+                    lost.push(format!(
+                        "`{}` {k} of {} in {} ({why})",
+                        es.label, exp.runs, sc.name
+                    ));
+                }
+            }
+            if es.model_based && m.mean.is_finite() && worst.as_ref().is_none_or(|w| m.mean > w.0) {
+                worst = Some((m.mean, format!("`{}` in {}", es.label, sc.name)));
+            }
+            cells.push(if m.mean.is_finite() {
+                format!(
+                    "{}× [{}, {}]{}",
+                    num(m.mean),
+                    num(m.lo()),
+                    num(m.hi()),
+                    if diverged > 0 {
+                        format!(" ({diverged} ended early)")
+                    } else {
+                        String::new()
+                    }
+                )
+            } else {
+                "—".into()
+            });
+        }
+        let _ = writeln!(
+            table,
+            "| {} | {} | {} |",
+            sc.name,
+            sc.actuator.map_or_else(String::new, |a| a.describe()),
+            cells.join(" | ")
+        );
+    }
+    format!(
+        "**The actuator's cost**: each estimator's RMSE {} against its own in `{ref_name}` (the ideal actuator) on the same runs, the mean of the per-run ratios with its 95 % CI.\n\n{table}\n- **Survive:** {}.\n- **Hardest hit:** {}.\n\n",
+        fs.symbol,
+        if lost.is_empty() {
+            "every estimator completes every run in every scenario".to_string()
+        } else {
+            format!("all but these runs, which ended early: {}", lost.join(", "))
+        },
+        worst.map_or("—".into(), |(m, w)| format!(
+            "{w}, {}× its RMSE {} with the ideal actuator",
+            num(m),
+            fs.symbol
+        )),
+    )
 }
 
 /// How close a causal estimator's RMSE comes to within this factor of
