@@ -15,12 +15,14 @@ identify +ARGS:
 
 # The DFKI rig's five parameters on its three logs jointly (profile intervals), then
 # leave-one-out: fitted on two, validated on the third (Wald intervals: the left-out
-# log needs the optimum, not the profiles). Writes reports/identify-dfki*/.
+# log needs the optimum, not the profiles). The UKF's likelihood: the EKF's is rough on
+# this rig (docs/tuning.md). Writes reports/identify-dfki*/.
 identify-dfki:
-    cargo run --release -- identify data/fixtures/dfki/energy_shaping_swingup.csv data/fixtures/dfki/ddp_swingup.csv data/fixtures/dfki/pd_system_identification.csv --params inertia,mass_offset,viscous,coulomb,offset --name identify-dfki
-    cargo run --release -- identify data/fixtures/dfki/ddp_swingup.csv data/fixtures/dfki/pd_system_identification.csv --params inertia,mass_offset,viscous,coulomb,offset --intervals wald --validate data/fixtures/dfki/energy_shaping_swingup.csv --name identify-dfki-loo-energy
-    cargo run --release -- identify data/fixtures/dfki/energy_shaping_swingup.csv data/fixtures/dfki/pd_system_identification.csv --params inertia,mass_offset,viscous,coulomb,offset --intervals wald --validate data/fixtures/dfki/ddp_swingup.csv --name identify-dfki-loo-ddp
-    cargo run --release -- identify data/fixtures/dfki/energy_shaping_swingup.csv data/fixtures/dfki/ddp_swingup.csv --params inertia,mass_offset,viscous,coulomb,offset --intervals wald --validate data/fixtures/dfki/pd_system_identification.csv --name identify-dfki-loo-pd
+    cargo run --release -- identify data/fixtures/dfki/energy_shaping_swingup.csv data/fixtures/dfki/ddp_swingup.csv data/fixtures/dfki/pd_system_identification.csv --params inertia,mass_offset,viscous,coulomb,offset --estimator ukf --name identify-dfki
+    cargo run --release -- identify data/fixtures/dfki/ddp_swingup.csv data/fixtures/dfki/pd_system_identification.csv --params inertia,mass_offset,viscous,coulomb,offset --estimator ukf --intervals wald --validate data/fixtures/dfki/energy_shaping_swingup.csv --name identify-dfki-loo-energy
+    cargo run --release -- identify data/fixtures/dfki/energy_shaping_swingup.csv data/fixtures/dfki/pd_system_identification.csv --params inertia,mass_offset,viscous,coulomb,offset --estimator ukf --intervals wald --validate data/fixtures/dfki/ddp_swingup.csv --name identify-dfki-loo-ddp
+    cargo run --release -- identify data/fixtures/dfki/energy_shaping_swingup.csv data/fixtures/dfki/ddp_swingup.csv --params inertia,mass_offset,viscous,coulomb,offset --estimator ukf --intervals wald --validate data/fixtures/dfki/pd_system_identification.csv --name identify-dfki-loo-pd
+    cargo run --release -- identify data/fixtures/dfki/energy_shaping_swingup.csv data/fixtures/dfki/ddp_swingup.csv data/fixtures/dfki/pd_system_identification.csv --plant plants/dfki-pendulum-lag.yaml --params inertia,mass_offset,coulomb,offset,actuator.lag --estimator ukf --intervals wald --name identify-dfki-lag
     python3 tools/dfki_table.py
 
 # Run the whole test suite (the README's test command)

@@ -257,6 +257,9 @@ struct Row {
     nis_band: Option<(f64, f64)>,
     white: (usize, usize),
     rmse: estlab_metrics::stats::MeanCi,
+    /// Each state's RMSE against its reference with its CI over the runs, in
+    /// state order (NaN for a state without a reference).
+    rmse_states: Vec<estlab_metrics::stats::MeanCi>,
     prediction_rms: f64,
     failed: usize,
     /// The mean autocorrelation of the normalised innovations, lags 1…20.
@@ -332,6 +335,16 @@ fn rows(exp: &Experiment, data: &Data) -> Vec<Row> {
                 None => acf.fill(f64::NAN),
             }
             let rmse: Vec<f64> = mine.iter().map(|(s, _)| s.focus_rmse()).collect();
+            let rmse_states = (0..exp.layout().n())
+                .map(|i| {
+                    mean_ci(
+                        &mine
+                            .iter()
+                            .map(|(s, _)| s.state_rmse(i))
+                            .collect::<Vec<_>>(),
+                    )
+                })
+                .collect();
             let sse: f64 = mine.iter().map(|(s, _)| s.innovation_sq_sum).sum();
             let n: usize = mine.iter().map(|(s, _)| s.nis_dof).sum();
             Row {
@@ -341,6 +354,7 @@ fn rows(exp: &Experiment, data: &Data) -> Vec<Row> {
                 nis_band,
                 white,
                 rmse: mean_ci(&rmse),
+                rmse_states,
                 prediction_rms: if n > 0 {
                     (sse / n as f64).sqrt()
                 } else {
@@ -704,7 +718,15 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), Failure> {
             "the identified values do not make a valid experiment: {e}"
         ))
     })?;
-    let (before, after) = pool.install(|| (rows(&exp0, &data), rows(&exp_hat, &data)));
+    // "Start" is the fit's own start: the candidate at the start values (with
+    // fitted actuator fields, the filters' actuator known to them).
+    let start: Vec<f64> = specs.iter().map(|s| s.start).collect();
+    let exp_start = builder.at(&start).map_err(|e| {
+        Failure::Run(anyhow!(
+            "the start values do not make a valid experiment: {e}"
+        ))
+    })?;
+    let (before, after) = pool.install(|| (rows(&exp_start, &data), rows(&exp_hat, &data)));
     let vrows = match (&validation, &vdata) {
         (Some((vb, vexp)), Some(vd)) => {
             let vhat = vb.at(&theta).map_err(|e| {
@@ -901,16 +923,30 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), Failure> {
         }
         md.push('\n');
     }
-    let focus = {
-        let l = exp0.layout();
-        format!(
-            "RMSE {} ({})",
-            l.states[l.focus].symbol, l.states[l.focus].unit
-        )
+    let l0 = exp0.layout();
+    let focus = format!(
+        "RMSE {} ({})",
+        l0.states[l0.focus].symbol, l0.states[l0.focus].unit
+    );
+    // The states with a reference: a log's held-out channels, or every state
+    // of a simulation (its truth).
+    let referenced: Vec<usize> = if exp0.is_replay() {
+        exp0.reference_states()
+    } else {
+        (0..l0.n()).collect()
+    };
+    let rmse_heads: Vec<String> = referenced
+        .iter()
+        .map(|&i| format!("RMSE {} ({})", l0.states[i].symbol, l0.states[i].unit))
+        .collect();
+    let rmse_what = if referenced == [l0.focus] {
+        focus.clone()
+    } else {
+        format!("RMSE of each state ({})", rmse_heads.join(", "))
     };
     let _ = writeln!(
         md,
-        "## Before and after\n\nPer {}: the log-likelihood per reading (mean over the seeds), the time-averaged NIS against one run's 95 % band, the runs whose innovations fail Ljung–Box ({LAGS} lags, 5 %), the {focus} against the {} with its 95 % CI over the runs, and the RMS one-sensor-period prediction error of the readings.\n\n| {} | data | parameters | ℓ per reading | NIS | whiteness rejected | {focus} | RMS prediction error |\n|---|---|---|---:|---|---|---|---:|",
+        "## Before and after\n\nPer {}: the log-likelihood per reading (mean over the seeds), the time-averaged NIS against one run's 95 % band, the runs whose innovations fail Ljung–Box ({LAGS} lags, 5 %), the {rmse_what} against the {} with its 95 % CI over the runs, and the RMS one-sensor-period prediction error of the readings.\n\n| {} | data | parameters | ℓ per reading | NIS | whiteness rejected | {} | RMS prediction error |\n|---|---|---|---:|---|---|{}---:|",
         if exp0.is_replay() { "log" } else { "scenario" },
         if exp0.is_replay() {
             "log's held-out reference"
@@ -918,6 +954,8 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), Failure> {
             "truth"
         },
         if exp0.is_replay() { "log" } else { "scenario" },
+        rmse_heads.join(" | "),
+        "---|".repeat(referenced.len()),
     );
     let mut table = |role: &str, b: &[Row], a: &[Row]| {
         for (rb, ra) in b.iter().zip(a) {
@@ -936,11 +974,18 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), Failure> {
                     } else {
                         format!("{} of {}", r.white.0, r.white.1)
                     },
-                    if r.rmse.half_width.is_finite() {
-                        format!("{} ± {}", num(r.rmse.mean), num(r.rmse.half_width))
-                    } else {
-                        num(r.rmse.mean)
-                    },
+                    referenced
+                        .iter()
+                        .map(|&i| {
+                            let m = &r.rmse_states[i];
+                            if m.half_width.is_finite() {
+                                format!("{} ± {}", num(m.mean), num(m.half_width))
+                            } else {
+                                num(m.mean)
+                            }
+                        })
+                        .collect::<Vec<_>>()
+                        .join(" | "),
                     num(r.prediction_rms)
                         + &if r.failed > 0 {
                             format!(" ({} runs failed)", r.failed)
@@ -1048,20 +1093,29 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), Failure> {
         std::fs::write(&p, text).map_err(|e| Failure::Run(anyhow!("{}: {e}", p.display())))
     };
     // The before/after figures of identification.md, machine-readable.
-    let focus_name = {
-        let l = exp0.layout();
-        l.states[l.focus].name
-    };
+    let rmse_cols: String = referenced
+        .iter()
+        .map(|&i| {
+            let n = l0.states[i].name;
+            format!("rmse_{n},rmse_{n}_ci95,")
+        })
+        .collect();
     let mut checks = format!(
-        "log,data,parameters,loglik_per_reading,nis,nis_band_lo,nis_band_hi,whiteness_rejected,whiteness_runs,rmse_{focus_name},rmse_{focus_name}_ci95,prediction_rms,failed_runs\n"
+        "log,data,parameters,loglik_per_reading,nis,nis_band_lo,nis_band_hi,whiteness_rejected,whiteness_runs,{rmse_cols}prediction_rms,failed_runs\n"
     );
     let mut check_rows = |role: &str, b: &[Row], a: &[Row]| {
         for (rb, ra) in b.iter().zip(a) {
             for (what, r) in [("start", rb), ("identified", ra)] {
-                let v = |x: f64| if x.is_finite() { x.to_string() } else { String::new() };
+                let v = |x: f64| {
+                    if x.is_finite() {
+                        x.to_string()
+                    } else {
+                        String::new()
+                    }
+                };
                 let _ = writeln!(
                     checks,
-                    "{},{role},{what},{},{},{},{},{},{},{},{},{},{}",
+                    "{},{role},{what},{},{},{},{},{},{},{}{},{}",
                     r.scenario,
                     v(r.loglik_per_reading),
                     v(r.nis),
@@ -1069,8 +1123,14 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), Failure> {
                     r.nis_band.map_or(String::new(), |b| v(b.1)),
                     r.white.0,
                     r.white.1,
-                    v(r.rmse.mean),
-                    v(r.rmse.half_width),
+                    referenced
+                        .iter()
+                        .map(|&i| format!(
+                            "{},{},",
+                            v(r.rmse_states[i].mean),
+                            v(r.rmse_states[i].half_width)
+                        ))
+                        .collect::<String>(),
                     v(r.prediction_rms),
                     r.failed
                 );
@@ -1098,8 +1158,6 @@ pub fn identify(args: &IdentifyArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-/// The identified plant as a file: a built-in plant's `plant:` section with
-/// the values, or the model file with its parameters replaced.
 /// The actuator in the filters' model, where a fit of its fields starts: the
 /// first scenario's if the filters know it, else the plant section's (a
 /// scenario's unknown actuator is the truth's alone), else the ideal one.
@@ -1119,6 +1177,9 @@ fn filters_actuator(doc: &Value, base: &Path, exp0: &Experiment) -> estlab_sim::
         .unwrap_or(Actuator::IDEAL)
 }
 
+/// The identified plant as a file: a built-in plant's `plant:` section with
+/// the values, or the model file with its parameters replaced (and a fitted
+/// actuator as its own `actuator:`).
 fn identified_plant(b: &Builder, theta: &[f64], command: &str) -> Result<String, String> {
     let d = b.doc_at(theta)?;
     let mut plant = d.get("plant").cloned().unwrap_or(Value::Null);
@@ -1140,12 +1201,14 @@ fn identified_plant(b: &Builder, theta: &[f64], command: &str) -> Result<String,
             .and_then(Value::as_mapping)
             .cloned()
             .unwrap_or_default();
-        let params = model
-            .get_mut("parameters")
-            .and_then(Value::as_mapping_mut)
-            .ok_or_else(|| format!("{}: no parameters", path.display()))?;
-        for (k, v) in overrides {
-            params.insert(k, v);
+        if !overrides.is_empty() {
+            let params = model
+                .get_mut("parameters")
+                .and_then(Value::as_mapping_mut)
+                .ok_or_else(|| format!("{}: no parameters", path.display()))?;
+            for (k, v) in overrides {
+                params.insert(k, v);
+            }
         }
         // The fitted actuator goes into the model file's own `actuator:`.
         if let (Some(a), Some(m)) = (map.get("actuator"), model.as_mapping_mut()) {

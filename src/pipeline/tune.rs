@@ -385,7 +385,12 @@ pub fn tune(args: &TuneArgs) -> Result<(), Failure> {
             let after = &tuned_exp.estimators[*e];
             for (what, s, q, r) in [
                 ("configured", before, spec.q_scale, spec.r_scale),
-                ("tuned", Some(t.at_best), after.q_scale, after.r_scale),
+                (
+                    "tuned",
+                    Some(t.at_best.clone()),
+                    after.q_scale,
+                    after.r_scale,
+                ),
             ] {
                 let Some(s) = s else { continue };
                 let _ = writeln!(

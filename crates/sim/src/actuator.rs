@@ -266,16 +266,17 @@ impl<const U: usize> ActuatorState<U> {
     }
 }
 
-/// The inputs the filters predict with over a run's commands `commands[r][k]`:
-/// each step's mean applied input when they know `a`, else the command
-/// clipped.
+/// The inputs the filters predict with over the first `steps` of a run's
+/// commands `commands[r][k]`: each step's mean applied input when they know
+/// `a`, else the command clipped.
 pub fn filter_inputs<const U: usize>(
     a: &Actuator,
     commands: &[Vec<f64>],
+    steps: usize,
     limits: &SVector<f64, U>,
     dt: f64,
 ) -> Vec<SVector<f64, U>> {
-    let n = commands.first().map_or(0, Vec::len);
+    let n = steps;
     let mut state = ActuatorState::<U>::default();
     (0..n)
         .map(|k| {
@@ -379,12 +380,19 @@ mod tests {
             a.gain = 0.5;
             a.filters_know = false;
         });
-        let u = filter_inputs::<1>(&a, &[vec![2.0, 40.0]], &SVector::<f64, 1>::new(15.0), 0.02);
+        let u = filter_inputs::<1>(
+            &a,
+            &[vec![2.0, 40.0]],
+            2,
+            &SVector::<f64, 1>::new(15.0),
+            0.02,
+        );
         assert_eq!((u[0][0], u[1][0]), (2.0, 15.0));
         let known = act(|a| a.gain = 0.5);
         let u = filter_inputs::<1>(
             &known,
             &[vec![2.0, 40.0]],
+            2,
             &SVector::<f64, 1>::new(15.0),
             0.02,
         );

@@ -16,7 +16,7 @@ use estlab_estimators::mahalanobis_sq;
 use nalgebra::{Cholesky, SVector};
 
 /// What one pass scores.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Scores {
     /// The innovations' Gaussian log-likelihood.
     pub log_likelihood: f64,
@@ -38,6 +38,11 @@ pub struct Scores {
     pub focus_sq_sum: f64,
     /// Steps in `focus_sq_sum`.
     pub focus_steps: usize,
+    /// Per state, Σ of its squared error against the truth, or in a log
+    /// against its held-out reference (empty or 0 for a state without one).
+    pub state_sq_sum: Vec<f64>,
+    /// Per state, the steps in `state_sq_sum`.
+    pub state_steps: Vec<usize>,
 }
 
 impl Scores {
@@ -52,6 +57,24 @@ impl Scores {
         self.nees_steps += o.nees_steps;
         self.focus_sq_sum += o.focus_sq_sum;
         self.focus_steps += o.focus_steps;
+        if self.state_sq_sum.len() < o.state_sq_sum.len() {
+            self.state_sq_sum.resize(o.state_sq_sum.len(), 0.0);
+            self.state_steps.resize(o.state_steps.len(), 0);
+        }
+        for (a, b) in self.state_sq_sum.iter_mut().zip(&o.state_sq_sum) {
+            *a += b;
+        }
+        for (a, b) in self.state_steps.iter_mut().zip(&o.state_steps) {
+            *a += b;
+        }
+    }
+
+    /// RMSE of state `i` against its reference (NaN without one).
+    pub fn state_rmse(&self, i: usize) -> f64 {
+        match (self.state_sq_sum.get(i), self.state_steps.get(i)) {
+            (Some(&sq), Some(&n)) if n > 0 => (sq / n as f64).sqrt(),
+            _ => f64::NAN,
+        }
     }
 
     /// RMS one-update-ahead prediction error of the readings (NaN without
@@ -137,10 +160,28 @@ where
     // The filters' inputs: the recorded ones, or, with an actuator, what
     // this experiment's filters make of the commands (docs/actuator.md).
     let sc = &exp.scenarios[trace.scenario];
+    // A log is replayed as logged, beyond the limits too (no clip).
+    let limits = if exp.is_replay() {
+        SVector::<f64, U>::from_element(f64::INFINITY)
+    } else {
+        plant.limits()
+    };
     let inputs = sc
         .actuator
         .filter(|a| a.filters_know || !exp.is_replay())
-        .map(|a| crate::actuator::filter_inputs(&a, &trace.u_cmd, &plant.limits(), exp.dt));
+        .map(|a| crate::actuator::filter_inputs(&a, &trace.u_cmd, trace.len(), &limits, exp.dt));
+    // Every state's reference: a log's held-out channels, else the truth.
+    let references: Vec<(usize, &Vec<f64>)> = if exp.is_replay() {
+        exp.reference_states()
+            .iter()
+            .zip(&trace.reference)
+            .map(|(&i, r)| (i, r))
+            .collect()
+    } else {
+        trace.truth.iter().enumerate().collect()
+    };
+    s.state_sq_sum = vec![0.0; N];
+    s.state_steps = vec![0; N];
     let ln_2pi = (2.0 * std::f64::consts::PI).ln();
     // Rows with an estimate: a diverged run's last row has none (and no input).
     let rows = (0..trace.len())
@@ -196,6 +237,13 @@ where
         if err.is_finite() {
             s.focus_sq_sum += err * err;
             s.focus_steps += 1;
+        }
+        for &(i, r) in &references {
+            let e = r[k] - est.state()[i];
+            if e.is_finite() {
+                s.state_sq_sum[i] += e * e;
+                s.state_steps[i] += 1;
+            }
         }
         if k + 1 < rows {
             let u = inputs.as_ref().map_or_else(

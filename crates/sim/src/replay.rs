@@ -275,10 +275,12 @@ where
 }
 
 /// A log's inputs through the actuator the filters know (docs/actuator.md),
-/// one per step; `None` without one (the logged inputs as they are).
+/// one per step; `None` without one (the logged inputs as they are). A log
+/// is replayed as logged, beyond the plant's limits too (docs/replay.md):
+/// the actuator's stages apply without the clip.
 fn logged_filter_inputs<P, const N: usize, const M: usize, const U: usize>(
     exp: &Experiment,
-    plant: &P,
+    _plant: &P,
     scenario: usize,
     steps: u64,
 ) -> Option<Vec<SVector<f64, U>>>
@@ -298,7 +300,8 @@ where
     Some(crate::actuator::filter_inputs(
         &a,
         &commands,
-        &plant.limits(),
+        steps as usize,
+        &SVector::<f64, U>::from_element(f64::INFINITY),
         exp.dt,
     ))
 }

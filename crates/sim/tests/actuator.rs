@@ -168,7 +168,7 @@ fn the_lag_in_the_truth_is_the_augmented_systems_solution() {
 /// The filters predict with the step mean of the applied input when they know
 /// the actuator, else with the clipped command; the recorded `u` is what the
 /// truth feels. And `refilter` — the replay `tune` and `identify` score —
-/// gives the runner's NIS at every update, for both.
+/// gives the runner's NIS sum over the run, for both.
 #[test]
 fn filters_get_what_the_section_says_and_refilter_replays_them() {
     let exp = parse(&with_scenarios(
@@ -266,6 +266,94 @@ fn bad_actuator_fields_are_named() {
     .unwrap_err();
     assert!(
         err.iter().any(|p| p.path == "plant.actuator.lag"),
+        "{err:?}"
+    );
+}
+
+/// On a replayed log a known actuator acts on the logged torques without the
+/// clip (a log is replayed as logged, beyond the plant's limits too): an
+/// ideal one changes nothing, bit for bit, and a gain scales every torque,
+/// the DFKI logs' up to 17.6 N·m against the rig's 1.5 N·m limit included.
+#[test]
+fn a_known_actuator_on_a_log_scales_the_logged_torques_without_the_clip() {
+    let log = |actuator: &str| {
+        parse(&format!(
+            "description: d\nruns: 1\nplant: {{ kind: dfki-pendulum{actuator} }}\nfilter: {{ q_scale: 1 }}\nestimators: [ekf-analytic]\nscenarios:\n  - name: pd\n    log: {{ file: ../data/fixtures/dfki/pd_system_identification.csv }}\n"
+        ))
+    };
+    let (none, ideal, gain) = (
+        log(""),
+        log(", actuator: {}"),
+        log(", actuator: { gain: 0.8 }"),
+    );
+    let (a, b, c) = (
+        &simulate_run(&none, 0).traces[0],
+        &simulate_run(&ideal, 0).traces[0],
+        &simulate_run(&gain, 0).traces[0],
+    );
+    assert_eq!(a.estimate, b.estimate);
+    assert_eq!(a.u, b.u);
+    let beyond = a.u_cmd[0].iter().filter(|u| u.abs() > 1.5).count();
+    assert!(beyond > 10, "{beyond}");
+    for k in 0..a.len() {
+        assert_eq!(c.u_cmd[0][k], a.u[0][k]);
+        assert_eq!(c.u[0][k], 0.8 * a.u[0][k], "step {k}");
+    }
+    assert_ne!(a.estimate, c.estimate);
+    // refilter replays the gain the same way.
+    let spec = &gain.estimators[0];
+    let s =
+        estlab_sim::refilter::refilter(&gain, c, spec.q_scale, spec.r_scale, usize::MAX).unwrap();
+    let nis: f64 = c.nis.iter().flatten().sum();
+    assert!(
+        (s.nis_sum - nis).abs() <= 1e-12 * nis,
+        "{} vs {nis}",
+        s.nis_sum
+    );
+}
+
+/// What `estlab identify` sets for a fitted actuator field: a model file's own
+/// `actuator:` is kept (its lag stays while the gain is fitted), and a
+/// scenario's actuator the filters do not know — the truth's — gives way to
+/// the filters' instead of lending them its fields.
+#[test]
+fn fitted_actuator_fields_go_over_the_filters_actuator() {
+    let dir = std::env::temp_dir().join(format!("estlab-actuator-set-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let model = std::fs::read_to_string(manifest_dir().join("../../plants/pendulum.yaml")).unwrap()
+        + "actuator: { lag: 0.04 }\n";
+    std::fs::write(dir.join("motor.yaml"), model).unwrap();
+    let text = "description: d\nruns: 1\nplant: { file: motor.yaml }\nscenarios:\n  - name: own\n  - name: truth\n    actuator: { gain: 0.5, dead_zone: 1.0, filters_know_actuator: false }\n";
+    let exp = config::parse_in("a", text, &Registry::builtin(), &dir).unwrap();
+    assert_eq!(exp.scenarios[0].actuator.unwrap().lag, 0.04);
+    let mut doc: serde_yaml::Value = serde_yaml::from_str(text).unwrap();
+    config::set_actuator_values(&mut doc, &dir, &[("gain".into(), 0.9)]).unwrap();
+    let exp = config::parse_in(
+        "a",
+        &serde_yaml::to_string(&doc).unwrap(),
+        &Registry::builtin(),
+        &dir,
+    )
+    .unwrap_or_else(|p| panic!("{p:?}"));
+    let want = Actuator {
+        gain: 0.9,
+        lag: 0.04,
+        ..Actuator::IDEAL
+    };
+    for sc in &exp.scenarios {
+        assert_eq!(sc.actuator, Some(want), "{}", sc.name);
+    }
+    // A plant without inputs refuses an actuator.
+    let err = config::parse_in(
+        "a",
+        "description: d\nplant: { file: ../plants/lorenz63.yaml, actuator: { gain: 2 } }\nscenarios:\n  - name: a\n",
+        &Registry::builtin(),
+        &manifest_dir().join("../../experiments"),
+    )
+    .unwrap_err();
+    assert!(
+        err.iter()
+            .any(|p| p.path == "plant.actuator" && p.message.contains("no inputs")),
         "{err:?}"
     );
 }

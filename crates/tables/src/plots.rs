@@ -231,7 +231,9 @@ impl TimeSeries<'_> {
 
 /// The labelled ticks of a log axis over `[lo, hi]`: 1, 2 and 5 times each
 /// power of ten inside it, or every integer multiple when that gives fewer
-/// than three (plotters' own log ticks leave a range below 1 unlabelled).
+/// than three (plotters' own log ticks leave a range below 1 unlabelled);
+/// over five decades or more the powers of ten alone, whose labels would
+/// otherwise run into each other.
 pub fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
     let pick = |mantissas: &[f64]| -> Vec<f64> {
         let (a, b) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
@@ -240,6 +242,9 @@ pub fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
             .filter(|v| (lo..=hi).contains(v))
             .collect()
     };
+    if lo > 0.0 && hi / lo >= 1e5 {
+        return pick(&[1.0]);
+    }
     let ticks = pick(&[1.0, 2.0, 5.0]);
     if ticks.len() >= 3 || !(lo > 0.0 && hi > lo) {
         ticks

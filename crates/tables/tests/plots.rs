@@ -287,6 +287,13 @@ fn pngs_beside_the_svgs_legends_beside_the_data_log_ticks_below_one() {
     assert_eq!(plots::log_ticks(0.15, 3.0), [0.2, 0.5, 1.0, 2.0]);
     // A range too narrow for three of 1, 2, 5 gets every integer multiple.
     assert_eq!(plots::log_ticks(1.5, 4.5), [2.0, 3.0, 4.0]);
+    // Over more than six decades, the powers of ten alone (identify's profile
+    // of a parameter pushed to its lower bound: 5e-5 to 50).
+    let wide = plots::log_ticks(5e-5, 50.0);
+    assert_eq!(wide.len(), 6, "{wide:?}");
+    for (t, d) in wide.iter().zip(-4..=1) {
+        assert!((t / 10f64.powi(d) - 1.0).abs() < 1e-12, "{wide:?}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -692,6 +692,14 @@ where
                     pts.push((spec.to_value(v), CHI2_1_95 - 2.0 * g(v)));
                 }
             }
+            // Every point the interval's search evaluated too, so that the
+            // drawn curve crosses the threshold where the interval ends (a
+            // straight line between the coarse plot points need not).
+            for &(v, r) in seen.borrow().iter() {
+                if (pa..=pb).contains(&v) && r.is_finite() {
+                    pts.push((spec.to_value(v), CHI2_1_95 - 2.0 * r));
+                }
+            }
             pts.sort_by(|a, b| a.0.total_cmp(&b.0));
             pts.dedup_by(|a, b| a.0 == b.0);
             if flat {
@@ -807,14 +815,24 @@ mod tests {
             let (a, b) = (&f.params[0], &f.params[1]);
             assert!((a.value / 5e-5 - 1.0).abs() < 0.05, "{}", a.value);
             assert!(
-                f.warnings.iter().any(|w| w.contains("`a` sits at its search bound below")),
+                f.warnings
+                    .iter()
+                    .any(|w| w.contains("`a` sits at its search bound below")),
                 "{:?}",
                 f.warnings
             );
             assert!(!a.identifiable());
             assert!((b.value - 0.3).abs() < 1e-4);
-            assert!((b.lo.unwrap() - (0.3 - z * 0.02)).abs() < 1e-4, "{profiles}: {:?}", b.lo);
-            assert!((b.hi.unwrap() - (0.3 + z * 0.02)).abs() < 1e-4, "{profiles}: {:?}", b.hi);
+            assert!(
+                (b.lo.unwrap() - (0.3 - z * 0.02)).abs() < 1e-4,
+                "{profiles}: {:?}",
+                b.lo
+            );
+            assert!(
+                (b.hi.unwrap() - (0.3 + z * 0.02)).abs() < 1e-4,
+                "{profiles}: {:?}",
+                b.hi
+            );
             assert!((f.correlation[1][1] - 1.0).abs() < 1e-12);
             assert!(f.correlation[0][1].is_nan());
         }

@@ -809,10 +809,14 @@ pub fn set_plant_values(
 
 /// Sets fields of the filters' actuator (docs/actuator.md) in an experiment
 /// document: `values` are `(field, value)` with the fields of
-/// [`crate::actuator::FIELDS`], written into `plant.actuator` (a built-in
-/// kind's plant file is inlined first, as [`set_plant_values`] does) and into
-/// every scenario's own `actuator:`, each with `filters_know_actuator: true`
-/// (a fitted actuator is the filters' model).
+/// [`crate::actuator::FIELDS`], written over the filters' actuator — the
+/// plant section's `actuator:` (a built-in kind's plant file is inlined
+/// first, as [`set_plant_values`] does; a model file's own `actuator:` is
+/// copied next to `file:`), with `filters_know_actuator: true`, since a
+/// fitted actuator is the filters' model. A scenario's own actuator that the
+/// filters know gets the values too; one they do not know is the truth's
+/// alone and gives way to the filters' (the data the fit scores are fixed, so
+/// only what the filters do changes).
 pub fn set_actuator_values(
     doc: &mut serde_yaml::Value,
     base: &Path,
@@ -843,13 +847,35 @@ pub fn set_actuator_values(
         .get_mut("plant")
         .and_then(Value::as_mapping_mut)
         .ok_or("`plant:` is not a map")?;
-    set(plant
+    if plant.get("actuator").is_none()
+        && let Some(file) = plant.get("file").and_then(Value::as_str)
+    {
+        let path = base.join(file);
+        let text =
+            std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let model: Value =
+            serde_yaml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        if let Some(own) = model.get("actuator") {
+            plant.insert(Value::from("actuator"), own.clone());
+        }
+    }
+    let section = plant
         .entry(Value::from("actuator"))
-        .or_insert_with(|| Value::Mapping(Mapping::new())))?;
+        .or_insert_with(|| Value::Mapping(Mapping::new()));
+    set(section)?;
+    let filters = section.clone();
     if let Some(scenarios) = root.get_mut("scenarios").and_then(Value::as_sequence_mut) {
         for s in scenarios {
             if let Some(a) = s.get_mut("actuator") {
-                set(a)?;
+                let known = a
+                    .get("filters_know_actuator")
+                    .and_then(Value::as_bool)
+                    .unwrap_or(true);
+                if known {
+                    set(a)?;
+                } else {
+                    *a = filters.clone();
+                }
             }
         }
     }

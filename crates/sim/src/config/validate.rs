@@ -145,10 +145,10 @@ impl Validator<'_> {
         Prior { mean, cov }
     }
 
-    /// The plant, from `plant.kind` and the plant's own sections.
     /// `actuator:` in the plant section (inline, next to a model file's
-    /// `file:`, or in a plant file of a built-in kind), taken out of the
-    /// section and checked; a built-in kind's plant file becomes the section.
+    /// `file:`, in a plant file of a built-in kind, or in the model file
+    /// itself), taken out of the section and checked; a built-in kind's plant
+    /// file becomes the section.
     fn plant_actuator(
         &mut self,
         mut f: ExperimentFile,
@@ -161,6 +161,9 @@ impl Validator<'_> {
             .get("file")
             .and_then(|p| p.as_str())
             .map(str::to_string);
+        // A model file's own `actuator:` is checked with the file's lines by
+        // the model-file check: read here without reporting twice.
+        let mut quiet = false;
         let (raw, at) = match file
             .as_deref()
             .and_then(|file| Some((file, builtin_plant_file(&base.join(file))?)))
@@ -179,18 +182,23 @@ impl Validator<'_> {
             None => match plant.as_mapping_mut().and_then(|m| m.remove("actuator")) {
                 Some(raw) => (Some(raw), "plant.actuator".to_string()),
                 // A model file's own `actuator:`, unless one is next to `file:`.
-                None => (
-                    file.as_deref().and_then(|file| {
-                        let text = std::fs::read_to_string(base.join(file)).ok()?;
-                        let doc: serde_yaml::Value = serde_yaml::from_str(&text).ok()?;
-                        doc.get("actuator").cloned()
-                    }),
-                    "plant.actuator".to_string(),
-                ),
+                None => {
+                    quiet = true;
+                    (
+                        file.as_deref().and_then(|file| {
+                            let text = std::fs::read_to_string(base.join(file)).ok()?;
+                            let doc: serde_yaml::Value = serde_yaml::from_str(&text).ok()?;
+                            doc.get("actuator").cloned()
+                        }),
+                        "plant.actuator".to_string(),
+                    )
+                }
             },
         };
         let actuator = raw.and_then(|raw| match serde_yaml::from_value(raw) {
+            Ok(cfg) if quiet => crate::actuator::Actuator::check(&cfg, &at).ok(),
             Ok(cfg) => self.actuator(&cfg, &at),
+            Err(_) if quiet => None,
             Err(e) => {
                 self.problem(
                     "plant.actuator",
@@ -219,6 +227,7 @@ impl Validator<'_> {
         }
     }
 
+    /// The plant, from `plant.kind` and the plant's own sections.
     fn plant(&mut self, f: &ExperimentFile, dt: f64, base: &std::path::Path) -> PlantSpec {
         // `plant: { file: … }` naming a file of a built-in kind (what `estlab
         // identify` writes for one): the file is the `plant:` section.
@@ -492,6 +501,12 @@ impl Validator<'_> {
         let (f, plant_actuator) = self.plant_actuator(f, base);
         let plant = self.plant(&f, dt, base);
         let layout = plant.layout();
+        if plant_actuator.is_some() && layout.inputs.is_empty() {
+            self.problem(
+                "plant.actuator",
+                "the plant has no inputs: an actuator acts on an input (remove the section)",
+            );
+        }
         let mut f = f;
         if let Some(q) = f.filter.q_scale {
             self.positive("filter.q_scale", q, "");
@@ -561,6 +576,13 @@ impl Validator<'_> {
                 steps,
                 log: None,
                 actuator: match &s.actuator {
+                    Some(_) if layout.inputs.is_empty() => {
+                        self.problem(
+                            &format!("{path}.actuator"),
+                            "the plant has no inputs: an actuator acts on an input (remove the section)",
+                        );
+                        None
+                    }
                     Some(cfg) => self.actuator(cfg, &format!("{path}.actuator")),
                     None => plant_actuator,
                 },

@@ -449,7 +449,7 @@ fn actuator_costs(exp: &Experiment, c: &Collector) -> String {
         "**The actuator's cost**: each estimator's RMSE {} against its own in `{ref_name}` (the ideal actuator) on the same runs, the mean of the per-run ratios with its 95 % CI.\n\n{table}\n- **Survive:** {}.\n- **Hardest hit:** {}.\n\n",
         fs.symbol,
         if lost.is_empty() {
-            "every estimator completes every run in every scenario".to_string()
+            "every estimator completes every run through every actuator".to_string()
         } else {
             format!("all but these runs, which ended early: {}", lost.join(", "))
         },
