@@ -57,10 +57,13 @@ fn roughness(plant: &str, estimator: &str) -> f64 {
 #[test]
 fn the_ekfs_likelihood_is_rough_where_the_friction_is_steep_and_smooth_elsewhere() {
     // Measured: 3.83 for the EKF at slope 100, 0.015 at slope 10, 0.011 for
-    // the UKF (6.5, 0.10 and 0.04 over the experiment's 20 seeds).
+    // the UKF (printed with --nocapture).
     let ekf = roughness("{ kind: dfki-pendulum }", "ekf-analytic");
     let gentle = roughness("{ kind: dfki-pendulum, coulomb_slope: 10 }", "ekf-analytic");
     let ukf = roughness("{ kind: dfki-pendulum }", "ukf");
+    eprintln!(
+        "RMS second difference of ℓ over q_scale 6…8: EKF {ekf:.3}, EKF with coulomb_slope 10 {gentle:.3}, UKF {ukf:.3}"
+    );
     assert!(ekf > 1.0, "the EKF's ℓ is smooth after all: {ekf}");
     assert!(gentle < 0.3, "slope 10: {gentle}");
     assert!(ukf < 0.3, "UKF: {ukf}");
