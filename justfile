@@ -98,7 +98,9 @@ screenshot NAME="kick" SCENARIO="kick":
     test -f "$rrd" || cargo run --release -- experiment {{NAME}} --quiet --record first
     mkdir -p reports/screenshots
     # Vulkan through lavapipe (apt install mesa-vulkan-drivers): the GL path has no render context headless.
-    WGPU_BACKEND="${WGPU_BACKEND:-vulkan}" rerun --headless --window-size 1400x900 --screenshot-to reports/screenshots/{{NAME}}.png "$rrd"
+    # RUST_LOG=error: the viewer shows its own log (software rasteriser, gRPC port, loading) as notices over the panels.
+    export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
+    RUST_LOG="${RUST_LOG:-error}" WGPU_BACKEND="${WGPU_BACKEND:-vulkan}" rerun --headless --window-size 1400x900 --screenshot-to reports/screenshots/{{NAME}}.png "$rrd"
 
 # Copy the kick's three plots and nonlinearity's paired-ratio plot (SVG and PNG) into reports/figures/
 figures:

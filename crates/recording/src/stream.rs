@@ -15,6 +15,7 @@ use std::cell::RefCell;
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// A recording being written: its chunks, built on the calling thread and
 /// encoded into the file when it is closed ([`close`]).
@@ -326,9 +327,9 @@ fn messages(rec: &Rec, cache: &EncodedChunks) -> Result<Vec<Message>, String> {
 }
 
 /// Writes a recording to `path` (and streams it to a listening viewer when
-/// `live`), reusing the encodings in `cache`. A live stream waits at most
-/// 10 s for the viewer, so a missing viewer never hangs the experiment; the
-/// file is complete either way.
+/// `live`), reusing the encodings in `cache`. The file is complete before
+/// anything is streamed, and a viewer that is missing, leaves or stops
+/// reading never hangs the experiment ([`stream_live`]).
 ///
 /// The file is a standard `.rrd`: it ends with the RRD footer, one manifest
 /// per store indexing its chunks (what `rerun rrd verify` checks and
@@ -384,14 +385,52 @@ pub(crate) fn close(
     unsafe { enc.finish_with_custom_footer(&footer) }.map_err(|e| fail(path, e))?;
     let mut w = enc.into_inner().map_err(|e| fail(path, e))?;
     std::io::Write::flush(&mut w).map_err(|e| fail(path, e))?;
-    if live && viewer_listening() {
+    if live && !VIEWER_STUCK.load(Ordering::Relaxed) && viewer_listening() {
         stream_live(rec, path)?;
     }
     Ok(())
 }
 
-/// Sends a written recording to the viewer listening on the default port.
+/// Set once a viewer has not taken a live recording within [`LIVE_WAIT`]:
+/// the rest of the run's recordings go to their files only.
+static VIEWER_STUCK: AtomicBool = AtomicBool::new(false);
+
+/// How long a live recording may take to reach the viewer.
+const LIVE_WAIT: std::time::Duration = std::time::Duration::from_secs(15);
+
+/// Sends a written recording to the viewer listening on the default port,
+/// from a thread of its own. The SDK's gRPC sink can block for good: its
+/// stream's drop waits for a viewer that froze, or that accepted the
+/// connection and never answered (tests/live_viewer.rs). So this waits at
+/// most [`LIVE_WAIT`] and then leaves the thread behind, says so, and streams
+/// nothing more; the process's exit ends the thread.
 fn stream_live(rec: Rec, path: &Path) -> Result<(), RecordingError> {
+    let (done, finished) = std::sync::mpsc::channel();
+    let at = path.to_path_buf();
+    std::thread::Builder::new()
+        .name("estlab-live".into())
+        .spawn(move || {
+            let _ = done.send(send_to_viewer(rec, &at));
+        })
+        .map_err(|e| fail(path, e))?;
+    match finished.recv_timeout(LIVE_WAIT) {
+        Ok(sent) => sent,
+        Err(_) => {
+            VIEWER_STUCK.store(true, Ordering::Relaxed);
+            eprintln!(
+                "estlab: the Rerun viewer at {} did not take {} within {} s; it is in its file, and the rest of the recordings go to their files only",
+                rerun::DEFAULT_CONNECT_URL,
+                path.display(),
+                LIVE_WAIT.as_secs()
+            );
+            Ok(())
+        }
+    }
+}
+
+/// The live stream itself: the blueprint, then the chunks, flushed for at
+/// most 10 s.
+fn send_to_viewer(rec: Rec, path: &Path) -> Result<(), RecordingError> {
     let live = RecordingStreamBuilder::new(rec.info.application_id().clone())
         .recording_id(rec.info.recording_id().clone())
         .set_sinks(vec![
