@@ -4,8 +4,8 @@
 
 use crate::enkf::member_count;
 use crate::ensemble::{
-    RunningMoments, checked_moments, estimator_rng, fill_normals, normals, sqrt_psd,
-    weighted_moments,
+    RunningMoments, checked_moments, estimator_rng, fill_normals, normals, sample_moments,
+    sqrt_psd, weighted_moments,
 };
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader};
 use crate::{
@@ -65,6 +65,10 @@ const MAX_TRIALS: u32 = 12;
 /// A stage's exponent is accepted once its ESS is within this fraction above
 /// `N_p/2` (or the bracket has shrunk to `2⁻¹²` of the remaining exponent).
 const ESS_TOLERANCE: f64 = 0.01;
+
+/// The bootstrap filter's jitter treats the weights as degenerate when the
+/// largest is within this of 1 (DAPPER's `weight_degeneracy`, `prec`).
+const DEGENERATE: f64 = 1e-10;
 
 /// `X(r) = (1 − r² + √(1 − r²))/(2r²)`: the `x = λs` at which a Gaussian
 /// likelihood `e^{−λs·ε²}`, `ε ~ N(0, 1)`, leaves uniformly weighted particles
@@ -294,12 +298,20 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Pf<Mdl
     /// Systematic resampling, then each particle that is a copy of another
     /// (its source index shared with a neighbour's) jittered by
     /// `reg·N_p^(−1/(n+4))·D·εᵢ`, `D` a square root of the unbiased weighted
-    /// covariance before resampling.
+    /// covariance before resampling. When one particle holds all the weight
+    /// (`1 − max wᵢ < 1e-10`, [`DEGENERATE`]) that covariance is 0 and the
+    /// cloud would become one point for good, since the model adds no noise;
+    /// the unweighted sample covariance is used instead (DAPPER's `raw_C12`).
     fn resample_jitter_duplicates(&mut self, reg: f64) -> Result<(), EstimatorError> {
         let n = self.particles.len();
-        let (_, cov) = weighted_moments(&self.particles, &self.weights);
-        let w2: f64 = self.weights.iter().map(|w| w * w).sum();
-        let cov = if w2 < 1.0 { cov / (1.0 - w2) } else { cov };
+        let top = self.weights.iter().copied().fold(0.0, f64::max);
+        let cov = if 1.0 - top < DEGENERATE {
+            sample_moments(&self.particles).1
+        } else {
+            let (_, cov) = weighted_moments(&self.particles, &self.weights);
+            let w2: f64 = self.weights.iter().map(|w| w * w).sum();
+            if w2 < 1.0 { cov / (1.0 - w2) } else { cov }
+        };
         let d = sqrt_psd(&symmetrise(&cov)).ok_or(EstimatorError::NonFinite {
             stage: Stage::Update,
             what: "particle covariance",
@@ -800,5 +812,39 @@ mod tests {
                 psi / lambda
             );
         }
+    }
+
+    #[test]
+    fn jitter_after_degenerate_weights_uses_the_unweighted_spread() {
+        // All the weight on particle 0 of a cloud spread on a 2-D grid: every
+        // particle becomes a copy of it, and each copy is jittered with
+        // reg·h·D, D·Dᵀ the cloud's unweighted sample covariance (DAPPER's
+        // `raw_C12` on degenerate weights). The weighted covariance is 0, so
+        // without the rule the cloud would be one point.
+        let n = 4000;
+        let mut f = filter(n);
+        for (i, x) in f.particles.iter_mut().enumerate() {
+            *x = Vector2::new((i % 50) as f64 * 0.1, (i / 50) as f64 * 0.02);
+        }
+        let (_, cloud) = sample_moments(&f.particles);
+        f.weights.fill(0.0);
+        f.weights[0] = 1.0;
+        let reg = 0.9;
+        f.resample_jitter_duplicates(reg).unwrap();
+        let h = reg * (n as f64).powf(-1.0 / 6.0);
+        let (mean, jittered) = sample_moments(&f.particles);
+        // The copies sit about particle 0 (at the origin) with covariance
+        // h²·cloud: each entry within 6 standard errors of n draws.
+        for (i, j) in [(0, 0), (1, 1), (0, 1)] {
+            let want = h * h * cloud[(i, j)];
+            let se = h * h * (cloud[(i, i)] * cloud[(j, j)]).sqrt() * (2.0 / n as f64).sqrt();
+            assert!(
+                (jittered[(i, j)] - want).abs() < 6.0 * se,
+                "cov[{i}{j}] {} against h²·C {want} (se {se})",
+                jittered[(i, j)]
+            );
+        }
+        let se_mean = h * cloud[(0, 0)].sqrt() / (n as f64).sqrt();
+        assert!(mean.norm() < 6.0 * se_mean * 2f64.sqrt(), "mean {mean}");
     }
 }

@@ -79,6 +79,49 @@ pub fn mean_ci(values: &[f64]) -> MeanCi {
     }
 }
 
+/// A sample median with its distribution-free 95 % confidence interval.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MedianCi {
+    /// Number of finite values used.
+    pub n: usize,
+    /// Sample median (NaN if `n == 0`).
+    pub median: f64,
+    /// Lower end, the `j`-th smallest value (NaN if `n < 6`, too few for 95 %).
+    pub lo: f64,
+    /// Upper end, the `j`-th largest value (NaN if `n < 6`).
+    pub hi: f64,
+}
+
+/// Median of the finite `values` and its 95 % interval from the order
+/// statistics (Conover 1999, §3.2): with `B ~ Binomial(n, ½)`, `j` is the
+/// largest rank with `P(B ≤ j − 1) ≤ 0.025`, and `[x₍ⱼ₎, x₍ₙ₊₁₋ⱼ₎]` covers the
+/// median with probability at least 95 %, whatever the distribution. A few
+/// runs far off (a filter that lost the trajectory) move the mean and its
+/// t-interval; they move this by at most a rank or two.
+pub fn median_ci(values: &[f64]) -> MedianCi {
+    use statrs::distribution::{Binomial, DiscreteCDF};
+    let mut f: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+    f.sort_by(f64::total_cmp);
+    let n = f.len();
+    let median = match n {
+        0 => f64::NAN,
+        _ if n % 2 == 1 => f[n / 2],
+        _ => 0.5 * (f[n / 2 - 1] + f[n / 2]),
+    };
+    let mut j = 0;
+    if let Ok(b) = Binomial::new(0.5, n as u64) {
+        while j < n / 2 && b.cdf(j as u64) <= 0.025 {
+            j += 1;
+        }
+    }
+    let (lo, hi) = if j == 0 {
+        (f64::NAN, f64::NAN)
+    } else {
+        (f[j - 1], f[n - j])
+    };
+    MedianCi { n, median, lo, hi }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -101,5 +144,31 @@ mod tests {
         let one = mean_ci(&[7.0, f64::NAN]);
         assert_eq!((one.n, one.mean), (1, 7.0));
         assert!(one.half_width.is_nan());
+    }
+
+    #[test]
+    fn median_interval_has_the_textbook_ranks() {
+        // Conover's table: n = 10 gives ranks 2 and 9 (P(B ≤ 1) = 11/1024,
+        // P(B ≤ 2) = 56/1024 > 0.025); n = 100 gives 40 and 61
+        // (P(B ≤ 39) = 0.0176, P(B ≤ 40) = 0.0284).
+        let ten: Vec<f64> = (1..=10).rev().map(f64::from).collect();
+        let m = median_ci(&ten);
+        assert_eq!((m.n, m.median, m.lo, m.hi), (10, 5.5, 2.0, 9.0));
+        let hundred: Vec<f64> = (1..=100).map(f64::from).collect();
+        let m = median_ci(&hundred);
+        assert_eq!((m.median, m.lo, m.hi), (50.5, 40.0, 61.0));
+        // Five values are too few for 95 % (P(B = 0) = 1/32 > 0.025); six are
+        // just enough (1/64), with the extremes as the interval.
+        let m = median_ci(&[3.0, 1.0, 2.0, 5.0, 4.0]);
+        assert_eq!(m.median, 3.0);
+        assert!(m.lo.is_nan() && m.hi.is_nan());
+        let m = median_ci(&[6.0, 1.0, 2.0, 5.0, 4.0, 3.0]);
+        assert_eq!((m.median, m.lo, m.hi), (3.5, 1.0, 6.0));
+        // Non-finite values are left out; a far-off run moves it by one rank.
+        let mut v = hundred.clone();
+        v.push(f64::NAN);
+        v[99] = 1e9;
+        assert_eq!(median_ci(&v).median, 50.5);
+        assert!(median_ci(&[]).median.is_nan());
     }
 }

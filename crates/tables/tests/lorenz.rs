@@ -1,35 +1,41 @@
 //! The published Lorenz tables, reproduced: `experiments/lorenz63.yaml` and
-//! `lorenz96.yaml` as shipped (10 runs, seeds 2026–2035), each estimator's
+//! `lorenz96.yaml` as shipped (100 runs, seeds 2026–2125), each estimator's
 //! `rmse_state_a` against the value DAPPER's model files publish.
 //!
 //! The rule of summary.md's "Against the published values": the mean plus its
 //! 95 % CI half-width at most 1.1× the published value. Six of the eight
-//! settings meet it. The square-root EnKF (`etkf`) does not, for reasons
-//! reports/bench/README.md measures beside DAPPER: on Lorenz-63 its mean is
-//! within 1.1× but one run of ten (0.94) widens the CI; on Lorenz-96 (N = 24)
-//! one run of ten loses the trajectory, as DAPPER's own runs do on some seeds,
-//! and the other nine are within 1.1× of 0.18 on their median. Those are
-//! asserted as what they are, so that a change to either shows here.
+//! settings meet it. Two do not, for a reason reports/bench/README.md measures
+//! beside DAPPER on 100 seeds: the particle filter on Lorenz-63 and the N = 24
+//! square-root EnKF on Lorenz-96 lose the trajectory in a few runs, in DAPPER
+//! 1.7.1 as in estlab, and those runs take the mean far above the published
+//! value, DAPPER's too. Their typical run is the published value: the median's
+//! distribution-free 95 % interval is within 1.1× of it. Those two are asserted
+//! as what they are, so that a change to either shows here.
 
 mod common;
 use common::manifest_dir;
 use estlab_sim::{Outcome, Registry, config, simulate_run};
 use estlab_tables::collect::Collector;
 use estlab_tables::summary;
+use rayon::prelude::*;
 
 fn run(name: &str) -> (config::Experiment, Collector, summary::Tables) {
     let path = manifest_dir().join(format!("../../experiments/{name}.yaml"));
     let exp = config::load(&path, &Registry::builtin()).unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(exp.runs, 10);
+    assert_eq!(exp.runs, 100);
+    let traces: Vec<_> = (0..exp.runs)
+        .into_par_iter()
+        .map(|r| simulate_run(&exp, r))
+        .collect();
     let mut c = Collector::new(&exp);
-    for r in 0..exp.runs {
-        c.add(&exp, &simulate_run(&exp, r));
+    for t in &traces {
+        c.add(&exp, t);
     }
     let t = summary::tables(&exp, &c);
     (exp, c, t)
 }
 
-/// Per-run `rmse_state_a` of `label`, completed runs only.
+/// Per-run `rmse_state_a` of `label`, completed runs only, sorted.
 fn per_run(exp: &config::Experiment, c: &Collector, label: &str) -> Vec<f64> {
     let e = exp
         .estimators
@@ -40,32 +46,112 @@ fn per_run(exp: &config::Experiment, c: &Collector, label: &str) -> Vec<f64> {
         .iter()
         .position(|d| d.name == "rmse_state_a")
         .unwrap();
-    c.rows
+    let mut v: Vec<f64> = c
+        .rows
         .iter()
         .filter(|r| r.estimator == e && r.outcome == Outcome::Completed)
         .map(|r| r.metrics.values[col])
-        .collect()
+        .collect();
+    v.sort_by(f64::total_cmp);
+    v
 }
 
-fn check(name: &str, reproduced: &[&str]) -> (config::Experiment, Collector) {
+/// The median of sorted `v` and its 95 % order-statistic interval, with the
+/// binomial tail summed here term by term (independent of the tables' statrs).
+fn median_interval(v: &[f64]) -> (f64, f64, f64) {
+    let n = v.len();
+    let median = if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    };
+    // P(B ≤ k) for B ~ Binomial(n, ½), from log C(n, k).
+    let ln_choose = |k: usize| -> f64 {
+        (1..=k)
+            .map(|i| ((n + 1 - i) as f64).ln() - (i as f64).ln())
+            .sum()
+    };
+    let mut tail = 0.0;
+    let mut j = 0;
+    while j < n / 2 {
+        tail += (ln_choose(j) - n as f64 * 2f64.ln()).exp();
+        if tail > 0.025 {
+            break;
+        }
+        j += 1;
+    }
+    (median, v[j - 1], v[n - j])
+}
+
+struct Expect<'a> {
+    /// Reproduced by the mean's rule.
+    by_mean: &'a [&'a str],
+    /// Not by the mean, but by the median's upper end; at most this many
+    /// runs above twice the published value, and this many completed.
+    by_median: &'a [(&'a str, usize, usize)],
+}
+
+fn check(name: &str, want: Expect<'_>) {
     let (exp, c, t) = run(name);
     let published = exp.published.clone().expect("a published table");
+    let section = summary::published_section(&exp, &c, &t);
+    let mut seen = 0;
     for (e, value) in &published.values {
-        let label = &exp.estimators[*e].label;
-        let row = t.summary.iter().find(|r| &r.estimator == label).unwrap();
-        assert_eq!(row.completed, 10, "{name}: {label} lost runs");
+        let label = exp.estimators[*e].label.as_str();
+        let row = t.summary.iter().find(|r| r.estimator == label).unwrap();
         let i = row.names.iter().position(|n| n == "rmse_state_a").unwrap();
         let m = row.metrics[i];
         let upper = m.mean + m.half_width;
-        if reproduced.contains(&label.as_str()) {
+        let v = per_run(&exp, &c, label);
+        let (median, lo, hi) = median_interval(&v);
+        // summary.md prints the same median and interval.
+        let shown = format!(
+            "{} [{}, {}]",
+            summary::num(median),
+            summary::num(lo),
+            summary::num(hi)
+        );
+        assert!(
+            section.contains(&format!("| `{label}` |")) && section.contains(&shown),
+            "{name}: {label}'s median {shown} is not in:\n{section}"
+        );
+        let far = v.iter().filter(|x| **x > 2.0 * value).count();
+        if want.by_mean.contains(&label) {
+            seen += 1;
+            assert_eq!(row.completed, 100, "{name}: {label} lost runs");
             assert!(
                 upper <= summary::REPRODUCED_WITHIN * value,
                 "{name}: {label} {} ± {} against the published {value}",
                 m.mean,
                 m.half_width
             );
+            assert!(hi <= summary::REPRODUCED_WITHIN * value, "{name}: {label}");
+        } else if let Some((_, most_far, least_done)) =
+            want.by_median.iter().find(|(l, ..)| *l == label)
+        {
+            seen += 1;
+            assert!(
+                upper > summary::REPRODUCED_WITHIN * value,
+                "{name}: {label} is reproduced on its mean now ({} ± {}): say so in the docs",
+                m.mean,
+                m.half_width
+            );
+            assert!(
+                hi <= summary::REPRODUCED_WITHIN * value,
+                "{name}: {label}'s median {median} [{lo}, {hi}] against {value}"
+            );
+            assert!(
+                far <= *most_far,
+                "{name}: {label} far off in {far} runs: {v:?}"
+            );
+            assert!(
+                row.completed >= *least_done,
+                "{name}: {label} {}",
+                row.completed
+            );
         }
     }
+    assert_eq!(seen, want.by_mean.len() + want.by_median.len());
     // The plain EKF breaks on both (no process noise: its covariance loses
     // positive definiteness); its square-root form is the table's EKF. This
     // backs what README.md and docs/estimators.md say: a change that lets
@@ -82,23 +168,26 @@ fn check(name: &str, reproduced: &[&str]) -> (config::Experiment, Collector) {
             .all(|r| r.outcome != Outcome::Completed),
         "{name}: ekf-analytic completed a run"
     );
-    (exp, c)
 }
 
 #[test]
 fn lorenz63_reproduces_sakov_2012() {
-    let (exp, c) = check("lorenz63", &["sr-ekf", "enkf", "pf"]);
-    let v = per_run(&exp, &c, "etkf");
-    let mean = v.iter().sum::<f64>() / v.len() as f64;
-    assert!(mean <= 1.1 * 0.60, "etkf's mean {mean}");
+    check(
+        "lorenz63",
+        Expect {
+            by_mean: &["sr-ekf", "etkf", "enkf"],
+            by_median: &[("pf", 6, 95)],
+        },
+    );
 }
 
 #[test]
 fn lorenz96_reproduces_sakov_oke_2008_and_the_letkf() {
-    let (exp, c) = check("lorenz96", &["sr-ekf", "enkf", "letkf"]);
-    let mut v = per_run(&exp, &c, "etkf");
-    v.sort_by(f64::total_cmp);
-    let lost = v.iter().filter(|x| **x > 2.0 * 0.18).count();
-    assert!(lost <= 1, "etkf lost {lost} of 10: {v:?}");
-    assert!(v[4] <= 1.1 * 0.18, "etkf's median {}: {v:?}", v[4]);
+    check(
+        "lorenz96",
+        Expect {
+            by_mean: &["sr-ekf", "enkf", "letkf"],
+            by_median: &[("etkf", 6, 100)],
+        },
+    );
 }

@@ -499,7 +499,8 @@ fn the_imm_line_names_its_gain_and_cost() {
 
 /// `published:` prints each named estimator beside its published value: the
 /// ratio, whether its mean (here without a CI) is within 1.1× of it, and how
-/// many runs were above twice it (none: no per-run rows here).
+/// many runs were above twice it (none, and no median: no per-run rows here;
+/// tests/lorenz.rs checks both on the shipped experiments' runs).
 #[test]
 fn the_published_values_are_set_beside_estlabs() {
     let exp = synthetic(
@@ -527,12 +528,14 @@ fn the_published_values_are_set_beside_estlabs() {
     assert!(s.contains("Source: Somebody (2012), Table 1."), "{s}");
     assert!(
         s.contains(
-            "| `ekf-analytic` | 0.500 | 0.540 (of 10 runs) | 1.080 | yes, on its mean (no CI) | 0 |"
+            "| `ekf-analytic` | 0.500 | 0.540 (of 10 runs) | 1.080 | yes, on its mean (no CI) | — | — | 0 |"
         ),
         "{s}"
     );
     assert!(
-        s.contains("| `ukf` | 0.500 | 0.600 (of 10 runs) | 1.200 | no: up to 20 % above | 0 |"),
+        s.contains(
+            "| `ukf` | 0.500 | 0.600 (of 10 runs) | 1.200 | no: up to 20 % above | — | — | 0 |"
+        ),
         "{s}"
     );
     assert!(

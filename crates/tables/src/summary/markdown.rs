@@ -3,7 +3,7 @@
 use super::verdict::verdict;
 use super::{SummaryRow, Tables, metric_defs};
 use crate::collect::Collector;
-use estlab_metrics::stats::MeanCi;
+use estlab_metrics::stats::{MeanCi, median_ci};
 use estlab_sim::Experiment;
 use std::fmt::Write as _;
 
@@ -65,8 +65,10 @@ pub const REPRODUCED_WITHIN: f64 = 1.1;
 /// `## Against the published values`: for each estimator the experiment's
 /// `published:` names, in each scenario, estlab's mean ± 95 % CI of the metric
 /// over its completed runs beside the published value, their ratio, whether
-/// it is reproduced ([`REPRODUCED_WITHIN`]), and the runs more than twice the
-/// published value (a filter that lost the trajectory). Empty without one.
+/// it is reproduced ([`REPRODUCED_WITHIN`]), the median with its
+/// distribution-free 95 % interval and the same test on its upper end, and
+/// the runs more than twice the published value (a filter that lost the
+/// trajectory). Empty without one.
 pub fn published_section(exp: &Experiment, c: &Collector, t: &Tables) -> String {
     let Some(pb) = &exp.published else {
         return String::new();
@@ -74,7 +76,7 @@ pub fn published_section(exp: &Experiment, c: &Collector, t: &Tables) -> String 
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "## Against the published values\n\n`{}` per run, mean ± 95 % CI over the completed runs, beside the published value. Source: {}.\n",
+        "## Against the published values\n\n`{}` per run, mean ± 95 % CI over the completed runs, beside the published value. Source: {}.\n\nThe median, with its distribution-free 95 % interval (order statistics), is the typical run's value: a filter that loses the trajectory in a few runs moves the mean a long way and the median by a rank or two. It is shown beside the mean, which is what \"reproduced\" judges.\n",
         pb.metric, pb.source
     );
     let column = metric_defs(exp).iter().position(|d| d.name == pb.metric);
@@ -82,7 +84,7 @@ pub fn published_section(exp: &Experiment, c: &Collector, t: &Tables) -> String 
         if exp.scenarios.len() > 1 {
             let _ = writeln!(out, "**{}**\n", sc.name);
         }
-        out.push_str("| estimator | published | estlab | estlab ÷ published | reproduced (≤ 1.1× with CI) | runs above 2× published |\n|---|---:|---:|---:|---|---:|\n");
+        out.push_str("| estimator | published | estlab | estlab ÷ published | reproduced (≤ 1.1× with CI) | median [95 % CI] | median ≤ 1.1× with CI | runs above 2× published |\n|---|---:|---:|---:|---|---:|---|---:|\n");
         for &(e, value) in &pb.values {
             let label = &exp.estimators[e].label;
             let Some(row) = t
@@ -116,9 +118,28 @@ pub fn published_section(exp: &Experiment, c: &Collector, t: &Tables) -> String 
             } else {
                 format!("no: up to {:.0} % above", 100.0 * (upper / value - 1.0))
             };
+            let med = median_ci(&per_run);
+            let (median, typical) = if med.n == 0 {
+                ("—".to_string(), "—".to_string())
+            } else if !med.hi.is_finite() {
+                (
+                    format!("{} (too few runs for an interval)", num(med.median)),
+                    "—".to_string(),
+                )
+            } else {
+                let word = if med.hi <= REPRODUCED_WITHIN * value {
+                    "yes".to_string()
+                } else {
+                    format!("no: up to {:.0} % above", 100.0 * (med.hi / value - 1.0))
+                };
+                (
+                    format!("{} [{}, {}]", num(med.median), num(med.lo), num(med.hi)),
+                    word,
+                )
+            };
             let _ = writeln!(
                 out,
-                "| `{label}` | {} | {} (of {} runs) | {} | {verdict} | {far} |",
+                "| `{label}` | {} | {} (of {} runs) | {} | {verdict} | {median} | {typical} | {far} |",
                 num(value),
                 ci(&m),
                 row.completed,
