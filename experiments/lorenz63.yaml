@@ -7,9 +7,9 @@ description: >-
   Lorenz-63 (plants/lorenz63.yaml), all three states read every 0.25 time units with
   variance 2: do estlab's EKF, square-root and stochastic EnKFs and particle filter
   reach the analysis RMSE DAPPER publishes for these settings?
-# 100 runs, the seeds DAPPER's side-by-side used too (reports/bench/README.md):
-# a few runs that lose the trajectory (the particle filter here, the N = 24
-# square-root EnKF on Lorenz-96, in DAPPER as in estlab) decide a mean of 10.
+# 100 runs, as many as DAPPER's side-by-side has seeds (reports/bench/README.md):
+# a few runs that lose the trajectory (the particle filter here, in DAPPER as in
+# estlab) decide a mean of 10.
 runs: 100
 duration_s: 250
 burn_in_s: 16

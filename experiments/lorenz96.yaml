@@ -6,9 +6,9 @@ description: >-
   Lorenz-96 (plants/lorenz96.yaml), 40 states on a ring, every state read each 0.05
   time units with variance 1: do estlab's EKF, EnKFs and LETKF reach the analysis
   RMSE DAPPER publishes for these settings?
-# 100 runs, the seeds DAPPER's side-by-side used too (reports/bench/README.md):
-# a few runs that lose the trajectory (the particle filter here, the N = 24
-# square-root EnKF on Lorenz-96, in DAPPER as in estlab) decide a mean of 10.
+# 100 runs, as many as DAPPER's side-by-side has seeds (reports/bench/README.md):
+# a few runs that lose the trajectory (the square-root EnKF of 24 members here, in DAPPER as in
+# estlab) decide a mean of 10.
 runs: 100
 duration_s: 50
 burn_in_s: 20

@@ -179,7 +179,13 @@ fn live_run_ends(how: Viewer) {
     // streams nothing more. One that left ends its stream at once.
     let notices = stderr.matches("did not take").count();
     match how {
-        Viewer::Freezes => assert_eq!(notices, 1, "{stderr}"),
+        Viewer::Freezes => {
+            assert_eq!(notices, 1, "{stderr}");
+            assert!(
+                stderr.contains("live recording live-leaves-kick-seed0090: the Rerun viewer"),
+                "the notice names the first run's recording: {stderr}"
+            );
+        }
         Viewer::Leaves => assert_eq!(notices, 0, "{stderr}"),
     }
 

@@ -164,7 +164,8 @@ mod tests {
         assert!(m.lo.is_nan() && m.hi.is_nan());
         let m = median_ci(&[6.0, 1.0, 2.0, 5.0, 4.0, 3.0]);
         assert_eq!((m.median, m.lo, m.hi), (3.5, 1.0, 6.0));
-        // Non-finite values are left out; a far-off run moves it by one rank.
+        // Non-finite values are left out; a far-off run in place of the
+        // largest leaves it where it was.
         let mut v = hundred.clone();
         v.push(f64::NAN);
         v[99] = 1e9;

@@ -385,14 +385,23 @@ pub(crate) fn close(
     unsafe { enc.finish_with_custom_footer(&footer) }.map_err(|e| fail(path, e))?;
     let mut w = enc.into_inner().map_err(|e| fail(path, e))?;
     std::io::Write::flush(&mut w).map_err(|e| fail(path, e))?;
-    if live && !VIEWER_STUCK.load(Ordering::Relaxed) && viewer_listening() {
-        stream_live(rec, path)?;
+    if live {
+        // One live stream at a time (run recordings are written on several
+        // threads, the summary on the main one), so a viewer that stops
+        // taking data costs one wait, not one per stream in flight.
+        let _one = LIVE_STREAM.lock().unwrap_or_else(|e| e.into_inner());
+        if !VIEWER_STUCK.load(Ordering::Relaxed) && viewer_listening() {
+            stream_live(rec, path)?;
+        }
     }
     Ok(())
 }
 
+/// Held while a recording streams to the viewer.
+static LIVE_STREAM: Mutex<()> = Mutex::new(());
+
 /// Set once a viewer has not taken a live recording within [`LIVE_WAIT`]:
-/// the rest of the run's recordings go to their files only.
+/// this process's later recordings go to their files only.
 static VIEWER_STUCK: AtomicBool = AtomicBool::new(false);
 
 /// How long a live recording may take to reach the viewer.
@@ -402,30 +411,36 @@ const LIVE_WAIT: std::time::Duration = std::time::Duration::from_secs(15);
 /// from a thread of its own. The SDK's gRPC sink can block for good: its
 /// stream's drop waits for a viewer that froze, or that accepted the
 /// connection and never answered (tests/live_viewer.rs). So this waits at
-/// most [`LIVE_WAIT`] and then leaves the thread behind, says so, and streams
-/// nothing more; the process's exit ends the thread.
+/// most [`LIVE_WAIT`] and then leaves the thread behind (holding that
+/// recording until the process exits, which ends the thread), says so, and
+/// streams nothing more. `path` is where the file is being staged: errors
+/// name it, as every writer's do; the notice names the recording.
 fn stream_live(rec: Rec, path: &Path) -> Result<(), RecordingError> {
+    use std::sync::mpsc::RecvTimeoutError;
     let (done, finished) = std::sync::mpsc::channel();
     let at = path.to_path_buf();
+    let id = rec.info.recording_id().to_string();
     std::thread::Builder::new()
         .name("estlab-live".into())
         .spawn(move || {
             let _ = done.send(send_to_viewer(rec, &at));
         })
         .map_err(|e| fail(path, e))?;
-    match finished.recv_timeout(LIVE_WAIT) {
-        Ok(sent) => sent,
-        Err(_) => {
-            VIEWER_STUCK.store(true, Ordering::Relaxed);
-            eprintln!(
-                "estlab: the Rerun viewer at {} did not take {} within {} s; it is in its file, and the rest of the recordings go to their files only",
-                rerun::DEFAULT_CONNECT_URL,
-                path.display(),
-                LIVE_WAIT.as_secs()
-            );
-            Ok(())
+    let why = match finished.recv_timeout(LIVE_WAIT) {
+        Ok(sent) => return sent,
+        Err(RecvTimeoutError::Timeout) => {
+            format!("did not take it within {} s", LIVE_WAIT.as_secs())
         }
-    }
+        Err(RecvTimeoutError::Disconnected) => {
+            "lost it: the stream's thread ended without a result".to_string()
+        }
+    };
+    VIEWER_STUCK.store(true, Ordering::Relaxed);
+    eprintln!(
+        "estlab: live recording {id}: the Rerun viewer at {} {why}; its file is written, and the rest of the recordings go to their files only",
+        rerun::DEFAULT_CONNECT_URL,
+    );
+    Ok(())
 }
 
 /// The live stream itself: the blueprint, then the chunks, flushed for at

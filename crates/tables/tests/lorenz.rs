@@ -23,19 +23,22 @@ fn run(name: &str) -> (config::Experiment, Collector, summary::Tables) {
     let path = manifest_dir().join(format!("../../experiments/{name}.yaml"));
     let exp = config::load(&path, &Registry::builtin()).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(exp.runs, 100);
-    let traces: Vec<_> = (0..exp.runs)
-        .into_par_iter()
-        .map(|r| simulate_run(&exp, r))
-        .collect();
+    // Eight runs at a time, in parallel, collected in run order: a run's trace
+    // holds every step's covariance (tens of MB on Lorenz-96), so not all 100.
     let mut c = Collector::new(&exp);
-    for t in &traces {
-        c.add(&exp, t);
+    let runs: Vec<u64> = (0..exp.runs).collect();
+    for batch in runs.chunks(8) {
+        let traces: Vec<_> = batch.par_iter().map(|&r| simulate_run(&exp, r)).collect();
+        for t in &traces {
+            c.add(&exp, t);
+        }
     }
     let t = summary::tables(&exp, &c);
     (exp, c, t)
 }
 
-/// Per-run `rmse_state_a` of `label`, completed runs only, sorted.
+/// Per-run `rmse_state_a` of `label`, completed runs only, sorted (every one
+/// finite: a completed run has an analysis error).
 fn per_run(exp: &config::Experiment, c: &Collector, label: &str) -> Vec<f64> {
     let e = exp
         .estimators
@@ -52,6 +55,7 @@ fn per_run(exp: &config::Experiment, c: &Collector, label: &str) -> Vec<f64> {
         .filter(|r| r.estimator == e && r.outcome == Outcome::Completed)
         .map(|r| r.metrics.values[col])
         .collect();
+    assert!(v.iter().all(|x| x.is_finite()), "{label}: {v:?}");
     v.sort_by(f64::total_cmp);
     v
 }
@@ -60,6 +64,7 @@ fn per_run(exp: &config::Experiment, c: &Collector, label: &str) -> Vec<f64> {
 /// binomial tail summed here term by term (independent of the tables' statrs).
 fn median_interval(v: &[f64]) -> (f64, f64, f64) {
     let n = v.len();
+    assert!(n >= 6, "{n} runs are too few for a 95 % interval");
     let median = if n % 2 == 1 {
         v[n / 2]
     } else {
@@ -111,9 +116,13 @@ fn check(name: &str, want: Expect<'_>) {
             summary::num(lo),
             summary::num(hi)
         );
+        let line = section
+            .lines()
+            .find(|l| l.starts_with(&format!("| `{label}` |")))
+            .unwrap_or_else(|| panic!("{name}: no row for {label}:\n{section}"));
         assert!(
-            section.contains(&format!("| `{label}` |")) && section.contains(&shown),
-            "{name}: {label}'s median {shown} is not in:\n{section}"
+            line.contains(&format!("| {shown} |")),
+            "{name}: {label}'s median {shown} is not in its row: {line}"
         );
         let far = v.iter().filter(|x| **x > 2.0 * value).count();
         if want.by_mean.contains(&label) {
