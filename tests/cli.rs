@@ -1,5 +1,8 @@
 //! The real binary, end to end, on a small kick experiment.
 
+#[path = "common/child.rs"]
+mod child;
+use child::wait_or_kill;
 use polars_core::prelude::*;
 
 use polars_io::prelude::*;
@@ -384,17 +387,11 @@ fn live_without_a_viewer_writes_the_files_and_ends() {
         .spawn()
         .unwrap();
     // A hang is what this test is about: give it a minute, then fail.
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if std::time::Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("estlab --live without a viewer did not end within a minute");
-        }
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    };
+    let status = wait_or_kill(
+        &mut child,
+        std::time::Duration::from_secs(60),
+        "estlab --live without a viewer",
+    );
     let mut stderr = String::new();
     std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut stderr).unwrap();
     assert!(status.success(), "{stderr}");

@@ -4,6 +4,9 @@
 //! once the experiment has staged its first file, and each experiment runs on
 //! one thread, so the tests do not depend on the machine's speed or load.
 
+#[path = "common/child.rs"]
+mod child;
+use child::wait_or_kill;
 use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -82,22 +85,6 @@ fn wait_for(ready: impl Fn() -> bool, child: &mut Child, what: &str) {
     }
 }
 
-/// Waits for `child` to exit; a child still running a minute after its
-/// signal is killed and the test fails (it ignored the signal).
-fn wait_or_kill(child: &mut Child, signal: &str) -> std::process::ExitStatus {
-    let deadline = Instant::now() + Duration::from_secs(60);
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            return status;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("{signal}: still running a minute after the signal");
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-}
-
 fn estlab(args: &[&str]) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_estlab"));
     c.args(args);
@@ -148,7 +135,11 @@ fn interrupt_with(signal: &str) {
             .unwrap()
             .success()
     );
-    let status = wait_or_kill(&mut child, signal);
+    let status = wait_or_kill(
+        &mut child,
+        Duration::from_secs(60),
+        &format!("the run sent {signal}"),
+    );
     let mut stderr = String::new();
     std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut stderr).unwrap();
     assert_eq!(status.code(), Some(130), "{signal}: {stderr}");

@@ -6,6 +6,9 @@
 //! reads no more. Its own test binary, so that no other test sees the
 //! stand-in on that port (tests/cli.rs expects none there).
 
+#[path = "common/child.rs"]
+mod child;
+use child::wait_or_kill;
 use std::fs;
 use std::io::Read;
 use std::net::{SocketAddr, TcpListener};
@@ -99,19 +102,10 @@ fn estlab_experiment(file: &Path, out: &Path, live: bool, path_env: &Path) -> st
     cmd.spawn().unwrap()
 }
 
-/// Waits for the child, failing the test if it has not ended by `limit`.
+/// Waits for the child (still running after `limit`, it fails the test) and
+/// returns its stderr, once it has succeeded.
 fn wait(mut child: std::process::Child, limit: Duration, what: &str) -> String {
-    let deadline = Instant::now() + limit;
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("{what} did not end within {limit:?}: it hangs");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let status = wait_or_kill(&mut child, limit, what);
     let mut stderr = String::new();
     child
         .stderr

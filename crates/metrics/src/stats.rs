@@ -79,6 +79,26 @@ pub fn mean_ci(values: &[f64]) -> MeanCi {
     }
 }
 
+/// The median of the finite `values` (NaN if none).
+pub fn median(values: &[f64]) -> f64 {
+    median_of_sorted(&finite_sorted(values))
+}
+
+fn finite_sorted(values: &[f64]) -> Vec<f64> {
+    let mut f: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+    f.sort_by(f64::total_cmp);
+    f
+}
+
+fn median_of_sorted(f: &[f64]) -> f64 {
+    let n = f.len();
+    match n {
+        0 => f64::NAN,
+        _ if n % 2 == 1 => f[n / 2],
+        _ => 0.5 * (f[n / 2 - 1] + f[n / 2]),
+    }
+}
+
 /// A sample median with its distribution-free 95 % confidence interval.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MedianCi {
@@ -100,14 +120,9 @@ pub struct MedianCi {
 /// t-interval; they move this by at most a rank or two.
 pub fn median_ci(values: &[f64]) -> MedianCi {
     use statrs::distribution::{Binomial, DiscreteCDF};
-    let mut f: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
-    f.sort_by(f64::total_cmp);
+    let f = finite_sorted(values);
     let n = f.len();
-    let median = match n {
-        0 => f64::NAN,
-        _ if n % 2 == 1 => f[n / 2],
-        _ => 0.5 * (f[n / 2 - 1] + f[n / 2]),
-    };
+    let median = median_of_sorted(&f);
     let mut j = 0;
     if let Ok(b) = Binomial::new(0.5, n as u64) {
         while j < n / 2 && b.cdf(j as u64) <= 0.025 {

@@ -13,7 +13,7 @@
 
 use crate::{Context, TableError, finite};
 use estlab_metrics::chi2::{Band, monte_carlo_band};
-use estlab_metrics::stats::{MeanCi, mean_ci};
+use estlab_metrics::stats::{MeanCi, mean_ci, median};
 use estlab_metrics::whiteness::{self, LAGS, LjungBox};
 use estlab_sim::sink::{Accept, Prepare, Prepared, Sink, SinkError, prepared};
 use estlab_sim::{Experiment, Outcome, RunOutput, RunTrace, with_plant};
@@ -236,21 +236,6 @@ pub struct ReplayRow {
     pub rho_band: f64,
     /// The mean over completed runs of [`RunStats::loglik_per_reading`].
     pub loglik_per_reading: f64,
-}
-
-/// The median of the finite values (NaN if none).
-pub fn median(v: &[f64]) -> f64 {
-    let mut f: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-    if f.is_empty() {
-        return f64::NAN;
-    }
-    f.sort_by(f64::total_cmp);
-    let n = f.len();
-    if n % 2 == 1 {
-        f[n / 2]
-    } else {
-        0.5 * (f[n / 2 - 1] + f[n / 2])
-    }
 }
 
 /// What the model fit and the reference's own noise are, per log.
