@@ -182,8 +182,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     }
 
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
-        let f = self.model.transition_jacobian(&self.x, u);
-        let x_pred = self.model.transition(&self.x, u);
+        let (x_pred, f) = self.model.transition_with_jacobian(&self.x, u);
         let p_pred = symmetrise(&(f * self.p * f.transpose() + self.q));
         check_state(Stage::Predict, &x_pred, &p_pred)?;
         self.x = x_pred;

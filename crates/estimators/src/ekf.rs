@@ -138,8 +138,15 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     }
 
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
-        let f = self.jacobian_at(&self.x, u);
-        let x_pred = self.model.transition(&self.x, u);
+        // With the analytical Jacobian, `f` and `F` in one call, which shares
+        // their work (`Model::transition_with_jacobian`; the same numbers).
+        let (x_pred, f) = match self.jacobian {
+            JacobianSource::Analytic => self.model.transition_with_jacobian(&self.x, u),
+            JacobianSource::FiniteDifference(scheme) => (
+                self.model.transition(&self.x, u),
+                fd_jacobian(&self.model, &self.x, u, scheme),
+            ),
+        };
         let fpf = f * self.p * f.transpose();
         let p_pred = match self.inflation {
             None => symmetrise(&(fpf + self.q)),

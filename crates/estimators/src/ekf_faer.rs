@@ -77,11 +77,8 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     }
 
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
-        load(
-            self.f.as_mut(),
-            &self.model.transition_jacobian(&self.core.x, u),
-        );
-        let x_pred = self.model.transition(&self.core.x, u);
+        let (x_pred, f) = self.model.transition_with_jacobian(&self.core.x, u);
+        load(self.f.as_mut(), &f);
         // P⁻ = F·P·Fᵀ + Q
         mul(
             self.fp.as_mut(),

@@ -94,8 +94,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     }
 
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
-        let f = self.model.transition_jacobian(&self.x, u);
-        let x_pred = self.model.transition(&self.x, u);
+        let (x_pred, f) = self.model.transition_with_jacobian(&self.x, u);
         let noiseless = self.noiseless;
         self.work.start(N, if noiseless { N } else { 2 * N });
         match self.inflation_sqrt {

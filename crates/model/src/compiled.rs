@@ -402,6 +402,15 @@ impl<const N: usize, const M: usize, const U: usize> Model<N, M, U> for Compiled
         Model::<N, 0, U>::transition_jacobian(&self.discretised, x, u)
     }
 
+    #[inline]
+    fn transition_with_jacobian(
+        &self,
+        x: &SVector<f64, N>,
+        u: &SVector<f64, U>,
+    ) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+        Model::<N, 0, U>::transition_with_jacobian(&self.discretised, x, u)
+    }
+
     /// The members [`LANES`] at a time through one run of `g`'s program per
     /// stage ([`Program::run_lanes`]), the discretisation written out per
     /// component in [`transition`](Model::transition)'s order of

@@ -83,6 +83,27 @@ where
         let id = SMatrix::<f64, N, N>::identity();
         match self.scheme {
             Discretisation::Euler => id + self.dynamics.derivative_jacobian(x, u) * self.dt,
+            Discretisation::Rk4 { .. } => self.transition_with_jacobian(x, u).1,
+        }
+    }
+
+    /// `g` and `A` evaluated together at each point
+    /// ([`DynamicsJacobian::derivative_with_jacobian`]), and RK4's state from
+    /// the pass that differentiates it: the operations of
+    /// [`transition`](Model::transition) and [`crate::rk4`], so both results
+    /// are theirs to the bit (tested).
+    #[inline]
+    fn transition_with_jacobian(
+        &self,
+        x: &SVector<f64, N>,
+        u: &SVector<f64, U>,
+    ) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+        let id = SMatrix::<f64, N, N>::identity();
+        match self.scheme {
+            Discretisation::Euler => {
+                let (g, a) = self.dynamics.derivative_with_jacobian(x, u);
+                (x + g * self.dt, id + a * self.dt)
+            }
             Discretisation::Rk4 { substeps } => {
                 let substeps = substeps.max(1);
                 let h = self.dt / f64::from(substeps);
@@ -90,8 +111,7 @@ where
                 let mut x = *x;
                 let mut phi = id;
                 for step in 0..substeps {
-                    let k1 = g.derivative(&x, u);
-                    let j1 = g.derivative_jacobian(&x, u);
+                    let (k1, j1) = g.derivative_with_jacobian(&x, u);
                     let x2 = x + k1 * (h / 2.0);
                     let k2 = g.derivative(&x2, u);
                     let j2 = g.derivative_jacobian_times(&x2, u, &(id + j1 * (h / 2.0)));
@@ -106,7 +126,7 @@ where
                     // The first substep's product with `I` is itself.
                     phi = if step == 0 { this } else { this * phi };
                 }
-                phi
+                (x, phi)
             }
         }
     }
@@ -148,6 +168,40 @@ mod tests {
                 hand.transition_jacobian(&x, &u)
             );
             assert_eq!(generic.measure(&x), hand.measure(&x));
+        }
+    }
+
+    #[test]
+    fn transition_with_jacobian_is_the_two_calls_bit_for_bit() {
+        // The EKFs take `f` and `F` from one call; it must give what the two
+        // separate calls give, to the bit, in every scheme (Euler's shared
+        // `sincos`, RK4's state from the pass that differentiates it), also
+        // away from the default parameters and at large angles and rates.
+        let params = PendulumParams {
+            g: 9.79,
+            length: 0.7,
+            mass: 1.3,
+            damping: 0.37,
+        };
+        for scheme in [
+            Discretisation::Euler,
+            Discretisation::Rk4 { substeps: 1 },
+            Discretisation::Rk4 { substeps: 3 },
+        ] {
+            for p in [PendulumParams::default(), params] {
+                let m = Discretised::new(p, 0.02, scheme, [0]);
+                for i in 0..2000 {
+                    let t = f64::from(i);
+                    let x = Vector2::new((t * 0.37).sin() * 1.5 * t, (t * 0.11).cos() * 40.0);
+                    let u = Vector1::new((t * 0.7).sin() * 15.0);
+                    let (f, jac) = m.transition_with_jacobian(&x, &u);
+                    assert_eq!(f, m.transition(&x, &u), "{scheme} at {x}");
+                    assert_eq!(jac, m.transition_jacobian(&x, &u), "{scheme} at {x}");
+                    let (g, a) = p.derivative_with_jacobian(&x, &u);
+                    assert_eq!(g, crate::Dynamics::derivative(&p, &x, &u));
+                    assert_eq!(a, p.derivative_jacobian(&x, &u));
+                }
+            }
         }
     }
 

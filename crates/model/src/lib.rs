@@ -72,6 +72,20 @@ pub trait Model<const N: usize, const M: usize, const U: usize = 1>: Send + Sync
     }
     /// Analytical Jacobian `F = ∂f/∂x` evaluated at `(x, u)`.
     fn transition_jacobian(&self, x: &SVector<f64, N>, u: &SVector<f64, U>) -> SMatrix<f64, N, N>;
+    /// `(f(x, u), F(x, u))` in one call, bit for bit what
+    /// [`transition`](Self::transition) and
+    /// [`transition_jacobian`](Self::transition_jacobian) return, which is what
+    /// the default does. A model whose two share work overrides it: the
+    /// discretisations ([`Discretised`]) evaluate `g` and `A` at the same
+    /// points once (one `sincos` for the pendulum, one RK4 pass).
+    #[inline]
+    fn transition_with_jacobian(
+        &self,
+        x: &SVector<f64, N>,
+        u: &SVector<f64, U>,
+    ) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+        (self.transition(x, u), self.transition_jacobian(x, u))
+    }
     /// Measurement `h(x)`.
     fn measure(&self, x: &SVector<f64, N>) -> SVector<f64, M>;
     /// Measurement Jacobian `H = ∂h/∂x` evaluated at `x`.
@@ -89,6 +103,18 @@ pub trait Dynamics<const N: usize, const U: usize = 1> {
 pub trait DynamicsJacobian<const N: usize, const U: usize = 1>: Dynamics<N, U> {
     /// `A = ∂g/∂x` at `(x, u)`.
     fn derivative_jacobian(&self, x: &SVector<f64, N>, u: &SVector<f64, U>) -> SMatrix<f64, N, N>;
+    /// `(g(x, u), A(x, u))` in one call, bit for bit what
+    /// [`Dynamics::derivative`] and [`derivative_jacobian`](Self::derivative_jacobian)
+    /// return (the default calls both); dynamics whose two share work (a
+    /// `sin` and a `cos` of one angle) override it.
+    #[inline]
+    fn derivative_with_jacobian(
+        &self,
+        x: &SVector<f64, N>,
+        u: &SVector<f64, U>,
+    ) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+        (self.derivative(x, u), self.derivative_jacobian(x, u))
+    }
     /// `A(x, u)·B`, the product RK4's chain rule takes at each stage
     /// ([`Discretisation::Rk4`]). The default multiplies the dense `A`; dynamics
     /// whose `A` has entries that are zero at every `(x, u)` may skip them,
@@ -220,6 +246,26 @@ impl DynamicsJacobian<2> for PendulumParams {
     #[inline]
     fn derivative_jacobian(&self, x: &Vector2<f64>, _u: &Vector1<f64>) -> Matrix2<f64> {
         Matrix2::new(0.0, 1.0, (self.g / self.length) * x[0].cos(), -self.damping)
+    }
+
+    /// One `sin_cos` of θ and one `g/L` for both, in the same operations as
+    /// [`Dynamics::derivative`] and [`Self::derivative_jacobian`] (glibc's
+    /// `sincos` returns `sin`'s and `cos`'s results to the bit).
+    #[inline]
+    fn derivative_with_jacobian(
+        &self,
+        x: &Vector2<f64>,
+        u: &Vector1<f64>,
+    ) -> (Vector2<f64>, Matrix2<f64>) {
+        let (theta, omega) = (x[0], x[1]);
+        let (sin, cos) = theta.sin_cos();
+        let g_l = self.g / self.length;
+        let accel =
+            g_l * sin - self.damping * omega + u[0] / (self.mass * self.length * self.length);
+        (
+            Vector2::new(omega, accel),
+            Matrix2::new(0.0, 1.0, g_l * cos, -self.damping),
+        )
     }
 }
 

@@ -72,6 +72,13 @@ impl Model<2, 2, 1> for CameraModel {
     fn transition_jacobian(&self, x: &SVector<f64, 2>, u: &SVector<f64, 1>) -> Matrix2<f64> {
         Model::<2, 1, 1>::transition_jacobian(&self.dynamics, x, u)
     }
+    fn transition_with_jacobian(
+        &self,
+        x: &SVector<f64, 2>,
+        u: &SVector<f64, 1>,
+    ) -> (SVector<f64, 2>, Matrix2<f64>) {
+        Model::<2, 1, 1>::transition_with_jacobian(&self.dynamics, x, u)
+    }
     fn measure(&self, x: &SVector<f64, 2>) -> SVector<f64, 2> {
         let (s, c) = x[0].sin_cos();
         Vector2::new(self.length * s, self.length * c)
