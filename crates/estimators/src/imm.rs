@@ -468,7 +468,10 @@ impl<Mdl, const N: usize, const M: usize, const U: usize> Imm<Mdl, N, M, U> {
             return moments;
         }
         let mu = &self.mu;
-        let moments = with_modes!(&self.bank, modes => mixture(modes, |j| mu[j]));
+        let moments = with_modes!(&self.bank, modes => match (&modes[..], &mu[..]) {
+            ([a, b], &[wa, wb]) => mixture_two(a, b, wa, wb),
+            _ => mixture(modes, |j| mu[j]),
+        });
         self.combined.set(Some(moments));
         moments
     }
@@ -508,6 +511,66 @@ fn mixture<F: ModeFilter<N, M, U>, const N: usize, const M: usize, const U: usiz
         add_spread(&mut p, pj, &(xj - x), w(j));
     }
     (x, p)
+}
+
+/// [`mixture`] of two modes, written out: the same operations in the same
+/// order (so the same numbers to the bit), without the loops over a slice.
+#[inline(always)]
+fn mixture_two<F: ModeFilter<N, M, U>, const N: usize, const M: usize, const U: usize>(
+    a: &F,
+    b: &F,
+    wa: f64,
+    wb: f64,
+) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+    let ((xa, pa), (xb, pb)) = (a.moments(), b.moments());
+    let mut x = SVector::<f64, N>::zeros();
+    x += xa * wa;
+    x += xb * wb;
+    let mut p = SMatrix::<f64, N, N>::zeros();
+    add_spread(&mut p, pa, &(xa - x), wa);
+    add_spread(&mut p, pb, &(xb - x), wb);
+    (x, p)
+}
+
+/// The Markov prediction `c̄_j` and mixing probabilities `w[j][i] = μ_{i|j}`
+/// of two modes, with the general loop's operations in its order
+/// (`Imm::predict`), from the row-major `π` and `μ`.
+#[inline(always)]
+fn mixing_two(t: &[f64; 4], mu: [f64; 2]) -> ([f64; 2], [[f64; 2]; 2]) {
+    let mut c_bar = [0.0; 2];
+    let mut w = [[0.0; 2]; 2];
+    for j in 0..2 {
+        let mut c = 0.0;
+        for i in 0..2 {
+            c += t[i * 2 + j] * mu[i];
+        }
+        c_bar[j] = c;
+        for i in 0..2 {
+            w[j][i] = if c > 0.0 {
+                t[i * 2 + j] * mu[i] / c
+            } else {
+                mu[i]
+            };
+        }
+    }
+    (c_bar, w)
+}
+
+/// [`predict_modes`] for two modes: both mixed starts from the posteriors
+/// before either moves, then each mode's prediction.
+#[inline(always)]
+fn predict_two<F: ModeFilter<N, M, U>, const N: usize, const M: usize, const U: usize>(
+    a: &mut F,
+    b: &mut F,
+    w: &[[f64; 2]; 2],
+    u: &SVector<f64, U>,
+) -> Result<(), EstimatorError> {
+    let (xa, pa) = mixture_two(a, b, w[0][0], w[0][1]);
+    let (xb, pb) = mixture_two(a, b, w[1][0], w[1][1]);
+    a.set_moments(xa, pa);
+    a.predict(u)?;
+    b.set_moments(xb, pb);
+    b.predict(u)
 }
 
 /// Mixing and mode-matched prediction: with `mixing[i·k + j] = μ_{i|j}`,
@@ -569,6 +632,27 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
 
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
         let k = self.mu.len();
+        if let (Ok(t), &[mu_a, mu_b]) = (<&[f64; 4]>::try_from(&self.transition[..]), &self.mu[..])
+        {
+            // Two modes (the default): the loops below written out, the same
+            // numbers to the bit (tested against the general path).
+            let (c_bar, w) = mixing_two(t, [mu_a, mu_b]);
+            let stepped = with_modes!(&mut self.bank, modes => match &mut modes[..] {
+                [a, b] => predict_two(a, b, &w, u),
+                // `new` gives the bank one filter per probability.
+                _ => Err(EstimatorError::InvalidParameter(
+                    "IMM: two mode probabilities but not two modes".to_string(),
+                )),
+            });
+            if let Err(e) = stepped {
+                self.fail();
+                return Err(e);
+            }
+            (self.mu[0], self.mu[1]) = (c_bar[0], c_bar[1]);
+            self.combined.set(None);
+            self.innovation = None;
+            return Ok(());
+        }
         // Markov prediction c̄_j and mixing probabilities μ_{i|j}.
         for j in 0..k {
             let mut c = 0.0;

@@ -173,6 +173,50 @@ fn one_mode_is_its_filter() {
 }
 
 #[test]
+fn two_modes_written_out_are_the_general_loops_to_the_bit() {
+    // Two modes take a path written out for two (mixing, combination); the
+    // same two beside a third that nothing can reach (probability 0 at every
+    // step) take the general loops, whose terms for the third are all +0. The
+    // two IMMs must agree to the bit in x̂, P, ν, S and the probabilities.
+    let q = white_accel_q(0.2, DT) * 4.0;
+    let camera = TipCamera(pendulum());
+    for filter in FILTERS {
+        let modes = vec![ImmMode::q(0.5), ImmMode::q(100.0)];
+        let two = ImmParams::new(
+            filter,
+            modes.clone(),
+            vec![vec![0.9985, 0.0015], vec![0.1, 0.9]],
+            None,
+        )
+        .unwrap();
+        let three = ImmParams::new(
+            filter,
+            [modes, vec![ImmMode::q(7.0)]].concat(),
+            vec![
+                vec![0.9985, 0.0015, 0.0],
+                vec![0.1, 0.9, 0.0],
+                vec![0.5, 0.5, 0.0],
+            ],
+            Some(vec![two.initial[0], two.initial[1], 0.0]),
+        )
+        .unwrap();
+        let r = Matrix1::new(SIGMA_Z * SIGMA_Z);
+        let (mut a, mut b) = (
+            imm_for(&two, pendulum(), q, r),
+            imm_for(&three, pendulum(), q, r),
+        );
+        same_run(&mut a, &mut b, |x| Vector1::new(x[0]), 0.0, |_, _| {});
+        assert_eq!(a.mode_probabilities(), &b.mode_probabilities()[..2]);
+        assert_eq!(b.mode_probabilities()[2], 0.0);
+        // Two readings, some updates with one of them missing.
+        let r2 = Matrix2::identity() * (SIGMA_Z * SIGMA_Z);
+        let (mut a, mut b) = (imm_for(&two, camera, q, r2), imm_for(&three, camera, q, r2));
+        same_run(&mut a, &mut b, |x| camera.measure(x), 0.0, |_, _| {});
+        assert_eq!(a.mode_probabilities(), &b.mode_probabilities()[..2]);
+    }
+}
+
+#[test]
 fn identical_modes_are_the_filter_and_keep_the_stationary_probabilities() {
     let q = white_accel_q(0.2, DT) * 4.0;
     // π = Πᵀπ: π₁·0.1 = π₂·0.3, so π = (0.75, 0.25).
