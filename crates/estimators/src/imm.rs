@@ -632,54 +632,49 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
 
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
         let k = self.mu.len();
-        if let (Ok(t), &[mu_a, mu_b]) = (<&[f64; 4]>::try_from(&self.transition[..]), &self.mu[..])
+        let stepped = if let (Ok(t), &[mu_a, mu_b]) =
+            (<&[f64; 4]>::try_from(&self.transition[..]), &self.mu[..])
         {
             // Two modes (the default): the loops below written out, the same
             // numbers to the bit (tested against the general path).
             let (c_bar, w) = mixing_two(t, [mu_a, mu_b]);
-            let stepped = with_modes!(&mut self.bank, modes => match &mut modes[..] {
+            self.c_bar.copy_from_slice(&c_bar);
+            with_modes!(&mut self.bank, modes => match &mut modes[..] {
                 [a, b] => predict_two(a, b, &w, u),
                 // `new` gives the bank one filter per probability.
                 _ => Err(EstimatorError::InvalidParameter(
                     "IMM: two mode probabilities but not two modes".to_string(),
                 )),
-            });
-            if let Err(e) = stepped {
-                self.fail();
-                return Err(e);
+            })
+        } else {
+            // Markov prediction c̄_j and mixing probabilities μ_{i|j}.
+            for j in 0..k {
+                let mut c = 0.0;
+                for i in 0..k {
+                    c += self.transition[i * k + j] * self.mu[i];
+                }
+                self.c_bar[j] = c;
+                for i in 0..k {
+                    // A mode nothing can reach (c̄_j = 0) gets weight 0 below; its
+                    // mixed start is then the current mixture (any would do).
+                    self.mixing[i * k + j] = if c > 0.0 {
+                        self.transition[i * k + j] * self.mu[i] / c
+                    } else {
+                        self.mu[i]
+                    };
+                }
             }
-            (self.mu[0], self.mu[1]) = (c_bar[0], c_bar[1]);
-            self.combined.set(None);
-            self.innovation = None;
-            return Ok(());
-        }
-        // Markov prediction c̄_j and mixing probabilities μ_{i|j}.
-        for j in 0..k {
-            let mut c = 0.0;
-            for i in 0..k {
-                c += self.transition[i * k + j] * self.mu[i];
-            }
-            self.c_bar[j] = c;
-            for i in 0..k {
-                // A mode nothing can reach (c̄_j = 0) gets weight 0 below; its
-                // mixed start is then the current mixture (any would do).
-                self.mixing[i * k + j] = if c > 0.0 {
-                    self.transition[i * k + j] * self.mu[i] / c
-                } else {
-                    self.mu[i]
-                };
-            }
-        }
-        // Mixed initial conditions, from every mode's posterior before any
-        // moves, and the mode-matched predictions from them.
-        let (mixing, x_mixed, p_mixed) = (&self.mixing, &mut self.x_mixed, &mut self.p_mixed);
-        let stepped =
-            with_modes!(&mut self.bank, modes => predict_modes(modes, mixing, x_mixed, p_mixed, u));
+            // Mixed initial conditions, from every mode's posterior before any
+            // moves, and the mode-matched predictions from them.
+            let (mixing, x_mixed, p_mixed) = (&self.mixing, &mut self.x_mixed, &mut self.p_mixed);
+            with_modes!(&mut self.bank, modes => predict_modes(modes, mixing, x_mixed, p_mixed, u))
+        };
         if let Err(e) = stepped {
             self.fail();
             return Err(e);
         }
-        self.mu.copy_from_slice(&self.c_bar);
+        // μ ← c̄ (`c_bar` is written in full before it is next read).
+        std::mem::swap(&mut self.mu, &mut self.c_bar);
         self.combined.set(None);
         self.innovation = None;
         Ok(())
