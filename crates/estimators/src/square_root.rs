@@ -44,6 +44,7 @@ pub enum RankOne {
 /// `stage` and `what`, before anything non-finite is computed (`s` is then
 /// partly updated and must not be used). A non-finite `v` is
 /// [`EstimatorError::NonFinite`].
+#[inline]
 pub fn cholesky_rank_one<const N: usize>(
     s: &mut SMatrix<f64, N, N>,
     v: &SVector<f64, N>,

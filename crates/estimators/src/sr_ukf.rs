@@ -37,6 +37,7 @@ use nalgebra::{SMatrix, SVector};
 pub struct SrUkf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     model: Mdl,
     weights: SigmaWeights,
+    roots: Roots,
     q_sqrt: SMatrix<f64, N, N>,
     r: SMatrix<f64, M, M>,
     r_sqrt: SMatrix<f64, M, M>,
@@ -48,6 +49,28 @@ pub struct SrUkf<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     work_n: Columns<N>,
     work_m: Columns<M>,
     _input: std::marker::PhantomData<[f64; U]>,
+}
+
+/// The square roots of the weights that every step uses, taken once when the
+/// filter is built (the same numbers as taking them at every step).
+#[derive(Debug, Clone, Copy)]
+struct Roots {
+    /// `√(n + λ)`, the spread's factor.
+    spread: f64,
+    /// `√Wi`, the ± points' factor in the pre-array.
+    other: f64,
+    /// `√|W0c|`, the zeroth point's factor in its rank-one update.
+    cov0: f64,
+}
+
+impl Roots {
+    fn of(w: &SigmaWeights) -> Self {
+        Self {
+            spread: w.n_plus_lambda.sqrt(),
+            other: w.other.sqrt(),
+            cov0: w.cov0.abs().sqrt(),
+        }
+    }
 }
 
 /// The propagated sigma points of `(x, S)`: the centre `y0`, the mean, and the
@@ -64,9 +87,10 @@ fn propagate<const N: usize, const K: usize>(
     x: &SVector<f64, N>,
     s: &SMatrix<f64, N, N>,
     w: &SigmaWeights,
+    roots: &Roots,
     g: impl Fn(&SVector<f64, N>) -> SVector<f64, K>,
 ) -> Propagated<N, K> {
-    let spread = s * w.n_plus_lambda.sqrt();
+    let spread = s * roots.spread;
     let y0 = g(x);
     let mut plus = SMatrix::<f64, K, N>::zeros();
     let mut minus = SMatrix::<f64, K, N>::zeros();
@@ -106,6 +130,7 @@ impl<Mdl, const N: usize, const M: usize, const U: usize> SrUkf<Mdl, N, M, U> {
         let (s0, q_sqrt, r_sqrt) = start_factors(&x0, &p0, &q, &r)?;
         Ok(Self {
             model,
+            roots: Roots::of(&weights),
             weights,
             q_sqrt,
             r,
@@ -138,12 +163,13 @@ impl<Mdl, const N: usize, const M: usize, const U: usize> SrUkf<Mdl, N, M, U> {
 fn factor_of<const N: usize, const K: usize>(
     work: &mut Columns<K>,
     w: &SigmaWeights,
+    roots: &Roots,
     p: &Propagated<N, K>,
     extra: &SMatrix<f64, K, K>,
     stage: Stage,
     what: &'static str,
 ) -> Result<SMatrix<f64, K, K>, EstimatorError> {
-    let sw = w.other.sqrt();
+    let sw = roots.other;
     work.start(2 * N + K);
     for i in 0..N {
         work.set(i, &(p.plus.column(i) - p.mean), sw);
@@ -157,7 +183,7 @@ fn factor_of<const N: usize, const K: usize>(
         } else {
             RankOne::Downdate
         };
-        let d0 = (p.y0 - p.mean) * w.cov0.abs().sqrt();
+        let d0 = (p.y0 - p.mean) * roots.cov0;
         cholesky_rank_one(&mut s, &d0, kind, stage, what)?;
     }
     Ok(s)
@@ -172,11 +198,14 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
 
     fn predict(&mut self, u: &SVector<f64, U>) -> Result<(), EstimatorError> {
         let model = &self.model;
-        let p = propagate(&self.x, &self.s, &self.weights, |x| model.transition(x, u));
+        let p = propagate(&self.x, &self.s, &self.weights, &self.roots, |x| {
+            model.transition(x, u)
+        });
         let q_sqrt = self.q_sqrt;
         let s = factor_of(
             &mut self.work_n,
             &self.weights,
+            &self.roots,
             &p,
             &q_sqrt,
             Stage::Predict,
@@ -195,7 +224,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         present: &[bool; M],
     ) -> Result<Innovation<M>, EstimatorError> {
         let model = &self.model;
-        let p = propagate(&self.x, &self.s, &self.weights, |x| {
+        let p = propagate(&self.x, &self.s, &self.weights, &self.roots, |x| {
             let mut y = model.measure(x);
             zero_missing(present, &mut y);
             y
@@ -207,6 +236,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         let s_y = factor_of(
             &mut self.work_m,
             &self.weights,
+            &self.roots,
             &p,
             &r_sqrt,
             Stage::Update,
