@@ -134,13 +134,20 @@ fn rescale(m: f64) -> i32 {
 /// operations in the same order.
 #[inline(always)]
 fn reflector(x0: f64, sigma: f64) -> (f64, f64, f64) {
-    let norm = (x0 * x0 + sigma).sqrt();
+    let norm = tail_norm(x0, sigma);
     let v0 = if x0 <= 0.0 {
         x0 - norm
     } else {
         -sigma / (x0 + norm)
     };
     (norm, v0, 2.0 / (v0 * v0 + sigma))
+}
+
+/// `‖x‖ = √(x0² + σ)`, the reflector's diagonal entry; alone for the last row,
+/// which has no row below it to reflect (its `v0` and `β` would go unused).
+#[inline(always)]
+fn tail_norm(x0: f64, sigma: f64) -> f64 {
+    (x0 * x0 + sigma).sqrt()
 }
 
 /// `Σ aᵢ·bᵢ` over the shorter of the two, placed after `skip` zero terms:
@@ -258,6 +265,13 @@ pub fn lower_triangularise_led(a: &mut [f64], rows: usize, cols: usize, lead: us
             }
             (times_pow2(x0, k), sigma, k)
         };
+        if below.is_empty() {
+            // The last row: nothing below it to reflect, only its norm.
+            let norm = tail_norm(x0, sigma);
+            row[i] = if k == 0 { norm } else { times_pow2(norm, -k) };
+            row[t0..].fill(0.0);
+            continue;
+        }
         let (norm, v0, beta) = reflector(x0, sigma);
         let norm = if k == 0 { norm } else { times_pow2(norm, -k) };
         let v_tail = &row[t0..];
@@ -373,6 +387,16 @@ impl<const K: usize> Columns<K> {
                 }
                 (times_pow2(x0, k), sigma, k)
             };
+            if i + 1 == K {
+                // The last row: nothing below it to reflect (the update below
+                // would subtract zeros), only its norm.
+                let norm = tail_norm(x0, sigma);
+                a[i][i] = if k == 0 { norm } else { times_pow2(norm, -k) };
+                for col in a[i + 1..].iter_mut() {
+                    col[i] = 0.0;
+                }
+                continue;
+            }
             let (norm, v0, beta) = reflector(x0, sigma);
             let norm = if k == 0 { norm } else { times_pow2(norm, -k) };
             // Row r's dot product with v, for every row at once: a[r][i]·v0
