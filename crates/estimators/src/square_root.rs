@@ -58,10 +58,6 @@ pub fn cholesky_rank_one<const N: usize>(
     let mut x = *v;
     for k in 0..N {
         let xk = x[k];
-        if xk == 0.0 {
-            // The identity rotation: column k and x unchanged.
-            continue;
-        }
         let skk = s[(k, k)];
         match kind {
             RankOne::Update => {
@@ -73,7 +69,18 @@ pub fn cholesky_rank_one<const N: usize>(
                     r if r > 1e-150 && r < 1e150 => r,
                     _ => skk.hypot(xk),
                 };
-                let (c, sn) = (skk / r, xk / r);
+                // x_k = 0 needs no branch of its own (it comes and goes at
+                // random, the zeroth sigma point's first offset being an exact
+                // 0 about half the time, which no branch predictor follows):
+                // then r = √(s_kk²) = s_kk exactly, c = 1 and σ = 0, the
+                // identity rotation, which leaves s and x as they were (up to
+                // the sign of a zero). Only r = 0 (s_kk = x_k = 0) would give
+                // c = NaN; it is the identity too.
+                let (c, sn) = if r > 0.0 {
+                    (skk / r, xk / r)
+                } else {
+                    (1.0, 0.0)
+                };
                 s[(k, k)] = r;
                 for i in k + 1..N {
                     let (sik, xi) = (s[(i, k)], x[i]);
@@ -82,6 +89,11 @@ pub fn cholesky_rank_one<const N: usize>(
                 }
             }
             RankOne::Downdate => {
+                if xk == 0.0 {
+                    // The identity rotation: column k and x unchanged (also
+                    // where s_kk = 0, which would otherwise be refused).
+                    continue;
+                }
                 let r2 = (skk - xk) * (skk + xk);
                 // `!(a > 0)` also rejects NaN.
                 if !(skk > 0.0 && r2 > 0.0) {
@@ -705,6 +717,39 @@ mod tests {
         assert!((s - Cholesky::new(want).unwrap().unpack()).abs().max() < 1e-13);
         cholesky_rank_one(&mut s, &v, RankOne::Downdate, Stage::Predict, "t").unwrap();
         assert!((s - l).abs().max() < 1e-13);
+    }
+
+    /// A zero component of `v` is the identity rotation for its column, with
+    /// no branch of its own in the update: the column and the rest of `v` are
+    /// left as they were, also on a zero diagonal entry (where `s_kk / r`
+    /// would be 0/0), and the downdate leaves such a column alone too.
+    #[test]
+    fn a_zero_component_rotates_by_the_identity_even_on_a_zero_diagonal() {
+        // Column 0 of `l` is zero: S·Sᵀ is singular, as a covariance with
+        // one direction known exactly is.
+        let l = Matrix3::new(0.0, 0.0, 0.0, 0.0, 1.5, 0.0, 0.0, 0.2, 1.0);
+        let v = Vector3::new(0.0, -1.0, 0.7);
+        for kind in [RankOne::Update, RankOne::Downdate] {
+            let mut s = l;
+            let small = v * 0.1;
+            cholesky_rank_one(&mut s, &small, kind, Stage::Predict, "t").unwrap();
+            assert!(s.iter().all(|e| e.is_finite()), "{kind:?}: {s}");
+            assert_eq!(s.column(0), l.column(0), "{kind:?}: column 0 moved");
+            let sign = if kind == RankOne::Update { 1.0 } else { -1.0 };
+            let want = l * l.transpose() + small * small.transpose() * sign;
+            assert!(
+                (s * s.transpose() - want).abs().max() < 1e-13,
+                "{kind:?}: {s}"
+            );
+        }
+        // A zero component on a positive diagonal: the update's rotation is
+        // computed (c = s_kk/s_kk = 1, σ = 0) and changes nothing.
+        let l = Matrix3::new(2.0, 0.0, 0.0, 0.5, 1.5, 0.0, -0.3, 0.2, 1.0);
+        let mut s = l;
+        cholesky_rank_one(&mut s, &v, RankOne::Update, Stage::Predict, "t").unwrap();
+        assert_eq!(s.column(0), l.column(0));
+        let want = l * l.transpose() + v * v.transpose();
+        assert!((s * s.transpose() - want).abs().max() < 1e-13);
     }
 
     /// [`Columns::triangularise`] computes what [`lower_triangularise`] does,
