@@ -11,7 +11,6 @@ use crate::{
 };
 use estlab_model::Model;
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
-use std::cell::Cell;
 use std::fmt;
 
 /// Which filter every mode of an [`Imm`] runs.
@@ -330,10 +329,11 @@ pub struct Imm<Mdl, const N: usize, const M: usize, const U: usize = 1> {
     p_mixed: Vec<SMatrix<f64, N, N>>,
     innovations: Vec<Innovation<M>>,
     log_weights: Vec<f64>,
-    /// The combined moments, computed when first asked for after a step
-    /// (`None` until then): the runner reads them once per step, after the
-    /// update if a reading came and after the predict otherwise.
-    combined: Cell<Option<(SVector<f64, N>, SMatrix<f64, N, N>)>>,
+    /// The combined moments, computed at the end of each step, where the
+    /// modes' moments have just been written (the runner reads them after
+    /// every step: after the update if a reading came, else after the
+    /// predict).
+    combined: (SVector<f64, N>, SMatrix<f64, N, N>),
     innovation: Option<Innovation<M>>,
 }
 
@@ -341,7 +341,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> fmt::D
     for Imm<Mdl, N, M, U>
 {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let (x, p) = self.combined();
+        let (x, p) = self.combined;
         f.debug_struct("Imm")
             .field("modes", &self.mu.len())
             .field("mode_probabilities", &self.mu)
@@ -416,7 +416,7 @@ impl<Mdl: Model<N, M, U> + Clone, const N: usize, const M: usize, const U: usize
             innovations: vec![zero_innovation; k],
             log_weights: vec![0.0; k],
             // Every mode starts at the prior, so their combination is the prior.
-            combined: Cell::new(Some((x0, p0))),
+            combined: (x0, p0),
             innovation: None,
         })
     }
@@ -452,28 +452,21 @@ impl<Mdl, const N: usize, const M: usize, const U: usize> Imm<Mdl, N, M, U> {
     /// defined: `state()` and `covariance()` are NaN until a later step succeeds
     /// (the runner stops the run at the error and reads neither).
     fn fail(&mut self) {
-        self.combined
-            .set(Some((SVector::repeat(f64::NAN), SMatrix::repeat(f64::NAN))));
+        self.combined = (SVector::repeat(f64::NAN), SMatrix::repeat(f64::NAN));
         self.innovation = None;
     }
 
-    /// The reported estimate: the modes' mixture with weights `μ_j`,
-    /// computed once after each step.
-    #[inline]
-    fn combined(&self) -> (SVector<f64, N>, SMatrix<f64, N, N>)
+    /// The reported estimate after a step: the modes' mixture with weights `μ_j`.
+    #[inline(always)]
+    fn combine(&mut self)
     where
         Mdl: Model<N, M, U>,
     {
-        if let Some(moments) = self.combined.get() {
-            return moments;
-        }
         let mu = &self.mu;
-        let moments = with_modes!(&self.bank, modes => match (&modes[..], &mu[..]) {
+        self.combined = with_modes!(&self.bank, modes => match (&modes[..], &mu[..]) {
             ([a, b], &[wa, wb]) => mixture_two(a, b, wa, wb),
             _ => mixture(modes, |j| mu[j]),
         });
-        self.combined.set(Some(moments));
-        moments
     }
 }
 
@@ -675,7 +668,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         }
         // μ ← c̄ (`c_bar` is written in full before it is next read).
         std::mem::swap(&mut self.mu, &mut self.c_bar);
-        self.combined.set(None);
+        self.combine();
         self.innovation = None;
         Ok(())
     }
@@ -733,7 +726,7 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         for mu in &mut self.mu {
             *mu /= total;
         }
-        self.combined.set(None);
+        self.combine();
         let innovation = Innovation {
             nu,
             s,
@@ -744,11 +737,11 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
     }
 
     fn state(&self) -> SVector<f64, N> {
-        self.combined().0
+        self.combined.0
     }
 
     fn covariance(&self) -> SMatrix<f64, N, N> {
-        self.combined().1
+        self.combined.1
     }
 
     fn last_innovation(&self) -> Option<Innovation<M>> {
