@@ -72,10 +72,11 @@ pub fn cholesky_rank_one<const N: usize>(
                 // x_k = 0 needs no branch of its own (it comes and goes at
                 // random, the zeroth sigma point's first offset being an exact
                 // 0 about half the time, which no branch predictor follows):
-                // then r = √(s_kk²) = s_kk exactly, c = 1 and σ = 0, the
-                // identity rotation, which leaves s and x as they were (up to
-                // the sign of a zero). Only r = 0 (s_kk = x_k = 0) would give
-                // c = NaN; it is the identity too.
+                // then, s_kk being ≥ 0 (this function's precondition),
+                // r = √(s_kk²) or `hypot(s_kk, 0)` is s_kk exactly, c = 1 and
+                // σ = 0: the identity rotation, which leaves s and x as they
+                // were (up to the sign of a zero). Only r = 0 (s_kk = x_k = 0)
+                // would give c = NaN; it is the identity too.
                 let (c, sn) = if r > 0.0 {
                     (skk / r, xk / r)
                 } else {
@@ -743,13 +744,21 @@ mod tests {
             );
         }
         // A zero component on a positive diagonal: the update's rotation is
-        // computed (c = s_kk/s_kk = 1, σ = 0) and changes nothing.
-        let l = Matrix3::new(2.0, 0.0, 0.0, 0.5, 1.5, 0.0, -0.3, 0.2, 1.0);
-        let mut s = l;
-        cholesky_rank_one(&mut s, &v, RankOne::Update, Stage::Predict, "t").unwrap();
-        assert_eq!(s.column(0), l.column(0));
-        let want = l * l.transpose() + v * v.transpose();
-        assert!((s * s.transpose() - want).abs().max() < 1e-13);
+        // computed (c = s_kk/s_kk = 1, σ = 0) and changes nothing, also at
+        // scales where s_kk² underflows or overflows (r by `hypot`).
+        for scale in [1.0, 1e-200, 1e200] {
+            let l = Matrix3::new(2.0, 0.0, 0.0, 0.5, 1.5, 0.0, -0.3, 0.2, 1.0) * scale;
+            let v = v * scale;
+            let mut s = l;
+            cholesky_rank_one(&mut s, &v, RankOne::Update, Stage::Predict, "t").unwrap();
+            assert_eq!(s.column(0), l.column(0), "scale {scale:e}");
+            let (ls, ss, vs) = (l / scale, s / scale, v / scale);
+            let want = ls * ls.transpose() + vs * vs.transpose();
+            assert!(
+                (ss * ss.transpose() - want).abs().max() < 1e-13,
+                "scale {scale:e}: {s}"
+            );
+        }
     }
 
     /// [`Columns::triangularise`] computes what [`lower_triangularise`] does,
