@@ -456,6 +456,32 @@ impl<Mdl, const N: usize, const M: usize, const U: usize> Imm<Mdl, N, M, U> {
         self.innovation = None;
     }
 
+    /// `μ_j ∝ Λ_j c̄_j` for any number of modes, from the log-likelihoods in
+    /// `log_weights`, normalised in the log domain.
+    fn normalise(&mut self) -> Result<(), EstimatorError> {
+        let mut top = f64::NEG_INFINITY;
+        for (w, mu) in self.log_weights.iter_mut().zip(&self.mu) {
+            *w += mu.ln();
+            top = top.max(*w);
+        }
+        // (`max` passes over a NaN, so NaNs are looked for on their own.)
+        if !top.is_finite() || self.log_weights.iter().any(|w| w.is_nan()) {
+            return Err(EstimatorError::NonFinite {
+                stage: Stage::Update,
+                what: "IMM mode likelihoods",
+            });
+        }
+        let mut total = 0.0;
+        for (w, mu) in self.log_weights.iter().zip(self.mu.iter_mut()) {
+            *mu = (w - top).exp();
+            total += *mu;
+        }
+        for mu in &mut self.mu {
+            *mu /= total;
+        }
+        Ok(())
+    }
+
     /// The reported estimate after a step: the modes' mixture with weights `μ_j`.
     #[inline(always)]
     fn combine(&mut self)
@@ -464,7 +490,7 @@ impl<Mdl, const N: usize, const M: usize, const U: usize> Imm<Mdl, N, M, U> {
     {
         let mu = &self.mu;
         self.combined = with_modes!(&self.bank, modes => match (&modes[..], &mu[..]) {
-            ([a, b], &[wa, wb]) => mixture_two(a, b, wa, wb),
+            ([a, b], &[wa, wb]) => combine_two(a, b, wa, wb),
             _ => mixture(modes, |j| mu[j]),
         });
     }
@@ -506,23 +532,62 @@ fn mixture<F: ModeFilter<N, M, U>, const N: usize, const M: usize, const U: usiz
     (x, p)
 }
 
-/// [`mixture`] of two modes, written out: the same operations in the same
-/// order (so the same numbers to the bit), without the loops over a slice.
+/// The mixture of two modes' moments with weights `wa + wb = 1`, in closed form:
+/// ```text
+/// x̂ = wa·x̂a + wb·x̂b,   P = wa·Pa + wb·Pb + wa·wb·D·Dᵀ,   D = x̂a − x̂b
+/// ```
+/// which is [`mixture`]'s `Σ w_j (P_j + (x̂_j − x̂)(x̂_j − x̂)ᵀ)`: `x̂a − x̂ = wb·D`
+/// and `x̂b − x̂ = −wa·D`, so the spread is `(wa·wb² + wb·wa²)·D·Dᵀ = wa·wb·D·Dᵀ`.
+/// `D·Dᵀ` (`ddt`, its upper triangle) is shared by every mixture of the same two
+/// moments: a predict mixes the posteriors twice (each mode's start) and the
+/// predictions once (the combination). `P` is computed on the upper triangle and
+/// mirrored, so it is symmetric to the bit as the modes' own covariances are.
 #[inline(always)]
-fn mixture_two<F: ModeFilter<N, M, U>, const N: usize, const M: usize, const U: usize>(
+fn mixture_two<const N: usize>(
+    (xa, pa): (&SVector<f64, N>, &SMatrix<f64, N, N>),
+    (xb, pb): (&SVector<f64, N>, &SMatrix<f64, N, N>),
+    ddt: &SMatrix<f64, N, N>,
+    wa: f64,
+    wb: f64,
+) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+    let x = xa * wa + xb * wb;
+    let wab = wa * wb;
+    let mut p = SMatrix::<f64, N, N>::zeros();
+    for c in 0..N {
+        for r in 0..=c {
+            let v = pa[(r, c)] * wa + pb[(r, c)] * wb + ddt[(r, c)] * wab;
+            p[(r, c)] = v;
+            p[(c, r)] = v;
+        }
+    }
+    (x, p)
+}
+
+/// The upper triangle of `D·Dᵀ` for [`mixture_two`], `D = x̂a − x̂b` (the lower
+/// one is left zero: [`mixture_two`] reads only the upper).
+#[inline(always)]
+fn spread_two<const N: usize>(xa: &SVector<f64, N>, xb: &SVector<f64, N>) -> SMatrix<f64, N, N> {
+    let d = xa - xb;
+    let mut ddt = SMatrix::<f64, N, N>::zeros();
+    for c in 0..N {
+        for r in 0..=c {
+            ddt[(r, c)] = d[r] * d[c];
+        }
+    }
+    ddt
+}
+
+/// [`mixture_two`] of two modes' current moments with weights `wa`, `wb`.
+#[inline(always)]
+fn combine_two<F: ModeFilter<N, M, U>, const N: usize, const M: usize, const U: usize>(
     a: &F,
     b: &F,
     wa: f64,
     wb: f64,
 ) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
-    let ((xa, pa), (xb, pb)) = (a.moments(), b.moments());
-    let mut x = SVector::<f64, N>::zeros();
-    x += xa * wa;
-    x += xb * wb;
-    let mut p = SMatrix::<f64, N, N>::zeros();
-    add_spread(&mut p, pa, &(xa - x), wa);
-    add_spread(&mut p, pb, &(xb - x), wb);
-    (x, p)
+    let (ma, mb) = (a.moments(), b.moments());
+    let ddt = spread_two(ma.0, mb.0);
+    mixture_two(ma, mb, &ddt, wa, wb)
 }
 
 /// The Markov prediction `c̄_j` and mixing probabilities `w[j][i] = μ_{i|j}`
@@ -558,8 +623,10 @@ fn predict_two<F: ModeFilter<N, M, U>, const N: usize, const M: usize, const U: 
     w: &[[f64; 2]; 2],
     u: &SVector<f64, U>,
 ) -> Result<(), EstimatorError> {
-    let (xa, pa) = mixture_two(a, b, w[0][0], w[0][1]);
-    let (xb, pb) = mixture_two(a, b, w[1][0], w[1][1]);
+    let (ma, mb) = (a.moments(), b.moments());
+    let ddt = spread_two(ma.0, mb.0);
+    let (xa, pa) = mixture_two(ma, mb, &ddt, w[0][0], w[0][1]);
+    let (xb, pb) = mixture_two(ma, mb, &ddt, w[1][0], w[1][1]);
     a.set_moments(xa, pa);
     a.predict(u)?;
     b.set_moments(xb, pb);
@@ -616,6 +683,92 @@ fn log_likelihood<const M: usize>(innovation: &Innovation<M>) -> Result<f64, Est
     Ok(-0.5 * (quad + log_det + dof * std::f64::consts::TAU.ln()))
 }
 
+/// What the two-mode normalisation needs of a mode's innovation: the quadratic
+/// form `νᵀS⁻¹ν` and `√det S` (the product of the Cholesky factor's diagonal; the
+/// missing components' identity rows add 1 to it and their `ν_i = 0` nothing
+/// to the form). A scalar `S` is divided directly.
+#[inline]
+fn quad_and_root_det<const M: usize>(
+    innovation: &Innovation<M>,
+) -> Result<(f64, f64), EstimatorError> {
+    if M == 1 {
+        let (nu, s) = (innovation.nu[0], innovation.s[(0, 0)]);
+        if !s.is_finite() {
+            return Err(EstimatorError::NonFinite {
+                stage: Stage::Update,
+                what: "innovation covariance S",
+            });
+        }
+        if s <= 0.0 {
+            return Err(EstimatorError::NotPositiveDefinite {
+                stage: Stage::Update,
+                what: "innovation covariance S",
+            });
+        }
+        return Ok((nu * nu / s, s.sqrt()));
+    }
+    let chol = innovation_cholesky(&innovation.s)?;
+    let quad = innovation.nu.dot(&chol.solve(&innovation.nu));
+    let l = chol.l_dirty();
+    Ok((quad, (0..M).map(|i| l[(i, i)]).product()))
+}
+
+/// The posterior probabilities of two modes, `μ_j ∝ N(ν_j; 0, S_j)·μ_j`, from
+/// each mode's `(νᵀS⁻¹ν, √det S)` ([`quad_and_root_det`]) and the prior `μ`.
+/// The Gaussians' `(2π)^{-m/2}` is the same for both and cancels; what is left
+/// is the log-odds
+/// ```text
+/// δ = ln(μ_b Λ_b / μ_a Λ_a) = −½(q_b − q_a) + ln((μ_b·√det S_a) / (μ_a·√det S_b))
+/// μ_a = 1 / (1 + e^δ),   μ_b = e^δ / (1 + e^δ)
+/// ```
+/// with one `ln` and one `exp` (the exponent taken as `−|δ|`, so it never
+/// overflows). Where the ratio under the `ln` is not a normal number (a
+/// probability of 0, or an under- or overflow) the logarithms are taken one by
+/// one. A `δ` that is NaN (both likelihoods or both probabilities 0) is an error.
+#[inline]
+fn posterior_two(
+    [(qa, ga), (qb, gb)]: [(f64, f64); 2],
+    [mu_a, mu_b]: [f64; 2],
+) -> Result<[f64; 2], EstimatorError> {
+    let ratio = (mu_b * ga) / (mu_a * gb);
+    let log_ratio = if ratio.is_normal() {
+        ratio.ln()
+    } else {
+        (mu_b.ln() - mu_a.ln()) + (ga.ln() - gb.ln())
+    };
+    let delta = -0.5 * (qb - qa) + log_ratio;
+    if delta.is_nan() {
+        return Err(EstimatorError::NonFinite {
+            stage: Stage::Update,
+            what: "IMM mode likelihoods",
+        });
+    }
+    let e = (-delta.abs()).exp();
+    let (big, small) = (1.0 / (1.0 + e), e / (1.0 + e));
+    Ok(if delta <= 0.0 {
+        [big, small]
+    } else {
+        [small, big]
+    })
+}
+
+/// [`update_modes`] for two modes: each mode's update and what
+/// [`posterior_two`] needs of its innovation.
+#[inline(always)]
+fn update_two<F: ModeFilter<N, M, U>, const N: usize, const M: usize, const U: usize>(
+    a: &mut F,
+    b: &mut F,
+    innovations: &mut [Innovation<M>],
+    z: &SVector<f64, M>,
+    present: &[bool; M],
+) -> Result<[(f64, f64); 2], EstimatorError> {
+    let ia = a.update_masked(z, present)?;
+    let ib = b.update_masked(z, present)?;
+    innovations[0] = ia;
+    innovations[1] = ib;
+    Ok([quad_and_root_det(&ia)?, quad_and_root_det(&ib)?])
+}
+
 impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estimator<N, M, U>
     for Imm<Mdl, N, M, U>
 {
@@ -628,8 +781,9 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         let stepped = if let (Ok(t), &[mu_a, mu_b]) =
             (<&[f64; 4]>::try_from(&self.transition[..]), &self.mu[..])
         {
-            // Two modes (the default): the loops below written out, the same
-            // numbers to the bit (tested against the general path).
+            // Two modes (the default): the mixing probabilities as the loops
+            // below compute them, the mixtures in closed form (`mixture_two`;
+            // tested against the general path).
             let (c_bar, w) = mixing_two(t, [mu_a, mu_b]);
             self.c_bar.copy_from_slice(&c_bar);
             with_modes!(&mut self.bank, modes => match &mut modes[..] {
@@ -677,15 +831,20 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         z: &SVector<f64, M>,
         present: &[bool; M],
     ) -> Result<Innovation<M>, EstimatorError> {
-        // Mode-matched updates and their log-likelihoods.
+        // Mode-matched updates and what their likelihoods need.
         let (innovations, log_weights) = (&mut self.innovations, &mut self.log_weights);
-        let updated = with_modes!(&mut self.bank, modes => {
-            update_modes(modes, innovations, log_weights, z, present)
+        let updated = with_modes!(&mut self.bank, modes => match &mut modes[..] {
+            // Two modes (the default): their posterior probabilities in closed form.
+            [a, b] => update_two(a, b, innovations, z, present).map(Some),
+            modes => update_modes(modes, innovations, log_weights, z, present).map(|()| None),
         });
-        if let Err(e) = updated {
-            self.fail();
-            return Err(e);
-        }
+        let two = match updated {
+            Ok(two) => two,
+            Err(e) => {
+                self.fail();
+                return Err(e);
+            }
+        };
         // The predicted-measurement mixture's innovation, with the prior μ.
         let mut nu = SVector::<f64, M>::zeros();
         for (innovation, mu) in self.innovations.iter().zip(&self.mu) {
@@ -705,26 +864,16 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
                 }
             }
         }
-        // μ_j ∝ Λ_j c̄_j, normalised in the log domain.
-        let mut top = f64::NEG_INFINITY;
-        for (w, mu) in self.log_weights.iter_mut().zip(&self.mu) {
-            *w += mu.ln();
-            top = top.max(*w);
-        }
-        if !top.is_finite() {
+        // The posterior mode probabilities.
+        let normalised = match (two, &self.mu[..]) {
+            (Some(scores), &[mu_a, mu_b]) => {
+                posterior_two(scores, [mu_a, mu_b]).map(|mu| self.mu.copy_from_slice(&mu))
+            }
+            _ => self.normalise(),
+        };
+        if let Err(e) = normalised {
             self.fail();
-            return Err(EstimatorError::NonFinite {
-                stage: Stage::Update,
-                what: "IMM mode likelihoods",
-            });
-        }
-        let mut total = 0.0;
-        for (w, mu) in self.log_weights.iter().zip(self.mu.iter_mut()) {
-            *mu = (w - top).exp();
-            total += *mu;
-        }
-        for mu in &mut self.mu {
-            *mu /= total;
+            return Err(e);
         }
         self.combine();
         let innovation = Innovation {
@@ -944,5 +1093,157 @@ mod tests {
             theirs += (p + d * d.transpose()) * w;
             assert_eq!(ours, theirs);
         }
+    }
+
+    /// A small deterministic generator of numbers in [−3, 3).
+    fn numbers(seed: u64) -> impl FnMut() -> f64 {
+        let mut state = seed;
+        move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64) * 6.0 - 3.0
+        }
+    }
+
+    /// A random symmetric positive definite 3 × 3 matrix `A·Aᵀ + I/10`.
+    fn spd(next: &mut impl FnMut() -> f64) -> SMatrix<f64, 3, 3> {
+        let a = SMatrix::<f64, 3, 3>::from_fn(|_, _| next());
+        a * a.transpose() + SMatrix::identity() * 0.1
+    }
+
+    /// The closed-form two-mode mixture is the sum over modes, `Σ w_j (P_j +
+    /// (x̂_j − x̂)(x̂_j − x̂)ᵀ)` with `x̂ = Σ w_j x̂_j`, to a few ulps, and its `P`
+    /// is symmetric to the bit; the spread term matters at these scales.
+    #[test]
+    fn the_two_mode_mixture_in_closed_form_is_the_sum_over_modes() {
+        let mut next = numbers(11);
+        let mut spread_share: f64 = 0.0;
+        for _ in 0..500 {
+            let (xa, xb) = (
+                SVector::<f64, 3>::from_fn(|_, _| next()),
+                SVector::from_fn(|_, _| next()),
+            );
+            let (pa, pb) = (spd(&mut next), spd(&mut next));
+            let wa = (next() + 3.0) / 6.0;
+            let wb = 1.0 - wa;
+            let ddt = spread_two(&xa, &xb);
+            let (x, p) = mixture_two((&xa, &pa), (&xb, &pb), &ddt, wa, wb);
+            let x_sum = xa * wa + xb * wb;
+            let mut p_sum = SMatrix::<f64, 3, 3>::zeros();
+            for (xj, pj, w) in [(xa, pa, wa), (xb, pb, wb)] {
+                let d = xj - x_sum;
+                p_sum += (pj + d * d.transpose()) * w;
+            }
+            assert!(
+                (x - x_sum).amax() <= 1e-15 * x_sum.amax().max(1.0),
+                "{x} {x_sum}"
+            );
+            assert!((p - p_sum).amax() <= 1e-14 * p_sum.amax(), "{p} {p_sum}");
+            assert_eq!(p, p.transpose());
+            spread_share = spread_share.max((p - (pa * wa + pb * wb)).amax() / p.amax());
+        }
+        assert!(spread_share > 0.1, "spread share {spread_share}");
+    }
+
+    /// The log-odds posterior of two modes is the log-domain normalisation
+    /// `μ_j ∝ exp(ℓ_j + ln μ_j − max)`, with `ℓ_j = −½(q_j + ln det S_j)`.
+    #[test]
+    fn the_two_mode_posterior_is_the_normalised_likelihoods() {
+        let reference = |[(qa, ga), (qb, gb)]: [(f64, f64); 2], [ma, mb]: [f64; 2]| {
+            let la = -0.5 * (qa + 2.0 * f64::ln(ga)) + ma.ln();
+            let lb = -0.5 * (qb + 2.0 * f64::ln(gb)) + mb.ln();
+            let top = la.max(lb);
+            let (ea, eb) = ((la - top).exp(), (lb - top).exp());
+            [ea / (ea + eb), eb / (ea + eb)]
+        };
+        let mut next = numbers(5);
+        for _ in 0..2000 {
+            // Quadratic forms up to 40 (NIS far out), √det S over six decades,
+            // probabilities down to 1e-12.
+            let scores = [0, 1].map(|_| ((next() + 3.0) * 6.7, 10f64.powf(next())));
+            let mu_a = 10f64.powf(-2.0 * (next() + 3.0));
+            let mu = [mu_a, 1.0 - mu_a];
+            let ours = posterior_two(scores, mu).unwrap();
+            let theirs = reference(scores, mu);
+            // Both round e^δ with a relative error of about |δ|·ε (|δ| < 60 here).
+            for j in 0..2 {
+                assert!(
+                    (ours[j] - theirs[j]).abs() <= 1e-13 * theirs[j],
+                    "{scores:?} {mu:?}: {ours:?} vs {theirs:?}"
+                );
+            }
+            assert!((ours[0] + ours[1] - 1.0).abs() <= 2.0 * f64::EPSILON);
+        }
+    }
+
+    /// The two-mode posterior at its edges: a probability of 0 stays 0 (the
+    /// ratio under the `ln` is then 0 or ∞, and the logarithms are taken one by
+    /// one), a likelihood ratio far beyond `exp`'s range gives 0 and 1 without
+    /// overflow, and a NaN (0/0) is the typed error.
+    #[test]
+    fn the_two_mode_posterior_at_its_edges() {
+        let even = [(1.0, 1.0), (1.0, 1.0)];
+        assert_eq!(posterior_two(even, [0.0, 1.0]).unwrap(), [0.0, 1.0]);
+        assert_eq!(posterior_two(even, [1.0, 0.0]).unwrap(), [1.0, 0.0]);
+        assert_eq!(posterior_two(even, [0.5, 0.5]).unwrap(), [0.5, 0.5]);
+        // q_b − q_a = 4000: e^{−2000} underflows, the far mode gets exactly 0.
+        let far = [(0.0, 1.0), (4000.0, 1.0)];
+        assert_eq!(posterior_two(far, [0.5, 0.5]).unwrap(), [1.0, 0.0]);
+        let far = [(4000.0, 1.0), (0.0, 1.0)];
+        assert_eq!(posterior_two(far, [0.5, 0.5]).unwrap(), [0.0, 1.0]);
+        // A subnormal ratio takes the one-by-one path and agrees with the
+        // direct one where both are defined.
+        let tiny = 1e-310;
+        let [a, b] = posterior_two(even, [1.0 - tiny, tiny]).unwrap();
+        assert_eq!((a, b), (1.0, tiny / (1.0 + tiny)));
+        // (e^δ at δ = −691 is rounded to about 691·ε.)
+        let [a, b] = posterior_two(even, [1.0 - 1e-300, 1e-300]).unwrap();
+        assert_eq!(a, 1.0);
+        assert!((b - 1e-300).abs() <= 1e-13 * 1e-300, "{b:e}");
+        assert!(matches!(
+            posterior_two(even, [0.0, 0.0]),
+            Err(EstimatorError::NonFinite { .. })
+        ));
+        assert!(posterior_two([(f64::NAN, 1.0), (1.0, 1.0)], [0.5, 0.5]).is_err());
+    }
+
+    /// `(νᵀS⁻¹ν, √det S)`: a scalar `S` by division, a matrix one by its
+    /// Cholesky factor, and an unusable `S` as the typed errors of the general
+    /// path.
+    #[test]
+    fn quadratic_form_and_root_determinant() {
+        let one = Innovation {
+            nu: SVector::<f64, 1>::new(0.3),
+            s: SMatrix::<f64, 1, 1>::new(0.04),
+            present: [true],
+        };
+        let (q, g) = quad_and_root_det(&one).unwrap();
+        assert!((q - 2.25).abs() <= 4.0 * f64::EPSILON * 2.25, "{q}");
+        assert!((g - 0.2).abs() <= f64::EPSILON * 0.2, "{g}");
+        let s = SMatrix::<f64, 2, 2>::new(4.0, 1.0, 1.0, 2.0);
+        let nu = SVector::<f64, 2>::new(1.0, -2.0);
+        let two = Innovation {
+            nu,
+            s,
+            present: [true, true],
+        };
+        let (q, g) = quad_and_root_det(&two).unwrap();
+        // S⁻¹ = [[2, −1], [−1, 4]] / 7, det S = 7.
+        let q_exact = (2.0 * 1.0 + 2.0 * 2.0 + 4.0 * 4.0) / 7.0;
+        assert!((q - q_exact).abs() <= 1e-15 * q_exact, "{q} vs {q_exact}");
+        assert!((g - 7f64.sqrt()).abs() <= 1e-15 * 7f64.sqrt(), "{g}");
+        let bad = |s: f64| Innovation {
+            s: SMatrix::<f64, 1, 1>::new(s),
+            ..one
+        };
+        assert!(matches!(
+            quad_and_root_det(&bad(0.0)),
+            Err(EstimatorError::NotPositiveDefinite { .. })
+        ));
+        assert!(matches!(
+            quad_and_root_det(&bad(f64::INFINITY)),
+            Err(EstimatorError::NonFinite { .. })
+        ));
     }
 }
