@@ -683,58 +683,102 @@ fn log_likelihood<const M: usize>(innovation: &Innovation<M>) -> Result<f64, Est
     Ok(-0.5 * (quad + log_det + dof * std::f64::consts::TAU.ln()))
 }
 
-/// What the two-mode normalisation needs of a mode's innovation: the quadratic
-/// form `νᵀS⁻¹ν` and `√det S` (the product of the Cholesky factor's diagonal; the
-/// missing components' identity rows add 1 to it and their `ν_i = 0` nothing
-/// to the form). A scalar `S` is divided directly.
+/// The ratio `ρ = √(det S_a / det S_b)` of two modes' innovation covariances, as
+/// a number where it is one, else by its logarithm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum RootDetRatio {
+    /// `ρ`, a normal number.
+    Value(f64),
+    /// `ln ρ`.
+    Log(f64),
+}
+
+/// A scalar innovation covariance, or the typed error the general path
+/// ([`innovation_cholesky`]) gives for it.
 #[inline]
-fn quad_and_root_det<const M: usize>(
-    innovation: &Innovation<M>,
-) -> Result<(f64, f64), EstimatorError> {
-    if M == 1 {
-        let (nu, s) = (innovation.nu[0], innovation.s[(0, 0)]);
-        if !s.is_finite() {
-            return Err(EstimatorError::NonFinite {
-                stage: Stage::Update,
-                what: "innovation covariance S",
-            });
-        }
-        if s <= 0.0 {
-            return Err(EstimatorError::NotPositiveDefinite {
-                stage: Stage::Update,
-                what: "innovation covariance S",
-            });
-        }
-        return Ok((nu * nu / s, s.sqrt()));
+fn scalar_s<const M: usize>(innovation: &Innovation<M>) -> Result<f64, EstimatorError> {
+    let s = innovation.s[(0, 0)];
+    if !s.is_finite() {
+        return Err(EstimatorError::NonFinite {
+            stage: Stage::Update,
+            what: "innovation covariance S",
+        });
     }
-    let chol = innovation_cholesky(&innovation.s)?;
-    let quad = innovation.nu.dot(&chol.solve(&innovation.nu));
-    let l = chol.l_dirty();
-    Ok((quad, (0..M).map(|i| l[(i, i)]).product()))
+    if s <= 0.0 {
+        return Err(EstimatorError::NotPositiveDefinite {
+            stage: Stage::Update,
+            what: "innovation covariance S",
+        });
+    }
+    Ok(s)
+}
+
+/// What the two-mode posterior ([`posterior_two`]) needs of the modes'
+/// innovations: the quadratic forms `q_j = ν_jᵀS_j⁻¹ν_j` and `ρ`.
+///
+/// A scalar `S` is divided directly and `ρ = √(s_a/s_b)` is one square root
+/// (by its logarithm where `s_a/s_b` is not a normal number). A matrix `S` goes
+/// through its Cholesky factor `L` (`√det S = Π l_ii`), and
+/// `ln ρ = Σ ln(l_a,ii / l_b,ii)`: logarithms of ratios near 1, which neither
+/// under- nor overflow where the products `Π l_ii` would (many readings with a
+/// small `S`). The missing components' identity rows have `l_ii = 1` in both
+/// modes and `ν_i = 0`: they add nothing to either.
+#[inline]
+fn two_scores<const M: usize>(
+    ia: &Innovation<M>,
+    ib: &Innovation<M>,
+) -> Result<([f64; 2], RootDetRatio), EstimatorError> {
+    if M == 1 {
+        let (sa, sb) = (scalar_s(ia)?, scalar_s(ib)?);
+        let (na, nb) = (ia.nu[0], ib.nu[0]);
+        let q = [na * (na / sa), nb * (nb / sb)];
+        let r = sa / sb;
+        let rho = if r.is_normal() {
+            RootDetRatio::Value(r.sqrt())
+        } else {
+            RootDetRatio::Log(0.5 * (sa.ln() - sb.ln()))
+        };
+        return Ok((q, rho));
+    }
+    let (ca, cb) = (innovation_cholesky(&ia.s)?, innovation_cholesky(&ib.s)?);
+    let q = [ia.nu.dot(&ca.solve(&ia.nu)), ib.nu.dot(&cb.solve(&ib.nu))];
+    let (la, lb) = (ca.l_dirty(), cb.l_dirty());
+    let log_rho = (0..M).map(|i| (la[(i, i)] / lb[(i, i)]).ln()).sum();
+    Ok((q, RootDetRatio::Log(log_rho)))
 }
 
 /// The posterior probabilities of two modes, `μ_j ∝ N(ν_j; 0, S_j)·μ_j`, from
-/// each mode's `(νᵀS⁻¹ν, √det S)` ([`quad_and_root_det`]) and the prior `μ`.
-/// The Gaussians' `(2π)^{-m/2}` is the same for both and cancels; what is left
-/// is the log-odds
+/// their quadratic forms `q`, `ρ` ([`two_scores`]) and the prior `μ`. The
+/// Gaussians' `(2π)^{-m/2}` is the same for both and cancels; what is left is
+/// the log-odds
 /// ```text
-/// δ = ln(μ_b Λ_b / μ_a Λ_a) = −½(q_b − q_a) + ln((μ_b·√det S_a) / (μ_a·√det S_b))
+/// δ = ln(μ_b Λ_b / μ_a Λ_a) = −½(q_b − q_a) + ln((μ_b / μ_a)·ρ)
 /// μ_a = 1 / (1 + e^δ),   μ_b = e^δ / (1 + e^δ)
 /// ```
 /// with one `ln` and one `exp` (the exponent taken as `−|δ|`, so it never
-/// overflows). Where the ratio under the `ln` is not a normal number (a
-/// probability of 0, or an under- or overflow) the logarithms are taken one by
-/// one. A `δ` that is NaN (both likelihoods or both probabilities 0) is an error.
+/// overflows). Where `μ_a`, `μ_b`, their ratio or its product with `ρ` is not a
+/// normal number (a probability of 0 or below 1e-308, an under- or overflow),
+/// the logarithms are taken one by one. A `δ` that is NaN (both probabilities
+/// 0, or both quadratic forms infinite) is an error.
 #[inline]
 fn posterior_two(
-    [(qa, ga), (qb, gb)]: [(f64, f64); 2],
+    [qa, qb]: [f64; 2],
+    rho: RootDetRatio,
     [mu_a, mu_b]: [f64; 2],
 ) -> Result<[f64; 2], EstimatorError> {
-    let ratio = (mu_b * ga) / (mu_a * gb);
-    let log_ratio = if ratio.is_normal() {
-        ratio.ln()
-    } else {
-        (mu_b.ln() - mu_a.ln()) + (ga.ln() - gb.ln())
+    let mu_ratio = mu_b / mu_a;
+    let normal = mu_a.is_normal() && mu_b.is_normal() && mu_ratio.is_normal();
+    let log_mu = || {
+        if normal {
+            mu_ratio.ln()
+        } else {
+            mu_b.ln() - mu_a.ln()
+        }
+    };
+    let log_ratio = match rho {
+        RootDetRatio::Value(r) if normal && (mu_ratio * r).is_normal() => (mu_ratio * r).ln(),
+        RootDetRatio::Value(r) => log_mu() + r.ln(),
+        RootDetRatio::Log(log_rho) => log_mu() + log_rho,
     };
     let delta = -0.5 * (qb - qa) + log_ratio;
     if delta.is_nan() {
@@ -753,7 +797,7 @@ fn posterior_two(
 }
 
 /// [`update_modes`] for two modes: each mode's update and what
-/// [`posterior_two`] needs of its innovation.
+/// [`posterior_two`] needs of their innovations.
 #[inline(always)]
 fn update_two<F: ModeFilter<N, M, U>, const N: usize, const M: usize, const U: usize>(
     a: &mut F,
@@ -761,12 +805,12 @@ fn update_two<F: ModeFilter<N, M, U>, const N: usize, const M: usize, const U: u
     innovations: &mut [Innovation<M>],
     z: &SVector<f64, M>,
     present: &[bool; M],
-) -> Result<[(f64, f64); 2], EstimatorError> {
+) -> Result<([f64; 2], RootDetRatio), EstimatorError> {
     let ia = a.update_masked(z, present)?;
     let ib = b.update_masked(z, present)?;
     innovations[0] = ia;
     innovations[1] = ib;
-    Ok([quad_and_root_det(&ia)?, quad_and_root_det(&ib)?])
+    two_scores(&ia, &ib)
 }
 
 impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estimator<N, M, U>
@@ -866,8 +910,8 @@ impl<Mdl: Model<N, M, U>, const N: usize, const M: usize, const U: usize> Estima
         }
         // The posterior mode probabilities.
         let normalised = match (two, &self.mu[..]) {
-            (Some(scores), &[mu_a, mu_b]) => {
-                posterior_two(scores, [mu_a, mu_b]).map(|mu| self.mu.copy_from_slice(&mu))
+            (Some((q, rho)), &[mu_a, mu_b]) => {
+                posterior_two(q, rho, [mu_a, mu_b]).map(|mu| self.mu.copy_from_slice(&mu))
             }
             _ => self.normalise(),
         };
@@ -1147,102 +1191,160 @@ mod tests {
     }
 
     /// The log-odds posterior of two modes is the log-domain normalisation
-    /// `μ_j ∝ exp(ℓ_j + ln μ_j − max)`, with `ℓ_j = −½(q_j + ln det S_j)`.
+    /// `μ_j ∝ exp(ℓ_j + ln μ_j − max)`, with `ℓ_j = −½(q_j + ln det S_j)`, with
+    /// `ρ` given as a number and as its logarithm.
     #[test]
     fn the_two_mode_posterior_is_the_normalised_likelihoods() {
-        let reference = |[(qa, ga), (qb, gb)]: [(f64, f64); 2], [ma, mb]: [f64; 2]| {
-            let la = -0.5 * (qa + 2.0 * f64::ln(ga)) + ma.ln();
-            let lb = -0.5 * (qb + 2.0 * f64::ln(gb)) + mb.ln();
+        let reference = |[qa, qb]: [f64; 2], [ga, gb]: [f64; 2], [ma, mb]: [f64; 2]| {
+            let la = -0.5 * (qa + 2.0 * ga.ln()) + ma.ln();
+            let lb = -0.5 * (qb + 2.0 * gb.ln()) + mb.ln();
             let top = la.max(lb);
             let (ea, eb) = ((la - top).exp(), (lb - top).exp());
             [ea / (ea + eb), eb / (ea + eb)]
         };
         let mut next = numbers(5);
-        for _ in 0..2000 {
+        for k in 0..2000 {
             // Quadratic forms up to 40 (NIS far out), √det S over six decades,
             // probabilities down to 1e-12.
-            let scores = [0, 1].map(|_| ((next() + 3.0) * 6.7, 10f64.powf(next())));
+            let q = [0, 1].map(|_| (next() + 3.0) * 6.7);
+            let g = [0, 1].map(|_| 10f64.powf(next()));
             let mu_a = 10f64.powf(-2.0 * (next() + 3.0));
             let mu = [mu_a, 1.0 - mu_a];
-            let ours = posterior_two(scores, mu).unwrap();
-            let theirs = reference(scores, mu);
+            let rho = if k % 2 == 0 {
+                RootDetRatio::Value(g[0] / g[1])
+            } else {
+                RootDetRatio::Log(g[0].ln() - g[1].ln())
+            };
+            let ours = posterior_two(q, rho, mu).unwrap();
+            let theirs = reference(q, g, mu);
             // Both round e^δ with a relative error of about |δ|·ε (|δ| < 60 here).
             for j in 0..2 {
                 assert!(
                     (ours[j] - theirs[j]).abs() <= 1e-13 * theirs[j],
-                    "{scores:?} {mu:?}: {ours:?} vs {theirs:?}"
+                    "{q:?} {g:?} {mu:?}: {ours:?} vs {theirs:?}"
                 );
             }
             assert!((ours[0] + ours[1] - 1.0).abs() <= 2.0 * f64::EPSILON);
         }
     }
 
-    /// The two-mode posterior at its edges: a probability of 0 stays 0 (the
-    /// ratio under the `ln` is then 0 or ∞, and the logarithms are taken one by
-    /// one), a likelihood ratio far beyond `exp`'s range gives 0 and 1 without
-    /// overflow, and a NaN (0/0) is the typed error.
+    /// The two-mode posterior at its edges: a probability of 0 stays 0, a
+    /// likelihood ratio far beyond `exp`'s range gives 0 and 1 without overflow,
+    /// a ratio of determinants that underflows while the quadratic forms make up
+    /// for it is taken by its logarithm (a direct `ln` of the underflowed ratio
+    /// would give [1, 0]), and a NaN (0/0) is the typed error.
     #[test]
     fn the_two_mode_posterior_at_its_edges() {
-        let even = [(1.0, 1.0), (1.0, 1.0)];
-        assert_eq!(posterior_two(even, [0.0, 1.0]).unwrap(), [0.0, 1.0]);
-        assert_eq!(posterior_two(even, [1.0, 0.0]).unwrap(), [1.0, 0.0]);
-        assert_eq!(posterior_two(even, [0.5, 0.5]).unwrap(), [0.5, 0.5]);
+        let (q, one) = ([1.0, 1.0], RootDetRatio::Value(1.0));
+        assert_eq!(posterior_two(q, one, [0.0, 1.0]).unwrap(), [0.0, 1.0]);
+        assert_eq!(posterior_two(q, one, [1.0, 0.0]).unwrap(), [1.0, 0.0]);
+        assert_eq!(posterior_two(q, one, [0.5, 0.5]).unwrap(), [0.5, 0.5]);
         // q_b − q_a = 4000: e^{−2000} underflows, the far mode gets exactly 0.
-        let far = [(0.0, 1.0), (4000.0, 1.0)];
-        assert_eq!(posterior_two(far, [0.5, 0.5]).unwrap(), [1.0, 0.0]);
-        let far = [(4000.0, 1.0), (0.0, 1.0)];
-        assert_eq!(posterior_two(far, [0.5, 0.5]).unwrap(), [0.0, 1.0]);
-        // A subnormal ratio takes the one-by-one path and agrees with the
-        // direct one where both are defined.
+        assert_eq!(
+            posterior_two([0.0, 4000.0], one, [0.5, 0.5]).unwrap(),
+            [1.0, 0.0]
+        );
+        assert_eq!(
+            posterior_two([4000.0, 0.0], one, [0.5, 0.5]).unwrap(),
+            [0.0, 1.0]
+        );
+        // A subnormal prior takes the one-by-one path (e^δ at δ = −713.8 is
+        // rounded to about 714·ε, a few subnormal steps).
         let tiny = 1e-310;
-        let [a, b] = posterior_two(even, [1.0 - tiny, tiny]).unwrap();
-        assert_eq!((a, b), (1.0, tiny / (1.0 + tiny)));
-        // (e^δ at δ = −691 is rounded to about 691·ε.)
-        let [a, b] = posterior_two(even, [1.0 - 1e-300, 1e-300]).unwrap();
+        let [a, b] = posterior_two(q, one, [1.0 - tiny, tiny]).unwrap();
         assert_eq!(a, 1.0);
-        assert!((b - 1e-300).abs() <= 1e-13 * 1e-300, "{b:e}");
-        assert!(matches!(
-            posterior_two(even, [0.0, 0.0]),
-            Err(EstimatorError::NonFinite { .. })
-        ));
-        assert!(posterior_two([(f64::NAN, 1.0), (1.0, 1.0)], [0.5, 0.5]).is_err());
-    }
-
-    /// `(νᵀS⁻¹ν, √det S)`: a scalar `S` by division, a matrix one by its
-    /// Cholesky factor, and an unusable `S` as the typed errors of the general
-    /// path.
-    #[test]
-    fn quadratic_form_and_root_determinant() {
-        let one = Innovation {
-            nu: SVector::<f64, 1>::new(0.3),
-            s: SMatrix::<f64, 1, 1>::new(0.04),
+        assert!((b - tiny).abs() <= 8.0 * f64::from_bits(1), "{b:e}");
+        // Mode a: S = 1e-200 and ν²/S = 2000; mode b: S = 1e200, ν = 0. Their
+        // ratio s_a/s_b = 1e-400 underflows; δ = 1000 + ½·ln(1e-400) = 539.48.
+        let innovation = |nu: f64, s: f64| Innovation {
+            nu: SVector::<f64, 1>::new(nu),
+            s: SMatrix::<f64, 1, 1>::new(s),
             present: [true],
         };
-        let (q, g) = quad_and_root_det(&one).unwrap();
-        assert!((q - 2.25).abs() <= 4.0 * f64::EPSILON * 2.25, "{q}");
-        assert!((g - 0.2).abs() <= f64::EPSILON * 0.2, "{g}");
-        let s = SMatrix::<f64, 2, 2>::new(4.0, 1.0, 1.0, 2.0);
+        let (ia, ib) = (
+            innovation((2000.0 * 1e-200f64).sqrt(), 1e-200),
+            innovation(0.0, 1e200),
+        );
+        let (q, rho) = two_scores(&ia, &ib).unwrap();
+        assert!(matches!(rho, RootDetRatio::Log(_)), "{rho:?}");
+        let [a, b] = posterior_two(q, rho, [0.5, 0.5]).unwrap();
+        let delta = -0.5 * (q[1] - q[0]) + 0.5 * (1e-200f64.ln() - 1e200f64.ln());
+        assert!((delta - 539.483).abs() < 1e-3, "{delta}");
+        assert!(
+            (a - (-delta).exp()).abs() <= 1e-12 * (-delta).exp(),
+            "{a:e}"
+        );
+        assert_eq!(b, 1.0);
+        assert!(matches!(
+            posterior_two(q, one, [0.0, 0.0]),
+            Err(EstimatorError::NonFinite { .. })
+        ));
+        assert!(posterior_two([f64::NAN, 1.0], one, [0.5, 0.5]).is_err());
+        let inf = f64::INFINITY;
+        assert!(posterior_two([inf, inf], one, [0.5, 0.5]).is_err());
+    }
+
+    /// `(q, ρ)` of two innovations: a scalar `S` by division and one square
+    /// root, a matrix one by its Cholesky factors, with `ln ρ` as a sum that
+    /// does not underflow where `Π l_ii` does, and an unusable `S` as the typed
+    /// errors of the general path.
+    #[test]
+    fn quadratic_forms_and_the_determinant_ratio() {
+        let one = |nu: f64, s: f64| Innovation {
+            nu: SVector::<f64, 1>::new(nu),
+            s: SMatrix::<f64, 1, 1>::new(s),
+            present: [true],
+        };
+        let ([qa, qb], rho) = two_scores(&one(0.3, 0.04), &one(0.1, 0.01)).unwrap();
+        assert!((qa - 2.25).abs() <= 4.0 * f64::EPSILON * 2.25, "{qa}");
+        assert!((qb - 1.0).abs() <= 4.0 * f64::EPSILON, "{qb}");
+        assert_eq!(rho, RootDetRatio::Value(2.0));
+        // S_a = [[4, 1], [1, 2]]: S_a⁻¹ = [[2, −1], [−1, 4]] / 7, det S_a = 7;
+        // S_b = I.
         let nu = SVector::<f64, 2>::new(1.0, -2.0);
-        let two = Innovation {
+        let ia = Innovation {
             nu,
-            s,
+            s: SMatrix::<f64, 2, 2>::new(4.0, 1.0, 1.0, 2.0),
             present: [true, true],
         };
-        let (q, g) = quad_and_root_det(&two).unwrap();
-        // S⁻¹ = [[2, −1], [−1, 4]] / 7, det S = 7.
-        let q_exact = (2.0 * 1.0 + 2.0 * 2.0 + 4.0 * 4.0) / 7.0;
-        assert!((q - q_exact).abs() <= 1e-15 * q_exact, "{q} vs {q_exact}");
-        assert!((g - 7f64.sqrt()).abs() <= 1e-15 * 7f64.sqrt(), "{g}");
-        let bad = |s: f64| Innovation {
-            s: SMatrix::<f64, 1, 1>::new(s),
-            ..one
+        let ib = Innovation {
+            s: SMatrix::identity(),
+            ..ia
         };
+        let ([qa, qb], rho) = two_scores(&ia, &ib).unwrap();
+        let qa_exact = (2.0 * 1.0 + 2.0 * 2.0 + 4.0 * 4.0) / 7.0;
+        assert!(
+            (qa - qa_exact).abs() <= 1e-15 * qa_exact,
+            "{qa} vs {qa_exact}"
+        );
+        assert!((qb - 5.0).abs() <= 1e-15 * 5.0, "{qb}");
+        let RootDetRatio::Log(log_rho) = rho else {
+            panic!("{rho:?}")
+        };
+        assert!((log_rho - 0.5 * 7f64.ln()).abs() <= 1e-15, "{log_rho}");
+        // Three readings with S = 1e-210·I against 4e-210·I: Π l_ii would be
+        // 1e-315 and 8e-315 (subnormal), ln ρ = 3·ln(1/2) exactly enough.
+        let third = |v: f64| Innovation {
+            nu: SVector::<f64, 3>::repeat(1e-106),
+            s: SMatrix::<f64, 3, 3>::identity() * v,
+            present: [true; 3],
+        };
+        let (_, rho) = two_scores(&third(1e-210), &third(4e-210)).unwrap();
+        let RootDetRatio::Log(log_rho) = rho else {
+            panic!("{rho:?}")
+        };
+        assert!((log_rho - 3.0 * 0.5f64.ln()).abs() <= 1e-14, "{log_rho}");
+        for (bad, ok) in [
+            (one(0.1, 0.0), one(0.1, 1.0)),
+            (one(0.1, 1.0), one(0.1, 0.0)),
+        ] {
+            assert!(matches!(
+                two_scores(&bad, &ok),
+                Err(EstimatorError::NotPositiveDefinite { .. })
+            ));
+        }
         assert!(matches!(
-            quad_and_root_det(&bad(0.0)),
-            Err(EstimatorError::NotPositiveDefinite { .. })
-        ));
-        assert!(matches!(
-            quad_and_root_det(&bad(f64::INFINITY)),
+            two_scores(&one(0.1, f64::INFINITY), &one(0.1, 1.0)),
             Err(EstimatorError::NonFinite { .. })
         ));
     }
