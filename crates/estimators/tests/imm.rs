@@ -180,8 +180,8 @@ fn two_modes_in_closed_form_are_the_general_loops() {
     // (probability 0 at every step) take the general loops (the sums over modes
     // of `docs/estimators.md`, the likelihoods normalised in the log domain),
     // whose terms for the third are all +0. The two IMMs must agree in x̂, P, ν,
-    // S and the probabilities over a kicked closed-loop run, to 1e-13: they
-    // differ in the last bits, by up to 2e-14 in the transient after the kick.
+    // S and the probabilities over a kicked closed-loop run, to 1e-14: they
+    // differ in the last bits (by less than 2e-15 here).
     let q = white_accel_q(0.2, DT) * 4.0;
     let camera = TipCamera(pendulum());
     for filter in FILTERS {
@@ -209,20 +209,20 @@ fn two_modes_in_closed_form_are_the_general_loops() {
             imm_for(&two, pendulum(), q, r),
             imm_for(&three, pendulum(), q, r),
         );
-        same_run(&mut a, &mut b, |x| Vector1::new(x[0]), 1e-13, |_, _| {});
+        same_run(&mut a, &mut b, |x| Vector1::new(x[0]), 1e-14, |_, _| {});
         let (pa, pb) = (a.mode_probabilities(), b.mode_probabilities());
-        assert_close(pa, &pb[..2], 1e-13, "μ");
+        assert_close(pa, &pb[..2], 1e-14, "μ");
         assert_eq!(pb[2], 0.0);
         // The kick moved the probabilities: both paths followed the second mode.
         assert!(pa[1] > 1e-6, "μ = {pa:?}");
         // Two readings, some updates with one of them missing.
         let r2 = Matrix2::identity() * (SIGMA_Z * SIGMA_Z);
         let (mut a, mut b) = (imm_for(&two, camera, q, r2), imm_for(&three, camera, q, r2));
-        same_run(&mut a, &mut b, |x| camera.measure(x), 1e-13, |_, _| {});
+        same_run(&mut a, &mut b, |x| camera.measure(x), 1e-14, |_, _| {});
         assert_close(
             a.mode_probabilities(),
             &b.mode_probabilities()[..2],
-            1e-13,
+            1e-14,
             "μ",
         );
     }
