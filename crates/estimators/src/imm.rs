@@ -7,7 +7,7 @@
 use crate::registry::{Boxed, BuildContext, EstimatorDef, ParamError, ParamReader, ParamValue};
 use crate::{
     Ekf, Estimator, EstimatorError, Innovation, JacobianSource, Stage, Ukf, UkfParams, all_present,
-    innovation_cholesky,
+    innovation_cholesky, scalar_innovation_covariance,
 };
 use estlab_model::Model;
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
@@ -693,26 +693,6 @@ enum RootDetRatio {
     Log(f64),
 }
 
-/// A scalar innovation covariance, or the typed error the general path
-/// ([`innovation_cholesky`]) gives for it.
-#[inline]
-fn scalar_s<const M: usize>(innovation: &Innovation<M>) -> Result<f64, EstimatorError> {
-    let s = innovation.s[(0, 0)];
-    if !s.is_finite() {
-        return Err(EstimatorError::NonFinite {
-            stage: Stage::Update,
-            what: "innovation covariance S",
-        });
-    }
-    if s <= 0.0 {
-        return Err(EstimatorError::NotPositiveDefinite {
-            stage: Stage::Update,
-            what: "innovation covariance S",
-        });
-    }
-    Ok(s)
-}
-
 /// What the two-mode posterior ([`posterior_two`]) needs of the modes'
 /// innovations: the quadratic forms `q_j = ν_jᵀS_j⁻¹ν_j` and `ρ`.
 ///
@@ -729,7 +709,8 @@ fn two_scores<const M: usize>(
     ib: &Innovation<M>,
 ) -> Result<([f64; 2], RootDetRatio), EstimatorError> {
     if M == 1 {
-        let (sa, sb) = (scalar_s(ia)?, scalar_s(ib)?);
+        let sa = scalar_innovation_covariance(ia.s[(0, 0)])?;
+        let sb = scalar_innovation_covariance(ib.s[(0, 0)])?;
         let (na, nb) = (ia.nu[0], ib.nu[0]);
         let q = [na * (na / sa), nb * (nb / sb)];
         let r = sa / sb;

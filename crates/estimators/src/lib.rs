@@ -415,23 +415,30 @@ pub(crate) fn kalman_gain<const N: usize, const M: usize>(
     s_innov: &SMatrix<f64, M, M>,
 ) -> Result<SMatrix<f64, N, M>, EstimatorError> {
     if M == 1 {
-        let s = s_innov[(0, 0)];
-        if !s.is_finite() {
-            return Err(EstimatorError::NonFinite {
-                stage: Stage::Update,
-                what: "innovation covariance S",
-            });
-        }
-        if s <= 0.0 {
-            return Err(EstimatorError::NotPositiveDefinite {
-                stage: Stage::Update,
-                what: "innovation covariance S",
-            });
-        }
-        return Ok(p_xz / s);
+        return Ok(p_xz / scalar_innovation_covariance(s_innov[(0, 0)])?);
     }
     let chol = innovation_cholesky(s_innov)?;
     Ok(chol.solve(&p_xz.transpose()).transpose())
+}
+
+/// A scalar innovation covariance `s`, or the typed error that says it is
+/// unusable (not finite, or not > 0), as [`innovation_cholesky`] says of a
+/// matrix.
+#[inline]
+pub(crate) fn scalar_innovation_covariance(s: f64) -> Result<f64, EstimatorError> {
+    if !s.is_finite() {
+        return Err(EstimatorError::NonFinite {
+            stage: Stage::Update,
+            what: "innovation covariance S",
+        });
+    }
+    if s <= 0.0 {
+        return Err(EstimatorError::NotPositiveDefinite {
+            stage: Stage::Update,
+            what: "innovation covariance S",
+        });
+    }
+    Ok(s)
 }
 
 /// Cholesky factor of `S`, or the typed error that says `S` is unusable.
