@@ -303,6 +303,10 @@ macro_rules! with_modes {
 /// each mode updates: ν_j, S_j
 /// Λ_j = N(ν_j; 0, S_j),   μ_j ← Λ_j μ_j / Σ_i Λ_i μ_i   (in the log domain)
 /// ```
+/// Two modes (the defaults) compute the same quantities in closed form:
+/// the mixtures as `wa·Pa + wb·Pb + wa·wb·D·Dᵀ` (`mixture_two`), the
+/// probabilities from their log-odds (`posterior_two`).
+///
 /// After either, the reported estimate is the combination
 /// `x̂ = Σ μ_j x̂_j`, `P = Σ μ_j (P_j + (x̂_j − x̂)(x̂_j − x̂)ᵀ)`. The reported
 /// innovation is that of the predicted-measurement mixture, with the
@@ -1096,8 +1100,8 @@ mod tests {
     use super::*;
 
     /// `add_spread` is `acc += (p + d·dᵀ)·w` as nalgebra computes it, to the
-    /// bit (the IMM's outputs rest on it being so), on random symmetric and
-    /// non-symmetric input.
+    /// bit (the general path's outputs, for any number of modes but two, rest
+    /// on it), on random symmetric and non-symmetric input.
     #[test]
     fn the_spread_is_nalgebras_expression_to_the_bit() {
         let mut state = 7u64;
