@@ -31,14 +31,16 @@
 //! Modules: [`blueprint`] (the viewer layout, written as blueprint archetypes
 //! with numbered ids: hidden legends, framed 2D views), `stream` (the
 //! recording's chunks, encoded into the file in one pass, and the column
-//! writers), `columns` (the largest component columns built from flat
+//! writers), `footer` (the RRD footer's manifests, with what the recordings
+//! of an experiment share encoded once), `columns` (the largest component
+//! columns built from flat
 //! buffers), [`geometry`] (ellipses), `run` and `summary` (what each
 //! recording holds), `sink` (the recording sink the driver calls, with its
 //! writer threads), `rerun` (the SDK's names as the `rerun` crate spells
 //! them).
 //!
 //! The files are standard `.rrd` files with the RRD footer and its manifests
-//! (`stream.rs`): `rerun rrd verify` passes with its defaults.
+//! (`stream.rs`, `footer.rs`): `rerun rrd verify` passes with its defaults.
 //!
 //! Not here: running anything, tables. [`write_run`] and [`write_summary`]
 //! write their file completely (end-of-stream marker included) before they
@@ -46,6 +48,7 @@
 
 pub mod blueprint;
 mod columns;
+mod footer;
 pub mod geometry;
 mod rerun;
 mod run;

@@ -1,6 +1,7 @@
 //! Opening and closing recording streams, and the column writers they use.
 
 use crate::blueprint::{self, Node};
+use crate::footer;
 use crate::rerun;
 use crate::{RecordingError, fail};
 use re_log_encoding::ToTransport;
@@ -191,8 +192,14 @@ const COMPRESSION: re_log_encoding::rrd::Compression = re_log_encoding::rrd::Com
 /// id: the same bytes the SDK would write for it but the (time-based)
 /// chunk and row ids, which are then shared by the recordings of one
 /// experiment, each in its own store.
+///
+/// It also holds what the footers of those recordings share
+/// ([`footer::Shared`]).
 #[derive(Default)]
-pub struct EncodedChunks(Mutex<HashMap<(bool, rerun::EntityPath), Cached>>);
+pub struct EncodedChunks {
+    chunks: Mutex<HashMap<(bool, rerun::EntityPath), Cached>>,
+    footer: footer::Shared,
+}
 
 /// A cached chunk, its encoding, and the batch its manifest entry is made of.
 type Cached = (Chunk, Encoded, Batch);
@@ -210,36 +217,36 @@ impl EncodedChunks {
         store: &re_log_types::StoreId,
         blueprint: bool,
         chunk: &Chunk,
-    ) -> Result<(Encoded, Batch), String> {
+    ) -> Result<(Encoded, Chunk, Batch), String> {
         let fresh = || {
             let batch = chunk.to_chunk_batch().map_err(|e| e.to_string())?;
-            Ok((encode_chunk(store, chunk)?, batch))
+            Ok((encode_chunk(store, chunk, &batch)?, chunk.clone(), batch))
         };
         if chunk.num_rows() != 1 {
             return fresh();
         }
         let key = (blueprint, chunk.entity_path().clone());
         let hit = {
-            let cache = self.0.lock().unwrap_or_else(|p| p.into_inner());
+            let cache = self.chunks.lock().unwrap_or_else(|p| p.into_inner());
             cache.get(&key).and_then(|(c, m, b)| {
                 (c.timelines() == chunk.timelines() && c.components() == chunk.components())
-                    .then(|| (m.clone(), b.clone()))
+                    .then(|| (m.clone(), c.clone(), b.clone()))
             })
         };
         let msg = match hit {
-            Some((mut m, b)) => {
+            Some((mut m, c, b)) => {
                 if let Encoded::ArrowMsg(a) = &mut m {
                     a.store_id = Some(store.clone().into());
                 }
-                (m, b)
+                (m, c, b)
             }
             None => {
-                let (m, b) = fresh()?;
-                self.0
+                let (m, c, b) = fresh()?;
+                self.chunks
                     .lock()
                     .unwrap_or_else(|p| p.into_inner())
-                    .insert(key, (chunk.clone(), m.clone(), b.clone()));
-                (m, b)
+                    .insert(key, (c.clone(), m.clone(), b.clone()));
+                (m, c, b)
             }
         };
         Ok(msg)
@@ -258,22 +265,27 @@ impl EncodedChunks {
 /// chunk is known to be static or not here, where the SDK parses the batch
 /// it just made back into a chunk to find out. The test below decodes both
 /// encodings of the same chunks and compares them.
-fn encode_chunk(store: &re_log_types::StoreId, chunk: &Chunk) -> Result<Encoded, String> {
+fn encode_chunk(
+    store: &re_log_types::StoreId,
+    chunk: &Chunk,
+    batch: &Batch,
+) -> Result<Encoded, String> {
     use re_protos::common::v1alpha1::Compression;
     use re_protos::log_msg::v1alpha1::{ArrowMsg, Encoding};
+    use re_sdk::external::re_log_types::external::arrow::array::RecordBatch;
     use re_sdk::external::re_log_types::external::arrow::ipc::writer::StreamWriter;
-    let msg = chunk.to_arrow_msg().map_err(|e| e.to_string())?;
+    let record = RecordBatch::from(batch);
     let mut ipc = Vec::new();
     {
-        let mut w = StreamWriter::try_new(&mut ipc, msg.batch.schema_ref().as_ref())
-            .map_err(|e| e.to_string())?;
-        w.write(&msg.batch).map_err(|e| e.to_string())?;
+        let mut w =
+            StreamWriter::try_new(&mut ipc, record.schema_ref()).map_err(|e| e.to_string())?;
+        w.write(&record).map_err(|e| e.to_string())?;
         w.finish().map_err(|e| e.to_string())?;
     }
     let payload = lz4::block::compress(&ipc, None, false).map_err(|e| e.to_string())?;
     Ok(Encoded::ArrowMsg(ArrowMsg {
         store_id: Some(store.clone().into()),
-        chunk_id: Some(msg.chunk_id.into()),
+        chunk_id: Some(chunk.id().as_tuid().into()),
         compression: Compression::Lz4 as i32,
         uncompressed_size: ipc.len() as u64,
         encoding: Encoding::ArrowIpc as i32,
@@ -284,9 +296,9 @@ fn encode_chunk(store: &re_log_types::StoreId, chunk: &Chunk) -> Result<Encoded,
 
 /// The messages of a recording in the order the SDK's file sink writes
 /// them: the store, its blueprint (store, chunks, activation), its chunks.
-/// Each data message comes with its store and the chunk it encodes, which the
-/// RRD footer's manifest indexes.
-type Message = (Encoded, Option<(re_log_types::StoreId, Batch)>);
+/// Each data message comes with its store and the chunk it encodes (and
+/// that chunk's batch), which the RRD footer's manifest indexes.
+type Message = (Encoded, Option<(re_log_types::StoreId, Chunk, Batch)>);
 
 fn messages(rec: &Rec, cache: &EncodedChunks) -> Result<Vec<Message>, String> {
     let store = |info: &StoreInfo| {
@@ -301,7 +313,7 @@ fn messages(rec: &Rec, cache: &EncodedChunks) -> Result<Vec<Message>, String> {
     let chunk = |store: &re_log_types::StoreId, blueprint: bool, c: &Chunk| {
         cache
             .encode(store, blueprint, c)
-            .map(|(m, c)| (m, Some((store.clone(), c))))
+            .map(|(m, c, b)| (m, Some((store.clone(), c, b))))
     };
     let mut out = vec![store(&rec.info)?];
     if let Some((info, chunks)) = &*rec.blueprint.borrow() {
@@ -335,56 +347,17 @@ fn messages(rec: &Rec, cache: &EncodedChunks) -> Result<Vec<Message>, String> {
 /// per store indexing its chunks (what `rerun rrd verify` checks and
 /// `RrdReader(path).store()` needs). The messages are the cached encodings
 /// (`EncodedChunks`), so the encoder's own footer, which it can only build
-/// from messages it encodes itself, is replaced by the same manifests built
-/// here from the chunks those encodings stand for.
+/// from messages it encodes itself, is turned off, and the same manifests
+/// are built here from the chunks those encodings stand for ([`footer`]).
 pub(crate) fn close(
     rec: Rec,
     path: &Path,
     live: bool,
     cache: &EncodedChunks,
 ) -> Result<(), RecordingError> {
-    use re_log_encoding::{Encoder, EncodingOptions};
     let msgs = messages(&rec, cache).map_err(|e| fail(path, e))?;
-    let file = std::fs::File::create(path).map_err(|e| fail(path, e))?;
-    let mut enc = Encoder::new_eager(
-        re_build_info::CrateVersion::LOCAL,
-        EncodingOptions::PROTOBUF_COMPRESSED,
-        std::io::BufWriter::with_capacity(1 << 16, file),
-    )
-    .map_err(|e| fail(path, e))?;
-    let mut manifests: HashMap<re_log_types::StoreId, re_log_encoding::RrdManifestBuilder> =
-        HashMap::new();
-    for (msg, chunk) in &msgs {
-        // SAFETY: the contract is that the message respects the encoder's
-        // settings. Every message here was encoded with `COMPRESSION`, the
-        // compression of `PROTOBUF_COMPRESSED`. This turns the encoder's own
-        // footer off; the manifests are built here instead, from the chunks
-        // the messages encode, with the spans the encoder reports.
-        #[allow(unsafe_code)]
-        let (span, uncompressed) =
-            unsafe { enc.append_transport_without_footer(msg) }.map_err(|e| fail(path, e))?;
-        if let Some((store, batch)) = chunk {
-            manifests
-                .entry(store.clone())
-                .or_default()
-                .append(batch, span, uncompressed)
-                .map_err(|e| fail(path, e))?;
-        }
-    }
-    let footer = re_log_encoding::RrdFooter {
-        manifests: manifests
-            .into_iter()
-            .map(|(store, m)| m.build(store.clone()).map(|m| (store, m)))
-            .collect::<Result<_, _>>()
-            .map_err(|e| fail(path, e))?,
-    };
-    // SAFETY: the footer holds one manifest per store, of exactly the chunks
-    // written above at the spans the encoder returned, as the encoder's own
-    // `finish` would build it (`rerun rrd verify` checks it; tests/recording.rs).
-    #[allow(unsafe_code)]
-    unsafe { enc.finish_with_custom_footer(&footer) }.map_err(|e| fail(path, e))?;
-    let mut w = enc.into_inner().map_err(|e| fail(path, e))?;
-    std::io::Write::flush(&mut w).map_err(|e| fail(path, e))?;
+    write_file(&msgs, path, cache)?;
+    drop(msgs);
     if live {
         // One live stream at a time (run recordings are written on several
         // threads, the summary on the main one), so a viewer that stops
@@ -395,6 +368,51 @@ pub(crate) fn close(
         }
     }
     Ok(())
+}
+
+/// Writes the file of a recording's messages `msgs`: the stream header,
+/// the messages, and the footer indexing their chunks.
+fn write_file(msgs: &[Message], path: &Path, cache: &EncodedChunks) -> Result<(), RecordingError> {
+    use re_log_encoding::{Encoder, EncodingOptions};
+    let file = std::fs::File::create(path).map_err(|e| fail(path, e))?;
+    let mut enc = Encoder::new_eager(
+        re_build_info::CrateVersion::LOCAL,
+        EncodingOptions::PROTOBUF_COMPRESSED,
+        std::io::BufWriter::with_capacity(1 << 16, file),
+    )
+    .map_err(|e| fail(path, e))?;
+    // One manifest per store, in the order the stores' chunks first come.
+    let mut manifests: Vec<(re_log_types::StoreId, footer::Manifest<'_>)> = Vec::new();
+    let mut end = 0;
+    for (msg, chunk) in msgs {
+        // SAFETY: the contract is that the message respects the encoder's
+        // settings. Every message here was encoded with `COMPRESSION`, the
+        // compression of `PROTOBUF_COMPRESSED`. This turns the encoder's own
+        // footer off; the manifests are built here instead, from the chunks
+        // the messages encode, with the spans the encoder reports.
+        #[allow(unsafe_code)]
+        let (span, uncompressed) =
+            unsafe { enc.append_transport_without_footer(msg) }.map_err(|e| fail(path, e))?;
+        end = span.end();
+        if let Some((store, chunk, batch)) = chunk {
+            let at = match manifests.iter().position(|(s, _)| s == store) {
+                Some(i) => i,
+                None => {
+                    manifests.push((store.clone(), footer::Manifest::default()));
+                    manifests.len() - 1
+                }
+            };
+            manifests[at]
+                .1
+                .append(chunk, batch, span, uncompressed)
+                .map_err(|e| fail(path, e))?;
+        }
+    }
+    // The encoder, its own footer off, writes nothing more: the footer
+    // follows its last message.
+    let mut w = enc.into_inner().map_err(|e| fail(path, e))?;
+    footer::write(&mut w, end, manifests, &cache.footer).map_err(|e| fail(path, e))?;
+    std::io::Write::flush(&mut w).map_err(|e| fail(path, e))
 }
 
 /// Held while a recording streams to the viewer.
@@ -615,7 +633,7 @@ mod tests {
         .unwrap();
         let store = rec.info.store_id.clone();
         for chunk in rec.chunks.borrow().iter() {
-            let ours = encode_chunk(&store, chunk).unwrap();
+            let ours = encode_chunk(&store, chunk, &chunk.to_chunk_batch().unwrap()).unwrap();
             let sdk = LogMsg::ArrowMsg(store.clone(), chunk.to_arrow_msg().unwrap())
                 .to_transport(COMPRESSION)
                 .unwrap();
@@ -633,6 +651,140 @@ mod tests {
             };
             assert_eq!(blank(ours), blank(sdk));
         }
+    }
+
+    /// The footer written here decodes to the manifests the SDK's own
+    /// builder makes of the same messages, store by store: for a recording
+    /// with a blueprint, static and temporal chunks on two timelines and a
+    /// sparse component, and for a second one, whose footer reuses the
+    /// encodings the first one's made but for a column that holds no value
+    /// there (a Sorbet schema of its own). Both files are the SDK encoder's
+    /// up to the footer, which starts where the SDK's does.
+    #[test]
+    fn the_footer_holds_the_manifests_the_sdk_builds() {
+        use re_log_encoding::rrd::{Decodable as _, StreamFooter};
+        use re_log_encoding::{Encoder, EncodingOptions, RrdManifestBuilder, ToApplication as _};
+        let cache = EncodedChunks::default();
+        let dir = std::env::temp_dir().join(format!("estlab-footer-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for (n, run) in ["run-1", "run-2"].into_iter().enumerate() {
+            let app = rerun::ApplicationId::try_new("estlab-test").unwrap();
+            let rec = Rec::new(app.clone(), run.into(), false);
+            let layout = Rec::new(app, run.into(), true);
+            layout
+                .log_static("container/a", &rerun::TextDocument::new("layout"))
+                .unwrap();
+            rec.set_blueprint(layout);
+            rec.log_static("about/run", &rerun::TextDocument::from_markdown(run))
+                .unwrap();
+            let secs = [0.0, 0.1, 0.2, 0.3 + n as f64];
+            rec.send_columns(
+                "theta",
+                [
+                    TimeColumn::new_sequence("step", 0..4),
+                    TimeColumn::new_duration_secs("sim_time", secs),
+                ],
+                [crate::columns::scalars(vec![1.0, 2.0, 3.0, 4.0], 1, 4).unwrap()],
+            )
+            .unwrap();
+            // Two rows, the second without positions: a sparse column.
+            let at = |k: i64| {
+                let mut t = TimePoint::default();
+                t.insert_cell("step", TimeCell::from_sequence(k));
+                t
+            };
+            let sparse = Chunk::builder("phase/ukf")
+                .with_serialized_batches(
+                    RowId::new(),
+                    at(1),
+                    rerun::Points2D::new([[0.0f32, 1.0]])
+                        .with_radii([0.5f32])
+                        .as_serialized_batches(),
+                )
+                .with_serialized_batches(
+                    RowId::new(),
+                    at(3),
+                    rerun::Points2D::update_fields()
+                        .with_radii([0.7f32])
+                        .as_serialized_batches(),
+                )
+                .build()
+                .unwrap();
+            rec.push(sparse);
+            rec.set_time_sequence("step", 2);
+            // In the second run an empty batch: a column that holds no value
+            // (a Sorbet schema of its own).
+            let marker: &[[f32; 2]] = if n == 0 { &[[1.0, 2.0]] } else { &[] };
+            rec.log("marker", &rerun::Points2D::new(marker.iter().copied()))
+                .unwrap();
+
+            let msgs = messages(&rec, &cache).unwrap();
+            let mut enc = Encoder::new_eager(
+                re_build_info::CrateVersion::LOCAL,
+                EncodingOptions::PROTOBUF_COMPRESSED,
+                Vec::new(),
+            )
+            .unwrap();
+            let mut sdk: HashMap<re_log_types::StoreId, RrdManifestBuilder> = HashMap::new();
+            for (msg, chunk) in &msgs {
+                // SAFETY: the messages are encoded with the encoder's compression.
+                #[allow(unsafe_code)]
+                let (span, uncompressed) =
+                    unsafe { enc.append_transport_without_footer(msg) }.unwrap();
+                if let Some((store, _, batch)) = chunk {
+                    sdk.entry(store.clone())
+                        .or_default()
+                        .append(batch, span, uncompressed)
+                        .unwrap();
+                }
+            }
+            let footer = re_log_encoding::RrdFooter {
+                manifests: sdk
+                    .into_iter()
+                    .map(|(store, b)| (store.clone(), b.build(store).unwrap()))
+                    .collect(),
+            };
+            // SAFETY: the SDK's own manifests of the messages just written.
+            #[allow(unsafe_code)]
+            unsafe { enc.finish_with_custom_footer(&footer) }.unwrap();
+            let theirs_bytes = enc.into_inner().unwrap();
+
+            let path = dir.join(format!("{run}.rrd"));
+            write_file(&msgs, &path, &cache).unwrap();
+            let ours_bytes = std::fs::read(&path).unwrap();
+            // Where a file's footer starts (after its end-of-stream header)
+            // and what it decodes to.
+            let decode = |bytes: &[u8]| {
+                let tail = &bytes[bytes.len() - StreamFooter::ENCODED_SIZE_BYTES..];
+                let entry = &StreamFooter::from_rrd_bytes(tail).unwrap().entries[0];
+                let span = entry.rrd_footer_byte_span_from_start_excluding_header;
+                let footer = re_protos::log_msg::v1alpha1::RrdFooter::from_rrd_bytes(
+                    &bytes[span.start as usize..span.end() as usize],
+                )
+                .unwrap()
+                .to_application(())
+                .unwrap();
+                (span.start as usize, footer)
+            };
+            let ((at, ours), (at_theirs, theirs)) = (decode(&ours_bytes), decode(&theirs_bytes));
+            assert_eq!(at, at_theirs, "{run}: the footer's place");
+            let messages_end = at - re_log_encoding::rrd::MessageHeader::ENCODED_SIZE_BYTES;
+            assert!(
+                ours_bytes[..messages_end] == theirs_bytes[..messages_end],
+                "{run}: the messages"
+            );
+            assert_eq!(
+                ours.manifests.len(),
+                2,
+                "{run}: a recording and a blueprint"
+            );
+            for (store, expected) in &theirs.manifests {
+                let got = &ours.manifests[store];
+                assert!(got.data == expected.data, "{run}: the table of {store:?}");
+                assert!(got == expected, "{run}: the manifest of {store:?}");
+            }
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     /// A one-row chunk equal to one already encoded reuses its encoding
@@ -655,9 +807,9 @@ mod tests {
         let (s1, c1) = doc("same", "run-1");
         let (s2, c2) = doc("same", "run-2");
         let (s3, c3) = doc("other", "run-3");
-        let (m1, e1) = cache.encode(&s1, false, &c1).unwrap();
-        let (m2, e2) = cache.encode(&s2, false, &c2).unwrap();
-        let (m3, e3) = cache.encode(&s3, false, &c3).unwrap();
+        let (m1, k1, e1) = cache.encode(&s1, false, &c1).unwrap();
+        let (m2, k2, e2) = cache.encode(&s2, false, &c2).unwrap();
+        let (m3, k3, e3) = cache.encode(&s3, false, &c3).unwrap();
         let ((p1, id1), (p2, id2), (p3, _)) = (payload(&m1), payload(&m2), payload(&m3));
         assert_eq!(p1, p2, "equal content: the first encoding reused");
         // The chunk a reused encoding stands for, which the footer's manifest
@@ -666,6 +818,7 @@ mod tests {
             (e1.chunk_id(), e2.chunk_id(), e3.chunk_id()),
             (c1.id(), c1.id(), c3.id())
         );
+        assert_eq!((k1.id(), k2.id(), k3.id()), (c1.id(), c1.id(), c3.id()));
         assert_eq!((id1, id2), (Some(s1.into()), Some(s2.into())));
         assert_ne!(p1, p3, "other content: encoded afresh");
     }
