@@ -10,12 +10,15 @@
 //! every recording of an experiment: the SHA-256 of each store's Sorbet
 //! schema and that schema's Arrow IPC encoding, the IPC schema message of
 //! each manifest's own table (hundreds of columns), and the SDK's checks of
-//! what its builder just built. Here the manifests' rows are still built by
-//! the SDK's [`RrdManifestBuilder`](re_log_encoding::RrdManifestBuilder) and
-//! the schemas by `re_sorbet`'s `SchemaBuilder`, as the SDK's `build` does;
-//! what depends only on a schema is encoded once per schema ([`Shared`]),
-//! and the footer's frames are written as the encoder writes them. The
-//! tests below decode the footer and compare it with the SDK's.
+//! what its builder just built. Here the manifests' rows are made from the
+//! chunks themselves, as the SDK's `RrdManifestBuilder` makes them from the
+//! chunks' batches ([`Manifest`]); each store's Sorbet schema is built by
+//! `re_sorbet`'s `SchemaBuilder`, as the SDK's `build` does, but only for
+//! chunk shapes not seen before, and what depends only on a schema is
+//! encoded once per schema ([`Shared`]); the footer's frames are written as
+//! the encoder writes them. The test
+//! `the_footer_holds_the_manifests_the_sdk_builds` (stream.rs) decodes the
+//! footer and compares it with the SDK's own footer of the same messages.
 //!
 //! One difference, in order only: the SDK's Sorbet schema lists its fields
 //! in a hash map's order, which changes from one recording to the next;
@@ -46,11 +49,17 @@ use std::sync::{Arc, Mutex};
 pub(crate) struct Shared {
     /// What a store's chunks make its Sorbet schema of → the schema's
     /// SHA-256 and its transport form (its Arrow IPC stream), fields sorted.
-    sorbet: Mutex<HashMap<Vec<Part>, ([u8; 32], TransportSchema)>>,
+    sorbet: Mutex<HashMap<Vec<Part>, Sorbet>>,
     /// A manifest table's schema → its Arrow IPC stream up to the first
     /// batch (the schema message) and after the last (the end of stream).
-    frames: Mutex<HashMap<SchemaRef, Arc<(Vec<u8>, Vec<u8>)>>>,
+    frames: Mutex<HashMap<SchemaRef, Arc<Frames>>>,
 }
+
+/// A Sorbet schema's SHA-256 and its transport form.
+type Sorbet = ([u8; 32], TransportSchema);
+
+/// An Arrow IPC stream's bytes before its first batch and after its last.
+type Frames = (Vec<u8>, Vec<u8>);
 
 /// One store's manifest as its chunks are written: its rows, made from
 /// each chunk as the SDK's `RrdManifestBuilder::append` makes them from the
@@ -148,8 +157,8 @@ impl<'a> Manifest<'a> {
         timelines.sort();
         let mut components: Vec<_> = chunk
             .components()
-            .iter()
-            .map(|(_, c)| {
+            .values()
+            .map(|c| {
                 (
                     c.descriptor.clone(),
                     c.list_array.data_type().clone(),
@@ -297,11 +306,7 @@ impl Shared {
     /// The SHA-256 and the transport form of the Sorbet schema of the
     /// chunks `batches`, whose parts are `parts`: built by the SDK's
     /// `SchemaBuilder`, its fields sorted by name, once for the same parts.
-    fn sorbet(
-        &self,
-        parts: &[Part],
-        batches: &[&re_sorbet::ChunkBatch],
-    ) -> Result<([u8; 32], TransportSchema), String> {
+    fn sorbet(&self, parts: &[Part], batches: &[&re_sorbet::ChunkBatch]) -> Result<Sorbet, String> {
         let cached = self
             .sorbet
             .lock()
@@ -329,7 +334,7 @@ impl Shared {
     }
 
     /// The IPC frames around the batches of a stream of schema `schema`.
-    fn frames(&self, schema: &SchemaRef) -> Result<Arc<(Vec<u8>, Vec<u8>)>, String> {
+    fn frames(&self, schema: &SchemaRef) -> Result<Arc<Frames>, String> {
         let cached = self
             .frames
             .lock()
