@@ -50,9 +50,25 @@ pub(crate) struct Shared {
     /// What a store's chunks make its Sorbet schema of → the schema's
     /// SHA-256 and its transport form (its Arrow IPC stream), fields sorted.
     sorbet: Mutex<HashMap<Vec<Part>, Sorbet>>,
-    /// A manifest table's schema → its Arrow IPC stream up to the first
-    /// batch (the schema message) and after the last (the end of stream).
-    frames: Mutex<HashMap<SchemaRef, Arc<Frames>>>,
+    /// A manifest table's columns → its schema and IPC frames.
+    tables: Mutex<HashMap<TableKey, Arc<Table>>>,
+}
+
+/// The columns of a manifest's table past its first seven (which every
+/// table has): a store's static components, its timelines, and its
+/// components on each timeline.
+#[derive(PartialEq, Eq, Hash)]
+struct TableKey {
+    statics: Vec<ComponentDescriptor>,
+    temporal: Vec<Timeline>,
+    columns: Vec<(Timeline, ComponentDescriptor)>,
+}
+
+/// A manifest table's schema, and its Arrow IPC stream's bytes up to the
+/// first batch (the schema message) and after the last (the end of stream).
+struct Table {
+    schema: SchemaRef,
+    frames: Frames,
 }
 
 /// A Sorbet schema's SHA-256 and its transport form.
@@ -234,8 +250,9 @@ impl<'a> Manifest<'a> {
         }
     }
 
-    /// The manifest's table (`RrdManifestBuilder::into_record_batch`).
-    fn table(&self) -> Result<RecordBatch, String> {
+    /// The manifest's table (`RrdManifestBuilder::into_record_batch`), and
+    /// its schema's IPC frames.
+    fn table(&self, shared: &Shared) -> Result<(RecordBatch, Arc<Table>), String> {
         use arrow::array::{ArrayRef, BooleanArray, StringArray, UInt64Array};
         use re_log_types::external::re_types_core::Loggable as _;
         let u64s = |v: &[u64]| Arc::new(UInt64Array::from(v.to_vec())) as ArrayRef;
@@ -243,15 +260,16 @@ impl<'a> Manifest<'a> {
         let bound = |t: &Timeline, v: &[TimeInt]| {
             t.typ().make_arrow_array_from_time_ints(v.iter().copied())
         };
-        let mut fields = vec![
-            RawRrdManifest::field_chunk_entity_path(),
-            RawRrdManifest::field_chunk_id(),
-            RawRrdManifest::field_chunk_is_static(),
-            RawRrdManifest::field_chunk_num_rows(),
-            RawRrdManifest::field_chunk_byte_offset(),
-            RawRrdManifest::field_chunk_byte_size(),
-            RawRrdManifest::field_chunk_byte_size_uncompressed(),
-        ];
+        let key = TableKey {
+            statics: self.statics.keys().cloned().collect(),
+            temporal: self.temporal.values().map(|(t, _)| *t).collect(),
+            columns: self
+                .columns
+                .iter()
+                .map(|((_, desc), (t, _))| (*t, desc.clone()))
+                .collect(),
+        };
+        let table = shared.table(key)?;
         let mut columns: Vec<ArrayRef> = vec![
             Arc::new(StringArray::from_iter_values(
                 self.entities.iter().map(|e| e.to_string()),
@@ -263,41 +281,36 @@ impl<'a> Manifest<'a> {
             u64s(&self.sizes),
             u64s(&self.uncompressed),
         ];
-        for (desc, index) in &self.statics {
-            fields.push(RawRrdManifest::field_has_static_data(desc));
+        for index in self.statics.values() {
             columns.push(bools(&index.has_data));
         }
         for (timeline, index) in self.temporal.values() {
-            fields.push(RawRrdManifest::field_index_start(timeline, None));
-            fields.push(RawRrdManifest::field_index_end(timeline, None));
             columns.push(bound(timeline, &index.starts));
             columns.push(bound(timeline, &index.ends));
         }
-        for ((_, desc), (timeline, index)) in &self.columns {
-            fields.push(RawRrdManifest::field_index_start(timeline, Some(desc)));
-            fields.push(RawRrdManifest::field_index_end(timeline, Some(desc)));
-            fields.push(RawRrdManifest::field_index_num_rows(timeline, Some(desc)));
+        for (timeline, index) in self.columns.values() {
             columns.push(bound(timeline, &index.starts));
             columns.push(bound(timeline, &index.ends));
             columns.push(u64s(&index.num_rows));
         }
-        RecordBatch::try_new_with_options(
-            Arc::new(Schema::new(fields)),
+        let batch = RecordBatch::try_new_with_options(
+            table.schema.clone(),
             columns,
             &arrow::array::RecordBatchOptions::new().with_row_count(Some(self.ids.len())),
         )
-        .map_err(|e| e.to_string())
+        .map_err(|e| e.to_string())?;
+        Ok((batch, table))
     }
 
     /// The manifest of store `store` as the footer holds it.
     fn into_transport(self, store: &StoreId, shared: &Shared) -> Result<RrdManifest, String> {
         let (sha256, schema) = shared.sorbet(&self.parts, &self.batches)?;
-        let data = self.table()?;
+        let (data, table) = self.table(shared)?;
         Ok(RrdManifest {
             store_id: Some(store.clone().into()),
             sorbet_schema: Some(schema),
             sorbet_schema_sha256: Some(sha256.to_vec().into()),
-            data: Some(shared.dataframe_part(&data)?),
+            data: Some(dataframe_part(&data, &table.frames)?),
         })
     }
 }
@@ -333,71 +346,96 @@ impl Shared {
         Ok((sha256, transport))
     }
 
-    /// The IPC frames around the batches of a stream of schema `schema`.
-    fn frames(&self, schema: &SchemaRef) -> Result<Arc<Frames>, String> {
+    /// The schema of a manifest table with the columns of `key`, and its IPC
+    /// frames.
+    fn table(&self, key: TableKey) -> Result<Arc<Table>, String> {
         let cached = self
-            .frames
+            .tables
             .lock()
             .unwrap_or_else(|p| p.into_inner())
-            .get(schema)
+            .get(&key)
             .cloned();
         if let Some(hit) = cached {
             return Ok(hit);
         }
+        let mut fields = vec![
+            RawRrdManifest::field_chunk_entity_path(),
+            RawRrdManifest::field_chunk_id(),
+            RawRrdManifest::field_chunk_is_static(),
+            RawRrdManifest::field_chunk_num_rows(),
+            RawRrdManifest::field_chunk_byte_offset(),
+            RawRrdManifest::field_chunk_byte_size(),
+            RawRrdManifest::field_chunk_byte_size_uncompressed(),
+        ];
+        for desc in &key.statics {
+            fields.push(RawRrdManifest::field_has_static_data(desc));
+        }
+        for timeline in &key.temporal {
+            fields.push(RawRrdManifest::field_index_start(timeline, None));
+            fields.push(RawRrdManifest::field_index_end(timeline, None));
+        }
+        for (timeline, desc) in &key.columns {
+            fields.push(RawRrdManifest::field_index_start(timeline, Some(desc)));
+            fields.push(RawRrdManifest::field_index_end(timeline, Some(desc)));
+            fields.push(RawRrdManifest::field_index_num_rows(timeline, Some(desc)));
+        }
+        let schema = Arc::new(Schema::new(fields));
         let mut ipc = Vec::new();
-        let mut w = StreamWriter::try_new(&mut ipc, schema).map_err(|e| e.to_string())?;
+        let mut w = StreamWriter::try_new(&mut ipc, &schema).map_err(|e| e.to_string())?;
         let head = w.get_ref().len();
         w.finish().map_err(|e| e.to_string())?;
         drop(w);
         let tail = ipc.split_off(head);
-        let frames = Arc::new((ipc, tail));
-        self.frames
+        let table = Arc::new(Table {
+            schema,
+            frames: (ipc, tail),
+        });
+        self.tables
             .lock()
             .unwrap_or_else(|p| p.into_inner())
-            .insert(schema.clone(), frames.clone());
-        Ok(frames)
+            .insert(key, table.clone());
+        Ok(table)
     }
+}
 
-    /// `batch` as the footer holds a manifest's table: the Arrow IPC stream
-    /// of the batch (the bytes `StreamWriter` writes, with the schema
-    /// message from [`Self::frames`]), LZ4-compressed as one block.
-    fn dataframe_part(&self, batch: &RecordBatch) -> Result<DataframePart, String> {
-        let options = IpcWriteOptions::default();
-        let (dictionaries, message) = IpcDataGenerator::default()
-            .encode(
-                batch,
-                &mut DictionaryTracker::new(false),
-                &options,
-                &mut Default::default(),
-            )
-            .map_err(|e| e.to_string())?;
-        let ipc = if dictionaries.is_empty() {
-            let frames = self.frames(batch.schema_ref())?;
-            let mut ipc = Vec::with_capacity(
-                frames.0.len() + message.ipc_message.len() + message.arrow_data.len() + 64,
-            );
-            ipc.extend_from_slice(&frames.0);
-            write_message(&mut ipc, message, &options).map_err(|e| e.to_string())?;
-            ipc.extend_from_slice(&frames.1);
-            ipc
-        } else {
-            // A dictionary column (none in a manifest today): the whole stream.
-            let mut ipc = Vec::new();
-            let mut w =
-                StreamWriter::try_new(&mut ipc, batch.schema_ref()).map_err(|e| e.to_string())?;
-            w.write(batch).map_err(|e| e.to_string())?;
-            w.finish().map_err(|e| e.to_string())?;
-            drop(w);
-            ipc
-        };
-        let payload = lz4::block::compress(&ipc, None, false).map_err(|e| e.to_string())?;
-        Ok(DataframePart {
-            encoder_version: EncoderVersion::V0 as i32,
-            payload: Some(payload.into()),
-            compression: Compression::Lz4 as i32,
-            uncompressed_size: ipc.len() as u64,
-        })
-    }
+/// `batch`, a manifest's table, as the footer holds it: the Arrow IPC
+/// stream of the batch (the bytes `StreamWriter` writes, between the frames
+/// `frames` of its schema), LZ4-compressed as one block.
+fn dataframe_part(batch: &RecordBatch, frames: &Frames) -> Result<DataframePart, String> {
+    let options = IpcWriteOptions::default();
+    let (dictionaries, message) = IpcDataGenerator::default()
+        .encode(
+            batch,
+            &mut DictionaryTracker::new(false),
+            &options,
+            &mut Default::default(),
+        )
+        .map_err(|e| e.to_string())?;
+    let ipc = if dictionaries.is_empty() {
+        let mut ipc = Vec::with_capacity(
+            frames.0.len() + message.ipc_message.len() + message.arrow_data.len() + 64,
+        );
+        ipc.extend_from_slice(&frames.0);
+        write_message(&mut ipc, message, &options).map_err(|e| e.to_string())?;
+        ipc.extend_from_slice(&frames.1);
+        ipc
+    } else {
+        // A dictionary column (none in a manifest today): the whole stream.
+        let mut ipc = Vec::new();
+        let mut w =
+            StreamWriter::try_new(&mut ipc, batch.schema_ref()).map_err(|e| e.to_string())?;
+        w.write(batch).map_err(|e| e.to_string())?;
+        w.finish().map_err(|e| e.to_string())?;
+        drop(w);
+        ipc
+    };
+    let payload = lz4::block::compress(&ipc, None, false).map_err(|e| e.to_string())?;
+    Ok(DataframePart {
+        encoder_version: EncoderVersion::V0 as i32,
+        payload: Some(payload.into()),
+        compression: Compression::Lz4 as i32,
+        uncompressed_size: ipc.len() as u64,
+    })
 }
 
 /// Writes the footer of the stream whose messages end at file offset `end`:

@@ -49,6 +49,7 @@ pub fn write_run(
         &rec,
         path,
         exp,
+        cache.resolved_yaml(exp),
         format!("{} · {} · seed {}", exp.name, sc.name, out.seed),
         vec![
             ("scenario", sc.name.clone()),
@@ -193,6 +194,7 @@ pub(crate) fn describe(
     rec: &Rec,
     path: &Path,
     exp: &Experiment,
+    resolved: &str,
     name: String,
     extra: Vec<(&str, String)>,
 ) -> Result<(), RecordingError> {
@@ -203,7 +205,7 @@ pub(crate) fn describe(
         ("estimators", labels.join(", ")),
         ("plant", exp.plant.describe()),
         ("estlab", env!("CARGO_PKG_VERSION").to_string()),
-        ("config", resolved(exp)),
+        ("config", resolved.to_string()),
     ];
     for (key, value) in common.into_iter().chain(extra) {
         rec.send_property(key, &rerun::TextDocument::new(value))
@@ -216,18 +218,12 @@ pub(crate) fn describe(
     };
     for (entity, text) in [
         ("about/experiment", file),
-        ("about/config", format!("```yaml\n{}```", resolved(exp))),
+        ("about/config", format!("```yaml\n{resolved}```")),
     ] {
         rec.log_static(entity, &rerun::TextDocument::from_markdown(text))
             .map_err(|e| fail(path, e))?;
     }
     Ok(())
-}
-
-/// Every resolved field of the experiment (its defaults filled in), as the
-/// shards' config fingerprint reads it.
-fn resolved(exp: &Experiment) -> String {
-    exp.resolved_yaml()
 }
 
 fn log_run(

@@ -199,6 +199,8 @@ const COMPRESSION: re_log_encoding::rrd::Compression = re_log_encoding::rrd::Com
 pub struct EncodedChunks {
     chunks: Mutex<HashMap<(bool, rerun::EntityPath), Cached>>,
     footer: footer::Shared,
+    /// The experiment's resolved YAML, the same in each of its recordings.
+    resolved: std::sync::OnceLock<String>,
 }
 
 /// A cached chunk, its encoding, and the batch its manifest entry is made of.
@@ -208,6 +210,13 @@ type Cached = (Chunk, Encoded, Batch);
 type Batch = re_sorbet::ChunkBatch;
 
 impl EncodedChunks {
+    /// Every resolved field of `exp` (its defaults filled in), as the
+    /// shards' config fingerprint reads it: made once, as these encodings
+    /// serve the recordings of one experiment.
+    pub(crate) fn resolved_yaml(&self, exp: &estlab_sim::Experiment) -> &str {
+        self.resolved.get_or_init(|| exp.resolved_yaml())
+    }
+
     /// The encoding of `chunk` in store `store` (`blueprint`: a blueprint store),
     /// and the batch of the chunk those bytes encode, for the file's manifest:
     /// `chunk` itself, or the cached chunk equal to it but for its
@@ -374,16 +383,23 @@ pub(crate) fn close(
 /// the messages, and the footer indexing their chunks.
 fn write_file(msgs: &[Message], path: &Path, cache: &EncodedChunks) -> Result<(), RecordingError> {
     use re_log_encoding::{Encoder, EncodingOptions};
-    let file = std::fs::File::create(path).map_err(|e| fail(path, e))?;
+    // The file is made in memory and written in one call: a recording is
+    // some 0.5 MB, written by a few hundred calls through a buffer before.
+    let size: usize = msgs
+        .iter()
+        .map(|(m, _)| match m {
+            Encoded::ArrowMsg(a) => a.payload.len() + 256,
+            _ => 1024,
+        })
+        .sum();
     let mut enc = Encoder::new_eager(
         re_build_info::CrateVersion::LOCAL,
         EncodingOptions::PROTOBUF_COMPRESSED,
-        std::io::BufWriter::with_capacity(1 << 16, file),
+        Vec::with_capacity(size + (256 << 10)),
     )
     .map_err(|e| fail(path, e))?;
     // One manifest per store, in the order the stores' chunks first come.
     let mut manifests: Vec<(re_log_types::StoreId, footer::Manifest<'_>)> = Vec::new();
-    let mut end = 0;
     for (msg, chunk) in msgs {
         // SAFETY: the contract is that the message respects the encoder's
         // settings. Every message here was encoded with `COMPRESSION`, the
@@ -393,7 +409,6 @@ fn write_file(msgs: &[Message], path: &Path, cache: &EncodedChunks) -> Result<()
         #[allow(unsafe_code)]
         let (span, uncompressed) =
             unsafe { enc.append_transport_without_footer(msg) }.map_err(|e| fail(path, e))?;
-        end = span.end();
         if let Some((store, chunk, batch)) = chunk {
             let at = match manifests.iter().position(|(s, _)| s == store) {
                 Some(i) => i,
@@ -410,9 +425,10 @@ fn write_file(msgs: &[Message], path: &Path, cache: &EncodedChunks) -> Result<()
     }
     // The encoder, its own footer off, writes nothing more: the footer
     // follows its last message.
-    let mut w = enc.into_inner().map_err(|e| fail(path, e))?;
-    footer::write(&mut w, end, manifests, &cache.footer).map_err(|e| fail(path, e))?;
-    std::io::Write::flush(&mut w).map_err(|e| fail(path, e))
+    let mut bytes = enc.into_inner().map_err(|e| fail(path, e))?;
+    let end = bytes.len() as u64;
+    footer::write(&mut bytes, end, manifests, &cache.footer).map_err(|e| fail(path, e))?;
+    std::fs::write(path, &bytes).map_err(|e| fail(path, e))
 }
 
 /// Held while a recording streams to the viewer.

@@ -80,6 +80,7 @@ pub fn write_summary(
             &rec,
             path,
             exp,
+            &exp.resolved_yaml(),
             format!("{} · summary of {runs} runs per scenario", exp.name),
             vec![("runs", runs.to_string())],
         )?;
