@@ -18,9 +18,12 @@ fn recording(c: &mut Criterion) {
     // As in an experiment: the chunks every recording shares are encoded
     // once, by the first.
     let cache = estlab_recording::EncodedChunks::default();
+    let resolved = exp.resolved_yaml();
     g.bench_function("kick-run", |b| {
         b.iter(|| {
-            if let Err(e) = estlab_recording::write_run(&exp, &out, 0, &path, false, &cache) {
+            if let Err(e) =
+                estlab_recording::write_run(&exp, &resolved, &out, 0, &path, false, &cache)
+            {
                 panic!("{e}");
             }
         })

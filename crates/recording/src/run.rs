@@ -22,9 +22,13 @@ use std::path::Path;
 /// Writes the recording of one (scenario, seed) with all its estimators to `path`,
 /// and streams it to a viewer as well when `live`. The recordings of one
 /// experiment share `cache`: the chunks that are the same in each of them
-/// are encoded once ([`EncodedChunks`]).
+/// are encoded once ([`EncodedChunks`]). `resolved` is
+/// `exp.resolved_yaml()` (every field of the experiment, its defaults
+/// filled in, as the shards' config fingerprint reads it), which the
+/// caller makes once for all of the experiment's recordings.
 pub fn write_run(
     exp: &Experiment,
+    resolved: &str,
     out: &RunOutput,
     scenario: usize,
     path: &Path,
@@ -49,7 +53,7 @@ pub fn write_run(
         &rec,
         path,
         exp,
-        cache.resolved_yaml(exp),
+        resolved,
         format!("{} · {} · seed {}", exp.name, sc.name, out.seed),
         vec![
             ("scenario", sc.name.clone()),

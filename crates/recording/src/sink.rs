@@ -35,6 +35,8 @@ struct Job {
 /// What the workers and the writers share.
 struct Shared {
     exp: Experiment,
+    /// `exp.resolved_yaml()`, the same in each of its recordings.
+    resolved: String,
     cache: EncodedChunks,
     /// Bytes of the traces waiting, and the writers' signal that some left.
     queued: Mutex<usize>,
@@ -162,7 +164,15 @@ impl Shared {
         let t = std::time::Instant::now();
         for (s, tmp) in &job.files {
             let written = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                write_run(&self.exp, &job.out, *s, tmp, job.live, &self.cache)
+                write_run(
+                    &self.exp,
+                    &self.resolved,
+                    &job.out,
+                    *s,
+                    tmp,
+                    job.live,
+                    &self.cache,
+                )
             }))
             .unwrap_or_else(|_| {
                 Err(RecordingError {
@@ -214,6 +224,7 @@ impl<'a> RecordingSink<'a> {
     ) -> Self {
         let shared = Arc::new(Shared {
             exp: exp.clone(),
+            resolved: exp.resolved_yaml(),
             cache: EncodedChunks::default(),
             queued: Mutex::new(0),
             left: Condvar::new(),

@@ -199,8 +199,6 @@ const COMPRESSION: re_log_encoding::rrd::Compression = re_log_encoding::rrd::Com
 pub struct EncodedChunks {
     chunks: Mutex<HashMap<(bool, rerun::EntityPath), Cached>>,
     footer: footer::Shared,
-    /// The experiment's resolved YAML, the same in each of its recordings.
-    resolved: std::sync::OnceLock<String>,
 }
 
 /// A cached chunk, its encoding, and the batch its manifest entry is made of.
@@ -210,13 +208,6 @@ type Cached = (Chunk, Encoded, Batch);
 type Batch = re_sorbet::ChunkBatch;
 
 impl EncodedChunks {
-    /// Every resolved field of `exp` (its defaults filled in), as the
-    /// shards' config fingerprint reads it: made once, as these encodings
-    /// serve the recordings of one experiment.
-    pub(crate) fn resolved_yaml(&self, exp: &estlab_sim::Experiment) -> &str {
-        self.resolved.get_or_init(|| exp.resolved_yaml())
-    }
-
     /// The encoding of `chunk` in store `store` (`blueprint`: a blueprint store),
     /// and the batch of the chunk those bytes encode, for the file's manifest:
     /// `chunk` itself, or the cached chunk equal to it but for its
