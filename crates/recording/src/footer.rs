@@ -102,7 +102,8 @@ pub(crate) struct Manifest<'a> {
     batches: Vec<&'a re_sorbet::ChunkBatch>,
 }
 
-/// One manifest column over the chunks (`None`: static, or not there).
+/// One manifest column over the chunks (a time of `TimeInt::STATIC`, which
+/// the table holds as null: static, or not in that chunk).
 #[derive(Clone, Default)]
 struct Index {
     starts: Vec<TimeInt>,
@@ -411,24 +412,17 @@ fn dataframe_part(batch: &RecordBatch, frames: &Frames) -> Result<DataframePart,
             &mut Default::default(),
         )
         .map_err(|e| e.to_string())?;
-    let ipc = if dictionaries.is_empty() {
-        let mut ipc = Vec::with_capacity(
-            frames.0.len() + message.ipc_message.len() + message.arrow_data.len() + 64,
-        );
-        ipc.extend_from_slice(&frames.0);
-        write_message(&mut ipc, message, &options).map_err(|e| e.to_string())?;
-        ipc.extend_from_slice(&frames.1);
-        ipc
-    } else {
-        // A dictionary column (none in a manifest today): the whole stream.
-        let mut ipc = Vec::new();
-        let mut w =
-            StreamWriter::try_new(&mut ipc, batch.schema_ref()).map_err(|e| e.to_string())?;
-        w.write(batch).map_err(|e| e.to_string())?;
-        w.finish().map_err(|e| e.to_string())?;
-        drop(w);
-        ipc
-    };
+    // A manifest's columns are ids, flags, counts, offsets and times: no
+    // dictionary, whose batches would have to come first.
+    if !dictionaries.is_empty() {
+        return Err("a manifest table with a dictionary column".into());
+    }
+    let mut ipc = Vec::with_capacity(
+        frames.0.len() + message.ipc_message.len() + message.arrow_data.len() + 64,
+    );
+    ipc.extend_from_slice(&frames.0);
+    write_message(&mut ipc, message, &options).map_err(|e| e.to_string())?;
+    ipc.extend_from_slice(&frames.1);
     let payload = lz4::block::compress(&ipc, None, false).map_err(|e| e.to_string())?;
     Ok(DataframePart {
         encoder_version: EncoderVersion::V0 as i32,
