@@ -253,6 +253,10 @@ impl EncodedChunks {
     }
 }
 
+/// What an encoded chunk's Arrow IPC stream holds beyond its arrays' buffers:
+/// the schema and record batch messages' flatbuffers and the end marker.
+const IPC_HEADROOM: usize = 16 << 10;
+
 /// A chunk as the transport message the SDK's encoder would make of it
 /// (`LogMsg::to_transport` with LZ4): its Arrow IPC stream, LZ4-compressed
 /// as one block, with its store, id and whether it is static.
@@ -275,7 +279,9 @@ fn encode_chunk(
     use re_sdk::external::re_log_types::external::arrow::array::RecordBatch;
     use re_sdk::external::re_log_types::external::arrow::ipc::writer::StreamWriter;
     let record = RecordBatch::from(batch);
-    let mut ipc = Vec::new();
+    // Room for the stream at once (its buffers, padded, and the schema and
+    // message headers), so the writer does not grow it buffer by buffer.
+    let mut ipc = Vec::with_capacity(record.get_array_memory_size() + IPC_HEADROOM);
     {
         let mut w =
             StreamWriter::try_new(&mut ipc, record.schema_ref()).map_err(|e| e.to_string())?;
