@@ -1,6 +1,9 @@
 //! Cost of one filter step for each estimator on the pendulum: predict alone,
 //! update alone, and a full 50 Hz cycle (five predicts and one update), against
-//! hand-unrolled scalar implementations of the same EKF and UKF steps (the floor).
+//! hand-unrolled scalar implementations of the same EKF and UKF steps (the floor),
+//! and those floors behind `dyn Estimator` (`floor-ekf-dyn`, `floor-ukf-dyn`), which
+//! split an estimator's distance from its floor into what the interface costs and
+//! what the generic arithmetic and its checks cost.
 //!
 //! The estimators are kick.yaml's four and those added after them (`imm` with its
 //! default two modes, `sr-ukf`, `sr-ckf`, `sr-ekf`), each built with kick.yaml's
@@ -18,8 +21,8 @@ mod common;
 use criterion::measurement::WallTime;
 use criterion::{BatchSize, BenchmarkGroup, Criterion, Throughput, criterion_group};
 use estlab_estimators::{
-    Ekf, Estimator, FdScheme, Imm, ImmParams, JacobianSource, NaiveDiff, SrCkf, SrEkf, SrUkf, Ukf,
-    UkfParams,
+    Ekf, Estimator, FdScheme, Imm, ImmParams, Innovation, JacobianSource, NaiveDiff, SrCkf, SrEkf,
+    SrUkf, Ukf, UkfParams,
 };
 use estlab_model::white_accel_q;
 use estlab_sim::plants::pendulum::PendulumModel;
@@ -135,8 +138,9 @@ impl ScalarEkf {
         self.x0 = x0;
         self.x1 = x1;
     }
+    /// The update; returns the innovation and its variance `(ν, s)`.
     #[inline]
-    fn update(&mut self, z: f64) {
+    fn update(&mut self, z: f64) -> (f64, f64) {
         let s = self.p00 + R;
         let (k0, k1) = (self.p00 / s, self.p01 / s);
         let nu = z - self.x0;
@@ -150,6 +154,7 @@ impl ScalarEkf {
         self.p00 = p00;
         self.p01 = p01;
         self.p11 = p11;
+        (nu, s)
     }
 }
 
@@ -200,8 +205,9 @@ impl ScalarUkf {
         self.e.p01 = c01 + self.e.q01;
         self.e.p11 = c11 + self.e.q11;
     }
+    /// The update; returns the innovation and its variance `(ν, s)`.
     #[inline]
-    fn update(&mut self, z: f64) {
+    fn update(&mut self, z: f64) -> (f64, f64) {
         let (w0m, w0c, wi) = (1.0 / 3.0, 7.0 / 3.0, 1.0 / 6.0);
         let (l00, l10, l11) = self.spread();
         let e = self.e;
@@ -230,6 +236,80 @@ impl ScalarUkf {
         self.e.p00 -= k0 * k0 * s;
         self.e.p01 -= k0 * k1 * s;
         self.e.p11 -= k1 * k1 * s;
+        (nu, s)
+    }
+}
+
+/// A floor behind `dyn Estimator`, called and read as the estimators are
+/// (`floor-ekf-dyn`, `floor-ukf-dyn`): the floor's arithmetic with the
+/// interface's costs (dispatch, the typed results, the innovation returned,
+/// the estimate copied out), and none of the generic code's. Its cycle over
+/// the floor's is what the interface costs; the estimator's cycle over it is
+/// what the generic arithmetic and the checks cost.
+trait Floor: Copy + Send {
+    fn step_predict(&mut self, u: f64);
+    fn step_update(&mut self, z: f64) -> (f64, f64);
+    fn numbers(&self) -> [f64; 5];
+}
+
+impl Floor for ScalarEkf {
+    fn step_predict(&mut self, u: f64) {
+        self.predict(u);
+    }
+    fn step_update(&mut self, z: f64) -> (f64, f64) {
+        self.update(z)
+    }
+    fn numbers(&self) -> [f64; 5] {
+        [self.x0, self.x1, self.p00, self.p01, self.p11]
+    }
+}
+
+impl Floor for ScalarUkf {
+    fn step_predict(&mut self, u: f64) {
+        self.predict(u);
+    }
+    fn step_update(&mut self, z: f64) -> (f64, f64) {
+        self.update(z)
+    }
+    fn numbers(&self) -> [f64; 5] {
+        Floor::numbers(&self.e)
+    }
+}
+
+/// A [`Floor`] as an [`Estimator`].
+#[derive(Clone, Copy)]
+struct DynFloor<F>(F);
+
+impl<F: Floor> Estimator<2, 1> for DynFloor<F> {
+    fn name(&self) -> &str {
+        "floor"
+    }
+    fn predict(&mut self, u: &Vector1<f64>) -> Result<(), estlab_estimators::EstimatorError> {
+        self.0.step_predict(u[0]);
+        Ok(())
+    }
+    fn update_masked(
+        &mut self,
+        z: &Vector1<f64>,
+        present: &[bool; 1],
+    ) -> Result<Innovation<1>, estlab_estimators::EstimatorError> {
+        let (nu, s) = self.0.step_update(z[0]);
+        Ok(Innovation {
+            nu: Vector1::new(nu),
+            s: Matrix1::new(s),
+            present: *present,
+        })
+    }
+    fn state(&self) -> Vector2<f64> {
+        let n = self.0.numbers();
+        Vector2::new(n[0], n[1])
+    }
+    fn covariance(&self) -> Matrix2<f64> {
+        let n = self.0.numbers();
+        Matrix2::new(n[2], n[3], n[3], n[4])
+    }
+    fn last_innovation(&self) -> Option<Innovation<1>> {
+        None
     }
 }
 
@@ -242,7 +322,19 @@ fn check_floors(zs: &[f64], us: &[f64]) {
             e: ScalarEkf::new(),
         },
     );
+    let mut dyn_floors: [Box<dyn Estimator<2, 1>>; 2] = [
+        Box::new(DynFloor(ScalarEkf::new())),
+        Box::new(DynFloor(ScalarUkf {
+            e: ScalarEkf::new(),
+        })),
+    ];
     for k in 0..50 {
+        for f in &mut dyn_floors {
+            f.update(&Vector1::new(zs[k])).ok();
+            for s in 0..5 {
+                f.predict(&Vector1::new(us[5 * k + s])).ok();
+            }
+        }
         ekf.update(&Vector1::new(zs[k])).ok();
         ukf.update(&Vector1::new(zs[k])).ok();
         fe.update(zs[k]);
@@ -254,6 +346,14 @@ fn check_floors(zs: &[f64], us: &[f64]) {
             fe.predict(u);
             fu.predict(u);
         }
+    }
+    for (name, floor, f) in [("ekf", &dyn_floors[0], &fe), ("ukf", &dyn_floors[1], &fu.e)] {
+        let (x, p) = (floor.state(), floor.covariance());
+        assert_eq!(
+            [x[0], x[1], p[(0, 0)], p[(0, 1)], p[(1, 1)]],
+            Floor::numbers(f),
+            "the {name} floor behind dyn Estimator computes other numbers than the floor"
+        );
     }
     for (name, est, f) in [("ekf", &ekf, &fe), ("ukf", &ukf, &fu.e)] {
         let (x, p) = (est.state(), est.covariance());
@@ -331,7 +431,7 @@ impl Step for ScalarEkf {
         ScalarEkf::update(self, z);
     }
     fn numbers(&self) -> [f64; 5] {
-        [self.x0, self.x1, self.p00, self.p01, self.p11]
+        Floor::numbers(self)
     }
 }
 
@@ -345,7 +445,7 @@ impl Step for ScalarUkf {
         ScalarUkf::update(self, z);
     }
     fn numbers(&self) -> [f64; 5] {
-        self.e.numbers()
+        Floor::numbers(self)
     }
 }
 
@@ -531,6 +631,10 @@ fn step_benchmarks(c: &mut Criterion) {
         e: ScalarEkf::new(),
     };
     bench_filter(&mut group, "floor-ukf", floor_ukf, &zs, &us);
+    let dyn_ekf = Est(DynFloor(ScalarEkf::new()));
+    bench_filter(&mut group, "floor-ekf-dyn", dyn_ekf, &zs, &us);
+    let dyn_ukf = Est(DynFloor(floor_ukf));
+    bench_filter(&mut group, "floor-ukf-dyn", dyn_ukf, &zs, &us);
     // What predict and update alone include besides the step: criterion handing
     // the routine one saved state after another (here the EKF's, doing nothing).
     let (_, saved) = saved_states(e_for_overhead, &zs, &us);
