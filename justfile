@@ -49,7 +49,7 @@ bench-compare NAME:
 build-timings:
     cargo build --release --timings
 
-# Write reports/bench/README.md from criterion's latest estimates
+# Write reports/bench/README.md from criterion's latest estimates (keeps the sections it has no figures for)
 bench-report:
     python3 benches/report.py
 
