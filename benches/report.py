@@ -145,10 +145,13 @@ def merge(old, new):
     out, placed = list(head), set()
 
     def emit(h):
-        placed.add(h)
-        out.extend(generated[h])
+        if h not in placed:
+            placed.add(h)
+            out.extend(generated[h])
 
     for h, lines in old_secs:
+        if h in placed:
+            continue  # written already (an earlier copy, or placed before a later section)
         if h in generated:
             for earlier in order[: order.index(h)]:
                 if earlier not in placed:
@@ -200,8 +203,8 @@ def main():
                   "floor-ekf-dyn": "floor-ekf", "floor-ukf-dyn": "floor-ukf"}
 
         def times(name, floor):
-            key = (f"{floor}/cycle", "")
-            return f"{step[(f'{name}/cycle', '')][0] / step[key][0]:.2f}" if floor and key in step else ""
+            key, own = (f"{floor}/cycle", ""), (f"{name}/cycle", "")
+            return f"{step[own][0] / step[key][0]:.2f}" if floor and key in step and own in step else ""
 
         for name in ["ekf-analytic", "ekf-fd", "ukf", "naive-diff", "floor-ekf", "floor-ukf", "floor-ekf-dyn",
                      "floor-ukf-dyn", "sr-ekf", "sr-ukf", "sr-ckf", "imm"]:
